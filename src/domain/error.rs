@@ -1,0 +1,71 @@
+//! Errors of the numeric core. Every input error names the offending field (a JSON path such as
+//! `joints[2].inertia`) so that the transports can hand it to the caller unchanged.
+
+use thiserror::Error;
+
+/// Bad input: a document that is not what the method can compute on.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[error("{field}: {message}")]
+pub struct SpecError {
+    /// JSON path of the offending value, e.g. `task.points[3][0]` or `joints[1].limits`.
+    pub field: String,
+    /// Why it is refused, including the limit where there is one.
+    pub message: String,
+}
+
+impl SpecError {
+    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    /// The same error seen from an enclosing document: `robot` + `joints[0].mass` → `robot.joints[0].mass`.
+    pub fn within(mut self, prefix: &str) -> Self {
+        if !prefix.is_empty() {
+            self.field = if self.field.is_empty() {
+                prefix.to_string()
+            } else if self.field.starts_with('[') {
+                format!("{prefix}{}", self.field)
+            } else {
+                format!("{prefix}.{}", self.field)
+            };
+        }
+        self
+    }
+}
+
+/// Everything that can go wrong in the domain layer.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum DomainError {
+    #[error("invalid input: {0}")]
+    Spec(#[from] SpecError),
+    #[error("unknown robot `{0}`")]
+    UnknownRobot(String),
+    /// The reference placement gives a value the objective cannot be normalised by (Eq. 10).
+    #[error("degenerate reference: {0}")]
+    DegenerateReference(String),
+    /// No placement inside the bounds lets the robot follow the whole task (s_E > 0 everywhere searched).
+    #[error("infeasible task: {0}")]
+    Infeasible(String),
+    #[error("cancelled")]
+    Cancelled,
+}
+
+/// Parse a JSON document into `T`, reporting the path of the first offending value.
+pub fn from_json_str<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, SpecError> {
+    let de = &mut serde_json::Deserializer::from_str(text);
+    serde_path_to_error::deserialize(de).map_err(path_error)
+}
+
+/// Parse an already-decoded JSON value into `T`, reporting the path of the first offending value.
+pub fn from_json_value<T: serde::de::DeserializeOwned>(value: serde_json::Value) -> Result<T, SpecError> {
+    serde_path_to_error::deserialize(value).map_err(path_error)
+}
+
+fn path_error(e: serde_path_to_error::Error<serde_json::Error>) -> SpecError {
+    let path = e.path().to_string();
+    let field = if path == "." { String::new() } else { path };
+    SpecError::new(field, e.into_inner().to_string())
+}

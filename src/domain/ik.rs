@@ -1,0 +1,153 @@
+//! Position-only numerical inverse kinematics (METHOD §4, Eqs. 7–8).
+//!
+//! Levenberg–Marquardt on the tool point: Δq = Jvᵀ (Jv·Jvᵀ + λ²I)⁻¹ e, projected onto the joint limits.
+//! Joints that do not move the tool point have zero columns and keep their start values, so a 6-joint
+//! arm solving for 3 coordinates stays on the branch it starts on. The iteration count is bounded and the
+//! output is always finite, so an unreachable target costs a bounded time and gives its residual error.
+
+use nalgebra::{Matrix3, Vector3};
+
+use super::kinematics::{Jacobian, Pose, forward};
+use super::robot::{Chain, MAX_JOINTS};
+
+/// Stopping rules of the IK iteration.
+#[derive(Debug, Clone, Copy)]
+pub struct IkOptions {
+    /// Converged when the tool point is this close to the target (m). Far below any useful ε, so that the
+    /// joint splines and their second derivatives see the exact path, not IK noise.
+    pub tolerance: f64,
+    /// Iteration cap per sample.
+    pub max_iterations: usize,
+}
+
+impl Default for IkOptions {
+    fn default() -> Self {
+        Self {
+            tolerance: 1e-10,
+            max_iterations: 64,
+        }
+    }
+}
+
+/// The solution of one IK sample.
+#[derive(Debug, Clone, Copy)]
+pub struct IkSolution {
+    /// Distance from the reached tool point to the target (m).
+    pub error: f64,
+    pub iterations: usize,
+    /// Pose and Jacobian at the returned configuration, so that callers need not recompute them.
+    pub pose: Pose,
+    pub jacobian: Jacobian,
+}
+
+const LAMBDA_MIN: f64 = 1e-12;
+const LAMBDA_MAX: f64 = 1e8;
+
+#[inline]
+fn clamp_to_limits(chain: &Chain, q: &mut [f64]) {
+    for (qi, l) in q.iter_mut().zip(&chain.links) {
+        *qi = qi.clamp(l.lower, l.upper);
+    }
+}
+
+/// Solve for `target`, starting from (and overwriting) `q`. Deterministic: the result depends only on the
+/// chain, the target, the start and the options.
+pub fn solve_position(chain: &Chain, target: &Vector3<f64>, q: &mut [f64], opts: &IkOptions) -> IkSolution {
+    let n = chain.dof();
+    clamp_to_limits(chain, &mut q[..n]);
+    let mut pose = forward(chain, q);
+    let mut jac = Jacobian::from_pose(chain, &pose);
+    let mut e = target - pose.tool;
+    let mut err = e.norm();
+    // λ² is scaled by the Jacobian's size so that the damping means the same for a 0.3 m SCARA and a
+    // 3 m arm; it starts small (Gauss–Newton) and only grows when a step fails to reduce the error.
+    let scale = jac.linear_gram().trace().max(1e-12);
+    let mut lambda = 1e-6;
+    let mut iterations = 0;
+    let mut trial = [0.0; MAX_JOINTS];
+    while err > opts.tolerance && iterations < opts.max_iterations {
+        iterations += 1;
+        let gram = jac.linear_gram() + Matrix3::identity() * (lambda * scale);
+        let Some(chol) = gram.cholesky() else {
+            lambda = (lambda * 10.0).min(LAMBDA_MAX);
+            continue;
+        };
+        let y = chol.solve(&e);
+        for i in 0..n {
+            trial[i] = q[i] + jac.linear[i].dot(&y);
+        }
+        clamp_to_limits(chain, &mut trial[..n]);
+        let trial_pose = forward(chain, &trial[..n]);
+        let trial_e = target - trial_pose.tool;
+        let trial_err = trial_e.norm();
+        if trial_err < err {
+            q[..n].copy_from_slice(&trial[..n]);
+            pose = trial_pose;
+            jac = Jacobian::from_pose(chain, &pose);
+            e = trial_e;
+            err = trial_err;
+            lambda = (lambda * 0.1).max(LAMBDA_MIN);
+        } else {
+            if lambda >= LAMBDA_MAX {
+                // Stalled: the target is out of reach (or against a limit); keep the closest point.
+                break;
+            }
+            lambda = (lambda * 10.0).min(LAMBDA_MAX);
+        }
+    }
+    IkSolution {
+        error: err,
+        iterations,
+        pose,
+        jacobian: jac,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::kinematics::tool_point;
+    use crate::domain::robot::Robot;
+
+    #[test]
+    fn reaches_reachable_targets_to_tolerance() {
+        let c = Robot::builtin("puma560").unwrap().validate().unwrap();
+        let q_true = [0.2, 0.9, -2.5, 0.0, 0.7, 0.0];
+        let target = tool_point(&c, &q_true);
+        let mut q = c.home.clone();
+        let s = solve_position(&c, &target, &mut q, &IkOptions::default());
+        assert!(s.error < 1e-10, "error {}", s.error);
+        assert!((tool_point(&c, &q) - target).norm() < 1e-10);
+        for (qi, l) in q.iter().zip(&c.links) {
+            assert!(*qi >= l.lower && *qi <= l.upper);
+        }
+        // Wrist joints do not move the wrist centre and keep their start values.
+        for j in 3..6 {
+            assert!((q[j] - c.home[j]).abs() < 1e-12, "joint {j} moved");
+        }
+    }
+
+    #[test]
+    fn unreachable_target_is_bounded_and_finite() {
+        let c = Robot::builtin("scara").unwrap().validate().unwrap();
+        let target = Vector3::new(5.0, 0.0, -0.3);
+        let mut q = c.home.clone();
+        let s = solve_position(&c, &target, &mut q, &IkOptions::default());
+        assert!(s.iterations <= IkOptions::default().max_iterations);
+        assert!(s.error.is_finite() && q.iter().all(|v| v.is_finite()));
+        // Full stretch (0.7 m) is the best a 0.4 + 0.3 m arm can do.
+        assert!((s.error - 4.3).abs() < 1e-3, "error {}", s.error);
+    }
+
+    #[test]
+    fn deterministic() {
+        let c = Robot::builtin("puma560").unwrap().validate().unwrap();
+        let target = Vector3::new(0.4, -0.2, -0.1);
+        let mut a = c.home.clone();
+        let mut b = c.home.clone();
+        let sa = solve_position(&c, &target, &mut a, &IkOptions::default());
+        let sb = solve_position(&c, &target, &mut b, &IkOptions::default());
+        assert_eq!(a, b);
+        assert_eq!(sa.error.to_bits(), sb.error.to_bits());
+    }
+}

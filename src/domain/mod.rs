@@ -1,0 +1,15 @@
+//! The domain: the robot model, kinematics, dynamics, the task, the paper's objective and its optimiser.
+//! Knows nothing of HTTP, gRPC or storage.
+
+pub mod dynamics;
+pub mod error;
+pub mod ik;
+pub mod kinematics;
+pub mod objective;
+pub mod report;
+pub mod robot;
+pub mod spec;
+pub mod spline;
+pub mod task;
+
+pub use error::{DomainError, SpecError};

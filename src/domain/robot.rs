@@ -1,0 +1,465 @@
+//! The robot model (METHOD §1): a serial chain described by Denavit–Hartenberg parameters, as data.
+//!
+//! The JSON document defined here is both what `taskplace robots show` prints and what a job may give
+//! inline. [`Robot::validate`] turns it into a [`Chain`], the immutable form the numeric core works on.
+
+use std::f64::consts::PI;
+
+use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::error::{DomainError, SpecError, from_json_str};
+
+/// Most joints a chain may have: fixed-size scratch arrays in the hot path are sized by it.
+pub const MAX_JOINTS: usize = 12;
+
+/// Which Denavit–Hartenberg convention the rows use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Convention {
+    /// Standard DH (Corke, Paul): A_i = Rz(θ_i)·Tz(d_i)·Tx(a_i)·Rx(α_i); joint i moves about z_{i−1}.
+    Standard,
+    /// Modified DH (Craig): A_i = Rx(α_{i−1})·Tx(a_{i−1})·Rz(θ_i)·Tz(d_i); joint i moves about z_i.
+    /// Row i holds α_{i−1} and a_{i−1}.
+    Modified,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum JointType {
+    Revolute,
+    Prismatic,
+}
+
+/// Motor and gearbox data, referred to the motor side as in Corke's toolbox.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Actuator {
+    /// Motor rotor inertia Jm (kg·m²).
+    pub jm: f64,
+    /// Gear ratio G (motor turns per joint turn; the sign gives the direction).
+    pub g: f64,
+    /// Viscous friction B at the motor (N·m·s/rad).
+    pub b: f64,
+    /// Coulomb friction at the motor for positive and negative velocity (N·m); `tc[1]` ≤ 0.
+    pub tc: [f64; 2],
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Joint {
+    #[serde(rename = "type")]
+    pub joint_type: JointType,
+    pub a: f64,
+    pub alpha: f64,
+    pub d: f64,
+    /// Joint offset for a revolute joint; the fixed angle for a prismatic one.
+    #[serde(default)]
+    pub theta: f64,
+    /// [lower, upper] in rad (revolute) or m (prismatic).
+    pub limits: [f64; 2],
+    pub mass: f64,
+    /// Centre of mass in the link frame (m).
+    pub com: [f64; 3],
+    /// Inertia about the centre of mass in the link frame: [Ixx, Iyy, Izz, Ixy, Iyz, Ixz] (kg·m²).
+    pub inertia: [f64; 6],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub actuator: Option<Actuator>,
+}
+
+/// A robot as a JSON document.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Robot {
+    pub name: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    pub convention: Convention,
+    /// Gravitational acceleration in the world frame, the frame the task is given in (m/s²).
+    #[serde(default = "default_gravity")]
+    pub gravity: [f64; 3],
+    /// Pose of the chain's frame 0 in the world frame, row-major 4×4 homogeneous matrix.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base: Option<[[f64; 4]; 4]>,
+    /// Tool point in the last link frame (m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tool: Option<[f64; 3]>,
+    /// Configuration the first IK sample starts from unless the job gives `q0`.
+    pub home: Vec<f64>,
+    pub joints: Vec<Joint>,
+    /// Refuse link inertias whose principal moments violate the triangle inequality (default true).
+    /// Published identification data are not always physically consistent — Armstrong's Puma link 3 is
+    /// 10 % off — so a model may switch this off and say why in its description.
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub enforce_triangle_inequality: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
+}
+
+fn default_gravity() -> [f64; 3] {
+    [0.0, 0.0, -9.81]
+}
+
+/// One link of a validated chain, with the constants the hot path needs precomputed.
+#[derive(Debug, Clone)]
+pub struct Link {
+    pub joint_type: JointType,
+    pub a: f64,
+    pub alpha: f64,
+    pub d: f64,
+    pub theta: f64,
+    pub sin_alpha: f64,
+    pub cos_alpha: f64,
+    pub lower: f64,
+    pub upper: f64,
+    pub mass: f64,
+    pub com: Vector3<f64>,
+    pub inertia: Matrix3<f64>,
+    pub actuator: Option<Actuator>,
+}
+
+/// A validated robot: immutable, cheap to share between threads.
+#[derive(Debug, Clone)]
+pub struct Chain {
+    pub name: String,
+    pub convention: Convention,
+    pub gravity: Vector3<f64>,
+    pub base: Option<Isometry3<f64>>,
+    pub tool: Vector3<f64>,
+    pub home: Vec<f64>,
+    pub links: Vec<Link>,
+}
+
+impl Chain {
+    pub fn dof(&self) -> usize {
+        self.links.len()
+    }
+}
+
+/// Names of the built-in robots, in listing order.
+pub const BUILTIN_NAMES: [&str; 2] = ["puma560", "scara"];
+
+const PUMA560_JSON: &str = include_str!("robots/puma560.json");
+const SCARA_JSON: &str = include_str!("robots/scara.json");
+
+impl Robot {
+    /// A built-in robot by name.
+    pub fn builtin(name: &str) -> Result<Robot, DomainError> {
+        let text = match name {
+            "puma560" => PUMA560_JSON,
+            "scara" => SCARA_JSON,
+            other => return Err(DomainError::UnknownRobot(other.to_string())),
+        };
+        Ok(from_json_str(text).expect("built-in robot documents are valid JSON models"))
+    }
+
+    /// All built-in robots.
+    pub fn builtins() -> Vec<Robot> {
+        BUILTIN_NAMES
+            .iter()
+            .map(|n| Robot::builtin(n).expect("listed built-in exists"))
+            .collect()
+    }
+
+    pub fn dof(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// Check every field and build the chain. Errors name the field relative to the robot document.
+    pub fn validate(&self) -> Result<Chain, SpecError> {
+        let n = self.joints.len();
+        if n == 0 || n > MAX_JOINTS {
+            return Err(SpecError::new(
+                "joints",
+                format!("a robot has 1 to {MAX_JOINTS} joints, this one has {n}"),
+            ));
+        }
+        if self.name.trim().is_empty() {
+            return Err(SpecError::new("name", "must not be empty"));
+        }
+        finite_all("gravity", &self.gravity)?;
+        let base = match &self.base {
+            None => None,
+            Some(m) => Some(validate_base(m)?),
+        };
+        let tool = self.tool.unwrap_or([0.0; 3]);
+        finite_all("tool", &tool)?;
+        if self.home.len() != n {
+            return Err(SpecError::new(
+                "home",
+                format!("has {} values, the robot has {n} joints", self.home.len()),
+            ));
+        }
+        finite_all("home", &self.home)?;
+
+        let mut links = Vec::with_capacity(n);
+        for (i, j) in self.joints.iter().enumerate() {
+            let link =
+                validate_joint(j, self.enforce_triangle_inequality).map_err(|e| e.within(&format!("joints[{i}]")))?;
+            if self.home[i] < link.lower || self.home[i] > link.upper {
+                return Err(SpecError::new(
+                    format!("home[{i}]"),
+                    format!(
+                        "{} lies outside joints[{i}].limits [{}, {}]",
+                        self.home[i], link.lower, link.upper
+                    ),
+                ));
+            }
+            links.push(link);
+        }
+        Ok(Chain {
+            name: self.name.clone(),
+            convention: self.convention,
+            gravity: Vector3::from(self.gravity),
+            base,
+            tool: Vector3::from(tool),
+            home: self.home.clone(),
+            links,
+        })
+    }
+}
+
+fn finite_all(field: &str, values: &[f64]) -> Result<(), SpecError> {
+    for (i, v) in values.iter().enumerate() {
+        if !v.is_finite() {
+            return Err(SpecError::new(
+                format!("{field}[{i}]"),
+                format!("{v} is not a finite number"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn finite(field: &str, v: f64) -> Result<(), SpecError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(SpecError::new(field, format!("{v} is not a finite number")))
+    }
+}
+
+fn validate_base(m: &[[f64; 4]; 4]) -> Result<Isometry3<f64>, SpecError> {
+    for (r, row) in m.iter().enumerate() {
+        finite_all(&format!("base[{r}]"), row)?;
+    }
+    let mat = Matrix4::from_fn(|r, c| m[r][c]);
+    if mat.row(3).transpose() != nalgebra::Vector4::new(0.0, 0.0, 0.0, 1.0) {
+        return Err(SpecError::new(
+            "base[3]",
+            "the last row of a homogeneous transform is [0, 0, 0, 1]",
+        ));
+    }
+    let r: Matrix3<f64> = mat.fixed_view::<3, 3>(0, 0).into_owned();
+    let orth = (r.transpose() * r - Matrix3::identity()).abs().max();
+    if orth > 1e-6 || (r.determinant() - 1.0).abs() > 1e-6 {
+        return Err(SpecError::new(
+            "base",
+            "the upper-left 3×3 block is not a rotation (orthonormal, determinant 1) to within 1e-6",
+        ));
+    }
+    let rot = Rotation3::from_matrix_eps(&r, 1e-12, 100, Rotation3::identity());
+    Ok(Isometry3::from_parts(
+        Translation3::new(m[0][3], m[1][3], m[2][3]),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    ))
+}
+
+fn validate_joint(j: &Joint, triangle: bool) -> Result<Link, SpecError> {
+    finite("a", j.a)?;
+    finite("alpha", j.alpha)?;
+    finite("d", j.d)?;
+    finite("theta", j.theta)?;
+    finite_all("limits", &j.limits)?;
+    finite("mass", j.mass)?;
+    finite_all("com", &j.com)?;
+    finite_all("inertia", &j.inertia)?;
+    let [lo, hi] = j.limits;
+    if lo > hi {
+        return Err(SpecError::new(
+            "limits",
+            format!("lower bound {lo} exceeds upper bound {hi}"),
+        ));
+    }
+    if j.joint_type == JointType::Revolute && (lo < -4.0 * PI || hi > 4.0 * PI) {
+        return Err(SpecError::new(
+            "limits",
+            format!("revolute limits must lie within ±4π rad (got [{lo}, {hi}])"),
+        ));
+    }
+    if j.mass < 0.0 {
+        return Err(SpecError::new("mass", format!("{} is negative", j.mass)));
+    }
+    let [ixx, iyy, izz, ixy, iyz, ixz] = j.inertia;
+    let inertia = Matrix3::new(ixx, ixy, ixz, ixy, iyy, iyz, ixz, iyz, izz);
+    let eig = inertia.symmetric_eigenvalues();
+    let scale = eig.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
+    if eig.iter().any(|&v| v < -1e-9 * scale) {
+        return Err(SpecError::new("inertia", "not positive semi-definite"));
+    }
+    // A rigid body's principal moments satisfy the triangle inequality I1 ≤ I2 + I3. A massless link
+    // may still carry inertia: the lumped rotor inertia of its joint (the Puma's link 1: Iyy = 0.35 only).
+    let (a, b, c) = (eig[0].max(0.0), eig[1].max(0.0), eig[2].max(0.0));
+    let tol = 1e-9 * scale;
+    if triangle && j.mass > 0.0 && (a > b + c + tol || b > a + c + tol || c > a + b + tol) {
+        return Err(SpecError::new(
+            "inertia",
+            format!("principal moments ({a:.6e}, {b:.6e}, {c:.6e}) violate the triangle inequality"),
+        ));
+    }
+    if let Some(act) = &j.actuator {
+        let f = |name: &str, v: f64| finite(&format!("actuator.{name}"), v);
+        f("jm", act.jm)?;
+        f("g", act.g)?;
+        f("b", act.b)?;
+        finite_all("actuator.tc", &act.tc)?;
+        if act.jm < 0.0 {
+            return Err(SpecError::new("actuator.jm", format!("{} is negative", act.jm)));
+        }
+        if act.b < 0.0 {
+            return Err(SpecError::new("actuator.b", format!("{} is negative", act.b)));
+        }
+        if act.tc[0] < 0.0 || act.tc[1] > 0.0 {
+            return Err(SpecError::new(
+                "actuator.tc",
+                format!("[plus, minus] must have plus ≥ 0 and minus ≤ 0, got {:?}", act.tc),
+            ));
+        }
+    }
+    let (sin_alpha, cos_alpha) = j.alpha.sin_cos();
+    Ok(Link {
+        joint_type: j.joint_type,
+        a: j.a,
+        alpha: j.alpha,
+        d: j.d,
+        theta: j.theta,
+        sin_alpha,
+        cos_alpha,
+        lower: lo,
+        upper: hi,
+        mass: j.mass,
+        com: Vector3::from(j.com),
+        inertia,
+        actuator: j.actuator.clone(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtins_validate() {
+        for r in Robot::builtins() {
+            let c = r.validate().unwrap_or_else(|e| panic!("{}: {e}", r.name));
+            assert_eq!(c.dof(), r.joints.len());
+        }
+        assert_eq!(Robot::builtin("puma560").unwrap().dof(), 6);
+        assert_eq!(Robot::builtin("scara").unwrap().dof(), 4);
+        assert!(matches!(Robot::builtin("nope"), Err(DomainError::UnknownRobot(_))));
+    }
+
+    fn puma() -> Robot {
+        Robot::builtin("puma560").unwrap()
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        let mut r = puma();
+        r.joints[0].limits = [1.2, 0.5];
+        let e = r.validate().unwrap_err();
+        assert_eq!(e.field, "joints[0].limits");
+        assert!(e.message.contains("lower bound 1.2 exceeds upper bound 0.5"), "{e}");
+
+        let mut r = puma();
+        r.joints[2].inertia = [1.0, 1.0, 1.0, 2.0, 0.0, 0.0];
+        let e = r.validate().unwrap_err();
+        assert_eq!(e.to_string(), "joints[2].inertia: not positive semi-definite");
+
+        let mut r = puma();
+        r.enforce_triangle_inequality = true;
+        r.joints[1].inertia = [0.1, 0.1, 1.0, 0.0, 0.0, 0.0];
+        let e = r.validate().unwrap_err();
+        assert_eq!(e.field, "joints[1].inertia");
+        assert!(e.message.contains("triangle"), "{e}");
+
+        let mut r = puma();
+        r.joints[3].mass = -1.0;
+        assert_eq!(r.validate().unwrap_err().field, "joints[3].mass");
+
+        let mut r = puma();
+        r.joints[4].com[1] = f64::NAN;
+        assert_eq!(r.validate().unwrap_err().field, "joints[4].com[1]");
+
+        let mut r = puma();
+        r.joints.clear();
+        assert_eq!(r.validate().unwrap_err().field, "joints");
+
+        let mut r = puma();
+        let j = r.joints[5].clone();
+        while r.joints.len() <= MAX_JOINTS {
+            r.joints.push(j.clone());
+        }
+        let e = r.validate().unwrap_err();
+        assert!(e.message.contains("1 to 12"), "{e}");
+
+        let mut r = puma();
+        r.home.pop();
+        assert_eq!(r.validate().unwrap_err().field, "home");
+
+        let mut r = puma();
+        r.home[1] = 10.0;
+        assert_eq!(r.validate().unwrap_err().field, "home[1]");
+
+        let mut r = puma();
+        r.joints[0].actuator.as_mut().unwrap().tc = [-0.1, 0.1];
+        assert_eq!(r.validate().unwrap_err().field, "joints[0].actuator.tc");
+
+        let mut r = puma();
+        r.base = Some([
+            [2.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ]);
+        assert_eq!(r.validate().unwrap_err().field, "base");
+    }
+
+    #[test]
+    fn the_published_puma_data_need_the_triangle_check_off() {
+        let mut r = puma();
+        assert!(!r.enforce_triangle_inequality);
+        r.enforce_triangle_inequality = true;
+        assert_eq!(r.validate().unwrap_err().field, "joints[2].inertia");
+        // Massless links may carry rotor inertia alone.
+        assert!(Robot::builtin("puma560").unwrap().joints[0].mass == 0.0);
+    }
+
+    #[test]
+    fn unknown_fields_and_wrong_types_are_refused_with_their_path() {
+        let mut v = serde_json::to_value(puma()).unwrap();
+        v["joints"][1]["mass"] = serde_json::json!("heavy");
+        let e = super::super::error::from_json_value::<Robot>(v).unwrap_err();
+        assert_eq!(e.field, "joints[1].mass");
+
+        let mut v = serde_json::to_value(puma()).unwrap();
+        v["joints"][0]["masss"] = serde_json::json!(1.0);
+        let e = super::super::error::from_json_value::<Robot>(v).unwrap_err();
+        assert!(e.message.contains("masss"), "{e}");
+    }
+
+    #[test]
+    fn json_round_trip() {
+        for r in Robot::builtins() {
+            let text = serde_json::to_string(&r).unwrap();
+            let back: Robot = serde_json::from_str(&text).unwrap();
+            assert_eq!(r, back);
+        }
+    }
+}

@@ -1,0 +1,348 @@
+//! The job document: what a caller sends to `taskplace evaluate`, `taskplace solve`, `POST /v1/evaluate`
+//! and `POST /v1/jobs`. Parsing is strict (unknown fields are refused) and validation names the field.
+
+use std::f64::consts::PI;
+
+use serde::{Deserialize, Deserializer, Serialize, de::Error as _};
+
+use super::dynamics::DynamicsModel;
+use super::error::{SpecError, from_json_str, from_json_value};
+use super::kinematics::ManipulabilityKind;
+use super::objective::PlacementProblem;
+use super::robot::{BUILTIN_NAMES, MAX_JOINTS, Robot};
+use super::task::{Placement, TaskSpec};
+
+/// A built-in robot by name, or a whole robot model inline.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum RobotRef {
+    Name(String),
+    Inline(Box<Robot>),
+}
+
+impl<'de> Deserialize<'de> for RobotRef {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        match serde_json::Value::deserialize(d)? {
+            serde_json::Value::String(s) => Ok(RobotRef::Name(s)),
+            v @ serde_json::Value::Object(_) => from_json_value::<Robot>(v)
+                .map(|r| RobotRef::Inline(Box::new(r)))
+                .map_err(|e| D::Error::custom(format!("inline robot model: {e}"))),
+            _ => Err(D::Error::custom(
+                "expected a built-in robot name or an inline robot model object",
+            )),
+        }
+    }
+}
+
+impl RobotRef {
+    pub fn resolve(&self) -> Result<Robot, SpecError> {
+        match self {
+            RobotRef::Name(n) => Robot::builtin(n).map_err(|_| {
+                SpecError::new(
+                    "robot",
+                    format!("unknown robot `{n}`; built-in robots are {}", BUILTIN_NAMES.join(", ")),
+                )
+            }),
+            RobotRef::Inline(r) => Ok((**r).clone()),
+        }
+    }
+}
+
+/// Search box of the design variables (METHOD §3).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoundsSpec {
+    #[serde(default = "default_beta")]
+    pub beta: [f64; 2],
+    #[serde(default = "default_delta")]
+    pub dx: [f64; 2],
+    #[serde(default = "default_delta")]
+    pub dy: [f64; 2],
+    #[serde(default = "default_delta")]
+    pub dz: [f64; 2],
+}
+
+fn default_beta() -> [f64; 2] {
+    [-PI, PI]
+}
+fn default_delta() -> [f64; 2] {
+    [-0.5, 0.5]
+}
+
+impl Default for BoundsSpec {
+    fn default() -> Self {
+        Self {
+            beta: default_beta(),
+            dx: default_delta(),
+            dy: default_delta(),
+            dz: default_delta(),
+        }
+    }
+}
+
+impl BoundsSpec {
+    pub fn lower(&self) -> [f64; 4] {
+        [self.beta[0], self.dx[0], self.dy[0], self.dz[0]]
+    }
+    pub fn upper(&self) -> [f64; 4] {
+        [self.beta[1], self.dx[1], self.dy[1], self.dz[1]]
+    }
+}
+
+/// Knobs of the tunneling optimiser (METHOD §7). Every field is optional.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OptimizerSpec {
+    /// Stop after this many consecutive cycles without improvement (the paper: 5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub patience: Option<u32>,
+    /// Cap on tunneling cycles per k.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_cycles: Option<u32>,
+    /// Cap on objective evaluations per k.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_evaluations: Option<u64>,
+    /// Seed of the random start directions; with the job, it fixes the result.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    /// Pole strength η of Eq. 14 (> 1); raised automatically where the step away from x* does not descend.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eta: Option<f64>,
+    /// Number of start directions of each tunneling phase.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub directions: Option<u32>,
+}
+
+/// The job document.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JobSpec {
+    pub robot: RobotRef,
+    pub task: TaskSpec,
+    /// IK tolerance ε of Eq. 7 (m); the paper uses 0.001.
+    pub epsilon: f64,
+    /// Start configuration of the first sample's IK (default: the robot's `home`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub q0: Option<Vec<f64>>,
+    #[serde(default)]
+    pub dynamics: DynamicsModel,
+    #[serde(default)]
+    pub manipulability: ManipulabilityKind,
+    /// Weights of Eq. 10 (default 0, 0.1, …, 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k: Option<Vec<f64>>,
+    /// Start of the search and the reference placement (default (0, 0, 0, 0)).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub initial: Option<[f64; 4]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bounds: Option<BoundsSpec>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub optimizer: Option<OptimizerSpec>,
+}
+
+/// Most k values one job may sweep.
+pub const MAX_K_VALUES: usize = 101;
+/// Largest accepted ε (m).
+pub const MAX_EPSILON: f64 = 1.0;
+
+/// The default k grid 0, 0.1, …, 1.
+pub fn default_k_grid() -> Vec<f64> {
+    (0..=10).map(|i| i as f64 / 10.0).collect()
+}
+
+impl JobSpec {
+    pub fn from_json(text: &str) -> Result<JobSpec, SpecError> {
+        from_json_str(text)
+    }
+
+    /// Validate what one evaluation needs: robot, task, ε, q0 and the model options.
+    pub fn problem(&self) -> Result<PlacementProblem, SpecError> {
+        let robot = self.robot.resolve()?;
+        let chain = robot.validate().map_err(|e| e.within("robot"))?;
+        let task = self.task.validate().map_err(|e| e.within("task"))?;
+        if !(self.epsilon.is_finite() && self.epsilon > 0.0 && self.epsilon <= MAX_EPSILON) {
+            return Err(SpecError::new(
+                "epsilon",
+                format!("must be a number in (0, {MAX_EPSILON}] m, got {}", self.epsilon),
+            ));
+        }
+        let n = chain.dof();
+        let mut q0 = [0.0; MAX_JOINTS];
+        match &self.q0 {
+            Some(v) => {
+                if v.len() != n {
+                    return Err(SpecError::new(
+                        "q0",
+                        format!("has {} values, the robot has {n} joints", v.len()),
+                    ));
+                }
+                for (i, (qi, l)) in v.iter().zip(&chain.links).enumerate() {
+                    if !qi.is_finite() || *qi < l.lower || *qi > l.upper {
+                        return Err(SpecError::new(
+                            format!("q0[{i}]"),
+                            format!("{qi} is not within the joint limits [{}, {}]", l.lower, l.upper),
+                        ));
+                    }
+                    q0[i] = *qi;
+                }
+            }
+            None => q0[..n].copy_from_slice(&chain.home),
+        }
+        if self.manipulability == ManipulabilityKind::Full && n < 6 {
+            return Err(SpecError::new(
+                "manipulability",
+                format!("`full` needs an arm with at least 6 joints; this one has {n}"),
+            ));
+        }
+        Ok(PlacementProblem {
+            chain,
+            spline: self.task.points.as_ref().map(|_| self.task.spline),
+            task,
+            epsilon: self.epsilon,
+            q0,
+            dynamics: self.dynamics,
+            manipulability: self.manipulability,
+            ik: Default::default(),
+        })
+    }
+
+    /// The k grid, checked.
+    pub fn k_values(&self) -> Result<Vec<f64>, SpecError> {
+        let k = self.k.clone().unwrap_or_else(default_k_grid);
+        if k.is_empty() || k.len() > MAX_K_VALUES {
+            return Err(SpecError::new(
+                "k",
+                format!("needs 1 to {MAX_K_VALUES} values, got {}", k.len()),
+            ));
+        }
+        for (i, v) in k.iter().enumerate() {
+            if !(0.0..=1.0).contains(v) {
+                return Err(SpecError::new(format!("k[{i}]"), format!("{v} is outside [0, 1]")));
+            }
+        }
+        Ok(k)
+    }
+
+    /// The initial placement and the bounds, checked against each other.
+    pub fn search_box(&self) -> Result<(Placement, BoundsSpec), SpecError> {
+        let b = self.bounds.unwrap_or_default();
+        for (name, r) in [("beta", b.beta), ("dx", b.dx), ("dy", b.dy), ("dz", b.dz)] {
+            let f = format!("bounds.{name}");
+            if !r[0].is_finite() || !r[1].is_finite() {
+                return Err(SpecError::new(f, "bounds must be finite numbers"));
+            }
+            if r[0] > r[1] {
+                return Err(SpecError::new(
+                    f,
+                    format!("lower bound {} exceeds upper bound {}", r[0], r[1]),
+                ));
+            }
+        }
+        if b.beta[0] < -2.0 * PI || b.beta[1] > 2.0 * PI {
+            return Err(SpecError::new("bounds.beta", "must lie within [−2π, 2π]"));
+        }
+        for (name, r) in [("dx", b.dx), ("dy", b.dy), ("dz", b.dz)] {
+            if r[0] < -100.0 || r[1] > 100.0 {
+                return Err(SpecError::new(
+                    format!("bounds.{name}"),
+                    "must lie within [−100, 100] m",
+                ));
+            }
+        }
+        let x0 = self.initial.unwrap_or([0.0; 4]);
+        let (lo, hi) = (b.lower(), b.upper());
+        let names = ["beta", "dx", "dy", "dz"];
+        for i in 0..4 {
+            if !x0[i].is_finite() {
+                return Err(SpecError::new(
+                    format!("initial[{i}]"),
+                    format!("{} is not a finite number", x0[i]),
+                ));
+            }
+            if x0[i] < lo[i] || x0[i] > hi[i] {
+                return Err(SpecError::new(
+                    format!("initial[{i}]"),
+                    format!("{} lies outside bounds.{} [{}, {}]", x0[i], names[i], lo[i], hi[i]),
+                ));
+            }
+        }
+        Ok((Placement::from(x0), b))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EXP3: &str = include_str!("../../examples/experiment3.json");
+
+    #[test]
+    fn examples_parse_and_validate() {
+        for text in [
+            include_str!("../../examples/experiment1.json"),
+            include_str!("../../examples/experiment2.json"),
+            EXP3,
+        ] {
+            let job = JobSpec::from_json(text).unwrap();
+            job.problem().unwrap();
+            assert_eq!(job.k_values().unwrap().len(), 11);
+            job.search_box().unwrap();
+        }
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        let mut v: serde_json::Value = serde_json::from_str(EXP3).unwrap();
+        v["epsilon"] = serde_json::json!(0.0);
+        let j: JobSpec = from_json_value(v.clone()).unwrap();
+        assert_eq!(j.problem().unwrap_err().field, "epsilon");
+
+        v["epsilon"] = serde_json::json!("small");
+        let e = from_json_value::<JobSpec>(v.clone()).unwrap_err();
+        assert_eq!(e.field, "epsilon");
+
+        let mut v: serde_json::Value = serde_json::from_str(EXP3).unwrap();
+        v["robot"] = serde_json::json!("kuka");
+        let j: JobSpec = from_json_value(v).unwrap();
+        let e = j.problem().unwrap_err();
+        assert_eq!(e.field, "robot");
+        assert!(e.message.contains("puma560"));
+
+        let mut v: serde_json::Value = serde_json::from_str(EXP3).unwrap();
+        v["task"]["points"][2][0] = serde_json::json!(0.5);
+        let j: JobSpec = from_json_value(v).unwrap();
+        assert_eq!(j.problem().unwrap_err().field, "task.points[2][0]");
+
+        let mut v: serde_json::Value = serde_json::from_str(EXP3).unwrap();
+        v["k"] = serde_json::json!([0.0, 1.5]);
+        let j: JobSpec = from_json_value(v).unwrap();
+        assert_eq!(j.k_values().unwrap_err().field, "k[1]");
+
+        let mut v: serde_json::Value = serde_json::from_str(EXP3).unwrap();
+        v["bounds"] = serde_json::json!({"dx": [0.1, 0.5]});
+        let j: JobSpec = from_json_value(v).unwrap();
+        let e = j.search_box().unwrap_err();
+        assert_eq!(e.field, "initial[1]");
+
+        let mut v: serde_json::Value = serde_json::from_str(EXP3).unwrap();
+        v["q0"] = serde_json::json!([0.0, 0.0]);
+        let j: JobSpec = from_json_value(v).unwrap();
+        assert_eq!(j.problem().unwrap_err().field, "q0");
+
+        let mut v: serde_json::Value = serde_json::from_str(EXP3).unwrap();
+        v["robot"] = serde_json::to_value(Robot::builtin("scara").unwrap()).unwrap();
+        v["robot"]["joints"][1]["mass"] = serde_json::json!(-2.0);
+        let j: JobSpec = from_json_value(v).unwrap();
+        assert_eq!(j.problem().unwrap_err().field, "robot.joints[1].mass");
+
+        let mut v: serde_json::Value = serde_json::from_str(EXP3).unwrap();
+        v["manipulability"] = serde_json::json!("full");
+        v["robot"] = serde_json::json!("scara");
+        let j: JobSpec = from_json_value(v).unwrap();
+        assert_eq!(j.problem().unwrap_err().field, "manipulability");
+
+        let mut v: serde_json::Value = serde_json::from_str(EXP3).unwrap();
+        v["epsilonn"] = serde_json::json!(0.1);
+        assert!(from_json_value::<JobSpec>(v).unwrap_err().message.contains("epsilonn"));
+    }
+}

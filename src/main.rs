@@ -1,0 +1,129 @@
+//! The `taskplace` command line: a thin shell over the library.
+
+use std::io::{BufRead, Write};
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+
+use taskplace::domain::report::{check_placement, evaluate_report, scan};
+use taskplace::domain::robot::Robot;
+use taskplace::domain::spec::JobSpec;
+use taskplace::domain::task::Placement;
+
+#[derive(Parser)]
+#[command(
+    name = "taskplace",
+    version,
+    about = "Optimal task placement for manipulability and mechanical power"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List the built-in robots, or print one's full model with `show NAME`.
+    Robots {
+        #[command(subcommand)]
+        action: Option<RobotsAction>,
+    },
+    /// Evaluate one placement of a job (default: its initial placement), or scan many with --placements.
+    Evaluate {
+        /// The job document (JSON).
+        job: PathBuf,
+        /// The placement β,δx,δy,δz (rad, m).
+        #[arg(long, allow_hyphen_values = true, conflicts_with = "placements")]
+        placement: Option<String>,
+        /// A file with one JSON array [β,δx,δy,δz] per line; prints one compact JSON line each, in order.
+        #[arg(long)]
+        placements: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
+enum RobotsAction {
+    /// Print a built-in robot's full JSON model.
+    Show { name: String },
+}
+
+fn read_job(path: &PathBuf) -> Result<JobSpec> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    JobSpec::from_json(&text).with_context(|| format!("{} is not a valid job", path.display()))
+}
+
+fn parse_placement(s: &str) -> Result<Placement> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .context("--placement takes four numbers β,δx,δy,δz")?;
+    let Ok(a) = <[f64; 4]>::try_from(v.as_slice()) else {
+        bail!("--placement takes four numbers β,δx,δy,δz, got {}", v.len());
+    };
+    Ok(Placement::from(a))
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    match cli.command {
+        Command::Robots { action: None } => {
+            for r in Robot::builtins() {
+                writeln!(
+                    out,
+                    "{}\t{} joints\t{}",
+                    r.name,
+                    r.dof(),
+                    r.description.as_deref().unwrap_or("")
+                )?;
+            }
+        }
+        Command::Robots {
+            action: Some(RobotsAction::Show { name }),
+        } => {
+            let r = Robot::builtin(&name)?;
+            serde_json::to_writer_pretty(&mut out, &r)?;
+            writeln!(out)?;
+        }
+        Command::Evaluate {
+            job,
+            placement,
+            placements: None,
+        } => {
+            let spec = read_job(&job)?;
+            let x = placement.as_deref().map(parse_placement).transpose()?;
+            let report = evaluate_report(&spec, x)?;
+            serde_json::to_writer_pretty(&mut out, &report)?;
+            writeln!(out)?;
+        }
+        Command::Evaluate {
+            job,
+            placements: Some(file),
+            ..
+        } => {
+            let spec = read_job(&job)?;
+            let problem = spec.problem()?;
+            let f = std::fs::File::open(&file).with_context(|| format!("reading {}", file.display()))?;
+            let mut xs = Vec::new();
+            for (i, line) in std::io::BufReader::new(f).lines().enumerate() {
+                let line = line?;
+                if line.trim().is_empty() {
+                    continue;
+                }
+                let a: [f64; 4] = serde_json::from_str(&line)
+                    .with_context(|| format!("{}:{}: expected [β, δx, δy, δz]", file.display(), i + 1))?;
+                let x = Placement::from(a);
+                check_placement(&format!("line {}", i + 1), &x)?;
+                xs.push(x);
+            }
+            for line in scan(&problem, &xs) {
+                serde_json::to_writer(&mut out, &line)?;
+                writeln!(out)?;
+            }
+        }
+    }
+    Ok(())
+}
