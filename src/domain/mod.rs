@@ -8,6 +8,7 @@ pub mod kinematics;
 pub mod objective;
 pub mod report;
 pub mod robot;
+pub mod solve;
 pub mod spec;
 pub mod spline;
 pub mod task;
