@@ -1,1 +1,72 @@
-fn main() {}
+//! Benchmarks of the numeric core's hot path: `cargo bench --bench core`.
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::Vector3;
+
+use taskplace::domain::dynamics::{DynamicsModel, inverse_dynamics};
+use taskplace::domain::ik::{IkOptions, IkScratch, solve_position};
+use taskplace::domain::kinematics::{Jacobian, JointTrig, ManipulabilityKind, forward, manipulability};
+use taskplace::domain::objective::Workspace;
+use taskplace::domain::robot::Robot;
+use taskplace::domain::spec::JobSpec;
+use taskplace::domain::task::Placement;
+
+fn core(c: &mut Criterion) {
+    let puma = Robot::builtin("puma560").unwrap().validate().unwrap();
+    let q = [0.3, 0.9, -2.5, 0.2, 0.7, 0.1];
+    let qd = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
+    let qdd = [0.5, -0.4, 0.3, -0.2, 0.1, 0.0];
+
+    c.bench_function("puma560/fk+jacobian+manipulability", |b| {
+        b.iter(|| {
+            let pose = forward(&puma, black_box(&q));
+            let j = Jacobian::from_pose(&puma, &pose);
+            manipulability(&j, ManipulabilityKind::Translational)
+        })
+    });
+
+    // One IK sample as the path sees it: warm-started from the previous sample's solution.
+    let prev = [0.28, 0.88, -2.48, 0.2, 0.7, 0.1];
+    let target: Vector3<f64> = forward(&puma, &q).tool;
+    let mut scratch = IkScratch::new();
+    c.bench_function("puma560/ik_sample_warm", |b| {
+        b.iter(|| {
+            let mut qq = prev;
+            let mut trig = JointTrig::new();
+            solve_position(
+                &puma,
+                black_box(&target),
+                &mut qq,
+                &IkOptions::default(),
+                &mut trig,
+                &mut scratch,
+            )
+            .error
+        })
+    });
+
+    c.bench_function("puma560/rnea_rigid", |b| {
+        b.iter(|| {
+            inverse_dynamics(
+                &puma,
+                black_box(&q),
+                black_box(&qd),
+                black_box(&qdd),
+                DynamicsModel::Rigid,
+            )
+        })
+    });
+
+    let job = JobSpec::from_json(include_str!("../examples/experiment3.json")).unwrap();
+    let problem = job.problem().unwrap();
+    let mut ws = Workspace::new(&problem);
+    let x = Placement::from([0.391, 0.101, 0.169, 0.418]);
+    c.bench_function("experiment3/evaluate_placement_n54", |b| {
+        b.iter(|| problem.evaluate(black_box(&x), &mut ws))
+    });
+}
+
+criterion_group!(benches, core);
+criterion_main!(benches);

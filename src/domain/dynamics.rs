@@ -6,7 +6,7 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use super::kinematics::{Frame, link_transform};
+use super::kinematics::{Frame, JointTrig, link_transform, link_transform_trig};
 use super::robot::{Chain, Convention, JointType, MAX_JOINTS};
 
 /// What the torque includes (METHOD §6).
@@ -23,12 +23,35 @@ pub enum DynamicsModel {
 /// Joint torques (forces for prismatic joints) at one instant; entries beyond the chain's dof are zero.
 pub type JointTorques = [f64; MAX_JOINTS];
 
-const Z: Vector3<f64> = Vector3::new(0.0, 0.0, 1.0);
+/// x·ẑ, spelled out: IEEE arithmetic may not drop the zero products of `Z * x`.
+#[inline(always)]
+fn along_z(x: f64) -> Vector3<f64> {
+    Vector3::new(0.0, 0.0, x)
+}
+
+/// w × (x·ẑ)
+#[inline(always)]
+fn cross_z(w: &Vector3<f64>, x: f64) -> Vector3<f64> {
+    Vector3::new(w.y * x, -w.x * x, 0.0)
+}
 
 /// τ for the chain's own gravity (given in the world frame).
 #[inline]
 pub fn inverse_dynamics(chain: &Chain, q: &[f64], qd: &[f64], qdd: &[f64], model: DynamicsModel) -> JointTorques {
-    rnea(chain, q, qd, qdd, &chain.gravity, model)
+    rnea(chain, q, qd, qdd, &chain.gravity, model, &mut JointTrig::new())
+}
+
+/// [`inverse_dynamics`] reusing the joints' trigonometry (e.g. from the IK of the same sample).
+#[inline]
+pub fn inverse_dynamics_trig(
+    chain: &Chain,
+    q: &[f64],
+    qd: &[f64],
+    qdd: &[f64],
+    model: DynamicsModel,
+    trig: &mut JointTrig,
+) -> JointTorques {
+    rnea(chain, q, qd, qdd, &chain.gravity, model, trig)
 }
 
 /// τ for an explicit gravity vector in the world frame (zero gives M(q)q̈ + c(q, q̇)).
@@ -39,8 +62,10 @@ pub fn rnea(
     qdd: &[f64],
     gravity: &Vector3<f64>,
     model: DynamicsModel,
+    trig: &mut JointTrig,
 ) -> JointTorques {
     let n = chain.dof();
+    trig.update(chain, q);
     // The base moves up with −g: gravity enters as an acceleration of frame 0.
     let g0 = match &chain.base {
         Some(b) => b.rotation.inverse_transform_vector(gravity),
@@ -48,7 +73,8 @@ pub fn rnea(
     };
     let mut a = [Frame::identity(); MAX_JOINTS];
     for i in 0..n {
-        a[i] = link_transform(chain.convention, &chain.links[i], q[i]);
+        let (st, ct) = trig.sin_cos(i);
+        a[i] = link_transform_trig(chain.convention, &chain.links[i], q[i], st, ct);
     }
     let mut force = [Vector3::zeros(); MAX_JOINTS];
     let mut moment = [Vector3::zeros(); MAX_JOINTS];
@@ -68,16 +94,16 @@ pub fn rnea(
                 let (w_new, wd_new, vd_new);
                 match link.joint_type {
                     JointType::Revolute => {
-                        w_new = rt * (w + Z * qd[i]);
-                        wd_new = rt * (wd + Z * qdd[i] + w.cross(&(Z * qd[i])));
+                        w_new = rt * (w + along_z(qd[i]));
+                        wd_new = rt * (wd + along_z(qdd[i]) + cross_z(&w, qd[i]));
                         vd_new = wd_new.cross(p) + w_new.cross(&w_new.cross(p)) + rt * vd;
                     }
                     JointType::Prismatic => {
                         w_new = rt * w;
                         wd_new = rt * wd;
-                        vd_new = rt * (Z * qdd[i] + vd)
+                        vd_new = rt * (along_z(qdd[i]) + vd)
                             + wd_new.cross(p)
-                            + 2.0 * w_new.cross(&(rt * Z * qd[i]))
+                            + 2.0 * w_new.cross(&(rt.column(2) * qd[i]))
                             + w_new.cross(&w_new.cross(p));
                     }
                 }
@@ -97,8 +123,8 @@ pub fn rnea(
                 };
                 nn = no + p.cross(&fo) + (p + link.com).cross(&force[i]) + moment[i];
                 f = fo + force[i];
-                // z_{i−1} expressed in frame i.
-                let axis = a[i].rot.transpose() * Z;
+                // z_{i−1} expressed in frame i: the last row of the link rotation.
+                let axis = a[i].rot.row(2).transpose();
                 tau[i] = match link.joint_type {
                     JointType::Revolute => nn.dot(&axis),
                     JointType::Prismatic => f.dot(&axis),
@@ -115,11 +141,15 @@ pub fn rnea(
                 let (w_new, wd_new, vd_new) = match link.joint_type {
                     JointType::Revolute => {
                         let wr = rt * w;
-                        (wr + Z * qd[i], rt * wd + wr.cross(&(Z * qd[i])) + Z * qdd[i], vd_new)
+                        (
+                            wr + along_z(qd[i]),
+                            rt * wd + cross_z(&wr, qd[i]) + along_z(qdd[i]),
+                            vd_new,
+                        )
                     }
                     JointType::Prismatic => {
                         let wr = rt * w;
-                        (wr, rt * wd, vd_new + 2.0 * wr.cross(&(Z * qd[i])) + Z * qdd[i])
+                        (wr, rt * wd, vd_new + 2.0 * cross_z(&wr, qd[i]) + along_z(qdd[i]))
                     }
                 };
                 (w, wd, vd) = (w_new, wd_new, vd_new);
@@ -191,7 +221,15 @@ pub fn mass_matrix(chain: &Chain, q: &[f64]) -> nalgebra::DMatrix<f64> {
     for i in 0..n {
         let mut e = [0.0; MAX_JOINTS];
         e[i] = 1.0;
-        let col = rnea(chain, q, &zero, &e, &Vector3::zeros(), DynamicsModel::Rigid);
+        let col = rnea(
+            chain,
+            q,
+            &zero,
+            &e,
+            &Vector3::zeros(),
+            DynamicsModel::Rigid,
+            &mut JointTrig::new(),
+        );
         for r in 0..n {
             m[(r, i)] = col[r];
         }

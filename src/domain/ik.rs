@@ -7,7 +7,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::kinematics::{Jacobian, Pose, forward};
+use super::kinematics::{Jacobian, JointTrig, Pose, forward_into};
 use super::robot::{Chain, MAX_JOINTS};
 
 /// Stopping rules of the IK iteration.
@@ -29,15 +29,42 @@ impl Default for IkOptions {
     }
 }
 
-/// The solution of one IK sample.
+/// Buffers of one IK solve, kept by the caller so that solving allocates and copies nothing.
+#[derive(Debug, Clone)]
+pub struct IkScratch {
+    poses: [Pose; 2],
+    current: usize,
+    /// Jacobian at the configuration the last solve returned.
+    pub jacobian: Jacobian,
+}
+
+impl Default for IkScratch {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl IkScratch {
+    pub fn new() -> Self {
+        Self {
+            poses: [Pose::new(), Pose::new()],
+            current: 0,
+            jacobian: Jacobian::new(0),
+        }
+    }
+
+    /// Pose at the configuration the last solve returned.
+    pub fn pose(&self) -> &Pose {
+        &self.poses[self.current]
+    }
+}
+
+/// The outcome of one IK sample.
 #[derive(Debug, Clone, Copy)]
 pub struct IkSolution {
     /// Distance from the reached tool point to the target (m).
     pub error: f64,
     pub iterations: usize,
-    /// Pose and Jacobian at the returned configuration, so that callers need not recompute them.
-    pub pose: Pose,
-    pub jacobian: Jacobian,
 }
 
 const LAMBDA_MIN: f64 = 1e-12;
@@ -51,13 +78,23 @@ fn clamp_to_limits(chain: &Chain, q: &mut [f64]) {
 }
 
 /// Solve for `target`, starting from (and overwriting) `q`. Deterministic: the result depends only on the
-/// chain, the target, the start and the options.
-pub fn solve_position(chain: &Chain, target: &Vector3<f64>, q: &mut [f64], opts: &IkOptions) -> IkSolution {
+/// chain, the target, the start and the options. Afterwards `trig` holds the trigonometry of the returned
+/// `q`, and `scratch` its pose and Jacobian.
+pub fn solve_position(
+    chain: &Chain,
+    target: &Vector3<f64>,
+    q: &mut [f64],
+    opts: &IkOptions,
+    trig: &mut JointTrig,
+    scratch: &mut IkScratch,
+) -> IkSolution {
     let n = chain.dof();
     clamp_to_limits(chain, &mut q[..n]);
-    let mut pose = forward(chain, q);
-    let mut jac = Jacobian::from_pose(chain, &pose);
-    let mut e = target - pose.tool;
+    let mut cur = scratch.current;
+    forward_into(chain, q, trig, &mut scratch.poses[cur]);
+    let jac = &mut scratch.jacobian;
+    jac.fill(chain, &scratch.poses[cur]);
+    let mut e = target - scratch.poses[cur].tool;
     let mut err = e.norm();
     // λ² is scaled by the Jacobian's size so that the damping means the same for a 0.3 m SCARA and a
     // 3 m arm; it starts small (Gauss–Newton) and only grows when a step fails to reduce the error.
@@ -65,6 +102,7 @@ pub fn solve_position(chain: &Chain, target: &Vector3<f64>, q: &mut [f64], opts:
     let mut lambda = 1e-6;
     let mut iterations = 0;
     let mut trial = [0.0; MAX_JOINTS];
+    let mut trial_is_current = true;
     while err > opts.tolerance && iterations < opts.max_iterations {
         iterations += 1;
         let gram = jac.linear_gram() + Matrix3::identity() * (lambda * scale);
@@ -77,17 +115,20 @@ pub fn solve_position(chain: &Chain, target: &Vector3<f64>, q: &mut [f64], opts:
             trial[i] = q[i] + jac.linear[i].dot(&y);
         }
         clamp_to_limits(chain, &mut trial[..n]);
-        let trial_pose = forward(chain, &trial[..n]);
-        let trial_e = target - trial_pose.tool;
+        let other = 1 - cur;
+        forward_into(chain, &trial[..n], trig, &mut scratch.poses[other]);
+        let trial_e = target - scratch.poses[other].tool;
         let trial_err = trial_e.norm();
         if trial_err < err {
             q[..n].copy_from_slice(&trial[..n]);
-            pose = trial_pose;
-            jac = Jacobian::from_pose(chain, &pose);
+            cur = other;
+            jac.fill(chain, &scratch.poses[cur]);
             e = trial_e;
             err = trial_err;
             lambda = (lambda * 0.1).max(LAMBDA_MIN);
+            trial_is_current = true;
         } else {
+            trial_is_current = false;
             if lambda >= LAMBDA_MAX {
                 // Stalled: the target is out of reach (or against a limit); keep the closest point.
                 break;
@@ -95,18 +136,17 @@ pub fn solve_position(chain: &Chain, target: &Vector3<f64>, q: &mut [f64], opts:
             lambda = (lambda * 10.0).min(LAMBDA_MAX);
         }
     }
-    IkSolution {
-        error: err,
-        iterations,
-        pose,
-        jacobian: jac,
+    scratch.current = cur;
+    if !trial_is_current {
+        trig.update(chain, q);
     }
+    IkSolution { error: err, iterations }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::domain::kinematics::tool_point;
+    use crate::domain::kinematics::{JointTrig, tool_point};
     use crate::domain::robot::Robot;
 
     #[test]
@@ -115,7 +155,14 @@ mod tests {
         let q_true = [0.2, 0.9, -2.5, 0.0, 0.7, 0.0];
         let target = tool_point(&c, &q_true);
         let mut q = c.home.clone();
-        let s = solve_position(&c, &target, &mut q, &IkOptions::default());
+        let s = solve_position(
+            &c,
+            &target,
+            &mut q,
+            &IkOptions::default(),
+            &mut JointTrig::new(),
+            &mut IkScratch::new(),
+        );
         assert!(s.error < 1e-10, "error {}", s.error);
         assert!((tool_point(&c, &q) - target).norm() < 1e-10);
         for (qi, l) in q.iter().zip(&c.links) {
@@ -132,7 +179,14 @@ mod tests {
         let c = Robot::builtin("scara").unwrap().validate().unwrap();
         let target = Vector3::new(5.0, 0.0, -0.3);
         let mut q = c.home.clone();
-        let s = solve_position(&c, &target, &mut q, &IkOptions::default());
+        let s = solve_position(
+            &c,
+            &target,
+            &mut q,
+            &IkOptions::default(),
+            &mut JointTrig::new(),
+            &mut IkScratch::new(),
+        );
         assert!(s.iterations <= IkOptions::default().max_iterations);
         assert!(s.error.is_finite() && q.iter().all(|v| v.is_finite()));
         // Full stretch (0.7 m) is the best a 0.4 + 0.3 m arm can do.
@@ -145,8 +199,22 @@ mod tests {
         let target = Vector3::new(0.4, -0.2, -0.1);
         let mut a = c.home.clone();
         let mut b = c.home.clone();
-        let sa = solve_position(&c, &target, &mut a, &IkOptions::default());
-        let sb = solve_position(&c, &target, &mut b, &IkOptions::default());
+        let sa = solve_position(
+            &c,
+            &target,
+            &mut a,
+            &IkOptions::default(),
+            &mut JointTrig::new(),
+            &mut IkScratch::new(),
+        );
+        let sb = solve_position(
+            &c,
+            &target,
+            &mut b,
+            &IkOptions::default(),
+            &mut JointTrig::new(),
+            &mut IkScratch::new(),
+        );
         assert_eq!(a, b);
         assert_eq!(sa.error.to_bits(), sb.error.to_bits());
     }

@@ -23,6 +23,44 @@ impl Frame {
         }
     }
 
+    /// self · A_i, exploiting that A_i is two elementary rotations and two translations: about 30
+    /// multiplications instead of a general 3×3 product's 45.
+    #[inline]
+    pub fn then_link(&self, convention: Convention, link: &Link, q: f64, st: f64, ct: f64) -> Frame {
+        let d = match link.joint_type {
+            JointType::Revolute => link.d,
+            JointType::Prismatic => link.d + q,
+        };
+        let (sa, ca) = (link.sin_alpha, link.cos_alpha);
+        let r0 = self.rot.column(0).into_owned();
+        let r1 = self.rot.column(1).into_owned();
+        let r2 = self.rot.column(2).into_owned();
+        match convention {
+            // R·Rz(θ)·Rx(α); origin += R·(a cos θ, a sin θ, d)
+            Convention::Standard => {
+                let c0 = r0 * ct + r1 * st;
+                let c1 = r1 * ct - r0 * st;
+                let n1 = c1 * ca + r2 * sa;
+                let n2 = r2 * ca - c1 * sa;
+                Frame {
+                    rot: Matrix3::from_columns(&[c0, n1, n2]),
+                    pos: self.pos + c0 * link.a + r2 * d,
+                }
+            }
+            // R·Rx(α)·Rz(θ); origin += R·(a, −d sin α, d cos α)
+            Convention::Modified => {
+                let c1 = r1 * ca + r2 * sa;
+                let c2 = r2 * ca - r1 * sa;
+                let n0 = r0 * ct + c1 * st;
+                let n1 = c1 * ct - r0 * st;
+                Frame {
+                    rot: Matrix3::from_columns(&[n0, n1, c2]),
+                    pos: self.pos + r0 * link.a + c2 * d,
+                }
+            }
+        }
+    }
+
     #[inline]
     pub fn compose(&self, other: &Frame) -> Frame {
         Frame {
@@ -32,15 +70,72 @@ impl Frame {
     }
 }
 
+/// sin θ_i and cos θ_i of every joint, kept between calls: joints whose value did not change (the wrist
+/// during position-only IK; every joint between the IK and the torques of a sample) cost no
+/// trigonometry, which is most of the price of a link transform. Reused values are the very values a
+/// fresh computation would give, so results do not depend on the cache's history.
+#[derive(Debug, Clone, Copy)]
+pub struct JointTrig {
+    q: [f64; MAX_JOINTS],
+    sin: [f64; MAX_JOINTS],
+    cos: [f64; MAX_JOINTS],
+}
+
+impl Default for JointTrig {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl JointTrig {
+    pub fn new() -> Self {
+        Self {
+            q: [f64::NAN; MAX_JOINTS],
+            sin: [0.0; MAX_JOINTS],
+            cos: [0.0; MAX_JOINTS],
+        }
+    }
+
+    /// Bring the cache up to date for configuration `q`.
+    #[inline]
+    pub fn update(&mut self, chain: &Chain, q: &[f64]) {
+        for (i, link) in chain.links.iter().enumerate() {
+            if self.q[i].to_bits() != q[i].to_bits() {
+                let theta = match link.joint_type {
+                    JointType::Revolute => q[i] + link.theta,
+                    JointType::Prismatic => link.theta,
+                };
+                (self.sin[i], self.cos[i]) = theta.sin_cos();
+                self.q[i] = q[i];
+            }
+        }
+    }
+
+    #[inline]
+    pub fn sin_cos(&self, i: usize) -> (f64, f64) {
+        (self.sin[i], self.cos[i])
+    }
+}
+
 /// The link transform A_i of joint i at joint value `q` (rotation from frame i−1 to frame i, and the
 /// origin of frame i in frame i−1).
 #[inline]
 pub fn link_transform(convention: Convention, link: &Link, q: f64) -> Frame {
-    let (theta, d) = match link.joint_type {
-        JointType::Revolute => (q + link.theta, link.d),
-        JointType::Prismatic => (link.theta, link.d + q),
+    let theta = match link.joint_type {
+        JointType::Revolute => q + link.theta,
+        JointType::Prismatic => link.theta,
     };
     let (st, ct) = theta.sin_cos();
+    link_transform_trig(convention, link, q, st, ct)
+}
+
+/// [`link_transform`] with sin θ and cos θ given.
+#[inline]
+pub fn link_transform_trig(convention: Convention, link: &Link, q: f64, st: f64, ct: f64) -> Frame {
+    let d = match link.joint_type {
+        JointType::Revolute => link.d,
+        JointType::Prismatic => link.d + q,
+    };
     let (sa, ca) = (link.sin_alpha, link.cos_alpha);
     match convention {
         // Rz(θ)·Tz(d)·Tx(a)·Rx(α)
@@ -69,9 +164,35 @@ pub struct Pose {
     pub end_rot: Matrix3<f64>,
 }
 
+impl Pose {
+    pub fn new() -> Self {
+        Pose {
+            axis: [Vector3::zeros(); MAX_JOINTS],
+            origin: [Vector3::zeros(); MAX_JOINTS],
+            tool: Vector3::zeros(),
+            end_rot: Matrix3::identity(),
+        }
+    }
+}
+
+impl Default for Pose {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 /// Forward kinematics: the tool point and every joint axis, in the world frame.
 #[inline]
 pub fn forward(chain: &Chain, q: &[f64]) -> Pose {
+    let mut pose = Pose::new();
+    forward_into(chain, q, &mut JointTrig::new(), &mut pose);
+    pose
+}
+
+/// [`forward`] into a caller's buffer, reusing the trigonometry of unchanged joints.
+#[inline]
+pub fn forward_into(chain: &Chain, q: &[f64], trig: &mut JointTrig, pose: &mut Pose) {
+    trig.update(chain, q);
     let mut t = match &chain.base {
         Some(b) => Frame {
             rot: *b.rotation.to_rotation_matrix().matrix(),
@@ -79,22 +200,16 @@ pub fn forward(chain: &Chain, q: &[f64]) -> Pose {
         },
         None => Frame::identity(),
     };
-    let mut pose = Pose {
-        axis: [Vector3::zeros(); MAX_JOINTS],
-        origin: [Vector3::zeros(); MAX_JOINTS],
-        tool: Vector3::zeros(),
-        end_rot: Matrix3::identity(),
-    };
     for (i, link) in chain.links.iter().enumerate() {
-        let a = link_transform(chain.convention, link, q[i]);
+        let (st, ct) = trig.sin_cos(i);
         match chain.convention {
             Convention::Standard => {
                 pose.axis[i] = t.rot.column(2).into_owned();
                 pose.origin[i] = t.pos;
-                t = t.compose(&a);
+                t = t.then_link(chain.convention, link, q[i], st, ct);
             }
             Convention::Modified => {
-                t = t.compose(&a);
+                t = t.then_link(chain.convention, link, q[i], st, ct);
                 pose.axis[i] = t.rot.column(2).into_owned();
                 pose.origin[i] = t.pos;
             }
@@ -102,7 +217,6 @@ pub fn forward(chain: &Chain, q: &[f64]) -> Pose {
     }
     pose.tool = t.pos + t.rot * chain.tool;
     pose.end_rot = t.rot;
-    pose
 }
 
 /// The tool point alone.
@@ -120,27 +234,39 @@ pub struct Jacobian {
 }
 
 impl Jacobian {
+    pub fn new(n: usize) -> Self {
+        Jacobian {
+            n,
+            linear: [Vector3::zeros(); MAX_JOINTS],
+            angular: [Vector3::zeros(); MAX_JOINTS],
+        }
+    }
+
     /// Jacobian of the tool point from a computed pose (Eq. 1).
     #[inline]
     pub fn from_pose(chain: &Chain, pose: &Pose) -> Self {
-        let mut j = Jacobian {
-            n: chain.dof(),
-            linear: [Vector3::zeros(); MAX_JOINTS],
-            angular: [Vector3::zeros(); MAX_JOINTS],
-        };
+        let mut j = Jacobian::new(chain.dof());
+        j.fill(chain, pose);
+        j
+    }
+
+    /// [`Jacobian::from_pose`] in place.
+    #[inline]
+    pub fn fill(&mut self, chain: &Chain, pose: &Pose) {
+        self.n = chain.dof();
         for (i, link) in chain.links.iter().enumerate() {
             let z = pose.axis[i];
             match link.joint_type {
                 JointType::Revolute => {
-                    j.linear[i] = z.cross(&(pose.tool - pose.origin[i]));
-                    j.angular[i] = z;
+                    self.linear[i] = z.cross(&(pose.tool - pose.origin[i]));
+                    self.angular[i] = z;
                 }
                 JointType::Prismatic => {
-                    j.linear[i] = z;
+                    self.linear[i] = z;
+                    self.angular[i] = Vector3::zeros();
                 }
             }
         }
-        j
     }
 
     /// Jv·Jvᵀ (3×3).
@@ -258,6 +384,34 @@ mod tests {
         ]);
         m.tool = Some([0.05, 0.01, 0.02]);
         fd_check(&m.validate().unwrap(), &[0.4, -1.3]);
+    }
+
+    #[test]
+    fn structured_link_product_equals_the_general_one() {
+        let mut r = crate::domain::dynamics::tests::planar_two_link_modified();
+        r.joints[1].alpha = 0.7;
+        r.joints[1].d = 0.2;
+        for chain in [
+            puma(),
+            r.validate().unwrap(),
+            Robot::builtin("scara").unwrap().validate().unwrap(),
+        ] {
+            let t = Frame {
+                rot: *nalgebra::Rotation3::from_euler_angles(0.3, -0.2, 1.1).matrix(),
+                pos: Vector3::new(0.1, 0.2, -0.3),
+            };
+            for (i, l) in chain.links.iter().enumerate() {
+                let q = 0.4 + i as f64 * 0.1;
+                let theta = if l.joint_type == JointType::Revolute {
+                    q + l.theta
+                } else {
+                    l.theta
+                };
+                let fast = t.then_link(chain.convention, l, q, theta.sin(), theta.cos());
+                let slow = t.compose(&link_transform(chain.convention, l, q));
+                assert!((fast.rot - slow.rot).abs().max() < 1e-15 && (fast.pos - slow.pos).norm() < 1e-15);
+            }
+        }
     }
 
     #[test]

@@ -7,9 +7,9 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use super::dynamics::{DynamicsModel, inverse_dynamics};
-use super::ik::{IkOptions, solve_position};
-use super::kinematics::{ManipulabilityKind, manipulability};
+use super::dynamics::{DynamicsModel, inverse_dynamics_trig};
+use super::ik::{IkOptions, IkScratch, solve_position};
+use super::kinematics::{JointTrig, ManipulabilityKind, manipulability};
 use super::robot::{Chain, MAX_JOINTS};
 use super::spline::{ClampedScratch, TaskSpline, clamped_knot_derivatives};
 use super::task::{Placement, Task};
@@ -42,6 +42,8 @@ pub struct Workspace {
     manip: Vec<f64>,
     ik_error: Vec<f64>,
     targets: Vec<Vector3<f64>>,
+    /// Joint trigonometry at each sample's IK solution, reused by the torques.
+    trig: Vec<JointTrig>,
     spline: ClampedScratch,
 }
 
@@ -57,6 +59,7 @@ impl Workspace {
             manip: vec![0.0; s],
             ik_error: vec![0.0; s],
             targets: vec![Vector3::zeros(); s],
+            trig: vec![JointTrig::new(); s],
             spline: ClampedScratch::new(s),
         }
     }
@@ -148,14 +151,17 @@ impl PlacementProblem {
         let (n, s) = (ws.n, ws.samples);
         let rot = x.rotation();
         let mut q = self.q0;
+        let mut trig = JointTrig::new();
+        let mut scratch = IkScratch::new();
         for i in 0..s {
             let target = rot * self.task.points[i] + x.delta;
             ws.targets[i] = target;
-            let sol = solve_position(&self.chain, &target, &mut q[..n], &self.ik);
+            let sol = solve_position(&self.chain, &target, &mut q[..n], &self.ik, &mut trig, &mut scratch);
+            ws.trig[i] = trig;
             for j in 0..n {
                 ws.q[j * s + i] = q[j];
             }
-            ws.manip[i] = manipulability(&sol.jacobian, self.manipulability);
+            ws.manip[i] = manipulability(&scratch.jacobian, self.manipulability);
             ws.ik_error[i] = sol.error;
         }
     }
@@ -191,7 +197,14 @@ impl PlacementProblem {
                 qd[j] = ws.qd[j * s + i];
                 qdd[j] = ws.qdd[j * s + i];
             }
-            let tau = inverse_dynamics(&self.chain, &q[..n], &qd[..n], &qdd[..n], self.dynamics);
+            let tau = inverse_dynamics_trig(
+                &self.chain,
+                &q[..n],
+                &qd[..n],
+                &qdd[..n],
+                self.dynamics,
+                &mut ws.trig[i],
+            );
             // The integrand of Eq. 4: Σ_j (τ_j·q̇_j)².
             let power: f64 = (0..n).map(|j| (tau[j] * qd[j]) * (tau[j] * qd[j])).sum();
             if i > 0 {
@@ -205,6 +218,115 @@ impl PlacementProblem {
             f2,
             s_e,
             feasible: s_e == 0.0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::spec::JobSpec;
+    use rayon::prelude::*;
+
+    fn experiment(text: &str, samples: usize, spline: TaskSpline) -> PlacementProblem {
+        let mut job = JobSpec::from_json(text).unwrap();
+        job.task.samples = Some(samples);
+        job.task.spline = spline;
+        job.problem().unwrap()
+    }
+
+    const EXP3: &str = include_str!("../../examples/experiment3.json");
+
+    fn at_initial(p: &PlacementProblem) -> Evaluation {
+        p.evaluate(&Placement::default(), &mut Workspace::new(p))
+    }
+
+    #[test]
+    fn experiment3_reference_matches_the_independent_computation() {
+        // METHOD §1 and §5: f1⁰ = 0.0537 (paper: 0.053) and, with the paper's end conditions, f2 grows with
+        // N as 3.05e3, 3.16e3, 3.48e3, 4.11e3 for N = 27, 54, 108, 200 (measured independently).
+        for (n, f2_want) in [(27, 3.05e3), (54, 3.16e3), (108, 3.48e3), (200, 4.11e3)] {
+            let e = at_initial(&experiment(EXP3, n, TaskSpline::NotAKnot));
+            assert!(e.feasible, "N={n}");
+            assert!((e.f1 - 0.0537).abs() < 2e-4, "N={n}: f1 = {}", e.f1);
+            assert!(
+                (e.f2 - f2_want).abs() < 0.01 * f2_want,
+                "N={n}: f2 = {} vs {f2_want}",
+                e.f2
+            );
+        }
+    }
+
+    #[test]
+    fn rest_to_rest_task_makes_f2_converge_with_n() {
+        let f2 = |n| at_initial(&experiment(EXP3, n, TaskSpline::RestToRest)).f2;
+        let (a, b, c) = (f2(200), f2(400), f2(1000));
+        assert!((a - c).abs() < 0.01 * c && (b - c).abs() < 0.003 * c, "{a} {b} {c}");
+        // …while the paper's definition does not converge.
+        let g = |n| at_initial(&experiment(EXP3, n, TaskSpline::NotAKnot)).f2;
+        assert!(g(1000) > 2.0 * g(200));
+    }
+
+    #[test]
+    fn reference_gives_f3_one_and_f4_two() {
+        let e = at_initial(&experiment(EXP3, 54, TaskSpline::NotAKnot));
+        let r = Reference { f1: e.f1, f2: e.f2 };
+        for k in [0.0, 0.3, 1.0] {
+            assert!((e.f3(k, &r) - 1.0).abs() < 1e-15);
+        }
+        assert!((e.f4(&r) - 2.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_task_out_of_reach_is_infeasible_with_its_error_sum() {
+        let p = experiment(
+            include_str!("../../examples/experiment1.json"),
+            27,
+            TaskSpline::NotAKnot,
+        );
+        let mut ws = Workspace::new(&p);
+        // 0.5 m further out puts the far samples beyond the SCARA's 0.7 m reach.
+        let e = p.evaluate(&Placement::from([0.0, 0.5, 0.0, 0.0]), &mut ws);
+        assert!(!e.feasible && e.s_e > 0.1 && e.s_e.is_finite());
+        let (_, samples) = p.evaluate_detailed(&Placement::from([0.0, 0.5, 0.0, 0.0]), &mut ws);
+        let sum: f64 = samples.iter().map(|s| s.ik_error).filter(|&x| x >= p.epsilon).sum();
+        assert!((sum - e.s_e).abs() < 1e-12);
+        assert!(samples.iter().all(|s| s.q.iter().chain(&s.tau).all(|v| v.is_finite())));
+    }
+
+    #[test]
+    fn the_joint_trajectories_are_rest_to_rest_and_follow_the_path() {
+        let p = experiment(EXP3, 54, TaskSpline::NotAKnot);
+        let (e, samples) = p.evaluate_detailed(&Placement::from([0.2, 0.05, 0.1, 0.2]), &mut Workspace::new(&p));
+        assert!(e.feasible);
+        assert!(samples[0].qd.iter().chain(&samples[53].qd).all(|v| *v == 0.0));
+        for s in &samples {
+            let reached = crate::domain::kinematics::tool_point(&p.chain, &s.q);
+            assert!((reached - Vector3::from(s.target)).norm() < p.epsilon);
+        }
+        let min_w = samples.iter().map(|s| s.manipulability).fold(f64::INFINITY, f64::min);
+        assert_eq!(min_w, e.f1);
+    }
+
+    #[test]
+    fn parallel_evaluation_is_bit_identical_to_serial() {
+        let p = experiment(EXP3, 54, TaskSpline::NotAKnot);
+        let xs: Vec<Placement> = (0..64)
+            .map(|i| {
+                let f = i as f64 / 64.0;
+                Placement::from([f - 0.5, 0.3 * f - 0.1, 0.2 - 0.3 * f, 0.4 * f])
+            })
+            .collect();
+        let mut ws = Workspace::new(&p);
+        let serial: Vec<Evaluation> = xs.iter().map(|x| p.evaluate(x, &mut ws)).collect();
+        let parallel: Vec<Evaluation> = xs
+            .par_iter()
+            .map_init(|| Workspace::new(&p), |ws, x| p.evaluate(x, ws))
+            .collect();
+        for (a, b) in serial.iter().zip(&parallel) {
+            assert_eq!(a.f1.to_bits(), b.f1.to_bits());
+            assert_eq!(a.f2.to_bits(), b.f2.to_bits());
+            assert_eq!(a.s_e.to_bits(), b.s_e.to_bits());
         }
     }
 }

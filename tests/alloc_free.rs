@@ -1,0 +1,48 @@
+//! The hot path allocates nothing once its workspace exists: counted with a global allocator.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use taskplace::domain::objective::Workspace;
+use taskplace::domain::spec::JobSpec;
+use taskplace::domain::task::Placement;
+
+struct Counting;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn evaluating_a_placement_allocates_nothing() {
+    for text in [
+        include_str!("../examples/experiment1.json"),
+        include_str!("../examples/experiment3.json"),
+    ] {
+        let problem = JobSpec::from_json(text).unwrap().problem().unwrap();
+        let mut ws = Workspace::new(&problem);
+        // Feasible and infeasible placements both.
+        let xs = [
+            Placement::from([0.2, 0.05, -0.1, 0.1]),
+            Placement::from([0.0, 0.5, 0.5, 0.5]),
+        ];
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let mut sum = 0.0;
+        for x in &xs {
+            sum += problem.evaluate(x, &mut ws).f2;
+        }
+        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        assert!(sum.is_finite());
+        assert_eq!(after - before, 0, "evaluate allocated {} times", after - before);
+    }
+}
