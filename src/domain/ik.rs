@@ -18,6 +18,9 @@ pub struct IkOptions {
     pub tolerance: f64,
     /// Iteration cap per sample.
     pub max_iterations: usize,
+    /// Give up once the error stalls above this distance (m): the sample is out of reach and only its
+    /// residual matters. Set to ε so that infeasible placements cost about as much as feasible ones.
+    pub stall_above: f64,
 }
 
 impl Default for IkOptions {
@@ -25,6 +28,7 @@ impl Default for IkOptions {
         Self {
             tolerance: 1e-10,
             max_iterations: 64,
+            stall_above: 0.0,
         }
     }
 }
@@ -103,6 +107,7 @@ pub fn solve_position(
     let mut iterations = 0;
     let mut trial = [0.0; MAX_JOINTS];
     let mut trial_is_current = true;
+    let mut stalled = 0;
     while err > opts.tolerance && iterations < opts.max_iterations {
         iterations += 1;
         let gram = jac.linear_gram() + Matrix3::identity() * (lambda * scale);
@@ -120,6 +125,9 @@ pub fn solve_position(
         let trial_e = target - scratch.poses[other].tool;
         let trial_err = trial_e.norm();
         if trial_err < err {
+            // Three accepted steps in a row that gain less than 1 % each: converging to a point short of
+            // the target, not to the target (which Gauss–Newton approaches quadratically).
+            stalled = if trial_err > 0.99 * err { stalled + 1 } else { 0 };
             q[..n].copy_from_slice(&trial[..n]);
             cur = other;
             jac.fill(chain, &scratch.poses[cur]);
@@ -127,6 +135,9 @@ pub fn solve_position(
             err = trial_err;
             lambda = (lambda * 0.1).max(LAMBDA_MIN);
             trial_is_current = true;
+            if stalled >= 3 && err > opts.stall_above {
+                break;
+            }
         } else {
             trial_is_current = false;
             if lambda >= LAMBDA_MAX {
@@ -178,19 +189,34 @@ mod tests {
     fn unreachable_target_is_bounded_and_finite() {
         let c = Robot::builtin("scara").unwrap().validate().unwrap();
         let target = Vector3::new(5.0, 0.0, -0.3);
+        let opts = IkOptions {
+            stall_above: 1e-3,
+            ..Default::default()
+        };
         let mut q = c.home.clone();
-        let s = solve_position(
-            &c,
-            &target,
-            &mut q,
-            &IkOptions::default(),
-            &mut JointTrig::new(),
-            &mut IkScratch::new(),
-        );
-        assert!(s.iterations <= IkOptions::default().max_iterations);
+        let s = solve_position(&c, &target, &mut q, &opts, &mut JointTrig::new(), &mut IkScratch::new());
         assert!(s.error.is_finite() && q.iter().all(|v| v.is_finite()));
-        // Full stretch (0.7 m) is the best a 0.4 + 0.3 m arm can do.
-        assert!((s.error - 4.3).abs() < 1e-3, "error {}", s.error);
+        // Full stretch (0.7 m) is the best a 0.4 + 0.3 m arm can do; a stalled search stops within 1 %.
+        assert!(s.error >= 4.3 - 1e-9 && s.error < 4.3 * 1.01, "error {}", s.error);
+        assert!(
+            s.iterations < opts.max_iterations / 2,
+            "stalled search ran {} iterations",
+            s.iterations
+        );
+    }
+
+    #[test]
+    fn near_misses_below_epsilon_are_still_solved_to_tolerance() {
+        // A reachable target: the stall rule must not stop it short, whatever stall_above says.
+        let c = Robot::builtin("puma560").unwrap().validate().unwrap();
+        let target = tool_point(&c, &[0.1, 0.5, -2.0, 0.0, 0.3, 0.0]);
+        let opts = IkOptions {
+            stall_above: 1e-3,
+            ..Default::default()
+        };
+        let mut q = c.home.clone();
+        let s = solve_position(&c, &target, &mut q, &opts, &mut JointTrig::new(), &mut IkScratch::new());
+        assert!(s.error < opts.tolerance, "error {}", s.error);
     }
 
     #[test]

@@ -7,6 +7,7 @@ use serde::{Deserialize, Deserializer, Serialize, de::Error as _};
 
 use super::dynamics::DynamicsModel;
 use super::error::{SpecError, from_json_str, from_json_value};
+use super::ik::IkOptions;
 use super::kinematics::ManipulabilityKind;
 use super::objective::PlacementProblem;
 use super::robot::{BUILTIN_NAMES, MAX_JOINTS, Robot};
@@ -202,7 +203,10 @@ impl JobSpec {
             q0,
             dynamics: self.dynamics,
             manipulability: self.manipulability,
-            ik: Default::default(),
+            ik: IkOptions {
+                stall_above: self.epsilon,
+                ..Default::default()
+            },
         })
     }
 
