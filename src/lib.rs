@@ -3,3 +3,6 @@
 //! `METHOD.md`.
 
 pub mod domain;
+pub mod experiments;
+pub mod plots;
+pub mod progress;

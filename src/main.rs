@@ -7,6 +7,9 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 
 use taskplace::domain::report::{check_placement, evaluate_report, scan};
+use taskplace::domain::solve::solve;
+use taskplace::experiments;
+use taskplace::progress::BarObserver;
 use taskplace::domain::robot::Robot;
 use taskplace::domain::spec::JobSpec;
 use taskplace::domain::task::Placement;
@@ -40,6 +43,17 @@ enum Command {
         #[arg(long)]
         placements: Option<PathBuf>,
     },
+    /// Optimise a job's placement for every k (METHOD §6–§7); the result JSON goes to stdout, progress to
+    /// stderr.
+    Solve {
+        /// The job document (JSON).
+        job: PathBuf,
+        /// Also write the tunneling history and the task paths as SVG plots into this directory.
+        #[arg(long)]
+        svg: Option<PathBuf>,
+    },
+    /// Run the paper's three experiments and print them beside the paper's Tables 1–3.
+    Experiments,
 }
 
 #[derive(Subcommand)]
@@ -122,6 +136,34 @@ fn main() -> Result<()> {
             for line in scan(&problem, &xs) {
                 serde_json::to_writer(&mut out, &line)?;
                 writeln!(out)?;
+            }
+        }
+        Command::Solve { job, svg } => {
+            let spec = read_job(&job)?;
+            let k = spec.k_values()?.len();
+            let observer = BarObserver::new(k as u64, "solving");
+            let result = solve(&spec, &observer);
+            observer.finish();
+            let result = result?;
+            if let Some(dir) = svg {
+                let problem = spec.problem()?;
+                for path in taskplace::plots::write_all(&dir, &problem, &result)? {
+                    eprintln!("wrote {}", path.display());
+                }
+            }
+            serde_json::to_writer_pretty(&mut out, &result)?;
+            writeln!(out)?;
+        }
+        Command::Experiments => {
+            for (i, text) in experiments::EXPERIMENTS.iter().enumerate() {
+                let spec = JobSpec::from_json(text)?;
+                let k = spec.k_values()?.len();
+                let observer = BarObserver::new(k as u64, &format!("experiment {}", i + 1));
+                let started = std::time::Instant::now();
+                let result = solve(&spec, &observer);
+                observer.finish();
+                let result = result?;
+                write!(out, "{}", experiments::table(i, &result, started.elapsed()))?;
             }
         }
     }

@@ -6,6 +6,7 @@ pub mod error;
 pub mod ik;
 pub mod kinematics;
 pub mod objective;
+pub mod optimizer;
 pub mod report;
 pub mod robot;
 pub mod solve;

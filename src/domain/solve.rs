@@ -1,14 +1,21 @@
 //! The whole method for one job (METHOD §6–§7): the reference placement, one global tunneling
 //! optimisation of f3 per k (in parallel on the current rayon pool), and the optimum with the lowest f4.
 //!
-//! INTERFACE DRAFT — the types below are the contract shared by the optimiser, the job layer and the
-//! transports. `solve` is implemented by the optimiser work.
+//! The types below are the contract shared by the optimiser, the job layer and the transports.
 
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::dynamics::DynamicsModel;
 use super::error::DomainError;
-use super::spec::JobSpec;
+use super::objective::{PlacementProblem, Reference, Workspace};
+use super::optimizer::{Bounds, CycleReport, OptimizeError, Sample, feasibility_search, tunneling};
+use super::spec::{JobSpec, OptimizerSettings};
 use super::spline::TaskSpline;
 use super::task::{BasePose, Placement};
 
@@ -133,6 +140,228 @@ pub struct SolveResult {
 /// Run a job on the current rayon pool. Same job (including `optimizer.seed`) ⇒ bit-identical result,
 /// whatever the number of threads.
 pub fn solve(spec: &JobSpec, observer: &dyn Observer) -> Result<SolveResult, DomainError> {
-    let _ = (spec, observer);
-    Err(DomainError::Infeasible("the optimiser is not built yet".into()))
+    let problem = spec.problem()?;
+    let ks = spec.k_values()?;
+    let (initial, bounds) = spec.search_box()?;
+    let settings = spec.optimizer_settings()?;
+    let bounds = Bounds::new(bounds.lower(), bounds.upper());
+    let cancelled = || observer.cancelled();
+
+    let reference = reference(&problem, initial, bounds, &settings, observer, ks[0])?;
+    let r = Reference {
+        f1: reference.f1,
+        f2: reference.f2,
+    };
+    let best_f4 = AtomicU64::new(f64::INFINITY.to_bits());
+    let per_k: Vec<Result<KOptimum, DomainError>> = ks
+        .par_iter()
+        .enumerate()
+        .map(|(k_index, &k)| {
+            let run = KRun {
+                problem: &problem,
+                reference: &reference,
+                r,
+                bounds,
+                settings: &settings,
+                observer,
+                best_f4: &best_f4,
+            };
+            let opt = run.optimise(k_index, k, &cancelled)?;
+            observer.on_progress(&Progress::KDone(opt.clone()));
+            Ok(opt)
+        })
+        .collect();
+    let per_k = per_k.into_iter().collect::<Result<Vec<_>, _>>()?;
+    // Lowest f4; the first such k on a tie, so that the choice does not depend on the schedule.
+    let best = per_k
+        .iter()
+        .fold(None::<&KOptimum>, |b, o| match b {
+            Some(b) if b.f4 <= o.f4 => Some(b),
+            _ => Some(o),
+        })
+        .cloned()
+        .ok_or_else(|| DomainError::Infeasible("no k value to optimise".into()))?;
+    let mut ws = Workspace::new(&problem);
+    let (_, details) = problem.evaluate_detailed(&best.placement, &mut ws);
+    let trajectory = details
+        .into_iter()
+        .map(|d| TrajectoryPoint {
+            t: d.t,
+            q: d.q,
+            qd: d.qd,
+            tau: d.tau,
+            manipulability: d.manipulability,
+        })
+        .collect();
+    Ok(SolveResult {
+        reference,
+        per_k,
+        best: BestResult {
+            optimum: best,
+            trajectory,
+        },
+        dynamics: problem.dynamics,
+        spline: problem.spline,
+    })
+}
+
+/// The random stream of one search: the job's seed, and a stream number per search (0 for the reference,
+/// k's index + 1 for k), so that a k's result does not depend on which thread runs it or when.
+fn stream(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(stream);
+    rng
+}
+
+fn optimize_error(e: OptimizeError, what: &str) -> DomainError {
+    match e {
+        OptimizeError::Cancelled => DomainError::Cancelled,
+        OptimizeError::Infeasible { violation } => DomainError::Infeasible(format!(
+            "{what}: no placement inside the bounds lets the robot follow the whole task \
+             (smallest s_E found {violation:.6} m)"
+        )),
+    }
+}
+
+/// f1⁰, f2⁰ at the initial placement, or at a feasible placement searched for from it (METHOD §6).
+fn reference(
+    problem: &PlacementProblem,
+    initial: Placement,
+    bounds: Bounds<4>,
+    settings: &OptimizerSettings,
+    observer: &dyn Observer,
+    first_k: f64,
+) -> Result<ReferenceResult, DomainError> {
+    let mut ws = Workspace::new(problem);
+    let e0 = problem.evaluate(&initial, &mut ws);
+    let (placement, e, searched) = if e0.feasible {
+        (initial, e0, false)
+    } else {
+        let mut rng = stream(settings.seed, 0);
+        let mut obj = |x: &[f64; 4]| {
+            let e = problem.evaluate(&Placement::from(*x), &mut ws);
+            Sample {
+                value: e.s_e,
+                violation: e.s_e,
+            }
+        };
+        let cancelled = || observer.cancelled();
+        let (x, _, evaluations) = feasibility_search(
+            &mut obj,
+            initial.into(),
+            bounds,
+            &settings.options,
+            &mut rng,
+            &cancelled,
+        )
+        .map_err(|e| optimize_error(e, "reference"))?;
+        let placement = Placement::from(x);
+        let e = problem.evaluate(&placement, &mut ws);
+        observer.on_progress(&Progress::Iteration(IterationEvent {
+            k_index: 0,
+            k: first_k,
+            cycle: 0,
+            phase: Phase::Feasibility,
+            f3: e.s_e,
+            f4: 2.0,
+            best_f4: 2.0,
+            placement,
+            evaluations,
+        }));
+        (placement, e, true)
+    };
+    for (name, v) in [("f1", e.f1), ("f2", e.f2)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(DomainError::DegenerateReference(format!(
+                "{name}⁰ = {v} at the reference placement {:?}: Eq. 10 cannot be normalised by it",
+                <[f64; 4]>::from(placement)
+            )));
+        }
+    }
+    Ok(ReferenceResult {
+        placement,
+        f1: e.f1,
+        f2: e.f2,
+        searched,
+    })
+}
+
+/// What one k's global search needs.
+struct KRun<'a> {
+    problem: &'a PlacementProblem,
+    reference: &'a ReferenceResult,
+    r: Reference,
+    bounds: Bounds<4>,
+    settings: &'a OptimizerSettings,
+    observer: &'a dyn Observer,
+    best_f4: &'a AtomicU64,
+}
+
+impl KRun<'_> {
+    fn optimise(&self, k_index: usize, k: f64, cancelled: &dyn Fn() -> bool) -> Result<KOptimum, DomainError> {
+        let mut ws = Workspace::new(self.problem);
+        let r = self.r;
+        // f4 of the best feasible point so far, kept beside the optimiser's own record of that point
+        // (same rule: feasible, strictly lower f3) so that each cycle's event can carry it.
+        let best = Cell::new((f64::INFINITY, f64::NAN));
+        let mut obj = |x: &[f64; 4]| {
+            let e = self.problem.evaluate(&Placement::from(*x), &mut ws);
+            let f3 = e.f3(k, &r);
+            if e.feasible && f3.is_finite() && f3 < best.get().0 {
+                best.set((f3, e.f4(&r)));
+            }
+            Sample {
+                value: f3,
+                violation: e.s_e,
+            }
+        };
+        let mut history = Vec::new();
+        let mut on_cycle = |c: &CycleReport<4>| {
+            let f4 = best.get().1;
+            let seen = self.best_f4.fetch_min(f4.to_bits(), Ordering::Relaxed);
+            history.push(CycleRecord {
+                cycle: c.cycle,
+                f3: c.value,
+                f4,
+            });
+            self.observer.on_progress(&Progress::Iteration(IterationEvent {
+                k_index,
+                k,
+                cycle: c.cycle,
+                phase: Phase::Minimization,
+                f3: c.value,
+                f4,
+                best_f4: f64::from_bits(seen).min(f4),
+                placement: Placement::from(c.x),
+                evaluations: c.evaluations,
+            }));
+        };
+        let mut rng = stream(self.settings.seed, k_index as u64 + 1);
+        let result = tunneling(
+            &mut obj,
+            self.reference.placement.into(),
+            self.bounds,
+            &self.settings.options,
+            &mut rng,
+            cancelled,
+            &mut on_cycle,
+        )
+        .map_err(|e| optimize_error(e, &format!("k = {k}")))?;
+        let placement = Placement::from(result.x);
+        let e = self.problem.evaluate(&placement, &mut ws);
+        Ok(KOptimum {
+            k_index,
+            k,
+            placement,
+            f1: e.f1,
+            f2: e.f2,
+            f3: e.f3(k, &r),
+            f4: e.f4(&r),
+            s_e: e.s_e,
+            cycles: result.cycles,
+            evaluations: result.evaluations,
+            history,
+            base_pose: placement.base_pose(),
+        })
+    }
 }

@@ -9,6 +9,7 @@ use super::dynamics::DynamicsModel;
 use super::error::{SpecError, from_json_str, from_json_value};
 use super::kinematics::ManipulabilityKind;
 use super::objective::PlacementProblem;
+use super::optimizer::TunnelingOptions;
 use super::robot::{BUILTIN_NAMES, MAX_JOINTS, Robot};
 use super::task::{Placement, TaskSpec};
 
@@ -111,6 +112,64 @@ pub struct OptimizerSpec {
     /// Number of start directions of each tunneling phase.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub directions: Option<u32>,
+}
+
+/// Default seed of the tunneling start directions.
+pub const DEFAULT_SEED: u64 = 2010;
+
+/// The optimiser's settings, checked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OptimizerSettings {
+    pub options: TunnelingOptions,
+    pub seed: u64,
+}
+
+impl OptimizerSpec {
+    /// Validate every field against the range the optimiser can work with, naming it
+    /// (`optimizer.patience`, …), and fill the defaults.
+    pub fn settings(&self) -> Result<OptimizerSettings, SpecError> {
+        let mut o = TunnelingOptions::default();
+        fn range<T: PartialOrd + std::fmt::Display + Copy>(
+            name: &str,
+            v: Option<T>,
+            lo: T,
+            hi: T,
+        ) -> Result<Option<T>, SpecError> {
+            match v {
+                Some(x) if !(x >= lo && x <= hi) => Err(SpecError::new(
+                    format!("optimizer.{name}"),
+                    format!("must be between {lo} and {hi}, got {x}"),
+                )),
+                _ => Ok(v),
+            }
+        }
+        if let Some(p) = range("patience", self.patience, 1, 1000)? {
+            o.patience = p;
+        }
+        if let Some(c) = range("max_cycles", self.max_cycles, 1, 10_000)? {
+            o.max_cycles = c;
+        }
+        if let Some(e) = range("max_evaluations", self.max_evaluations, 10, 100_000_000)? {
+            o.max_evaluations = e;
+        }
+        if let Some(eta) = self.eta {
+            if !(eta.is_finite() && eta > 1.0 && eta <= 20.0) {
+                return Err(SpecError::new(
+                    "optimizer.eta",
+                    format!("must be a number in (1, 20] (a pole at x* needs η > 1), got {eta}"),
+                ));
+            }
+            o.max_eta = o.max_eta.max(eta + (o.max_eta - o.eta));
+            o.eta = eta;
+        }
+        if let Some(d) = range("directions", self.directions, 1, 64)? {
+            o.directions = d as usize;
+        }
+        Ok(OptimizerSettings {
+            options: o,
+            seed: self.seed.unwrap_or(DEFAULT_SEED),
+        })
+    }
 }
 
 /// The job document.
@@ -221,6 +280,11 @@ impl JobSpec {
             }
         }
         Ok(k)
+    }
+
+    /// The optimiser's settings (defaults where the job gives none), checked.
+    pub fn optimizer_settings(&self) -> Result<OptimizerSettings, SpecError> {
+        self.optimizer.unwrap_or_default().settings()
     }
 
     /// The initial placement and the bounds, checked against each other.
@@ -340,6 +404,30 @@ mod tests {
         v["robot"] = serde_json::json!("scara");
         let j: JobSpec = from_json_value(v).unwrap();
         assert_eq!(j.problem().unwrap_err().field, "manipulability");
+
+        for (field, value) in [
+            ("patience", serde_json::json!(0)),
+            ("max_cycles", serde_json::json!(0)),
+            ("max_evaluations", serde_json::json!(3)),
+            ("eta", serde_json::json!(1.0)),
+            ("eta", serde_json::json!(25.0)),
+            ("directions", serde_json::json!(0)),
+        ] {
+            let mut v: serde_json::Value = serde_json::from_str(EXP3).unwrap();
+            v["optimizer"] = serde_json::json!({ field: value });
+            let j: JobSpec = from_json_value(v).unwrap();
+            let e = j.optimizer_settings().unwrap_err();
+            assert_eq!(e.field, format!("optimizer.{field}"), "{e}");
+        }
+        let mut v: serde_json::Value = serde_json::from_str(EXP3).unwrap();
+        v["optimizer"] = serde_json::json!({"patience": "five"});
+        assert_eq!(from_json_value::<JobSpec>(v).unwrap_err().field, "optimizer.patience");
+        let mut v: serde_json::Value = serde_json::from_str(EXP3).unwrap();
+        v["optimizer"] = serde_json::json!({"patience": 7, "eta": 3.0, "seed": 11});
+        let j: JobSpec = from_json_value(v).unwrap();
+        let s = j.optimizer_settings().unwrap();
+        assert_eq!((s.options.patience, s.options.eta, s.seed), (7, 3.0, 11));
+        assert!(s.options.max_eta > 3.0);
 
         let mut v: serde_json::Value = serde_json::from_str(EXP3).unwrap();
         v["epsilonn"] = serde_json::json!(0.1);

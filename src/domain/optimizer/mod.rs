@@ -1,0 +1,327 @@
+//! Box- and feasibility-constrained global minimisation by the tunneling algorithm (Levy; METHOD §7).
+//!
+//! Generic over the dimension `D`; points are fixed-size arrays, so no evaluation allocates.
+//!
+//! Why not argmin: argmin 0.11 supports nalgebra only up to 0.34 (we use 0.35), so it would need its
+//! `Vec<f64>` backend, which allocates per vector operation; and it has neither box constraints nor a way
+//! to reject infeasible points inside a line search. Both phases here need exactly those two things, and a
+//! projected BFGS with a backtracking line search is a few dozen lines, so it is written here.
+//!
+//! All searches run in the unit box u ∈ [0, 1]^D mapped affinely onto the caller's bounds, so that step
+//! sizes, finite-difference steps and the tunneling start offset ε mean the same for an angle in [−π, π]
+//! and a translation in [−0.5, 0.5] m.
+
+pub mod local;
+pub mod tunneling;
+
+pub use local::{LocalOptions, local_minimum};
+pub use tunneling::{
+    CycleReport, Termination, TunnelingOptions, TunnelingResult, auxiliary_function, feasibility_search,
+    tunneling,
+};
+
+/// What the objective says about one point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// The value to minimise (may be non-finite: such points are never accepted).
+    pub value: f64,
+    /// Constraint violation, ≥ 0; the point is feasible iff it is exactly 0.
+    pub violation: f64,
+}
+
+impl Sample {
+    #[inline]
+    pub fn feasible(&self) -> bool {
+        self.violation == 0.0 && self.value.is_finite()
+    }
+}
+
+/// A function to minimise subject to its violation being zero.
+pub trait Objective<const D: usize> {
+    fn sample(&mut self, x: &[f64; D]) -> Sample;
+}
+
+impl<const D: usize, F: FnMut(&[f64; D]) -> Sample> Objective<D> for F {
+    fn sample(&mut self, x: &[f64; D]) -> Sample {
+        self(x)
+    }
+}
+
+/// The search box.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bounds<const D: usize> {
+    pub lower: [f64; D],
+    pub upper: [f64; D],
+}
+
+impl<const D: usize> Bounds<D> {
+    pub fn new(lower: [f64; D], upper: [f64; D]) -> Self {
+        Self { lower, upper }
+    }
+    fn width(&self, i: usize) -> f64 {
+        self.upper[i] - self.lower[i]
+    }
+}
+
+/// Why a search stopped before its own rule said so.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Interrupt {
+    /// The caller's cancellation flag was raised.
+    Cancelled,
+    /// The evaluation cap was reached.
+    EvaluationCap,
+}
+
+/// Errors of a whole optimisation.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum OptimizeError {
+    #[error("cancelled")]
+    Cancelled,
+    /// No feasible point was found; `violation` is the smallest one seen.
+    #[error("no feasible point found (smallest violation {violation})")]
+    Infeasible { violation: f64 },
+}
+
+pub(crate) type Point<const D: usize> = [f64; D];
+
+/// The objective seen in unit coordinates, with the evaluation counter, the cancellation poll and the
+/// best feasible point ever evaluated (so that no search can lose a point it has already seen).
+pub(crate) struct Counted<'a, const D: usize, O: Objective<D>> {
+    objective: &'a mut O,
+    bounds: Bounds<D>,
+    pub evaluations: u64,
+    max_evaluations: u64,
+    cancelled: &'a dyn Fn() -> bool,
+    pub best: Option<(Point<D>, Sample)>,
+    /// Smallest violation seen, with its point (for the feasibility search).
+    pub least_violation: Option<(Point<D>, Sample)>,
+}
+
+impl<'a, const D: usize, O: Objective<D>> Counted<'a, D, O> {
+    pub fn new(
+        objective: &'a mut O,
+        bounds: Bounds<D>,
+        max_evaluations: u64,
+        cancelled: &'a dyn Fn() -> bool,
+    ) -> Self {
+        Self {
+            objective,
+            bounds,
+            evaluations: 0,
+            max_evaluations,
+            cancelled,
+            best: None,
+            least_violation: None,
+        }
+    }
+
+    /// Which coordinates can move at all (a zero-width bound fixes one).
+    pub fn free(&self) -> [bool; D] {
+        std::array::from_fn(|i| self.bounds.width(i) > 0.0)
+    }
+
+    /// Evaluate, and end the phase at once where `mode` says the point ends the search.
+    #[inline]
+    pub fn probe(&mut self, u: &Point<D>, mode: Mode) -> Result<Sample, Flow<D>> {
+        let s = self.eval(u)?;
+        if mode.done(&s) {
+            return Err(Flow::Reached(*u, s));
+        }
+        Ok(s)
+    }
+
+    pub fn to_user(&self, u: &Point<D>) -> Point<D> {
+        let mut x = [0.0; D];
+        for i in 0..D {
+            x[i] = self.bounds.lower[i] + u[i] * self.bounds.width(i);
+        }
+        x
+    }
+
+    pub fn to_unit(&self, x: &Point<D>) -> Point<D> {
+        let mut u = [0.0; D];
+        for i in 0..D {
+            let w = self.bounds.width(i);
+            u[i] = if w > 0.0 {
+                ((x[i] - self.bounds.lower[i]) / w).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+        }
+        u
+    }
+
+    pub fn eval(&mut self, u: &Point<D>) -> Result<Sample, Interrupt> {
+        if (self.cancelled)() {
+            return Err(Interrupt::Cancelled);
+        }
+        if self.evaluations >= self.max_evaluations {
+            return Err(Interrupt::EvaluationCap);
+        }
+        self.evaluations += 1;
+        let x = self.to_user(u);
+        let mut s = self.objective.sample(&x);
+        if !(s.violation >= 0.0) {
+            // A NaN violation cannot be trusted as feasible.
+            s.violation = f64::INFINITY;
+        }
+        if s.feasible() && self.best.is_none_or(|(_, b)| s.value < b.value) {
+            self.best = Some((*u, s));
+        }
+        if self.least_violation.is_none_or(|(_, b)| s.violation < b.violation) {
+            self.least_violation = Some((*u, s));
+        }
+        Ok(s)
+    }
+}
+
+/// What a search minimises: the objective among feasible points, or the violation itself.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Mode {
+    /// Minimise the value; the local phase rejects infeasible points, the tunneling phase sees
+    /// value + penalty·violation (the paper's tunneling is unconstrained) but accepts only feasible points.
+    Constrained { penalty: f64 },
+    /// Minimise the violation; reaching 0 ends the search (METHOD §6 Decision).
+    Violation,
+}
+
+impl Mode {
+    /// The value a local phase minimises, or None where the point is rejected.
+    #[inline]
+    pub fn local_score(self, s: &Sample) -> Option<f64> {
+        match self {
+            Mode::Constrained { .. } => s.feasible().then_some(s.value),
+            Mode::Violation => s.violation.is_finite().then_some(s.violation),
+        }
+    }
+
+    /// The value the tunneling phase's auxiliary function is built on.
+    #[inline]
+    pub fn tunnel_score(self, s: &Sample) -> Option<f64> {
+        match self {
+            Mode::Constrained { penalty } => {
+                let h = s.value + penalty * s.violation;
+                h.is_finite().then_some(h)
+            }
+            Mode::Violation => s.violation.is_finite().then_some(s.violation),
+        }
+    }
+
+    /// Whether a point ends a tunneling phase started at the level `level`.
+    #[inline]
+    pub fn tunnels(self, s: &Sample, level: f64) -> bool {
+        match self {
+            Mode::Constrained { .. } => s.feasible() && s.value <= level,
+            Mode::Violation => s.violation < level,
+        }
+    }
+
+    /// Whether a point ends the whole search at once.
+    #[inline]
+    pub fn done(self, s: &Sample) -> bool {
+        matches!(self, Mode::Violation) && s.violation == 0.0
+    }
+}
+
+/// How a phase ended early.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Flow<const D: usize> {
+    Interrupt(Interrupt),
+    /// A point that ends the search (`Mode::done`) or the phase (a tunnel point).
+    Reached(Point<D>, Sample),
+}
+
+impl<const D: usize> From<Interrupt> for Flow<D> {
+    fn from(i: Interrupt) -> Self {
+        Flow::Interrupt(i)
+    }
+}
+
+#[inline]
+pub(crate) fn norm_inf<const D: usize>(a: &Point<D>) -> f64 {
+    a.iter().fold(0.0, |m, v| m.max(v.abs()))
+}
+
+#[inline]
+pub(crate) fn clamp_unit<const D: usize>(u: &mut Point<D>) {
+    for v in u.iter_mut() {
+        *v = v.clamp(0.0, 1.0);
+    }
+}
+
+#[inline]
+pub(crate) fn dot<const D: usize>(a: &Point<D>, b: &Point<D>) -> f64 {
+    (0..D).map(|i| a[i] * b[i]).sum()
+}
+
+#[inline]
+pub(crate) fn dist2<const D: usize>(a: &Point<D>, b: &Point<D>) -> f64 {
+    (0..D).map(|i| (a[i] - b[i]) * (a[i] - b[i])).sum()
+}
+
+/// Forward-difference gradient of `h` at `u` (value `h0`), stepping backwards at the upper bound or where
+/// the forward point is rejected (`None`, e.g. infeasible). D evaluations: the cheapest gradient there is,
+/// which matters because the whole budget per k is a few thousand evaluations.
+pub(crate) fn fd_gradient<const D: usize, E>(
+    u: &Point<D>,
+    h0: f64,
+    step: f64,
+    free: &[bool; D],
+    mut h: impl FnMut(&Point<D>) -> Result<Option<f64>, E>,
+) -> Result<Point<D>, E> {
+    let mut g = [0.0; D];
+    for i in 0..D {
+        if !free[i] {
+            continue;
+        }
+        let forward_first = u[i] + step <= 1.0;
+        let mut done = false;
+        for &sign in if forward_first { &[1.0, -1.0] } else { &[-1.0, 1.0] } {
+            let mut t = *u;
+            t[i] += sign * step;
+            if !(0.0..=1.0).contains(&t[i]) {
+                continue;
+            }
+            if let Some(v) = h(&t)? {
+                g[i] = sign * (v - h0) / step;
+                done = true;
+                break;
+            }
+        }
+        if !done {
+            // Both neighbours rejected: this coordinate cannot be moved, so it does not pull.
+            g[i] = 0.0;
+        }
+    }
+    Ok(g)
+}
+
+/// Inverse-Hessian BFGS update H ← (I − ρ s yᵀ) H (I − ρ y sᵀ) + ρ s sᵀ, skipped unless sᵀy > 0.
+pub(crate) fn bfgs_update<const D: usize>(h: &mut [[f64; D]; D], s: &Point<D>, y: &Point<D>) {
+    let sy = dot(s, y);
+    if !(sy > 1e-14) {
+        return;
+    }
+    let rho = 1.0 / sy;
+    let mut hy = [0.0; D];
+    for i in 0..D {
+        hy[i] = dot(&h[i], y);
+    }
+    let yhy = dot(y, &hy);
+    for i in 0..D {
+        for j in 0..D {
+            h[i][j] += -rho * (hy[i] * s[j] + s[i] * hy[j]) + (rho * rho * yhy + rho) * s[i] * s[j];
+        }
+    }
+}
+
+pub(crate) fn identity<const D: usize>() -> [[f64; D]; D] {
+    let mut h = [[0.0; D]; D];
+    for (i, row) in h.iter_mut().enumerate() {
+        row[i] = 1.0;
+    }
+    h
+}
+
+#[cfg(test)]
+pub(crate) mod test_functions;

@@ -1,0 +1,215 @@
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::super::test_functions::*;
+use super::super::{Bounds, LocalOptions, OptimizeError, Sample, local_minimum};
+use super::*;
+
+fn never() -> bool {
+    false
+}
+
+struct Run<const D: usize> {
+    local: f64,
+    global: TunnelingResult<D>,
+}
+
+fn both<const D: usize>(
+    f: impl Fn(&[f64; D]) -> Sample,
+    start: [f64; D],
+    bounds: Bounds<D>,
+    opts: TunnelingOptions,
+    seed: u64,
+) -> Run<D> {
+    let mut obj = |x: &[f64; D]| f(x);
+    let (_, local, _) = local_minimum(&mut obj, start, bounds, &opts.local, 100_000, &never).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let global = tunneling(&mut obj, start, bounds, &opts, &mut rng, &never, &mut |_| {}).unwrap();
+    Run {
+        local: local.value,
+        global,
+    }
+}
+
+fn assert_near<const D: usize>(x: &[f64; D], want: &[f64; D], tol: f64) {
+    for i in 0..D {
+        assert!((x[i] - want[i]).abs() < tol, "x = {x:?}, want {want:?}");
+    }
+}
+
+#[test]
+fn six_hump_camel_from_a_poor_basin() {
+    let b = Bounds::new([-3.0, -2.0], [3.0, 2.0]);
+    let r = both(|x| free(six_hump_camel(x)), [1.5, 0.6], b, TunnelingOptions::default(), 1);
+    assert!(r.local > 2.0, "the local run should stay in the (1.607, 0.569) basin: {}", r.local);
+    assert!((r.global.sample.value - CAMEL_MIN).abs() < 1e-6, "{:?}", r.global);
+    let x = r.global.x;
+    assert!((x[0].abs() - 0.089842).abs() < 1e-3 && (x[1].abs() - 0.712656).abs() < 1e-3, "{x:?}");
+    assert!(r.global.cycles >= 2);
+}
+
+#[test]
+fn levy_in_two_to_four_dimensions() {
+    fn check<const D: usize>(start: [f64; D], seed: u64) {
+        let b = Bounds::new([-10.0; D], [10.0; D]);
+        let opts = TunnelingOptions {
+            max_evaluations: 200_000,
+            ..Default::default()
+        };
+        let r = both(|x| free(levy(x)), start, b, opts, seed);
+        assert!(r.local > 0.1, "D = {D}: local run should stop in a poor minimum: {}", r.local);
+        assert!(r.global.sample.value < 1e-6, "D = {D}: {:?}", r.global);
+        assert_near(&r.global.x, &[1.0; D], 1e-3);
+    }
+    check([-6.3, 4.7], 2);
+    check([-6.3, 4.7, -3.1], 3);
+    check([-6.3, 4.7, -3.1, 7.9], 4);
+}
+
+#[test]
+fn rastrigin_in_two_and_three_dimensions() {
+    fn check<const D: usize>(start: [f64; D], seed: u64) {
+        let b = Bounds::new([-5.12; D], [5.12; D]);
+        let opts = TunnelingOptions {
+            max_evaluations: 200_000,
+            max_cycles: 200,
+            ..Default::default()
+        };
+        let r = both(|x| free(rastrigin(x)), start, b, opts, seed);
+        assert!(r.local > 1.0, "D = {D}: local run should stop near its start: {}", r.local);
+        assert!(r.global.sample.value < 1e-6, "D = {D}: {:?}", r.global);
+        assert_near(&r.global.x, &[0.0; D], 1e-3);
+    }
+    check([3.1, -2.2], 3);
+    check([3.1, -2.2, 1.9], 4);
+}
+
+#[test]
+fn minimum_on_a_bound() {
+    let b = Bounds::new([-2.5; 3], [5.0; 3]);
+    let r = both(|x| free(styblinski_tang(x)), [3.0, 3.2, 2.9], b, TunnelingOptions::default(), 5);
+    assert!(r.local > -76.0, "local run should end at (2.75, …): {}", r.local);
+    assert!((r.global.sample.value - 3.0 * -36.71875).abs() < 1e-9, "{:?}", r.global);
+    assert_eq!(r.global.x, [-2.5; 3], "the minimum is the corner, exactly on the bounds");
+}
+
+/// The six-hump camel with a disc around one of its two global minima declared infeasible: the
+/// constrained global minimum is the other one.
+fn camel_with_hole(x: &[f64; 2]) -> Sample {
+    let r = ((x[0] - 0.0898).powi(2) + (x[1] + 0.7126).powi(2)).sqrt();
+    Sample {
+        value: six_hump_camel(x),
+        violation: (0.4 - r).max(0.0),
+    }
+}
+
+#[test]
+fn infeasible_region_around_one_global_minimum() {
+    let b = Bounds::new([-3.0, -2.0], [3.0, 2.0]);
+    let r = both(camel_with_hole, [1.9, -0.9], b, TunnelingOptions::default(), 6);
+    assert!(r.local > -0.3, "local run should end at (1.70, −0.80): {}", r.local);
+    assert!(r.global.sample.feasible());
+    assert!((r.global.sample.value - CAMEL_MIN).abs() < 1e-6, "{:?}", r.global);
+    assert_near(&r.global.x, &[-0.089842, 0.712656], 1e-3);
+}
+
+#[test]
+fn infeasible_start_is_searched_first() {
+    let b = Bounds::new([-3.0, -2.0], [3.0, 2.0]);
+    let mut obj = camel_with_hole;
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let opts = TunnelingOptions::default();
+    let (x, s, _) = feasibility_search(&mut obj, [0.0898, -0.7126], b, &opts, &mut rng, &never).unwrap();
+    assert!(s.feasible(), "{x:?} {s:?}");
+    // A start with no feasible point anywhere is an error, not a panic or a loop.
+    let mut nowhere = |_: &[f64; 2]| Sample {
+        value: 0.0,
+        violation: 1.0,
+    };
+    let e = tunneling(&mut nowhere, [0.0, 0.0], b, &opts, &mut rng, &never, &mut |_| {}).unwrap_err();
+    assert!(matches!(e, OptimizeError::Infeasible { violation } if violation == 1.0), "{e:?}");
+}
+
+#[test]
+fn same_seed_same_result_and_cancellation_is_immediate() {
+    let b = Bounds::new([-10.0; 3], [10.0; 3]);
+    let opts = TunnelingOptions::default();
+    let run = |seed| {
+        let mut obj = |x: &[f64; 3]| free(levy(x));
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        tunneling(&mut obj, [-6.0, 4.0, 3.0], b, &opts, &mut rng, &never, &mut |_| {}).unwrap()
+    };
+    let (a, a2) = (run(9), run(9));
+    assert_eq!(a, a2);
+    assert_eq!(a.history.len() as u32, a.cycles);
+    let count = std::cell::Cell::new(0u64);
+    let mut obj = |x: &[f64; 3]| {
+        count.set(count.get() + 1);
+        free(levy(x))
+    };
+    let cancel = || count.get() >= 37;
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let e = tunneling(&mut obj, [-6.0, 4.0, 3.0], b, &opts, &mut rng, &cancel, &mut |_| {}).unwrap_err();
+    assert_eq!(e, OptimizeError::Cancelled);
+    assert_eq!(count.get(), 37, "no evaluation after the flag is raised");
+}
+
+#[test]
+fn evaluation_cap_and_cycle_reports() {
+    let b = Bounds::new([-10.0; 4], [10.0; 4]);
+    let opts = TunnelingOptions {
+        max_evaluations: 500,
+        ..Default::default()
+    };
+    let mut obj = |x: &[f64; 4]| free(levy(x));
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut seen = Vec::new();
+    let r = tunneling(&mut obj, [-6.3, 4.7, -3.1, 7.9], b, &opts, &mut rng, &never, &mut |c| seen.push(*c)).unwrap();
+    assert_eq!(r.termination, Termination::EvaluationCap);
+    assert_eq!(r.evaluations, 500);
+    assert_eq!(seen, r.history);
+    assert!(seen.windows(2).all(|w| w[1].value <= w[0].value && w[1].cycle == w[0].cycle + 1));
+    assert_eq!(r.sample.value, seen.last().unwrap().value);
+}
+
+#[test]
+fn auxiliary_function_gradient_matches_differences() {
+    let (xs, fs) = ([0.3, 0.4], 1.0);
+    let f = |x: &[f64; 2]| 1.0 + (x[0] - 0.3).powi(2) + 3.0 * (x[1] - 0.4).powi(2) + x[0] * x[1] - 0.12;
+    let grad = |x: &[f64; 2]| [2.0 * (x[0] - 0.3) + x[1], 6.0 * (x[1] - 0.4) + x[0]];
+    let poles = [[0.6, 0.1]];
+    let x = [0.45, 0.33];
+    let (v, g) = auxiliary_function(&x, f(&x), &grad(&x), &xs, fs, &poles, 2.5);
+    for i in 0..2 {
+        let mut t = x;
+        t[i] += 1e-7;
+        let (vt, _) = auxiliary_function(&t, f(&t), &grad(&t), &xs, fs, &poles, 2.5);
+        assert!(((vt - v) / 1e-7 - g[i]).abs() < 1e-4 * (1.0 + g[i].abs()), "{i}: {} vs {}", (vt - v) / 1e-7, g[i]);
+    }
+    // A pole at x*: F grows without bound towards it when f − f* > 0.
+    let near = [0.3 + 1e-4, 0.4];
+    assert!(auxiliary_function(&near, f(&near), &grad(&near), &xs, fs, &[], 2.0).0 > 1e6);
+}
+
+#[test]
+fn local_phase_alone_respects_the_box() {
+    let b = Bounds::new([-2.5; 2], [5.0; 2]);
+    let mut obj = |x: &[f64; 2]| free(styblinski_tang(x));
+    let (x, s, _) = local_minimum(&mut obj, [-1.0, -1.0], b, &LocalOptions::default(), 10_000, &never).unwrap();
+    assert_eq!(x, [-2.5, -2.5]);
+    assert!((s.value + 2.0 * 36.71875).abs() < 1e-12);
+}
+
+#[test]
+fn debug_trace() {
+    let b = Bounds::new([-5.12; 2], [5.12; 2]);
+    let mut obj = |x: &[f64; 2]| {
+        let v = rastrigin(x);
+        eprintln!("  eval {:.4} {:.4} -> {:.5}", x[0], x[1], v);
+        free(v)
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let opts = TunnelingOptions { max_cycles: 2, ..Default::default() };
+    let r = tunneling(&mut obj, [3.1, -2.2], b, &opts, &mut rng, &never, &mut |c| eprintln!("CYCLE {c:?}")).unwrap();
+    eprintln!("{r:?}");
+}
