@@ -24,7 +24,8 @@ pub struct TunnelingOptions {
     pub eta: f64,
     /// η is raised by 1 up to this while the step away from x* does not descend.
     pub max_eta: f64,
-    /// Start directions per tunneling phase (0: 2·D).
+    /// Start directions per tunneling phase (0: 3·D, as ± pairs). 2·D pairs miss the far basins of the
+    /// paper's experiments (the global-optimality test finds them with 3·D).
     pub directions: usize,
     /// ε: distance of the tunneling start points from x*.
     pub start_step: f64,
@@ -181,12 +182,10 @@ impl<const D: usize> Tunnel<'_, D> {
                 (fv, gf) = auxiliary_function(&u, h, &gh, &self.u_star, self.level, &poles[..n_poles], eta);
             }
             let mut hess = identity::<D>();
-            let mut stalled = false;
             for _ in 0..opts.max_tunnel_iterations {
                 let active = active_set(&u, &gf, &free);
                 let (d, reset) = quasi_newton_direction(&mut hess, &gf, &active);
                 if norm_inf(&d) == 0.0 {
-                    stalled = true;
                     break;
                 }
                 // F is a power law in r = |x − x*|: steps that grow with r cross far basins in a few iterations.
@@ -211,7 +210,6 @@ impl<const D: usize> Tunnel<'_, D> {
                 }
                 let Some((t, ht)) = accepted else {
                     if reset {
-                        stalled = true;
                         break;
                     }
                     hess = identity();
@@ -222,9 +220,8 @@ impl<const D: usize> Tunnel<'_, D> {
                 let step: Point<D> = std::array::from_fn(|i| t[i] - u[i]);
                 let dg: Point<D> = std::array::from_fn(|i| gft[i] - gf[i]);
                 bfgs_update(&mut hess, &step, &dg);
-                (u, h, gh, fv, gf) = (t, ht, ght, ft, gft);
+                (u, gh, fv, gf) = (t, ght, ft, gft);
             }
-            let _ = stalled;
             // Where the search stalls (a local minimum of F with F > 0, or the box), a movable pole there
             // pushes the next search away from it.
             if n_poles >= max_poles {
@@ -256,7 +253,7 @@ impl<const D: usize> Tunnel<'_, D> {
         if n_free == 0 {
             return Ok(());
         }
-        let n = if self.opts.directions == 0 { 2 * n_free } else { self.opts.directions };
+        let n = if self.opts.directions == 0 { 3 * n_free } else { self.opts.directions };
         let mut starts = Vec::with_capacity(n);
         let axes: Vec<usize> = (0..D).filter(|&i| free[i]).collect();
         let mut order = axes.clone();
@@ -282,22 +279,43 @@ impl<const D: usize> Tunnel<'_, D> {
             } else {
                 r = r.map(|v| -v);
             }
-            let mut u: Point<D> = std::array::from_fn(|i| self.u_star[i] + self.opts.start_step * r[i]);
-            clamp_unit(&mut u);
-            if dist2(&u, &self.u_star) < 0.25 * self.opts.start_step * self.opts.start_step {
-                // Against the box: this direction leaves the domain at once.
-                continue;
-            }
-            if let Some(h) = self.probe(c, &u)? {
-                starts.push((u, h));
+            // Beside x* + ε·r̂, the same line further out: one evaluation each, and a minimum in another
+            // region of the box (the task on the other side of the robot) is often found at once.
+            for (ring, &scale) in RINGS.iter().enumerate() {
+                let step = self.opts.start_step * scale;
+                let mut u: Point<D> = std::array::from_fn(|i| self.u_star[i] + step * r[i]);
+                clamp_unit(&mut u);
+                let d2 = dist2(&u, &self.u_star);
+                if d2 < 0.25 * self.opts.start_step * self.opts.start_step
+                    || (ring > 0 && d2 < 0.25 * step * step)
+                {
+                    // Against the box: this direction leaves the domain at once.
+                    continue;
+                }
+                if let Some(h) = self.probe(c, &u)? {
+                    let f = (h - self.level) / d2.powf(self.opts.eta);
+                    starts.push((f, ring, u, h));
+                }
             }
         }
-        for (u, h) in starts {
+        // Descend from the most promising starts first, near (Levy's x* + ε·r̂) and far in turn: ranked
+        // together, the far ones would always win, since F falls off as r^(−2η).
+        starts.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let (near, far): (Vec<_>, Vec<_>) = starts.into_iter().partition(|s| s.1 == 0);
+        let mut order = Vec::with_capacity(near.len() + far.len());
+        for i in 0..near.len().max(far.len()) {
+            order.extend(near.get(i));
+            order.extend(far.get(i));
+        }
+        for &(_, _, u, h) in order.iter().take(n) {
             self.descend(c, u, h)?;
         }
         Ok(())
     }
 }
+
+/// Distances of the tunneling start points from x*, in units of ε.
+const RINGS: [f64; 3] = [1.0, 4.0, 12.0];
 
 /// Continue after a phase: a reached point or a normal end, or stop.
 enum Next<const D: usize> {

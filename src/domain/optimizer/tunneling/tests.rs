@@ -93,21 +93,22 @@ fn minimum_on_a_bound() {
     assert_eq!(r.global.x, [-2.5; 3], "the minimum is the corner, exactly on the bounds");
 }
 
-/// The six-hump camel with a disc around one of its two global minima declared infeasible: the
-/// constrained global minimum is the other one.
-fn camel_with_hole(x: &[f64; 2]) -> Sample {
-    let r = ((x[0] - 0.0898).powi(2) + (x[1] + 0.7126).powi(2)).sqrt();
+/// The six-hump camel with a disc around one of its global minima and another around the local minimum
+/// (1.7036, −0.7961) declared infeasible: a local run from beside the second disc ends on its rim, and the
+/// constrained global minimum is the remaining global minimum (−0.0898, 0.7126).
+fn camel_with_holes(x: &[f64; 2]) -> Sample {
+    let hole = |cx: f64, cy: f64, r: f64| (r - ((x[0] - cx).powi(2) + (x[1] - cy).powi(2)).sqrt()).max(0.0);
     Sample {
         value: six_hump_camel(x),
-        violation: (0.4 - r).max(0.0),
+        violation: hole(0.0898, -0.7126, 0.3) + hole(1.7036, -0.7961, 0.3),
     }
 }
 
 #[test]
-fn infeasible_region_around_one_global_minimum() {
+fn infeasible_regions_block_the_local_run() {
     let b = Bounds::new([-3.0, -2.0], [3.0, 2.0]);
-    let r = both(camel_with_hole, [1.9, -0.9], b, TunnelingOptions::default(), 6);
-    assert!(r.local > -0.3, "local run should end at (1.70, −0.80): {}", r.local);
+    let r = both(camel_with_holes, [1.75, -1.15], b, TunnelingOptions::default(), 6);
+    assert!(r.local > -0.2, "local run should stop on the rim of the disc at (1.70, −0.80): {}", r.local);
     assert!(r.global.sample.feasible());
     assert!((r.global.sample.value - CAMEL_MIN).abs() < 1e-6, "{:?}", r.global);
     assert_near(&r.global.x, &[-0.089842, 0.712656], 1e-3);
@@ -116,7 +117,7 @@ fn infeasible_region_around_one_global_minimum() {
 #[test]
 fn infeasible_start_is_searched_first() {
     let b = Bounds::new([-3.0, -2.0], [3.0, 2.0]);
-    let mut obj = camel_with_hole;
+    let mut obj = camel_with_holes;
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let opts = TunnelingOptions::default();
     let (x, s, _) = feasibility_search(&mut obj, [0.0898, -0.7126], b, &opts, &mut rng, &never).unwrap();
@@ -198,18 +199,4 @@ fn local_phase_alone_respects_the_box() {
     let (x, s, _) = local_minimum(&mut obj, [-1.0, -1.0], b, &LocalOptions::default(), 10_000, &never).unwrap();
     assert_eq!(x, [-2.5, -2.5]);
     assert!((s.value + 2.0 * 36.71875).abs() < 1e-12);
-}
-
-#[test]
-fn debug_trace() {
-    let b = Bounds::new([-5.12; 2], [5.12; 2]);
-    let mut obj = |x: &[f64; 2]| {
-        let v = rastrigin(x);
-        eprintln!("  eval {:.4} {:.4} -> {:.5}", x[0], x[1], v);
-        free(v)
-    };
-    let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let opts = TunnelingOptions { max_cycles: 2, ..Default::default() };
-    let r = tunneling(&mut obj, [3.1, -2.2], b, &opts, &mut rng, &never, &mut |c| eprintln!("CYCLE {c:?}")).unwrap();
-    eprintln!("{r:?}");
 }
