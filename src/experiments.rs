@@ -66,7 +66,11 @@ pub fn table(index: usize, r: &SolveResult, elapsed: Duration) -> String {
         p.robot,
         b.k,
         p.k,
-        if r.reference.searched { " — reference placement searched" } else { "" }
+        if r.reference.searched {
+            " — reference placement searched"
+        } else {
+            ""
+        }
     );
     let _ = writeln!(s, "| | initial | optimal | paper initial | paper optimal |");
     let _ = writeln!(s, "|---|---|---|---|---|");
@@ -107,11 +111,6 @@ pub fn table(index: usize, r: &SolveResult, elapsed: Duration) -> String {
         );
     }
     let total: u64 = r.per_k.iter().map(|o| o.evaluations).sum();
-    let _ = writeln!(
-        s,
-        "\n{} evaluations in {:.2} s wall.",
-        total,
-        elapsed.as_secs_f64()
-    );
+    let _ = writeln!(s, "\n{} evaluations in {:.2} s wall.", total, elapsed.as_secs_f64());
     s
 }

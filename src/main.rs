@@ -7,12 +7,12 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 
 use taskplace::domain::report::{check_placement, evaluate_report, scan};
-use taskplace::domain::solve::solve;
-use taskplace::experiments;
-use taskplace::progress::BarObserver;
 use taskplace::domain::robot::Robot;
+use taskplace::domain::solve::solve;
 use taskplace::domain::spec::JobSpec;
 use taskplace::domain::task::Placement;
+use taskplace::experiments;
+use taskplace::progress::BarObserver;
 
 #[derive(Parser)]
 #[command(

@@ -27,7 +27,11 @@ pub fn history(file: &Path, r: &SolveResult) -> anyhow::Result<()> {
     let root = SVGBackend::new(file, (900, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let max_cycle = r.per_k.iter().map(|o| o.history.len()).max().unwrap_or(1).max(2) as u32;
-    let vals = r.per_k.iter().flat_map(|o| o.history.iter().map(|h| h.f4)).filter(|v| v.is_finite());
+    let vals = r
+        .per_k
+        .iter()
+        .flat_map(|o| o.history.iter().map(|h| h.f4))
+        .filter(|v| v.is_finite());
     let (lo, hi) = vals.fold((2.0f64, 2.0f64), |(a, b), v| (a.min(v), b.max(v)));
     let pad = 0.05 * (hi - lo).max(1e-3);
     let mut chart = ChartBuilder::on(&root)
@@ -81,7 +85,10 @@ pub fn paths(file: &Path, problem: &PlacementProblem, r: &SolveResult) -> anyhow
         })
         .collect();
     let panels = root.split_evenly((1, 2));
-    for (panel, (a, b, title)) in panels.iter().zip([(0, 1, "top view (x, y)"), (1, 2, "side view (y, z)")]) {
+    for (panel, (a, b, title)) in panels
+        .iter()
+        .zip([(0, 1, "top view (x, y)"), (1, 2, "side view (y, z)")])
+    {
         let all = before.iter().chain(&after).chain(std::iter::once(&[0.0; 3]));
         let (mut lo_a, mut hi_a, mut lo_b, mut hi_b) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
         for p in all {
@@ -98,7 +105,10 @@ pub fn paths(file: &Path, problem: &PlacementProblem, r: &SolveResult) -> anyhow
             .margin(12)
             .x_label_area_size(36)
             .y_label_area_size(50)
-            .build_cartesian_2d((ca - span / 2.0)..(ca + span / 2.0), (cb - span / 2.0)..(cb + span / 2.0))
+            .build_cartesian_2d(
+                (ca - span / 2.0)..(ca + span / 2.0),
+                (cb - span / 2.0)..(cb + span / 2.0),
+            )
             .map_err(err)?;
         let names = ["x (m)", "y (m)", "z (m)"];
         chart
@@ -108,12 +118,18 @@ pub fn paths(file: &Path, problem: &PlacementProblem, r: &SolveResult) -> anyhow
             .draw()
             .map_err(err)?;
         chart
-            .draw_series(LineSeries::new(before.iter().map(|p| (p[a], p[b])), BLACK.mix(0.45).stroke_width(2)))
+            .draw_series(LineSeries::new(
+                before.iter().map(|p| (p[a], p[b])),
+                BLACK.mix(0.45).stroke_width(2),
+            ))
             .map_err(err)?
             .label("proposed")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.mix(0.45).stroke_width(2)));
         chart
-            .draw_series(LineSeries::new(after.iter().map(|p| (p[a], p[b])), BLUE.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                after.iter().map(|p| (p[a], p[b])),
+                BLUE.stroke_width(2),
+            ))
             .map_err(err)?
             .label("optimal")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLUE.stroke_width(2)));

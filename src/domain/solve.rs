@@ -365,3 +365,180 @@ impl KRun<'_> {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::AtomicUsize;
+
+    use super::*;
+    use crate::domain::error::from_json_value;
+
+    const EXP1: &str = include_str!("../../examples/experiment1.json");
+
+    fn job(edit: impl FnOnce(&mut serde_json::Value)) -> JobSpec {
+        let mut v: serde_json::Value = serde_json::from_str(EXP1).unwrap();
+        v["k"] = serde_json::json!([0.2, 0.9, 0.5]);
+        edit(&mut v);
+        from_json_value(v).unwrap()
+    }
+
+    struct Recorder {
+        events: std::sync::Mutex<Vec<Progress>>,
+        cancel_after: Option<usize>,
+        polls: AtomicUsize,
+    }
+
+    impl Recorder {
+        fn new(cancel_after: Option<usize>) -> Self {
+            Self {
+                events: Default::default(),
+                cancel_after,
+                polls: AtomicUsize::new(0),
+            }
+        }
+    }
+
+    impl Observer for Recorder {
+        fn on_progress(&self, event: &Progress) {
+            self.events.lock().unwrap().push(event.clone());
+        }
+        fn cancelled(&self) -> bool {
+            let n = self.polls.fetch_add(1, Ordering::Relaxed);
+            self.cancel_after.is_some_and(|c| n >= c)
+        }
+    }
+
+    #[test]
+    fn bit_identical_whatever_the_thread_count() {
+        let spec = job(|_| {});
+        let run = |threads| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let r = pool.install(|| solve(&spec, &NoObserver)).unwrap();
+            serde_json::to_string(&r).unwrap()
+        };
+        let (one, two) = (run(1), run(2));
+        assert_eq!(one, two);
+        // A different seed is a different random stream (and so, in general, a different search).
+        let other = job(|v| v["optimizer"] = serde_json::json!({"seed": 77}));
+        let r1: SolveResult = serde_json::from_str(&one).unwrap();
+        let r2 = solve(&other, &NoObserver).unwrap();
+        assert_ne!(
+            r1.per_k.iter().map(|o| o.evaluations).collect::<Vec<_>>(),
+            r2.per_k.iter().map(|o| o.evaluations).collect::<Vec<_>>()
+        );
+    }
+
+    #[test]
+    fn result_is_consistent_and_streams_progress() {
+        let spec = job(|_| {});
+        let rec = Recorder::new(None);
+        let r = solve(&spec, &rec).unwrap();
+        assert!(!r.reference.searched);
+        assert_eq!(r.per_k.len(), 3);
+        let best = r.per_k.iter().map(|o| o.f4).fold(f64::INFINITY, f64::min);
+        assert_eq!(r.best.optimum.f4, best);
+        assert_eq!(r.best.trajectory.len(), 27);
+        let refr = Reference {
+            f1: r.reference.f1,
+            f2: r.reference.f2,
+        };
+        for (i, o) in r.per_k.iter().enumerate() {
+            assert_eq!(o.k_index, i);
+            assert_eq!(o.s_e, 0.0);
+            assert!(
+                o.f4 < 2.0,
+                "k = {}: the optimum must beat the reference, f4 = {}",
+                o.k,
+                o.f4
+            );
+            assert_eq!(o.history.len() as u32, o.cycles);
+            assert_eq!(o.history.last().unwrap().f3, o.f3);
+            assert!(o.history.windows(2).all(|w| w[1].f3 <= w[0].f3));
+            // f3 of the optimum is no worse than at the reference (where it is exactly 1).
+            assert!(o.f3 <= 1.0);
+            let mut ws = Workspace::new(&spec.problem().unwrap());
+            let e = spec.problem().unwrap().evaluate(&o.placement, &mut ws);
+            assert_eq!(e.f4(&refr), o.f4);
+        }
+        let events = rec.events.into_inner().unwrap();
+        let done: Vec<usize> = events
+            .iter()
+            .filter_map(|e| match e {
+                Progress::KDone(o) => Some(o.k_index),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(done.len(), 3);
+        for o in &r.per_k {
+            let its: Vec<&IterationEvent> = events
+                .iter()
+                .filter_map(|e| match e {
+                    Progress::Iteration(i) if i.k_index == o.k_index => Some(i),
+                    _ => None,
+                })
+                .collect();
+            assert_eq!(its.len() as u32, o.cycles);
+            assert!(its.iter().all(|i| i.best_f4 <= i.f4 && i.phase == Phase::Minimization));
+        }
+    }
+
+    #[test]
+    fn cancellation_stops_the_job() {
+        let spec = job(|_| {});
+        let rec = Recorder::new(Some(200));
+        assert_eq!(solve(&spec, &rec), Err(DomainError::Cancelled));
+        // Polled at every evaluation: only the threads' in-flight evaluations follow the flag.
+        let polls = rec.polls.load(Ordering::Relaxed);
+        assert!(polls < 200 + 3 * 4, "{polls} polls");
+    }
+
+    #[test]
+    fn infeasible_initial_placement_is_searched_for() {
+        // Shifted 0.45 m out, the task leaves the SCARA's 0.7 m reach.
+        let spec = job(|v| {
+            v["initial"] = serde_json::json!([0.0, 0.45, 0.0, 0.0]);
+            v["k"] = serde_json::json!([0.5]);
+        });
+        let problem = spec.problem().unwrap();
+        let mut ws = Workspace::new(&problem);
+        assert!(
+            !problem
+                .evaluate(&Placement::from([0.0, 0.45, 0.0, 0.0]), &mut ws)
+                .feasible
+        );
+        let rec = Recorder::new(None);
+        let r = solve(&spec, &rec).unwrap();
+        assert!(r.reference.searched);
+        assert!(problem.evaluate(&r.reference.placement, &mut ws).feasible);
+        assert!(rec.events.into_inner().unwrap().iter().any(|e| matches!(
+            e,
+            Progress::Iteration(IterationEvent {
+                phase: Phase::Feasibility,
+                ..
+            })
+        )));
+        // Nowhere feasible: the task is far out of reach inside the whole box.
+        let spec = job(|v| {
+            v["task"]["points"] = serde_json::json!([[0.0, 3.0, 0.0, -0.3], [1.0, 3.1, 0.0, -0.3]]);
+            v["k"] = serde_json::json!([0.5]);
+            v["optimizer"] = serde_json::json!({"max_evaluations": 300});
+        });
+        assert!(matches!(solve(&spec, &NoObserver), Err(DomainError::Infeasible(_))));
+    }
+
+    #[test]
+    fn degenerate_reference_and_bad_options_are_errors() {
+        // A path along the SCARA's singular stretched pose: f1⁰ = 0 cannot normalise Eq. 10.
+        let spec = job(|v| {
+            v["task"]["points"] = serde_json::json!([[0.0, 0.7, 0.0, -0.3], [1.0, 0.7, 0.0, -0.3]]);
+            v["k"] = serde_json::json!([0.5]);
+        });
+        let r = solve(&spec, &NoObserver);
+        assert!(matches!(r, Err(DomainError::DegenerateReference(_))), "{r:?}");
+        let spec = job(|v| v["optimizer"] = serde_json::json!({"patience": 0}));
+        match solve(&spec, &NoObserver) {
+            Err(DomainError::Spec(e)) => assert_eq!(e.field, "optimizer.patience"),
+            other => panic!("{other:?}"),
+        }
+    }
+}

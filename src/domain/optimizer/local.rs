@@ -6,8 +6,8 @@
 //! a failed one, so the iterates stay feasible. Gradients are forward differences (D evaluations).
 
 use super::{
-    Bounds, Counted, Flow, Interrupt, Mode, Objective, OptimizeError, Point, Sample, bfgs_update, clamp_unit,
-    dot, fd_gradient, identity, norm_inf,
+    Bounds, Counted, Flow, Interrupt, Mode, Objective, OptimizeError, Point, Sample, bfgs_update, clamp_unit, dot,
+    fd_gradient, identity, norm_inf,
 };
 
 /// Knobs of the minimisation phase (all in unit-box coordinates).

@@ -16,8 +16,7 @@ pub mod tunneling;
 
 pub use local::{LocalOptions, local_minimum};
 pub use tunneling::{
-    CycleReport, Termination, TunnelingOptions, TunnelingResult, auxiliary_function, feasibility_search,
-    tunneling,
+    CycleReport, Termination, TunnelingOptions, TunnelingResult, auxiliary_function, feasibility_search, tunneling,
 };
 
 /// What the objective says about one point.
@@ -98,12 +97,7 @@ pub(crate) struct Counted<'a, const D: usize, O: Objective<D>> {
 }
 
 impl<'a, const D: usize, O: Objective<D>> Counted<'a, D, O> {
-    pub fn new(
-        objective: &'a mut O,
-        bounds: Bounds<D>,
-        max_evaluations: u64,
-        cancelled: &'a dyn Fn() -> bool,
-    ) -> Self {
+    pub fn new(objective: &'a mut O, bounds: Bounds<D>, max_evaluations: u64, cancelled: &'a dyn Fn() -> bool) -> Self {
         Self {
             objective,
             bounds,

@@ -9,8 +9,8 @@ use rand::Rng;
 
 use super::local::{LocalOptions, active_set, minimize, quasi_newton_direction};
 use super::{
-    Bounds, Counted, Flow, Interrupt, Mode, Objective, OptimizeError, Point, Sample, bfgs_update, clamp_unit,
-    dist2, dot, fd_gradient, identity, norm_inf,
+    Bounds, Counted, Flow, Interrupt, Mode, Objective, OptimizeError, Point, Sample, bfgs_update, clamp_unit, dist2,
+    dot, fd_gradient, identity, norm_inf,
 };
 
 /// Knobs of the tunneling algorithm. Lengths are fractions of the search box.
@@ -138,7 +138,13 @@ fn unit_direction<const D: usize, R: Rng + ?Sized>(rng: &mut R, free: &[bool; D]
         }
     }
     // Practically unreachable; the first free axis is still a valid direction.
-    std::array::from_fn(|i| if Some(i) == free.iter().position(|&f| f) { 1.0 } else { 0.0 })
+    std::array::from_fn(|i| {
+        if Some(i) == free.iter().position(|&f| f) {
+            1.0
+        } else {
+            0.0
+        }
+    })
 }
 
 /// How far a start direction leans off its coordinate axis.
@@ -253,7 +259,11 @@ impl<const D: usize> Tunnel<'_, D> {
         if n_free == 0 {
             return Ok(());
         }
-        let n = if self.opts.directions == 0 { 3 * n_free } else { self.opts.directions };
+        let n = if self.opts.directions == 0 {
+            3 * n_free
+        } else {
+            self.opts.directions
+        };
         let mut starts = Vec::with_capacity(n);
         let axes: Vec<usize> = (0..D).filter(|&i| free[i]).collect();
         let mut order = axes.clone();
@@ -286,9 +296,7 @@ impl<const D: usize> Tunnel<'_, D> {
                 let mut u: Point<D> = std::array::from_fn(|i| self.u_star[i] + step * r[i]);
                 clamp_unit(&mut u);
                 let d2 = dist2(&u, &self.u_star);
-                if d2 < 0.25 * self.opts.start_step * self.opts.start_step
-                    || (ring > 0 && d2 < 0.25 * step * step)
-                {
+                if d2 < 0.25 * self.opts.start_step * self.opts.start_step || (ring > 0 && d2 < 0.25 * step * step) {
                     // Against the box: this direction leaves the domain at once.
                     continue;
                 }
@@ -391,9 +399,7 @@ pub fn feasibility_search<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
 ) -> Result<([f64; D], Sample, u64), OptimizeError> {
     let mut c = Counted::new(objective, bounds, opts.max_evaluations, cancelled);
     let u0 = c.to_unit(&start);
-    let found = c
-        .eval(&u0)
-        .and_then(|s0| feasibility(&mut c, u0, s0, opts, rng));
+    let found = c.eval(&u0).and_then(|s0| feasibility(&mut c, u0, s0, opts, rng));
     match found {
         Ok(Some((u, s))) => Ok((c.to_user(&u), s, c.evaluations)),
         Ok(None) => Err(interrupt_error(&c, Interrupt::EvaluationCap)),

@@ -40,11 +40,24 @@ fn assert_near<const D: usize>(x: &[f64; D], want: &[f64; D], tol: f64) {
 #[test]
 fn six_hump_camel_from_a_poor_basin() {
     let b = Bounds::new([-3.0, -2.0], [3.0, 2.0]);
-    let r = both(|x| free(six_hump_camel(x)), [1.5, 0.6], b, TunnelingOptions::default(), 1);
-    assert!(r.local > 2.0, "the local run should stay in the (1.607, 0.569) basin: {}", r.local);
+    let r = both(
+        |x| free(six_hump_camel(x)),
+        [1.5, 0.6],
+        b,
+        TunnelingOptions::default(),
+        1,
+    );
+    assert!(
+        r.local > 2.0,
+        "the local run should stay in the (1.607, 0.569) basin: {}",
+        r.local
+    );
     assert!((r.global.sample.value - CAMEL_MIN).abs() < 1e-6, "{:?}", r.global);
     let x = r.global.x;
-    assert!((x[0].abs() - 0.089842).abs() < 1e-3 && (x[1].abs() - 0.712656).abs() < 1e-3, "{x:?}");
+    assert!(
+        (x[0].abs() - 0.089842).abs() < 1e-3 && (x[1].abs() - 0.712656).abs() < 1e-3,
+        "{x:?}"
+    );
     assert!(r.global.cycles >= 2);
 }
 
@@ -57,7 +70,11 @@ fn levy_in_two_to_four_dimensions() {
             ..Default::default()
         };
         let r = both(|x| free(levy(x)), start, b, opts, seed);
-        assert!(r.local > 0.1, "D = {D}: local run should stop in a poor minimum: {}", r.local);
+        assert!(
+            r.local > 0.1,
+            "D = {D}: local run should stop in a poor minimum: {}",
+            r.local
+        );
         assert!(r.global.sample.value < 1e-6, "D = {D}: {:?}", r.global);
         assert_near(&r.global.x, &[1.0; D], 1e-3);
     }
@@ -76,7 +93,11 @@ fn rastrigin_in_two_and_three_dimensions() {
             ..Default::default()
         };
         let r = both(|x| free(rastrigin(x)), start, b, opts, seed);
-        assert!(r.local > 1.0, "D = {D}: local run should stop near its start: {}", r.local);
+        assert!(
+            r.local > 1.0,
+            "D = {D}: local run should stop near its start: {}",
+            r.local
+        );
         assert!(r.global.sample.value < 1e-6, "D = {D}: {:?}", r.global);
         assert_near(&r.global.x, &[0.0; D], 1e-3);
     }
@@ -87,10 +108,19 @@ fn rastrigin_in_two_and_three_dimensions() {
 #[test]
 fn minimum_on_a_bound() {
     let b = Bounds::new([-2.5; 3], [5.0; 3]);
-    let r = both(|x| free(styblinski_tang(x)), [3.0, 3.2, 2.9], b, TunnelingOptions::default(), 5);
+    let r = both(
+        |x| free(styblinski_tang(x)),
+        [3.0, 3.2, 2.9],
+        b,
+        TunnelingOptions::default(),
+        5,
+    );
     assert!(r.local > -76.0, "local run should end at (2.75, …): {}", r.local);
     assert!((r.global.sample.value - 3.0 * -36.71875).abs() < 1e-9, "{:?}", r.global);
-    assert_eq!(r.global.x, [-2.5; 3], "the minimum is the corner, exactly on the bounds");
+    assert_eq!(
+        r.global.x, [-2.5; 3],
+        "the minimum is the corner, exactly on the bounds"
+    );
 }
 
 /// The six-hump camel with a disc around one of its global minima and another around the local minimum
@@ -108,7 +138,11 @@ fn camel_with_holes(x: &[f64; 2]) -> Sample {
 fn infeasible_regions_block_the_local_run() {
     let b = Bounds::new([-3.0, -2.0], [3.0, 2.0]);
     let r = both(camel_with_holes, [1.75, -1.15], b, TunnelingOptions::default(), 6);
-    assert!(r.local > -0.2, "local run should stop on the rim of the disc at (1.70, −0.80): {}", r.local);
+    assert!(
+        r.local > -0.2,
+        "local run should stop on the rim of the disc at (1.70, −0.80): {}",
+        r.local
+    );
     assert!(r.global.sample.feasible());
     assert!((r.global.sample.value - CAMEL_MIN).abs() < 1e-6, "{:?}", r.global);
     assert_near(&r.global.x, &[-0.089842, 0.712656], 1e-3);
@@ -128,7 +162,10 @@ fn infeasible_start_is_searched_first() {
         violation: 1.0,
     };
     let e = tunneling(&mut nowhere, [0.0, 0.0], b, &opts, &mut rng, &never, &mut |_| {}).unwrap_err();
-    assert!(matches!(e, OptimizeError::Infeasible { violation } if violation == 1.0), "{e:?}");
+    assert!(
+        matches!(e, OptimizeError::Infeasible { violation } if violation == 1.0),
+        "{e:?}"
+    );
 }
 
 #[test]
@@ -165,11 +202,17 @@ fn evaluation_cap_and_cycle_reports() {
     let mut obj = |x: &[f64; 4]| free(levy(x));
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut seen = Vec::new();
-    let r = tunneling(&mut obj, [-6.3, 4.7, -3.1, 7.9], b, &opts, &mut rng, &never, &mut |c| seen.push(*c)).unwrap();
+    let r = tunneling(&mut obj, [-6.3, 4.7, -3.1, 7.9], b, &opts, &mut rng, &never, &mut |c| {
+        seen.push(*c)
+    })
+    .unwrap();
     assert_eq!(r.termination, Termination::EvaluationCap);
     assert_eq!(r.evaluations, 500);
     assert_eq!(seen, r.history);
-    assert!(seen.windows(2).all(|w| w[1].value <= w[0].value && w[1].cycle == w[0].cycle + 1));
+    assert!(
+        seen.windows(2)
+            .all(|w| w[1].value <= w[0].value && w[1].cycle == w[0].cycle + 1)
+    );
     assert_eq!(r.sample.value, seen.last().unwrap().value);
 }
 
@@ -185,7 +228,12 @@ fn auxiliary_function_gradient_matches_differences() {
         let mut t = x;
         t[i] += 1e-7;
         let (vt, _) = auxiliary_function(&t, f(&t), &grad(&t), &xs, fs, &poles, 2.5);
-        assert!(((vt - v) / 1e-7 - g[i]).abs() < 1e-4 * (1.0 + g[i].abs()), "{i}: {} vs {}", (vt - v) / 1e-7, g[i]);
+        assert!(
+            ((vt - v) / 1e-7 - g[i]).abs() < 1e-4 * (1.0 + g[i].abs()),
+            "{i}: {} vs {}",
+            (vt - v) / 1e-7,
+            g[i]
+        );
     }
     // A pole at x*: F grows without bound towards it when f − f* > 0.
     let near = [0.3 + 1e-4, 0.4];
