@@ -155,8 +155,8 @@ impl<'a, const D: usize, O: Objective<D>> Counted<'a, D, O> {
         self.evaluations += 1;
         let x = self.to_user(u);
         let mut s = self.objective.sample(&x);
-        if !(s.violation >= 0.0) {
-            // A NaN violation cannot be trusted as feasible.
+        if s.violation.is_nan() || s.violation < 0.0 {
+            // A NaN or negative violation cannot be trusted as feasible.
             s.violation = f64::INFINITY;
         }
         if s.feasible() && self.best.is_none_or(|(_, b)| s.value < b.value) {
@@ -293,7 +293,7 @@ pub(crate) fn fd_gradient<const D: usize, E>(
 /// Inverse-Hessian BFGS update H ← (I − ρ s yᵀ) H (I − ρ y sᵀ) + ρ s sᵀ, skipped unless sᵀy > 0.
 pub(crate) fn bfgs_update<const D: usize>(h: &mut [[f64; D]; D], s: &Point<D>, y: &Point<D>) {
     let sy = dot(s, y);
-    if !(sy > 1e-14) {
+    if sy.is_nan() || sy <= 1e-14 {
         return;
     }
     let rho = 1.0 / sy;
