@@ -13,9 +13,9 @@ use taskplace::domain::task::Placement;
 use taskplace::experiments::EXPERIMENTS;
 
 /// Grid points per design variable (β, δx, δy, δz).
-const GRID: [usize; 4] = [10, 7, 7, 7];
+const GRID: [usize; 4] = [12, 9, 9, 9];
 /// Best grid points refined per k.
-const REFINED: usize = 3;
+const REFINED: usize = 4;
 
 fn check(index: usize) {
     let spec = JobSpec::from_json(EXPERIMENTS[index]).unwrap();
