@@ -173,7 +173,8 @@ impl<'a, const D: usize, O: Objective<D>> Counted<'a, D, O> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) enum Mode {
     /// Minimise the value; the local phase rejects infeasible points, the tunneling phase sees
-    /// value + penalty·violation (the paper's tunneling is unconstrained) but accepts only feasible points.
+    /// value + penalty·violation (the paper's tunneling is unconstrained; an infinite penalty rejects
+    /// infeasible points there too) but accepts only feasible points.
     Constrained { penalty: f64 },
     /// Minimise the violation; reaching 0 ends the search (METHOD §6 Decision).
     Violation,
@@ -194,7 +195,14 @@ impl Mode {
     pub fn tunnel_score(self, s: &Sample) -> Option<f64> {
         match self {
             Mode::Constrained { penalty } => {
-                let h = s.value + penalty * s.violation;
+                if s.violation > 0.0 && penalty.is_infinite() {
+                    return None;
+                }
+                let h = if s.violation > 0.0 {
+                    s.value + penalty * s.violation
+                } else {
+                    s.value
+                };
                 h.is_finite().then_some(h)
             }
             Mode::Violation => s.violation.is_finite().then_some(s.violation),

@@ -36,7 +36,10 @@ pub struct TunnelingOptions {
     pub max_tunnel_iterations: u32,
     /// Movable poles per start direction.
     pub movable_poles: u32,
-    /// Weight of the violation in the tunneling phase, where infeasible points are passed through.
+    /// Weight of the violation in the tunneling phase; infinite (the default) rejects infeasible points
+    /// there as the minimisation phase does. For the placement problem an infeasible point costs about ten
+    /// feasible ones (the IK runs to its iteration cap at every unreachable sample), so a search that
+    /// wanders through the infeasible region spends most of its budget there.
     pub penalty: f64,
     /// A cycle improves when it lowers the best value by more than this, relative to 1 + |best|.
     pub improvement: f64,
@@ -56,7 +59,7 @@ impl Default for TunnelingOptions {
             tunnel_step: 0.05,
             max_tunnel_iterations: 10,
             movable_poles: 1,
-            penalty: 1e3,
+            penalty: f64::INFINITY,
             improvement: 1e-6,
             local: LocalOptions::default(),
         }
@@ -251,8 +254,9 @@ impl<const D: usize> Tunnel<'_, D> {
         }
     }
 
-    /// The whole phase: the start points x* + ε·r̂ first (one evaluation each: often one of them already
-    /// tunnels), then BFGS on F from each in turn.
+    /// The whole phase: the start points x* + ρ·r̂ (ρ = ε, 4ε, 12ε) first, one evaluation each since often
+    /// one of them already tunnels; then BFGS on F from the most promising ones, as many as directions.
+    /// The first point found ends the phase: the budget per k is a few thousand evaluations.
     fn run<O: Objective<D>, R: Rng + ?Sized>(&self, c: &mut Counted<'_, D, O>, rng: &mut R) -> Result<(), Flow<D>> {
         let free = c.free();
         let n_free = free.iter().filter(|&&f| f).count();
