@@ -1,14 +1,21 @@
 //! The whole method for one job (METHOD §6–§7): the reference placement, one global tunneling
 //! optimisation of f3 per k (in parallel on the current rayon pool), and the optimum with the lowest f4.
 //!
-//! INTERFACE DRAFT — the types below are the contract shared by the optimiser, the job layer and the
-//! transports. `solve` is implemented by the optimiser work.
+//! The types below are the contract shared by the optimiser, the job layer and the transports.
 
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::dynamics::DynamicsModel;
 use super::error::DomainError;
-use super::spec::JobSpec;
+use super::objective::{PlacementProblem, Reference, Workspace};
+use super::optimizer::{Bounds, CycleReport, OptimizeError, Sample, feasibility_search, tunneling};
+use super::spec::{JobSpec, OptimizerSettings};
 use super::spline::TaskSpline;
 use super::task::{BasePose, Placement};
 
@@ -133,6 +140,407 @@ pub struct SolveResult {
 /// Run a job on the current rayon pool. Same job (including `optimizer.seed`) ⇒ bit-identical result,
 /// whatever the number of threads.
 pub fn solve(spec: &JobSpec, observer: &dyn Observer) -> Result<SolveResult, DomainError> {
-    let _ = (spec, observer);
-    Err(DomainError::Infeasible("the optimiser is not built yet".into()))
+    let problem = spec.problem()?;
+    let ks = spec.k_values()?;
+    let (initial, bounds) = spec.search_box()?;
+    let settings = spec.optimizer_settings()?;
+    let bounds = Bounds::new(bounds.lower(), bounds.upper());
+    let cancelled = || observer.cancelled();
+
+    let reference = reference(&problem, initial, bounds, &settings, observer, ks[0])?;
+    let r = Reference {
+        f1: reference.f1,
+        f2: reference.f2,
+    };
+    let best_f4 = AtomicU64::new(f64::INFINITY.to_bits());
+    let per_k: Vec<Result<KOptimum, DomainError>> = ks
+        .par_iter()
+        .enumerate()
+        .map(|(k_index, &k)| {
+            let run = KRun {
+                problem: &problem,
+                reference: &reference,
+                r,
+                bounds,
+                settings: &settings,
+                observer,
+                best_f4: &best_f4,
+            };
+            let opt = run.optimise(k_index, k, &cancelled)?;
+            observer.on_progress(&Progress::KDone(opt.clone()));
+            Ok(opt)
+        })
+        .collect();
+    let per_k = per_k.into_iter().collect::<Result<Vec<_>, _>>()?;
+    // Lowest f4; the first such k on a tie, so that the choice does not depend on the schedule.
+    let best = per_k
+        .iter()
+        .fold(None::<&KOptimum>, |b, o| match b {
+            Some(b) if b.f4 <= o.f4 => Some(b),
+            _ => Some(o),
+        })
+        .cloned()
+        .ok_or_else(|| DomainError::Infeasible("no k value to optimise".into()))?;
+    let mut ws = Workspace::new(&problem);
+    let (_, details) = problem.evaluate_detailed(&best.placement, &mut ws);
+    let trajectory = details
+        .into_iter()
+        .map(|d| TrajectoryPoint {
+            t: d.t,
+            q: d.q,
+            qd: d.qd,
+            tau: d.tau,
+            manipulability: d.manipulability,
+        })
+        .collect();
+    Ok(SolveResult {
+        reference,
+        per_k,
+        best: BestResult {
+            optimum: best,
+            trajectory,
+        },
+        dynamics: problem.dynamics,
+        spline: problem.spline,
+    })
+}
+
+/// The random stream of one search: the job's seed, and a stream number per search (0 for the reference,
+/// k's index + 1 for k), so that a k's result does not depend on which thread runs it or when.
+fn stream(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(stream);
+    rng
+}
+
+fn optimize_error(e: OptimizeError, what: &str) -> DomainError {
+    match e {
+        OptimizeError::Cancelled => DomainError::Cancelled,
+        OptimizeError::Infeasible { violation } => DomainError::Infeasible(format!(
+            "{what}: no placement inside the bounds lets the robot follow the whole task \
+             (smallest s_E found {violation:.6} m)"
+        )),
+    }
+}
+
+/// f1⁰, f2⁰ at the initial placement, or at a feasible placement searched for from it (METHOD §6).
+fn reference(
+    problem: &PlacementProblem,
+    initial: Placement,
+    bounds: Bounds<4>,
+    settings: &OptimizerSettings,
+    observer: &dyn Observer,
+    first_k: f64,
+) -> Result<ReferenceResult, DomainError> {
+    let mut ws = Workspace::new(problem);
+    let e0 = problem.evaluate(&initial, &mut ws);
+    let (placement, e, searched) = if e0.feasible {
+        (initial, e0, false)
+    } else {
+        let mut rng = stream(settings.seed, 0);
+        let mut obj = |x: &[f64; 4]| {
+            let e = problem.evaluate(&Placement::from(*x), &mut ws);
+            Sample {
+                value: e.s_e,
+                violation: e.s_e,
+            }
+        };
+        let cancelled = || observer.cancelled();
+        let (x, _, evaluations) = feasibility_search(
+            &mut obj,
+            initial.into(),
+            bounds,
+            &settings.options,
+            &mut rng,
+            &cancelled,
+        )
+        .map_err(|e| optimize_error(e, "reference"))?;
+        let placement = Placement::from(x);
+        let e = problem.evaluate(&placement, &mut ws);
+        // One event for the whole search, before any k runs: f3 carries the s_E reached (0), and f4 the
+        // reference's own value 2 (Eq. 15), since there is no optimum yet.
+        observer.on_progress(&Progress::Iteration(IterationEvent {
+            k_index: 0,
+            k: first_k,
+            cycle: 0,
+            phase: Phase::Feasibility,
+            f3: e.s_e,
+            f4: 2.0,
+            best_f4: 2.0,
+            placement,
+            evaluations,
+        }));
+        (placement, e, true)
+    };
+    for (name, v) in [("f1", e.f1), ("f2", e.f2)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(DomainError::DegenerateReference(format!(
+                "{name}⁰ = {v} at the reference placement {:?}: Eq. 10 cannot be normalised by it",
+                <[f64; 4]>::from(placement)
+            )));
+        }
+    }
+    Ok(ReferenceResult {
+        placement,
+        f1: e.f1,
+        f2: e.f2,
+        searched,
+    })
+}
+
+/// What one k's global search needs.
+struct KRun<'a> {
+    problem: &'a PlacementProblem,
+    reference: &'a ReferenceResult,
+    r: Reference,
+    bounds: Bounds<4>,
+    settings: &'a OptimizerSettings,
+    observer: &'a dyn Observer,
+    best_f4: &'a AtomicU64,
+}
+
+impl KRun<'_> {
+    fn optimise(&self, k_index: usize, k: f64, cancelled: &dyn Fn() -> bool) -> Result<KOptimum, DomainError> {
+        let mut ws = Workspace::new(self.problem);
+        let r = self.r;
+        // f4 of the best feasible point so far, kept beside the optimiser's own record of that point
+        // (same rule: feasible, strictly lower f3) so that each cycle's event can carry it.
+        let best = Cell::new((f64::INFINITY, f64::NAN));
+        let mut obj = |x: &[f64; 4]| {
+            let e = self.problem.evaluate(&Placement::from(*x), &mut ws);
+            let f3 = e.f3(k, &r);
+            if e.feasible && f3.is_finite() && f3 < best.get().0 {
+                best.set((f3, e.f4(&r)));
+            }
+            Sample {
+                value: f3,
+                violation: e.s_e,
+            }
+        };
+        let mut history = Vec::new();
+        let mut on_cycle = |c: &CycleReport<4>| {
+            let f4 = best.get().1;
+            let seen = self.best_f4.fetch_min(f4.to_bits(), Ordering::Relaxed);
+            history.push(CycleRecord {
+                cycle: c.cycle,
+                f3: c.value,
+                f4,
+            });
+            self.observer.on_progress(&Progress::Iteration(IterationEvent {
+                k_index,
+                k,
+                cycle: c.cycle,
+                phase: Phase::Minimization,
+                f3: c.value,
+                f4,
+                best_f4: f64::from_bits(seen).min(f4),
+                placement: Placement::from(c.x),
+                evaluations: c.evaluations,
+            }));
+        };
+        let mut rng = stream(self.settings.seed, k_index as u64 + 1);
+        let result = tunneling(
+            &mut obj,
+            self.reference.placement.into(),
+            self.bounds,
+            &self.settings.options,
+            &mut rng,
+            cancelled,
+            &mut on_cycle,
+        )
+        .map_err(|e| optimize_error(e, &format!("k = {k}")))?;
+        let placement = Placement::from(result.x);
+        let e = self.problem.evaluate(&placement, &mut ws);
+        Ok(KOptimum {
+            k_index,
+            k,
+            placement,
+            f1: e.f1,
+            f2: e.f2,
+            f3: e.f3(k, &r),
+            f4: e.f4(&r),
+            s_e: e.s_e,
+            cycles: result.cycles,
+            evaluations: result.evaluations,
+            history,
+            base_pose: placement.base_pose(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::AtomicUsize;
+
+    use super::*;
+    use crate::domain::error::from_json_value;
+
+    const EXP1: &str = include_str!("../../examples/experiment1.json");
+
+    fn job(edit: impl FnOnce(&mut serde_json::Value)) -> JobSpec {
+        let mut v: serde_json::Value = serde_json::from_str(EXP1).unwrap();
+        v["k"] = serde_json::json!([0.2, 0.9, 0.5]);
+        edit(&mut v);
+        from_json_value(v).unwrap()
+    }
+
+    struct Recorder {
+        events: std::sync::Mutex<Vec<Progress>>,
+        cancel_after: Option<usize>,
+        polls: AtomicUsize,
+    }
+
+    impl Recorder {
+        fn new(cancel_after: Option<usize>) -> Self {
+            Self {
+                events: Default::default(),
+                cancel_after,
+                polls: AtomicUsize::new(0),
+            }
+        }
+    }
+
+    impl Observer for Recorder {
+        fn on_progress(&self, event: &Progress) {
+            self.events.lock().unwrap().push(event.clone());
+        }
+        fn cancelled(&self) -> bool {
+            let n = self.polls.fetch_add(1, Ordering::Relaxed);
+            self.cancel_after.is_some_and(|c| n >= c)
+        }
+    }
+
+    #[test]
+    fn bit_identical_whatever_the_thread_count() {
+        let spec = job(|_| {});
+        let run = |threads| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let r = pool.install(|| solve(&spec, &NoObserver)).unwrap();
+            serde_json::to_string(&r).unwrap()
+        };
+        let (one, two) = (run(1), run(2));
+        assert_eq!(one, two);
+        // A different seed is a different random stream (and so, in general, a different search).
+        let other = job(|v| v["optimizer"] = serde_json::json!({"seed": 77}));
+        let r1: SolveResult = serde_json::from_str(&one).unwrap();
+        let r2 = solve(&other, &NoObserver).unwrap();
+        assert_ne!(
+            r1.per_k.iter().map(|o| o.evaluations).collect::<Vec<_>>(),
+            r2.per_k.iter().map(|o| o.evaluations).collect::<Vec<_>>()
+        );
+    }
+
+    #[test]
+    fn result_is_consistent_and_streams_progress() {
+        let spec = job(|_| {});
+        let rec = Recorder::new(None);
+        let r = solve(&spec, &rec).unwrap();
+        assert!(!r.reference.searched);
+        assert_eq!(r.per_k.len(), 3);
+        let best = r.per_k.iter().map(|o| o.f4).fold(f64::INFINITY, f64::min);
+        assert_eq!(r.best.optimum.f4, best);
+        assert_eq!(r.best.trajectory.len(), 27);
+        let refr = Reference {
+            f1: r.reference.f1,
+            f2: r.reference.f2,
+        };
+        for (i, o) in r.per_k.iter().enumerate() {
+            assert_eq!(o.k_index, i);
+            assert_eq!(o.s_e, 0.0);
+            assert!(
+                o.f4 < 2.0,
+                "k = {}: the optimum must beat the reference, f4 = {}",
+                o.k,
+                o.f4
+            );
+            assert_eq!(o.history.len() as u32, o.cycles);
+            assert_eq!(o.history.last().unwrap().f3, o.f3);
+            assert!(o.history.windows(2).all(|w| w[1].f3 <= w[0].f3));
+            // f3 of the optimum is no worse than at the reference (where it is exactly 1).
+            assert!(o.f3 <= 1.0);
+            let mut ws = Workspace::new(&spec.problem().unwrap());
+            let e = spec.problem().unwrap().evaluate(&o.placement, &mut ws);
+            assert_eq!(e.f4(&refr), o.f4);
+        }
+        let events = rec.events.into_inner().unwrap();
+        let done: Vec<usize> = events
+            .iter()
+            .filter_map(|e| match e {
+                Progress::KDone(o) => Some(o.k_index),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(done.len(), 3);
+        for o in &r.per_k {
+            let its: Vec<&IterationEvent> = events
+                .iter()
+                .filter_map(|e| match e {
+                    Progress::Iteration(i) if i.k_index == o.k_index => Some(i),
+                    _ => None,
+                })
+                .collect();
+            assert_eq!(its.len() as u32, o.cycles);
+            assert!(its.iter().all(|i| i.best_f4 <= i.f4 && i.phase == Phase::Minimization));
+        }
+    }
+
+    #[test]
+    fn cancellation_stops_the_job() {
+        let spec = job(|_| {});
+        let rec = Recorder::new(Some(200));
+        assert_eq!(solve(&spec, &rec), Err(DomainError::Cancelled));
+        // Polled at every evaluation: only the threads' in-flight evaluations follow the flag.
+        let polls = rec.polls.load(Ordering::Relaxed);
+        assert!(polls < 200 + 3 * 4, "{polls} polls");
+    }
+
+    #[test]
+    fn infeasible_initial_placement_is_searched_for() {
+        // Shifted 0.45 m out, the task leaves the SCARA's 0.7 m reach.
+        let spec = job(|v| {
+            v["initial"] = serde_json::json!([0.0, 0.45, 0.0, 0.0]);
+            v["k"] = serde_json::json!([0.5]);
+        });
+        let problem = spec.problem().unwrap();
+        let mut ws = Workspace::new(&problem);
+        assert!(
+            !problem
+                .evaluate(&Placement::from([0.0, 0.45, 0.0, 0.0]), &mut ws)
+                .feasible
+        );
+        let rec = Recorder::new(None);
+        let r = solve(&spec, &rec).unwrap();
+        assert!(r.reference.searched);
+        assert!(problem.evaluate(&r.reference.placement, &mut ws).feasible);
+        assert!(rec.events.into_inner().unwrap().iter().any(|e| matches!(
+            e,
+            Progress::Iteration(IterationEvent {
+                phase: Phase::Feasibility,
+                ..
+            })
+        )));
+        // Nowhere feasible: the task is far out of reach inside the whole box.
+        let spec = job(|v| {
+            v["task"]["points"] = serde_json::json!([[0.0, 3.0, 0.0, -0.3], [1.0, 3.1, 0.0, -0.3]]);
+            v["k"] = serde_json::json!([0.5]);
+            v["optimizer"] = serde_json::json!({"max_evaluations": 300});
+        });
+        assert!(matches!(solve(&spec, &NoObserver), Err(DomainError::Infeasible(_))));
+    }
+
+    #[test]
+    fn degenerate_reference_and_bad_options_are_errors() {
+        // A path along the SCARA's singular stretched pose: f1⁰ = 0 cannot normalise Eq. 10.
+        let spec = job(|v| {
+            v["task"]["points"] = serde_json::json!([[0.0, 0.7, 0.0, -0.3], [1.0, 0.7, 0.0, -0.3]]);
+            v["k"] = serde_json::json!([0.5]);
+        });
+        let r = solve(&spec, &NoObserver);
+        assert!(matches!(r, Err(DomainError::DegenerateReference(_))), "{r:?}");
+        let spec = job(|v| v["optimizer"] = serde_json::json!({"patience": 0}));
+        match solve(&spec, &NoObserver) {
+            Err(DomainError::Spec(e)) => assert_eq!(e.field, "optimizer.patience"),
+            other => panic!("{other:?}"),
+        }
+    }
 }
