@@ -40,6 +40,69 @@ enum Command {
         #[arg(long)]
         placements: Option<PathBuf>,
     },
+    /// Serve REST and gRPC on one port, with the job queue and the store.
+    Serve(ServeArgs),
+    /// Exit 0 if a server answers `GET /readyz` with 200 (for a container health check).
+    Healthcheck {
+        /// Address of the server.
+        #[arg(long, env = "TASKPLACE_ADDR", default_value = "127.0.0.1:8080")]
+        addr: String,
+    },
+}
+
+#[derive(clap::Args)]
+struct ServeArgs {
+    /// Address to listen on (REST and gRPC).
+    #[arg(long, env = "TASKPLACE_ADDR", default_value = "127.0.0.1:8080")]
+    addr: std::net::SocketAddr,
+    /// The store: `sqlite://PATH` (created with its folder and schema if missing).
+    #[arg(long, env = "TASKPLACE_DATABASE_URL", default_value = taskplace::server::DEFAULT_DATABASE_URL)]
+    database_url: String,
+    /// Rayon worker threads (default: the number of cores).
+    #[arg(long, env = "TASKPLACE_WORKERS")]
+    workers: Option<usize>,
+    /// Jobs computing at once.
+    #[arg(long, env = "TASKPLACE_MAX_RUNNING")]
+    max_running: Option<usize>,
+    /// Most queued jobs; more get 429 / RESOURCE_EXHAUSTED.
+    #[arg(long, env = "TASKPLACE_QUEUE_CAPACITY")]
+    queue_capacity: Option<u64>,
+}
+
+fn serve(args: ServeArgs) -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("TASKPLACE_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    let mut jobs = taskplace::jobs::JobsConfig::default();
+    if let Some(n) = args.workers {
+        anyhow::ensure!(n > 0, "--workers must be at least 1");
+        jobs.workers = n;
+    }
+    if let Some(n) = args.max_running {
+        anyhow::ensure!(n > 0, "--max-running must be at least 1");
+        jobs.max_running = n;
+    }
+    if let Some(n) = args.queue_capacity {
+        jobs.queue_capacity = n;
+    }
+    let config = taskplace::server::ServerConfig {
+        addr: args.addr,
+        database_url: args.database_url,
+        jobs,
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .thread_name("taskplace-io")
+        .build()?;
+    rt.block_on(async {
+        let server = taskplace::server::Server::bind(config).await?;
+        eprintln!("taskplace listening on http://{}", server.local_addr());
+        server.run_until(taskplace::server::shutdown_signal()).await?;
+        anyhow::Ok(())
+    })
 }
 
 #[derive(Subcommand)]
@@ -67,6 +130,16 @@ fn parse_placement(s: &str) -> Result<Placement> {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
+    let cli = match cli.command {
+        Command::Serve(args) => return serve(args),
+        Command::Healthcheck { addr } => {
+            let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+            return rt
+                .block_on(taskplace::server::healthcheck(&addr))
+                .map_err(|e| anyhow::anyhow!(e));
+        }
+        other => Cli { command: other },
+    };
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     match cli.command {
@@ -124,6 +197,7 @@ fn main() -> Result<()> {
                 writeln!(out)?;
             }
         }
+        Command::Serve(_) | Command::Healthcheck { .. } => unreachable!("handled above"),
     }
     Ok(())
 }

@@ -10,7 +10,7 @@ use super::kinematics::{Frame, link_transform};
 use super::robot::{Chain, Convention, JointType, MAX_JOINTS};
 
 /// What the torque includes (METHOD §6).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum DynamicsModel {
     /// Rigid links only (the default).

@@ -167,7 +167,7 @@ impl Jacobian {
 }
 
 /// Which Jacobian the manipulability measure uses (METHOD §6).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ManipulabilityKind {
     /// The 3×n translational Jacobian of the tool point (the default).

@@ -99,7 +99,7 @@ impl Evaluation {
 }
 
 /// One sample of a detailed evaluation.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct SampleDetail {
     pub t: f64,
     /// The placed target point (m).

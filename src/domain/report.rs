@@ -11,7 +11,7 @@ use super::spline::TaskSpline;
 use super::task::Placement;
 
 /// The reference placement's values, when another placement was evaluated.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ReferenceReport {
     pub placement: Placement,
     pub f1: f64,
@@ -24,7 +24,7 @@ pub struct ReferenceReport {
 }
 
 /// One evaluated placement with every sample.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct EvaluateReport {
     pub placement: Placement,
     pub f1: f64,

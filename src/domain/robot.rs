@@ -14,7 +14,7 @@ use super::error::{DomainError, SpecError, from_json_str};
 pub const MAX_JOINTS: usize = 12;
 
 /// Which Denavit–Hartenberg convention the rows use.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Convention {
     /// Standard DH (Corke, Paul): A_i = Rz(θ_i)·Tz(d_i)·Tx(a_i)·Rx(α_i); joint i moves about z_{i−1}.
@@ -24,7 +24,7 @@ pub enum Convention {
     Modified,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum JointType {
     Revolute,
@@ -32,7 +32,7 @@ pub enum JointType {
 }
 
 /// Motor and gearbox data, referred to the motor side as in Corke's toolbox.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Actuator {
     /// Motor rotor inertia Jm (kg·m²).
@@ -45,7 +45,7 @@ pub struct Actuator {
     pub tc: [f64; 2],
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Joint {
     #[serde(rename = "type")]
@@ -68,7 +68,7 @@ pub struct Joint {
 }
 
 /// A robot as a JSON document.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Robot {
     pub name: String,

@@ -13,7 +13,7 @@ use super::spline::TaskSpline;
 use super::task::{BasePose, Placement};
 
 /// Which phase of a tunneling cycle an event comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {
     /// Looking for a feasible reference placement (only when the initial one is infeasible).
@@ -23,7 +23,7 @@ pub enum Phase {
 }
 
 /// One tunneling cycle of one k: one "iteration" of the paper's Figures 3, 9 and 14.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct IterationEvent {
     /// Position of this k in the job's k list.
     pub k_index: usize,
@@ -41,7 +41,7 @@ pub struct IterationEvent {
 }
 
 /// Progress of a job, in the order it happens.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum Progress {
     Iteration(IterationEvent),
@@ -65,7 +65,7 @@ impl Observer for NoObserver {
 }
 
 /// The reference values f1⁰, f2⁰ of Eq. 10 and where they come from.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ReferenceResult {
     pub placement: Placement,
     pub f1: f64,
@@ -75,7 +75,7 @@ pub struct ReferenceResult {
 }
 
 /// One tunneling cycle's best values, for the history plots.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct CycleRecord {
     pub cycle: u32,
     pub f3: f64,
@@ -83,7 +83,7 @@ pub struct CycleRecord {
 }
 
 /// The global optimum of f3 for one k.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct KOptimum {
     pub k_index: usize,
     pub k: f64,
@@ -101,7 +101,7 @@ pub struct KOptimum {
 }
 
 /// One sample of the best placement's trajectory.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct TrajectoryPoint {
     pub t: f64,
     pub q: Vec<f64>,
@@ -111,7 +111,7 @@ pub struct TrajectoryPoint {
 }
 
 /// The optimum with the lowest f4, with its trajectory.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct BestResult {
     #[serde(flatten)]
     pub optimum: KOptimum,
@@ -119,7 +119,7 @@ pub struct BestResult {
 }
 
 /// The result of a job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct SolveResult {
     pub reference: ReferenceResult,
     pub per_k: Vec<KOptimum>,

@@ -13,7 +13,7 @@ use super::robot::{BUILTIN_NAMES, MAX_JOINTS, Robot};
 use super::task::{Placement, TaskSpec};
 
 /// A built-in robot by name, or a whole robot model inline.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 #[serde(untagged)]
 pub enum RobotRef {
     Name(String),
@@ -49,7 +49,7 @@ impl RobotRef {
 }
 
 /// Search box of the design variables (METHOD §3).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct BoundsSpec {
     #[serde(default = "default_beta")]
@@ -90,7 +90,7 @@ impl BoundsSpec {
 }
 
 /// Knobs of the tunneling optimiser (METHOD §7). Every field is optional.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct OptimizerSpec {
     /// Stop after this many consecutive cycles without improvement (the paper: 5).
@@ -114,7 +114,7 @@ pub struct OptimizerSpec {
 }
 
 /// The job document.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct JobSpec {
     pub robot: RobotRef,

@@ -19,7 +19,7 @@ pub enum EndCondition {
 }
 
 /// How the task's reference points become a path (METHOD §2 and the rest-to-rest option of §5).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum TaskSpline {
     /// The paper's choice: not-a-knot cubic (MATLAB's `spline`).

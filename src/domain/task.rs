@@ -12,7 +12,7 @@ pub const MAX_SAMPLES: usize = 10_000;
 pub const MAX_POINTS: usize = 10_000;
 
 /// A task as a JSON document: reference points interpolated to `samples` points, or the samples themselves.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TaskSpec {
     /// Reference points `[t, x, y, z]` (s, m), t strictly increasing.
@@ -174,6 +174,21 @@ impl From<Placement> for [f64; 4] {
     }
 }
 
+/// OpenAPI schema: a placement is the JSON array `[β, δx, δy, δz]` (rad, m).
+impl utoipa::PartialSchema for Placement {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        utoipa::openapi::schema::ArrayBuilder::new()
+            .items(utoipa::openapi::ObjectBuilder::new().schema_type(utoipa::openapi::schema::Type::Number))
+            .min_items(Some(4))
+            .max_items(Some(4))
+            .description(Some(
+                "Design vector [β, δx, δy, δz]: rotation about z (rad) and translation (m)",
+            ))
+            .into()
+    }
+}
+impl utoipa::ToSchema for Placement {}
+
 impl Placement {
     #[inline]
     pub fn rotation(&self) -> Matrix3<f64> {
@@ -207,7 +222,7 @@ impl Placement {
 }
 
 /// Where the robot base goes, in the task's frame, to see the task as placed.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct BasePose {
     /// Rotation of the base about the vertical axis (rad).
     pub rotation_z: f64,

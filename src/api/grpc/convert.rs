@@ -1,0 +1,580 @@
+//! Between the protobuf messages and the domain. Incoming job documents become the equivalent JSON
+//! document and go through the same parser and validation as REST, so errors name the same fields.
+
+use serde_json::{Map, Value, json};
+
+use super::pb;
+use crate::domain::SpecError;
+use crate::domain::dynamics::DynamicsModel;
+use crate::domain::kinematics::ManipulabilityKind;
+use crate::domain::report::{EvaluateReport, ReferenceReport};
+use crate::domain::robot::{Convention, JointType, Robot};
+use crate::domain::solve::{IterationEvent, KOptimum, Phase, SolveResult};
+use crate::domain::spec::{JobSpec, RobotRef};
+use crate::domain::spline::TaskSpline;
+use crate::domain::task::{BasePose, Placement};
+use crate::jobs::model::{EventKind, JobFailure, JobProgress, JobRecord, JobStatus, StatusChange, StoredEvent};
+
+// ---------------------------------------------------------------------------------------------- input
+
+fn points(v: &[pb::TimedPoint]) -> Value {
+    Value::Array(v.iter().map(|p| json!([p.t, p.x, p.y, p.z])).collect())
+}
+
+fn range(r: &pb::Range) -> Value {
+    json!([r.lower, r.upper])
+}
+
+fn vec3(v: &pb::Vec3) -> Value {
+    json!([v.x, v.y, v.z])
+}
+
+fn unknown_enum(field: &str, v: i32) -> SpecError {
+    SpecError::new(field, format!("unknown enum value {v}"))
+}
+
+fn robot_json(r: &pb::Robot) -> Result<Value, SpecError> {
+    let mut m = Map::new();
+    m.insert("name".into(), json!(r.name));
+    if let Some(d) = &r.description {
+        m.insert("description".into(), json!(d));
+    }
+    match pb::Convention::try_from(r.convention) {
+        Ok(pb::Convention::Standard) => {
+            m.insert("convention".into(), json!("standard"));
+        }
+        Ok(pb::Convention::Modified) => {
+            m.insert("convention".into(), json!("modified"));
+        }
+        Ok(pb::Convention::Unspecified) => return Err(SpecError::new("robot.convention", "required")),
+        Err(_) => return Err(unknown_enum("robot.convention", r.convention)),
+    }
+    if let Some(g) = &r.gravity {
+        m.insert("gravity".into(), vec3(g));
+    }
+    if !r.base.is_empty() {
+        if r.base.len() != 16 {
+            return Err(SpecError::new(
+                "robot.base",
+                format!("needs 16 values (a row-major 4×4 matrix), got {}", r.base.len()),
+            ));
+        }
+        let rows: Vec<Value> = r.base.chunks(4).map(|c| json!(c)).collect();
+        m.insert("base".into(), Value::Array(rows));
+    }
+    if let Some(t) = &r.tool {
+        m.insert("tool".into(), vec3(t));
+    }
+    m.insert("home".into(), json!(r.home));
+    let mut joints = Vec::with_capacity(r.joints.len());
+    for (i, j) in r.joints.iter().enumerate() {
+        let f = |name: &str| format!("robot.joints[{i}].{name}");
+        let mut jm = Map::new();
+        let ty = match pb::JointType::try_from(j.r#type) {
+            Ok(pb::JointType::Revolute) => "revolute",
+            Ok(pb::JointType::Prismatic) => "prismatic",
+            Ok(pb::JointType::Unspecified) => return Err(SpecError::new(f("type"), "required")),
+            Err(_) => return Err(unknown_enum(&f("type"), j.r#type)),
+        };
+        jm.insert("type".into(), json!(ty));
+        jm.insert("a".into(), json!(j.a));
+        jm.insert("alpha".into(), json!(j.alpha));
+        jm.insert("d".into(), json!(j.d));
+        jm.insert("theta".into(), json!(j.theta));
+        let limits = j
+            .limits
+            .as_ref()
+            .ok_or_else(|| SpecError::new(f("limits"), "required"))?;
+        jm.insert("limits".into(), range(limits));
+        jm.insert("mass".into(), json!(j.mass));
+        jm.insert("com".into(), j.com.as_ref().map_or(json!([0.0, 0.0, 0.0]), vec3));
+        let inertia = j
+            .inertia
+            .as_ref()
+            .ok_or_else(|| SpecError::new(f("inertia"), "required"))?;
+        jm.insert(
+            "inertia".into(),
+            json!([
+                inertia.ixx,
+                inertia.iyy,
+                inertia.izz,
+                inertia.ixy,
+                inertia.iyz,
+                inertia.ixz
+            ]),
+        );
+        if let Some(a) = &j.actuator {
+            jm.insert(
+                "actuator".into(),
+                json!({"jm": a.jm, "g": a.g, "b": a.b, "tc": [a.tc_positive, a.tc_negative]}),
+            );
+        }
+        joints.push(Value::Object(jm));
+    }
+    m.insert("joints".into(), Value::Array(joints));
+    if let Some(e) = r.enforce_triangle_inequality {
+        m.insert("enforce_triangle_inequality".into(), json!(e));
+    }
+    Ok(Value::Object(m))
+}
+
+/// The JSON document equivalent to a protobuf job.
+pub fn job_json(j: &pb::JobSpec) -> Result<Value, SpecError> {
+    let mut m = Map::new();
+    match &j.robot {
+        Some(pb::job_spec::Robot::RobotName(n)) => {
+            m.insert("robot".into(), json!(n));
+        }
+        Some(pb::job_spec::Robot::RobotModel(r)) => {
+            m.insert("robot".into(), robot_json(r)?);
+        }
+        None => return Err(SpecError::new("robot", "required: give robot_name or robot_model")),
+    }
+    let t = j.task.as_ref().ok_or_else(|| SpecError::new("task", "required"))?;
+    let mut tm = Map::new();
+    if !t.points.is_empty() {
+        tm.insert("points".into(), points(&t.points));
+    }
+    if let Some(n) = t.samples {
+        tm.insert("samples".into(), json!(n));
+    }
+    match pb::TaskSpline::try_from(t.spline) {
+        Ok(pb::TaskSpline::Unspecified) => {}
+        Ok(pb::TaskSpline::NotAKnot) => {
+            tm.insert("spline".into(), json!("not_a_knot"));
+        }
+        Ok(pb::TaskSpline::Natural) => {
+            tm.insert("spline".into(), json!("natural"));
+        }
+        Ok(pb::TaskSpline::RestToRest) => {
+            tm.insert("spline".into(), json!("rest_to_rest"));
+        }
+        Err(_) => return Err(unknown_enum("task.spline", t.spline)),
+    }
+    if !t.path.is_empty() {
+        tm.insert("path".into(), points(&t.path));
+    }
+    m.insert("task".into(), Value::Object(tm));
+    m.insert("epsilon".into(), json!(j.epsilon));
+    if !j.q0.is_empty() {
+        m.insert("q0".into(), json!(j.q0));
+    }
+    match pb::DynamicsModel::try_from(j.dynamics) {
+        Ok(pb::DynamicsModel::Unspecified) => {}
+        Ok(pb::DynamicsModel::Rigid) => {
+            m.insert("dynamics".into(), json!("rigid"));
+        }
+        Ok(pb::DynamicsModel::Actuated) => {
+            m.insert("dynamics".into(), json!("actuated"));
+        }
+        Err(_) => return Err(unknown_enum("dynamics", j.dynamics)),
+    }
+    match pb::Manipulability::try_from(j.manipulability) {
+        Ok(pb::Manipulability::Unspecified) => {}
+        Ok(pb::Manipulability::Translational) => {
+            m.insert("manipulability".into(), json!("translational"));
+        }
+        Ok(pb::Manipulability::Full) => {
+            m.insert("manipulability".into(), json!("full"));
+        }
+        Err(_) => return Err(unknown_enum("manipulability", j.manipulability)),
+    }
+    if !j.k.is_empty() {
+        m.insert("k".into(), json!(j.k));
+    }
+    if let Some(p) = &j.initial {
+        m.insert("initial".into(), json!([p.beta, p.dx, p.dy, p.dz]));
+    }
+    if let Some(b) = &j.bounds {
+        let mut bm = Map::new();
+        for (name, r) in [("beta", &b.beta), ("dx", &b.dx), ("dy", &b.dy), ("dz", &b.dz)] {
+            if let Some(r) = r {
+                bm.insert(name.into(), range(r));
+            }
+        }
+        m.insert("bounds".into(), Value::Object(bm));
+    }
+    if let Some(o) = &j.optimizer {
+        let mut om = Map::new();
+        if let Some(v) = o.patience {
+            om.insert("patience".into(), json!(v));
+        }
+        if let Some(v) = o.max_cycles {
+            om.insert("max_cycles".into(), json!(v));
+        }
+        if let Some(v) = o.max_evaluations {
+            om.insert("max_evaluations".into(), json!(v));
+        }
+        if let Some(v) = o.seed {
+            om.insert("seed".into(), json!(v));
+        }
+        if let Some(v) = o.eta {
+            om.insert("eta".into(), json!(v));
+        }
+        if let Some(v) = o.directions {
+            om.insert("directions".into(), json!(v));
+        }
+        m.insert("optimizer".into(), Value::Object(om));
+    }
+    Ok(Value::Object(m))
+}
+
+pub fn job_spec(j: Option<&pb::JobSpec>) -> Result<JobSpec, SpecError> {
+    let j = j.ok_or_else(|| SpecError::new("job", "required"))?;
+    crate::domain::error::from_json_value(job_json(j)?)
+}
+
+pub fn placement_in(p: &pb::Placement) -> Placement {
+    Placement::from([p.beta, p.dx, p.dy, p.dz])
+}
+
+// --------------------------------------------------------------------------------------------- output
+
+fn pb_vec3(v: [f64; 3]) -> pb::Vec3 {
+    pb::Vec3 {
+        x: v[0],
+        y: v[1],
+        z: v[2],
+    }
+}
+
+fn pb_range(r: [f64; 2]) -> pb::Range {
+    pb::Range {
+        lower: r[0],
+        upper: r[1],
+    }
+}
+
+fn pb_points(v: &[[f64; 4]]) -> Vec<pb::TimedPoint> {
+    v.iter()
+        .map(|p| pb::TimedPoint {
+            t: p[0],
+            x: p[1],
+            y: p[2],
+            z: p[3],
+        })
+        .collect()
+}
+
+pub fn pb_placement(p: &Placement) -> pb::Placement {
+    let a: [f64; 4] = (*p).into();
+    pb::Placement {
+        beta: a[0],
+        dx: a[1],
+        dy: a[2],
+        dz: a[3],
+    }
+}
+
+pub fn pb_robot(r: &Robot) -> pb::Robot {
+    pb::Robot {
+        name: r.name.clone(),
+        description: r.description.clone(),
+        convention: match r.convention {
+            Convention::Standard => pb::Convention::Standard,
+            Convention::Modified => pb::Convention::Modified,
+        } as i32,
+        gravity: Some(pb_vec3(r.gravity)),
+        base: r
+            .base
+            .map(|b| b.iter().flatten().copied().collect())
+            .unwrap_or_default(),
+        tool: r.tool.map(pb_vec3),
+        home: r.home.clone(),
+        joints: r
+            .joints
+            .iter()
+            .map(|j| pb::Joint {
+                r#type: match j.joint_type {
+                    JointType::Revolute => pb::JointType::Revolute,
+                    JointType::Prismatic => pb::JointType::Prismatic,
+                } as i32,
+                a: j.a,
+                alpha: j.alpha,
+                d: j.d,
+                theta: j.theta,
+                limits: Some(pb_range(j.limits)),
+                mass: j.mass,
+                com: Some(pb_vec3(j.com)),
+                inertia: Some(pb::Inertia {
+                    ixx: j.inertia[0],
+                    iyy: j.inertia[1],
+                    izz: j.inertia[2],
+                    ixy: j.inertia[3],
+                    iyz: j.inertia[4],
+                    ixz: j.inertia[5],
+                }),
+                actuator: j.actuator.as_ref().map(|a| pb::Actuator {
+                    jm: a.jm,
+                    g: a.g,
+                    b: a.b,
+                    tc_positive: a.tc[0],
+                    tc_negative: a.tc[1],
+                }),
+            })
+            .collect(),
+        enforce_triangle_inequality: Some(r.enforce_triangle_inequality),
+    }
+}
+
+fn pb_spline(s: TaskSpline) -> pb::TaskSpline {
+    match s {
+        TaskSpline::NotAKnot => pb::TaskSpline::NotAKnot,
+        TaskSpline::Natural => pb::TaskSpline::Natural,
+        TaskSpline::RestToRest => pb::TaskSpline::RestToRest,
+    }
+}
+
+fn pb_dynamics(d: DynamicsModel) -> pb::DynamicsModel {
+    match d {
+        DynamicsModel::Rigid => pb::DynamicsModel::Rigid,
+        DynamicsModel::Actuated => pb::DynamicsModel::Actuated,
+    }
+}
+
+pub fn pb_job_spec(s: &JobSpec) -> pb::JobSpec {
+    pb::JobSpec {
+        robot: Some(match &s.robot {
+            RobotRef::Name(n) => pb::job_spec::Robot::RobotName(n.clone()),
+            RobotRef::Inline(r) => pb::job_spec::Robot::RobotModel(pb_robot(r)),
+        }),
+        task: Some(pb::Task {
+            points: s.task.points.as_deref().map(pb_points).unwrap_or_default(),
+            samples: s.task.samples.map(|n| n as u32),
+            spline: pb_spline(s.task.spline) as i32,
+            path: s.task.path.as_deref().map(pb_points).unwrap_or_default(),
+        }),
+        epsilon: s.epsilon,
+        q0: s.q0.clone().unwrap_or_default(),
+        dynamics: pb_dynamics(s.dynamics) as i32,
+        manipulability: match s.manipulability {
+            ManipulabilityKind::Translational => pb::Manipulability::Translational,
+            ManipulabilityKind::Full => pb::Manipulability::Full,
+        } as i32,
+        k: s.k.clone().unwrap_or_default(),
+        initial: s.initial.map(|a| pb_placement(&Placement::from(a))),
+        bounds: s.bounds.map(|b| pb::Bounds {
+            beta: Some(pb_range(b.beta)),
+            dx: Some(pb_range(b.dx)),
+            dy: Some(pb_range(b.dy)),
+            dz: Some(pb_range(b.dz)),
+        }),
+        optimizer: s.optimizer.map(|o| pb::Optimizer {
+            patience: o.patience,
+            max_cycles: o.max_cycles,
+            max_evaluations: o.max_evaluations,
+            seed: o.seed,
+            eta: o.eta,
+            directions: o.directions,
+        }),
+    }
+}
+
+fn pb_base_pose(b: &BasePose) -> pb::BasePose {
+    pb::BasePose {
+        rotation_z: b.rotation_z,
+        translation: Some(pb_vec3(b.translation)),
+        matrix: b.matrix.iter().flatten().copied().collect(),
+    }
+}
+
+pub fn pb_k_optimum(k: &KOptimum) -> pb::KOptimum {
+    pb::KOptimum {
+        k_index: k.k_index as u32,
+        k: k.k,
+        placement: Some(pb_placement(&k.placement)),
+        f1: k.f1,
+        f2: k.f2,
+        f3: k.f3,
+        f4: k.f4,
+        s_e: k.s_e,
+        cycles: k.cycles,
+        evaluations: k.evaluations,
+        history: k
+            .history
+            .iter()
+            .map(|c| pb::CycleRecord {
+                cycle: c.cycle,
+                f3: c.f3,
+                f4: c.f4,
+            })
+            .collect(),
+        base_pose: Some(pb_base_pose(&k.base_pose)),
+    }
+}
+
+pub fn pb_result(r: &SolveResult) -> pb::JobResult {
+    pb::JobResult {
+        reference: Some(pb::ReferenceResult {
+            placement: Some(pb_placement(&r.reference.placement)),
+            f1: r.reference.f1,
+            f2: r.reference.f2,
+            searched: r.reference.searched,
+        }),
+        per_k: r.per_k.iter().map(pb_k_optimum).collect(),
+        best: Some(pb::BestResult {
+            optimum: Some(pb_k_optimum(&r.best.optimum)),
+            trajectory: r
+                .best
+                .trajectory
+                .iter()
+                .map(|p| pb::TrajectoryPoint {
+                    t: p.t,
+                    q: p.q.clone(),
+                    qd: p.qd.clone(),
+                    tau: p.tau.clone(),
+                    manipulability: p.manipulability,
+                })
+                .collect(),
+        }),
+        dynamics: pb_dynamics(r.dynamics) as i32,
+        spline: r.spline.map_or(pb::TaskSpline::Unspecified, pb_spline) as i32,
+    }
+}
+
+pub fn pb_evaluate(r: &EvaluateReport) -> pb::EvaluateResponse {
+    pb::EvaluateResponse {
+        placement: Some(pb_placement(&r.placement)),
+        f1: r.f1,
+        f2: r.f2,
+        s_e: r.s_e,
+        feasible: r.feasible,
+        dynamics: pb_dynamics(r.dynamics) as i32,
+        spline: r.spline.map_or(pb::TaskSpline::Unspecified, pb_spline) as i32,
+        reference: r.reference.as_ref().map(|x: &ReferenceReport| pb::ReferenceReport {
+            placement: Some(pb_placement(&x.placement)),
+            f1: x.f1,
+            f2: x.f2,
+            s_e: x.s_e,
+            feasible: x.feasible,
+            f4: x.f4,
+        }),
+        samples: r
+            .samples
+            .iter()
+            .map(|s| pb::Sample {
+                t: s.t,
+                target: Some(pb_vec3(s.target)),
+                q: s.q.clone(),
+                qd: s.qd.clone(),
+                qdd: s.qdd.clone(),
+                tau: s.tau.clone(),
+                manipulability: s.manipulability,
+                ik_error: s.ik_error,
+            })
+            .collect(),
+    }
+}
+
+pub fn pb_status(s: JobStatus) -> pb::JobStatus {
+    match s {
+        JobStatus::Queued => pb::JobStatus::Queued,
+        JobStatus::Running => pb::JobStatus::Running,
+        JobStatus::Succeeded => pb::JobStatus::Succeeded,
+        JobStatus::Failed => pb::JobStatus::Failed,
+        JobStatus::Cancelled => pb::JobStatus::Cancelled,
+    }
+}
+
+pub fn status_in(s: i32) -> Result<Option<JobStatus>, SpecError> {
+    Ok(
+        match pb::JobStatus::try_from(s).map_err(|_| unknown_enum("status", s))? {
+            pb::JobStatus::Unspecified => None,
+            pb::JobStatus::Queued => Some(JobStatus::Queued),
+            pb::JobStatus::Running => Some(JobStatus::Running),
+            pb::JobStatus::Succeeded => Some(JobStatus::Succeeded),
+            pb::JobStatus::Failed => Some(JobStatus::Failed),
+            pb::JobStatus::Cancelled => Some(JobStatus::Cancelled),
+        },
+    )
+}
+
+fn pb_failure(f: &JobFailure) -> pb::JobFailure {
+    pb::JobFailure {
+        code: f.code.clone(),
+        message: f.message.clone(),
+        field: f.field.clone().unwrap_or_default(),
+    }
+}
+
+fn pb_progress(p: &JobProgress) -> pb::JobProgress {
+    pb::JobProgress {
+        k_total: p.k_total,
+        k_done: p.k_done,
+        cycles: p.cycles,
+        evaluations: p.evaluations,
+        best_f4: p.best_f4,
+    }
+}
+
+pub fn timestamp(s: &str) -> Option<prost_types::Timestamp> {
+    humantime::parse_rfc3339(s).ok().map(prost_types::Timestamp::from)
+}
+
+/// A job; `full` includes its document and result (not in lists).
+pub fn pb_job(r: &JobRecord, full: bool) -> pb::Job {
+    let spec = full
+        .then(|| serde_json::from_value::<JobSpec>(r.spec.clone()).ok())
+        .flatten()
+        .map(|s| pb_job_spec(&s));
+    let result = full
+        .then(|| {
+            r.result
+                .as_ref()
+                .and_then(|v| serde_json::from_value::<SolveResult>(v.clone()).ok())
+        })
+        .flatten()
+        .map(|s| pb_result(&s));
+    pb::Job {
+        id: r.id.clone(),
+        status: pb_status(r.status) as i32,
+        spec,
+        created_at: timestamp(&r.created_at),
+        started_at: r.started_at.as_deref().and_then(timestamp),
+        finished_at: r.finished_at.as_deref().and_then(timestamp),
+        progress: Some(pb_progress(&r.progress)),
+        result,
+        error: r.error.as_ref().map(pb_failure),
+        cancel_requested: r.cancel_requested,
+        attempts: r.attempts,
+    }
+}
+
+pub fn pb_event(e: &StoredEvent) -> pb::JobEvent {
+    use pb::job_event::Event;
+    let event = match e.kind {
+        EventKind::Iteration => serde_json::from_value::<IterationEvent>(e.data.clone()).ok().map(|i| {
+            Event::Iteration(pb::IterationEvent {
+                k_index: i.k_index as u32,
+                k: i.k,
+                cycle: i.cycle,
+                phase: match i.phase {
+                    Phase::Feasibility => pb::Phase::Feasibility,
+                    Phase::Minimization => pb::Phase::Minimization,
+                    Phase::Tunneling => pb::Phase::Tunneling,
+                } as i32,
+                f3: i.f3,
+                f4: i.f4,
+                best_f4: i.best_f4,
+                placement: Some(pb_placement(&i.placement)),
+                evaluations: i.evaluations,
+            })
+        }),
+        EventKind::KDone => serde_json::from_value::<KOptimum>(e.data.clone())
+            .ok()
+            .map(|k| Event::KDone(pb_k_optimum(&k))),
+        EventKind::Status => serde_json::from_value::<StatusChange>(e.data.clone()).ok().map(|s| {
+            Event::Status(pb::StatusEvent {
+                status: pb_status(s.status) as i32,
+                reason: s.reason.unwrap_or_default(),
+                error: s.error.as_ref().map(pb_failure),
+            })
+        }),
+    };
+    pb::JobEvent {
+        job_id: e.job_id.clone(),
+        sequence: e.seq,
+        time: timestamp(&e.created_at),
+        event,
+    }
+}

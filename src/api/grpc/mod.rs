@@ -1,0 +1,154 @@
+//! gRPC (tonic): the `taskplace.v1.Taskplace` service, with `grpc.health.v1.Health` and server
+//! reflection, on the same port as REST.
+
+pub mod convert;
+
+use std::pin::Pin;
+
+use futures::{Stream, StreamExt};
+use tonic::{Request, Response, Status};
+
+use crate::domain::robot::Robot;
+use crate::error::ServiceError;
+use crate::jobs::JobService;
+
+/// The generated protobuf types, client and server.
+pub mod pb {
+    tonic::include_proto!("taskplace.v1");
+
+    /// The encoded descriptor set of `proto/taskplace/v1/*.proto` (for reflection).
+    pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/taskplace_descriptor.bin"));
+}
+
+use pb::taskplace_server::{Taskplace, TaskplaceServer};
+
+/// The one mapping of [`ServiceError`] to gRPC.
+pub fn status_of(e: ServiceError) -> Status {
+    let message = match e.field() {
+        Some(f) => format!("{f}: {}", e.message()),
+        None => e.message(),
+    };
+    let mut status = match &e {
+        ServiceError::Malformed { .. } | ServiceError::UnsupportedMediaType(_) | ServiceError::Invalid(_) => {
+            Status::invalid_argument(message)
+        }
+        ServiceError::NotFound { .. } => Status::not_found(message),
+        ServiceError::Conflict(_) => Status::failed_precondition(message),
+        ServiceError::QueueFull { .. } => Status::resource_exhausted(message),
+        ServiceError::Unavailable(_) => Status::unavailable(message),
+        ServiceError::Internal(_) => {
+            tracing::error!(error = %e, "internal error");
+            Status::internal(message)
+        }
+    };
+    if let Some(f) = e.field()
+        && let Ok(v) = f.parse()
+    {
+        status.metadata_mut().insert("taskplace-field", v);
+    }
+    if let ServiceError::QueueFull { retry_after_secs, .. } = &e
+        && let Ok(v) = retry_after_secs.to_string().parse()
+    {
+        status.metadata_mut().insert("retry-after", v);
+    }
+    status
+}
+
+fn invalid(e: crate::domain::SpecError) -> Status {
+    status_of(ServiceError::Invalid(e))
+}
+
+pub struct TaskplaceService {
+    jobs: JobService,
+}
+
+impl TaskplaceService {
+    pub fn server(jobs: JobService) -> TaskplaceServer<TaskplaceService> {
+        TaskplaceServer::new(TaskplaceService { jobs }).max_decoding_message_size(crate::api::rest::MAX_BODY_BYTES)
+    }
+}
+
+type EventStream = Pin<Box<dyn Stream<Item = Result<pb::JobEvent, Status>> + Send + 'static>>;
+
+#[tonic::async_trait]
+impl Taskplace for TaskplaceService {
+    async fn list_robots(&self, _: Request<pb::ListRobotsRequest>) -> Result<Response<pb::ListRobotsResponse>, Status> {
+        Ok(Response::new(pb::ListRobotsResponse {
+            robots: Robot::builtins()
+                .iter()
+                .map(|r| pb::RobotSummary {
+                    name: r.name.clone(),
+                    description: r.description.clone().unwrap_or_default(),
+                    joints: r.dof() as u32,
+                })
+                .collect(),
+        }))
+    }
+
+    async fn get_robot(&self, req: Request<pb::GetRobotRequest>) -> Result<Response<pb::Robot>, Status> {
+        let name = req.into_inner().name;
+        let r = Robot::builtin(&name).map_err(|_| status_of(ServiceError::not_found("robot", name)))?;
+        Ok(Response::new(convert::pb_robot(&r)))
+    }
+
+    async fn evaluate(&self, req: Request<pb::EvaluateRequest>) -> Result<Response<pb::EvaluateResponse>, Status> {
+        let req = req.into_inner();
+        let spec = convert::job_spec(req.job.as_ref()).map_err(invalid)?;
+        let placement = req.placement.as_ref().map(convert::placement_in);
+        let r = self.jobs.evaluate(spec, placement).await.map_err(status_of)?;
+        Ok(Response::new(convert::pb_evaluate(&r)))
+    }
+
+    async fn submit_job(&self, req: Request<pb::SubmitJobRequest>) -> Result<Response<pb::Job>, Status> {
+        let spec = convert::job_spec(req.into_inner().job.as_ref()).map_err(invalid)?;
+        let rec = self.jobs.submit(spec).await.map_err(status_of)?;
+        Ok(Response::new(convert::pb_job(&rec, true)))
+    }
+
+    async fn get_job(&self, req: Request<pb::GetJobRequest>) -> Result<Response<pb::Job>, Status> {
+        let rec = self.jobs.get(&req.into_inner().id).await.map_err(status_of)?;
+        Ok(Response::new(convert::pb_job(&rec, true)))
+    }
+
+    async fn list_jobs(&self, req: Request<pb::ListJobsRequest>) -> Result<Response<pb::ListJobsResponse>, Status> {
+        let req = req.into_inner();
+        let status = convert::status_in(req.status).map_err(invalid)?;
+        let cursor = if req.cursor.is_empty() {
+            None
+        } else {
+            Some(
+                req.cursor
+                    .parse::<i64>()
+                    .map_err(|_| invalid(crate::domain::SpecError::new("cursor", "not a cursor of this list")))?,
+            )
+        };
+        let limit = if req.limit == 0 { 50 } else { req.limit };
+        if limit > crate::jobs::MAX_PAGE {
+            return Err(invalid(crate::domain::SpecError::new(
+                "limit",
+                format!("must be at most {}", crate::jobs::MAX_PAGE),
+            )));
+        }
+        let (jobs, next) = self.jobs.list(status, cursor, limit).await.map_err(status_of)?;
+        Ok(Response::new(pb::ListJobsResponse {
+            jobs: jobs.iter().map(|j| convert::pb_job(j, false)).collect(),
+            next_cursor: next.map(|c| c.to_string()).unwrap_or_default(),
+        }))
+    }
+
+    async fn cancel_job(&self, req: Request<pb::CancelJobRequest>) -> Result<Response<pb::Job>, Status> {
+        let rec = match self.jobs.cancel(&req.into_inner().id).await.map_err(status_of)? {
+            crate::jobs::Cancelled::Done(r) | crate::jobs::Cancelled::Requested(r) => r,
+        };
+        Ok(Response::new(convert::pb_job(&rec, true)))
+    }
+
+    type WatchJobStream = EventStream;
+
+    async fn watch_job(&self, req: Request<pb::WatchJobRequest>) -> Result<Response<Self::WatchJobStream>, Status> {
+        let req = req.into_inner();
+        let events = self.jobs.events(&req.id, req.after_sequence).await.map_err(status_of)?;
+        let stream = events.map(|r| r.map(|e| convert::pb_event(&e)).map_err(status_of));
+        Ok(Response::new(Box::pin(stream)))
+    }
+}

@@ -1,0 +1,4 @@
+//! The transports: thin adapters over [`crate::jobs::JobService`].
+
+pub mod grpc;
+pub mod rest;

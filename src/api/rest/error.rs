@@ -1,0 +1,63 @@
+//! The one mapping of [`ServiceError`] to HTTP.
+
+use axum::Json;
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::Serialize;
+use utoipa::ToSchema;
+
+use crate::error::ServiceError;
+
+/// The body of every error response.
+#[derive(Debug, Serialize, serde::Deserialize, ToSchema)]
+pub struct ErrorBody {
+    pub error: ErrorDetail,
+}
+
+#[derive(Debug, Serialize, serde::Deserialize, ToSchema)]
+pub struct ErrorDetail {
+    /// Stable machine-readable code: `malformed_request`, `unsupported_media_type`, `invalid_input`,
+    /// `not_found`, `conflict`, `queue_full`, `unavailable`, `internal`.
+    pub code: String,
+    pub message: String,
+    /// JSON path of the offending value of the request, for bad input (e.g. `task.points[2][0]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub field: Option<String>,
+}
+
+pub fn status_of(e: &ServiceError) -> StatusCode {
+    match e {
+        ServiceError::Malformed { .. } => StatusCode::BAD_REQUEST,
+        ServiceError::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+        ServiceError::Invalid(_) => StatusCode::UNPROCESSABLE_ENTITY,
+        ServiceError::NotFound { .. } => StatusCode::NOT_FOUND,
+        ServiceError::Conflict(_) => StatusCode::CONFLICT,
+        ServiceError::QueueFull { .. } => StatusCode::TOO_MANY_REQUESTS,
+        ServiceError::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
+        ServiceError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
+    }
+}
+
+pub fn body_of(e: &ServiceError) -> ErrorBody {
+    ErrorBody {
+        error: ErrorDetail {
+            code: e.code().to_string(),
+            message: e.message(),
+            field: e.field().map(str::to_string),
+        },
+    }
+}
+
+impl IntoResponse for ServiceError {
+    fn into_response(self) -> Response {
+        if matches!(self, ServiceError::Internal(_)) {
+            tracing::error!(error = %self, "internal error");
+        }
+        let mut resp = (status_of(&self), Json(body_of(&self))).into_response();
+        if let ServiceError::QueueFull { retry_after_secs, .. } = &self {
+            resp.headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from(*retry_after_secs));
+        }
+        resp
+    }
+}

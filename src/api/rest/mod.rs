@@ -1,0 +1,338 @@
+//! REST (axum): JSON over HTTP, Server-Sent Events for progress, OpenAPI generated from these handlers.
+
+pub mod error;
+pub mod views;
+
+use std::convert::Infallible;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::{DefaultBodyLimit, Path, Query, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use futures::{Stream, StreamExt};
+use serde::Deserialize;
+use utoipa::OpenApi;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+use crate::domain::report::EvaluateReport;
+use crate::domain::robot::Robot;
+use crate::domain::spec::JobSpec;
+use crate::domain::task::Placement;
+use crate::error::{ServiceError, parse_json};
+use crate::jobs::model::{JobStatus, StoredEvent};
+use crate::jobs::{Cancelled, JobService};
+use error::ErrorBody;
+use views::{HealthBody, JobList, JobSummary, JobView, RobotList, RobotSummary};
+
+/// Largest accepted request body.
+pub const MAX_BODY_BYTES: usize = 4 * 1024 * 1024;
+
+/// What the handlers share.
+#[derive(Clone)]
+pub struct AppState {
+    pub jobs: JobService,
+    /// False once shutdown has begun.
+    pub serving: Arc<AtomicBool>,
+}
+
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "taskplace",
+        description = "Optimal task placement of a serial robot for manipulability and mechanical power: \
+                       robots, one-placement evaluation, and optimisation jobs with live progress.",
+        license(name = "MIT OR Apache-2.0")
+    ),
+    tags(
+        (name = "robots", description = "Built-in robot models"),
+        (name = "evaluate", description = "One placement"),
+        (name = "jobs", description = "Optimisation jobs"),
+        (name = "ops", description = "Health, readiness and metrics")
+    )
+)]
+struct ApiDoc;
+
+/// The REST router and its OpenAPI document. `/openapi.json` and `/docs` are added by the server.
+pub fn router(state: AppState) -> (axum::Router, utoipa::openapi::OpenApi) {
+    let (router, mut api) = OpenApiRouter::with_openapi(ApiDoc::openapi())
+        .routes(routes!(healthz))
+        .routes(routes!(readyz))
+        .routes(routes!(metrics))
+        .routes(routes!(list_robots))
+        .routes(routes!(get_robot))
+        .routes(routes!(evaluate))
+        .routes(routes!(submit_job, list_jobs))
+        .routes(routes!(get_job, cancel_job))
+        .routes(routes!(job_events))
+        .split_for_parts();
+    api.info.version = env!("CARGO_PKG_VERSION").to_string();
+    let router = router.layer(DefaultBodyLimit::max(MAX_BODY_BYTES)).with_state(state);
+    (router, api)
+}
+
+/// The answer to a path no route knows.
+pub async fn not_found() -> ServiceError {
+    ServiceError::NotFound {
+        what: "route",
+        id: "this path".into(),
+    }
+}
+
+fn require_json(headers: &HeaderMap) -> Result<(), ServiceError> {
+    let Some(ct) = headers.get(header::CONTENT_TYPE) else {
+        return Ok(());
+    };
+    let ct = ct.to_str().unwrap_or("").to_ascii_lowercase();
+    let essence = ct.split(';').next().unwrap_or("").trim();
+    if essence == "application/json" || essence.ends_with("+json") {
+        Ok(())
+    } else {
+        Err(ServiceError::UnsupportedMediaType(essence.to_string()))
+    }
+}
+
+/// Liveness: the process answers.
+#[utoipa::path(get, path = "/healthz", tag = "ops", responses((status = 200, body = HealthBody)))]
+async fn healthz() -> Json<HealthBody> {
+    Json(HealthBody { status: "ok".into() })
+}
+
+/// Readiness: the store answers and the server is not shutting down.
+#[utoipa::path(get, path = "/readyz", tag = "ops", responses(
+    (status = 200, body = HealthBody),
+    (status = 503, description = "The store is unreachable or the server is stopping", body = ErrorBody)
+))]
+async fn readyz(State(s): State<AppState>) -> Result<Json<HealthBody>, ServiceError> {
+    if !s.serving.load(Ordering::Relaxed) {
+        return Err(ServiceError::Unavailable("the server is shutting down".into()));
+    }
+    s.jobs.ready().await?;
+    Ok(Json(HealthBody { status: "ready".into() }))
+}
+
+/// Prometheus metrics: jobs by state, queue depth, running jobs, evaluations, job durations.
+#[utoipa::path(get, path = "/metrics", tag = "ops", responses(
+    (status = 200, description = "Prometheus text exposition format", body = String, content_type = "text/plain"),
+    (status = 503, body = ErrorBody)
+))]
+async fn metrics(State(s): State<AppState>) -> Result<Response, ServiceError> {
+    let text = s.jobs.metrics_text().await?;
+    Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], text).into_response())
+}
+
+/// The built-in robots.
+#[utoipa::path(get, path = "/v1/robots", tag = "robots", responses((status = 200, body = RobotList)))]
+async fn list_robots() -> Json<RobotList> {
+    Json(RobotList {
+        robots: Robot::builtins().iter().map(RobotSummary::from).collect(),
+    })
+}
+
+/// One built-in robot's full model, as a job may give it inline.
+#[utoipa::path(get, path = "/v1/robots/{name}", tag = "robots",
+    params(("name" = String, Path, description = "Robot name, e.g. `puma560`")),
+    responses((status = 200, body = Robot), (status = 404, body = ErrorBody)))]
+async fn get_robot(Path(name): Path<String>) -> Result<Json<Robot>, ServiceError> {
+    Robot::builtin(&name)
+        .map(Json)
+        .map_err(|_| ServiceError::not_found("robot", name))
+}
+
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+struct EvaluateParams {
+    /// The placement `β,δx,δy,δz` (rad, m); default the job's initial placement.
+    placement: Option<String>,
+}
+
+fn parse_placement(s: &str) -> Result<Placement, ServiceError> {
+    let bad = |m: String| ServiceError::Invalid(crate::domain::SpecError::new("placement", m));
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| bad(format!("takes four numbers β,δx,δy,δz: {e}")))?;
+    let a = <[f64; 4]>::try_from(v.as_slice())
+        .map_err(|_| bad(format!("takes four numbers β,δx,δy,δz, got {}", v.len())))?;
+    Ok(Placement::from(a))
+}
+
+/// Evaluate one placement of a job: the same output as `taskplace evaluate`. The body is the job document.
+#[utoipa::path(post, path = "/v1/evaluate", tag = "evaluate", params(EvaluateParams),
+    request_body(content = JobSpec, content_type = "application/json"),
+    responses(
+        (status = 200, body = EvaluateReport),
+        (status = 400, description = "Not JSON", body = ErrorBody),
+        (status = 415, body = ErrorBody),
+        (status = 422, description = "Invalid document, naming the field", body = ErrorBody)
+    ))]
+async fn evaluate(
+    State(s): State<AppState>,
+    Query(p): Query<EvaluateParams>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Json<EvaluateReport>, ServiceError> {
+    require_json(&headers)?;
+    let spec: JobSpec = parse_json(&body)?;
+    let placement = p.placement.as_deref().map(parse_placement).transpose()?;
+    Ok(Json(s.jobs.evaluate(spec, placement).await?))
+}
+
+/// Submit an optimisation job. It is stored as `queued` before the answer.
+#[utoipa::path(post, path = "/v1/jobs", tag = "jobs",
+    request_body(content = JobSpec, content_type = "application/json"),
+    responses(
+        (status = 202, description = "Accepted and queued", body = JobView,
+            headers(("Location" = String, description = "URL of the job"))),
+        (status = 400, description = "Not JSON", body = ErrorBody),
+        (status = 415, body = ErrorBody),
+        (status = 422, description = "Invalid job, naming the field", body = ErrorBody),
+        (status = 429, description = "The queue is full", body = ErrorBody,
+            headers(("Retry-After" = u64, description = "Seconds to wait"))),
+        (status = 503, body = ErrorBody)
+    ))]
+async fn submit_job(State(s): State<AppState>, headers: HeaderMap, body: Bytes) -> Result<Response, ServiceError> {
+    require_json(&headers)?;
+    let spec: JobSpec = parse_json(&body)?;
+    let rec = s.jobs.submit(spec).await?;
+    let location = format!("/v1/jobs/{}", rec.id);
+    Ok((
+        StatusCode::ACCEPTED,
+        [(header::LOCATION, location)],
+        Json(JobView::from(rec)),
+    )
+        .into_response())
+}
+
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+struct ListParams {
+    /// Only jobs with this status: `queued`, `running`, `succeeded`, `failed` or `cancelled`.
+    status: Option<String>,
+    /// `next_cursor` of the previous page.
+    cursor: Option<String>,
+    /// Jobs per page, 1 to 200 (default 50).
+    limit: Option<String>,
+}
+
+/// Jobs, newest first, a page at a time.
+#[utoipa::path(get, path = "/v1/jobs", tag = "jobs", params(ListParams),
+    responses((status = 200, body = JobList), (status = 422, body = ErrorBody), (status = 503, body = ErrorBody)))]
+async fn list_jobs(State(s): State<AppState>, Query(p): Query<ListParams>) -> Result<Json<JobList>, ServiceError> {
+    let invalid = |f: &str, m: String| ServiceError::Invalid(crate::domain::SpecError::new(f, m));
+    let status = p
+        .status
+        .as_deref()
+        .map(|v| JobStatus::parse(v).ok_or_else(|| invalid("status", format!("unknown status `{v}`"))))
+        .transpose()?;
+    let cursor = p
+        .cursor
+        .as_deref()
+        .map(|v| {
+            v.parse::<i64>()
+                .map_err(|_| invalid("cursor", format!("`{v}` is not a cursor of this list")))
+        })
+        .transpose()?;
+    let limit = match p.limit.as_deref() {
+        None => 50,
+        Some(v) => match v.parse::<u32>() {
+            Ok(n) if (1..=crate::jobs::MAX_PAGE).contains(&n) => n,
+            _ => {
+                return Err(invalid(
+                    "limit",
+                    format!("must be an integer from 1 to {}", crate::jobs::MAX_PAGE),
+                ));
+            }
+        },
+    };
+    let (jobs, next) = s.jobs.list(status, cursor, limit).await?;
+    Ok(Json(JobList {
+        jobs: jobs.into_iter().map(JobSummary::from).collect(),
+        next_cursor: next.map(|c| c.to_string()),
+    }))
+}
+
+/// One job: its document, status, progress, and its result or failure once finished.
+#[utoipa::path(get, path = "/v1/jobs/{id}", tag = "jobs", params(("id" = String, Path, description = "Job id")),
+    responses((status = 200, body = JobView), (status = 404, body = ErrorBody), (status = 503, body = ErrorBody)))]
+async fn get_job(State(s): State<AppState>, Path(id): Path<String>) -> Result<Json<JobView>, ServiceError> {
+    Ok(Json(s.jobs.get(&id).await?.into()))
+}
+
+/// Cancel a job. Idempotent: a cancelled job stays cancelled (200); a running one is stopped promptly (202).
+#[utoipa::path(delete, path = "/v1/jobs/{id}", tag = "jobs", params(("id" = String, Path, description = "Job id")),
+    responses(
+        (status = 200, description = "Cancelled", body = JobView),
+        (status = 202, description = "Running; cancellation requested", body = JobView),
+        (status = 404, body = ErrorBody),
+        (status = 409, description = "Already succeeded or failed", body = ErrorBody),
+        (status = 503, body = ErrorBody)
+    ))]
+async fn cancel_job(State(s): State<AppState>, Path(id): Path<String>) -> Result<Response, ServiceError> {
+    Ok(match s.jobs.cancel(&id).await? {
+        Cancelled::Done(r) => (StatusCode::OK, Json(JobView::from(r))).into_response(),
+        Cancelled::Requested(r) => (StatusCode::ACCEPTED, Json(JobView::from(r))).into_response(),
+    })
+}
+
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+struct EventsParams {
+    /// Start after this event id (like the `Last-Event-ID` header, which wins when both are given).
+    after: Option<u64>,
+}
+
+/// Server-Sent Events of a job: `iteration` (one per tunneling cycle), `k_done` (one per finished k) and
+/// `status`. Every event has an `id` (its sequence number); a late subscriber first gets the events so far;
+/// `Last-Event-ID` resumes; the stream ends after the terminal status.
+#[utoipa::path(get, path = "/v1/jobs/{id}/events", tag = "jobs",
+    params(("id" = String, Path, description = "Job id"), EventsParams,
+        ("Last-Event-ID" = Option<u64>, Header, description = "Resume after this event id")),
+    responses(
+        (status = 200, description = "An event stream; each `data` is the JSON of an IterationEvent, a KOptimum \
+            or a StatusChange, as the event name says", content_type = "text/event-stream", body = String),
+        (status = 404, body = ErrorBody),
+        (status = 422, body = ErrorBody)
+    ))]
+async fn job_events(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    Query(p): Query<EventsParams>,
+    headers: HeaderMap,
+) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ServiceError> {
+    let after = match headers.get("last-event-id") {
+        Some(v) => v
+            .to_str()
+            .ok()
+            .and_then(|v| v.trim().parse::<u64>().ok())
+            .ok_or_else(|| {
+                ServiceError::Invalid(crate::domain::SpecError::new(
+                    "Last-Event-ID",
+                    "must be the id of an earlier event (a non-negative integer)",
+                ))
+            })?,
+        None => p.after.unwrap_or(0),
+    };
+    let events = s.jobs.events(&id, after).await?;
+    let stream = events.map(|r| {
+        Ok(match r {
+            Ok(ev) => sse_event(&ev),
+            Err(e) => Event::default()
+                .event("error")
+                .data(serde_json::to_string(&error::body_of(&e)).unwrap_or_default()),
+        })
+    });
+    Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
+}
+
+fn sse_event(ev: &StoredEvent) -> Event {
+    Event::default()
+        .id(ev.seq.to_string())
+        .event(ev.kind.as_str())
+        .data(ev.data.to_string())
+}

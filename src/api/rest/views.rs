@@ -1,0 +1,120 @@
+//! The JSON shapes of the REST API.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::domain::robot::Robot;
+use crate::domain::solve::SolveResult;
+use crate::domain::spec::JobSpec;
+use crate::jobs::model::{JobFailure, JobProgress, JobRecord, JobStatus};
+
+/// A job with its document, progress and, once finished, its result or failure.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct JobView {
+    pub id: String,
+    pub status: JobStatus,
+    /// The job document as accepted.
+    #[schema(value_type = JobSpec)]
+    pub spec: serde_json::Value,
+    /// RFC 3339 UTC.
+    pub created_at: String,
+    pub started_at: Option<String>,
+    pub finished_at: Option<String>,
+    pub progress: JobProgress,
+    /// The optimiser's result, for `succeeded`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<SolveResult>)]
+    pub result: Option<serde_json::Value>,
+    /// Why it failed, for `failed`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<JobFailure>,
+    /// A cancellation was asked for.
+    pub cancel_requested: bool,
+    /// Runs started (more than 1 after a restart interrupted it).
+    pub attempts: u32,
+}
+
+impl From<JobRecord> for JobView {
+    fn from(r: JobRecord) -> Self {
+        JobView {
+            id: r.id,
+            status: r.status,
+            spec: r.spec,
+            created_at: r.created_at,
+            started_at: r.started_at,
+            finished_at: r.finished_at,
+            progress: r.progress,
+            result: r.result,
+            error: r.error,
+            cancel_requested: r.cancel_requested,
+            attempts: r.attempts,
+        }
+    }
+}
+
+/// A job in a list: everything but the document and the result.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct JobSummary {
+    pub id: String,
+    pub status: JobStatus,
+    pub created_at: String,
+    pub started_at: Option<String>,
+    pub finished_at: Option<String>,
+    pub progress: JobProgress,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<JobFailure>,
+}
+
+impl From<JobRecord> for JobSummary {
+    fn from(r: JobRecord) -> Self {
+        JobSummary {
+            id: r.id,
+            status: r.status,
+            created_at: r.created_at,
+            started_at: r.started_at,
+            finished_at: r.finished_at,
+            progress: r.progress,
+            error: r.error,
+        }
+    }
+}
+
+/// One page of jobs, newest first.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct JobList {
+    pub jobs: Vec<JobSummary>,
+    /// Pass as `cursor` for the next page; absent on the last page.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub next_cursor: Option<String>,
+}
+
+/// A built-in robot in the list.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct RobotSummary {
+    pub name: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    pub joints: usize,
+}
+
+impl From<&Robot> for RobotSummary {
+    fn from(r: &Robot) -> Self {
+        RobotSummary {
+            name: r.name.clone(),
+            description: r.description.clone(),
+            joints: r.dof(),
+        }
+    }
+}
+
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct RobotList {
+    pub robots: Vec<RobotSummary>,
+}
+
+/// Health and readiness.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct HealthBody {
+    /// `ok` (alive) or `ready` (the store answers).
+    pub status: String,
+}

@@ -1,0 +1,98 @@
+//! The one error type of the service layer. The transports map it once each: to an HTTP status with
+//! `{"error": {"code", "message", "field"?}}` (`api::rest::error`) and to a gRPC status (`api::grpc`).
+
+use thiserror::Error;
+
+use crate::domain::SpecError;
+use crate::store::StoreError;
+
+#[derive(Debug, Error)]
+pub enum ServiceError {
+    /// The request body is not JSON at all (syntax, truncation, wrong content type) → 400.
+    #[error("malformed request: {message}")]
+    Malformed { field: Option<String>, message: String },
+    /// The body is not sent as JSON → 415.
+    #[error("unsupported media type `{0}`; send `application/json`")]
+    UnsupportedMediaType(String),
+    /// The document is JSON but not a valid job / placement → 422 (INVALID_ARGUMENT), naming the field.
+    #[error("invalid input: {0}")]
+    Invalid(SpecError),
+    /// No such job or robot → 404.
+    #[error("{what} `{id}` not found")]
+    NotFound { what: &'static str, id: String },
+    /// The request contradicts the resource's state → 409 (FAILED_PRECONDITION).
+    #[error("{0}")]
+    Conflict(String),
+    /// The queue is full → 429 with Retry-After (RESOURCE_EXHAUSTED).
+    #[error("the queue is full ({capacity} jobs waiting); retry in {retry_after_secs} s")]
+    QueueFull { capacity: u64, retry_after_secs: u64 },
+    /// The store is down or the server is shutting down → 503 (UNAVAILABLE).
+    #[error("unavailable: {0}")]
+    Unavailable(String),
+    /// A bug → 500 (INTERNAL).
+    #[error("internal error: {0}")]
+    Internal(String),
+}
+
+impl ServiceError {
+    /// A stable machine-readable code.
+    pub fn code(&self) -> &'static str {
+        match self {
+            ServiceError::Malformed { .. } => "malformed_request",
+            ServiceError::UnsupportedMediaType(_) => "unsupported_media_type",
+            ServiceError::Invalid(_) => "invalid_input",
+            ServiceError::NotFound { .. } => "not_found",
+            ServiceError::Conflict(_) => "conflict",
+            ServiceError::QueueFull { .. } => "queue_full",
+            ServiceError::Unavailable(_) => "unavailable",
+            ServiceError::Internal(_) => "internal",
+        }
+    }
+
+    /// The offending field, for bad input.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            ServiceError::Malformed { field, .. } => field.as_deref(),
+            ServiceError::Invalid(e) if !e.field.is_empty() => Some(&e.field),
+            _ => None,
+        }
+    }
+
+    /// The message without the code's prefix.
+    pub fn message(&self) -> String {
+        match self {
+            ServiceError::Malformed { message, .. } => message.clone(),
+            ServiceError::Invalid(e) => e.message.clone(),
+            other => other.to_string(),
+        }
+    }
+
+    pub fn not_found(what: &'static str, id: impl Into<String>) -> Self {
+        ServiceError::NotFound { what, id: id.into() }
+    }
+}
+
+impl From<SpecError> for ServiceError {
+    fn from(e: SpecError) -> Self {
+        ServiceError::Invalid(e)
+    }
+}
+
+impl From<StoreError> for ServiceError {
+    fn from(e: StoreError) -> Self {
+        match e {
+            StoreError::Unavailable(m) => ServiceError::Unavailable(format!("store: {m}")),
+            StoreError::Corrupt(m) => ServiceError::Internal(m),
+        }
+    }
+}
+
+/// Parse a JSON request body: syntax errors are [`ServiceError::Malformed`] (400), type and shape errors
+/// [`ServiceError::Invalid`] (422) naming the field.
+pub fn parse_json<T: serde::de::DeserializeOwned>(body: &[u8]) -> Result<T, ServiceError> {
+    let value: serde_json::Value = serde_json::from_slice(body).map_err(|e| ServiceError::Malformed {
+        field: None,
+        message: format!("the body is not valid JSON: {e}"),
+    })?;
+    crate::domain::error::from_json_value(value).map_err(ServiceError::Invalid)
+}

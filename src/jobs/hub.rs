@@ -1,0 +1,51 @@
+//! Live fan-out of recorded events to subscribers in this process. The store is the truth: a subscriber
+//! first reads what is recorded, then follows the live channel, and falls back to the store whenever it
+//! lags, the channel closes, or nothing arrives for a while (another replica may be writing).
+
+use std::collections::HashMap;
+use std::sync::Mutex;
+
+use tokio::sync::broadcast;
+
+use super::model::StoredEvent;
+
+const CHANNEL_CAPACITY: usize = 1024;
+
+#[derive(Default)]
+pub struct Hub {
+    channels: Mutex<HashMap<String, broadcast::Sender<StoredEvent>>>,
+}
+
+impl Hub {
+    pub fn subscribe(&self, job_id: &str) -> broadcast::Receiver<StoredEvent> {
+        let mut map = self.channels.lock().expect("hub lock");
+        map.entry(job_id.to_string())
+            .or_insert_with(|| broadcast::channel(CHANNEL_CAPACITY).0)
+            .subscribe()
+    }
+
+    /// Hand an event that is already in the store to the live subscribers. A terminal event closes the
+    /// job's channel once delivered.
+    pub fn publish(&self, ev: &StoredEvent) {
+        let mut map = self.channels.lock().expect("hub lock");
+        if let Some(tx) = map.get(&ev.job_id) {
+            let _ = tx.send(ev.clone());
+        }
+        if ev.is_terminal() {
+            map.remove(&ev.job_id);
+        }
+    }
+
+    /// Forget a job's channel when its last subscriber has gone.
+    pub fn release(&self, job_id: &str) {
+        let mut map = self.channels.lock().expect("hub lock");
+        if map.get(job_id).is_some_and(|tx| tx.receiver_count() == 0) {
+            map.remove(job_id);
+        }
+    }
+
+    /// Close every channel (shutdown): subscribers see the end of their live stream.
+    pub fn close_all(&self) {
+        self.channels.lock().expect("hub lock").clear();
+    }
+}

@@ -1,0 +1,356 @@
+//! The job service: validation, a bounded queue kept in the store, a rayon worker pool, live progress,
+//! cancellation and start-up recovery. It knows nothing of HTTP or gRPC: both transports call it.
+//!
+//! - `submit` validates, then persists the job (`queued`) before returning; a full queue is
+//!   [`ServiceError::QueueFull`].
+//! - A dispatcher task claims the oldest queued job from the store whenever fewer than `max_running` run,
+//!   and runs it on the rayon pool; the tokio runtime never computes. Progress comes back through a
+//!   channel, is recorded in batches, then fanned out live ([`hub`]).
+//! - Cancellation sets a per-job flag that the solver polls (`Observer::cancelled`); the store keeps the
+//!   request so that any replica's worker sees it.
+//! - Shutdown stops the dispatcher and asks running solves to stop; their jobs go back to `queued`.
+//!   At start-up, jobs left `running` by a process that died are queued again. Results are
+//!   deterministic, and the events an earlier attempt recorded are not recorded twice.
+
+pub mod hub;
+pub mod metrics;
+pub mod model;
+mod run;
+
+use std::collections::HashMap;
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use tokio::sync::{Notify, broadcast, mpsc, oneshot};
+use tokio_stream::wrappers::ReceiverStream;
+use tokio_util::sync::CancellationToken;
+use tokio_util::task::TaskTracker;
+
+use crate::domain::report::{EvaluateReport, check_placement, evaluate_report};
+use crate::domain::spec::JobSpec;
+use crate::domain::task::Placement;
+use crate::error::ServiceError;
+use crate::store::{CancelOutcome, JobFilter, NewJob, Store};
+use model::{JobRecord, JobStatus, StatusChange, StoredEvent};
+
+/// Sizes of the queue and the pool.
+#[derive(Debug, Clone)]
+pub struct JobsConfig {
+    /// Rayon worker threads.
+    pub workers: usize,
+    /// Jobs computing at once (each spreads its k values over the pool).
+    pub max_running: usize,
+    /// Most queued (not yet running) jobs; more are refused with `QueueFull`.
+    pub queue_capacity: u64,
+    /// Seconds a refused client is told to wait.
+    pub retry_after_secs: u64,
+    /// Claim and run queued jobs. False makes an API-only instance that accepts and serves jobs but
+    /// leaves running them to another instance on the same store.
+    pub run_jobs: bool,
+}
+
+impl Default for JobsConfig {
+    fn default() -> Self {
+        let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+        Self {
+            workers: cores,
+            max_running: 2,
+            queue_capacity: 64,
+            retry_after_secs: 5,
+            run_jobs: true,
+        }
+    }
+}
+
+/// Most jobs one list page holds.
+pub const MAX_PAGE: u32 = 200;
+
+/// The result of `cancel`.
+#[derive(Debug, Clone)]
+pub enum Cancelled {
+    /// The job is cancelled now (it was queued, or had been cancelled before).
+    Done(JobRecord),
+    /// The job is running; it will be recorded `cancelled` promptly.
+    Requested(JobRecord),
+}
+
+#[derive(Clone)]
+pub struct JobService {
+    inner: Arc<Inner>,
+}
+
+struct Inner {
+    store: Arc<dyn Store>,
+    pool: rayon::ThreadPool,
+    config: JobsConfig,
+    wake: Notify,
+    hub: hub::Hub,
+    /// Cancel flags of the jobs this process is running.
+    live: Mutex<HashMap<String, Arc<AtomicBool>>>,
+    shutdown: CancellationToken,
+    tasks: TaskTracker,
+}
+
+impl JobService {
+    /// Recover interrupted jobs and start the dispatcher. `shutdown` stops everything.
+    pub async fn start(
+        store: Arc<dyn Store>,
+        config: JobsConfig,
+        shutdown: CancellationToken,
+    ) -> Result<JobService, ServiceError> {
+        metrics::init();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(config.workers.max(1))
+            .thread_name(|i| format!("taskplace-worker-{i}"))
+            .build()
+            .map_err(|e| ServiceError::Internal(format!("worker pool: {e}")))?;
+        let inner = Arc::new(Inner {
+            store,
+            pool,
+            config,
+            wake: Notify::new(),
+            hub: hub::Hub::default(),
+            live: Mutex::new(HashMap::new()),
+            shutdown,
+            tasks: TaskTracker::new(),
+        });
+        // Start-up recovery: a job still `running` was interrupted (crash, kill); run it again.
+        for id in inner.store.running_jobs().await? {
+            let change =
+                StatusChange::new(JobStatus::Queued).with_reason("interrupted by a restart; it will run again");
+            if let Some(ev) = inner.store.requeue(&id, &change).await? {
+                tracing::info!(job = %id, "requeued an interrupted job");
+                inner.hub.publish(&ev);
+            }
+        }
+        let svc = JobService { inner };
+        if svc.inner.config.run_jobs {
+            let d = svc.inner.clone();
+            svc.inner.tasks.spawn(run::dispatch(d));
+        }
+        Ok(svc)
+    }
+
+    pub fn config(&self) -> &JobsConfig {
+        &self.inner.config
+    }
+
+    /// Validate a job document (everything `solve` will check up front), naming the field.
+    pub fn validate(spec: &JobSpec) -> Result<u32, ServiceError> {
+        spec.problem()?;
+        spec.search_box()?;
+        Ok(spec.k_values()?.len() as u32)
+    }
+
+    /// Validate and persist a job; it is `queued` when this returns.
+    pub async fn submit(&self, spec: JobSpec) -> Result<JobRecord, ServiceError> {
+        if self.inner.shutdown.is_cancelled() {
+            return Err(ServiceError::Unavailable("the server is shutting down".into()));
+        }
+        let k_total = Self::validate(&spec)?;
+        let job = NewJob {
+            id: uuid::Uuid::new_v4().to_string(),
+            spec: serde_json::to_value(&spec).map_err(|e| ServiceError::Internal(e.to_string()))?,
+            k_total,
+            created_at: model::now_rfc3339(),
+        };
+        let cap = self.inner.config.queue_capacity;
+        match self.inner.store.insert_job(&job, cap).await? {
+            Some((rec, ev)) => {
+                ::metrics::counter!(metrics::SUBMITTED).increment(1);
+                self.inner.hub.publish(&ev);
+                self.inner.wake.notify_one();
+                Ok(rec)
+            }
+            None => {
+                ::metrics::counter!(metrics::REJECTED, "reason" => "queue_full").increment(1);
+                Err(ServiceError::QueueFull {
+                    capacity: cap,
+                    retry_after_secs: self.inner.config.retry_after_secs,
+                })
+            }
+        }
+    }
+
+    pub async fn get(&self, id: &str) -> Result<JobRecord, ServiceError> {
+        self.inner
+            .store
+            .get_job(id)
+            .await?
+            .ok_or_else(|| ServiceError::not_found("job", id))
+    }
+
+    /// Newest first; `cursor` is the `seq` of the last job of the previous page.
+    pub async fn list(
+        &self,
+        status: Option<JobStatus>,
+        cursor: Option<i64>,
+        limit: u32,
+    ) -> Result<(Vec<JobRecord>, Option<i64>), ServiceError> {
+        let limit = limit.clamp(1, MAX_PAGE);
+        let mut jobs = self
+            .inner
+            .store
+            .list_jobs(&JobFilter {
+                status,
+                before_seq: cursor,
+                limit: limit + 1,
+            })
+            .await?;
+        let next = if jobs.len() > limit as usize {
+            jobs.truncate(limit as usize);
+            jobs.last().map(|j| j.seq)
+        } else {
+            None
+        };
+        Ok((jobs, next))
+    }
+
+    /// Cancel a job. Idempotent: cancelling a cancelled job returns it; a finished job is a conflict.
+    pub async fn cancel(&self, id: &str) -> Result<Cancelled, ServiceError> {
+        match self.inner.store.cancel(id).await? {
+            CancelOutcome::NotFound => Err(ServiceError::not_found("job", id)),
+            CancelOutcome::CancelledQueued(rec, ev) => {
+                self.inner.hub.publish(&ev);
+                ::metrics::counter!(metrics::FINISHED, "status" => "cancelled").increment(1);
+                Ok(Cancelled::Done(rec))
+            }
+            CancelOutcome::Requested(rec) => {
+                if let Some(flag) = self.inner.live.lock().expect("live lock").get(id) {
+                    flag.store(true, std::sync::atomic::Ordering::Relaxed);
+                }
+                Ok(Cancelled::Requested(rec))
+            }
+            CancelOutcome::AlreadyFinished(rec) if rec.status == JobStatus::Cancelled => Ok(Cancelled::Done(rec)),
+            CancelOutcome::AlreadyFinished(rec) => Err(ServiceError::Conflict(format!(
+                "job `{id}` already {}; only queued or running jobs can be cancelled",
+                rec.status
+            ))),
+        }
+    }
+
+    /// The job's events with sequence number above `after`, then its live events, ending after the
+    /// terminal status (or at shutdown, or when the receiver is dropped).
+    pub async fn events(
+        &self,
+        id: &str,
+        after: u64,
+    ) -> Result<ReceiverStream<Result<StoredEvent, ServiceError>>, ServiceError> {
+        self.get(id).await?;
+        let (tx, rx) = mpsc::channel(64);
+        let inner = self.inner.clone();
+        let id = id.to_string();
+        self.inner.tasks.spawn(follow(inner, id, after, tx));
+        Ok(ReceiverStream::new(rx))
+    }
+
+    /// One evaluation (`taskplace evaluate`), computed on the worker pool.
+    pub async fn evaluate(&self, spec: JobSpec, placement: Option<Placement>) -> Result<EvaluateReport, ServiceError> {
+        Self::validate(&spec)?;
+        if let Some(x) = &placement {
+            check_placement("placement", x)?;
+        }
+        let (tx, rx) = oneshot::channel();
+        self.inner.pool.spawn(move || {
+            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| evaluate_report(&spec, placement)));
+            let _ = tx.send(r);
+        });
+        match rx.await {
+            Ok(Ok(r)) => r.map_err(ServiceError::Invalid),
+            Ok(Err(p)) => Err(ServiceError::Internal(format!(
+                "evaluation panicked: {}",
+                run::panic_message(&p)
+            ))),
+            Err(_) => Err(ServiceError::Internal("the worker pool dropped the evaluation".into())),
+        }
+    }
+
+    /// Is the store reachable?
+    pub async fn ready(&self) -> Result<(), ServiceError> {
+        Ok(self.inner.store.ping().await?)
+    }
+
+    pub async fn metrics_text(&self) -> Result<String, ServiceError> {
+        let counts = self.inner.store.counts().await?;
+        Ok(metrics::render(&counts, self.inner.config.queue_capacity))
+    }
+
+    pub fn shutdown_token(&self) -> CancellationToken {
+        self.inner.shutdown.clone()
+    }
+
+    /// After the shutdown token fired: wait for running jobs to be put back in the queue and for event
+    /// followers to end.
+    pub async fn wait_stopped(&self) {
+        self.inner.hub.close_all();
+        self.inner.tasks.close();
+        self.inner.tasks.wait().await;
+    }
+}
+
+/// Feed one subscriber: recorded events first, then live ones, re-reading the store when needed.
+async fn follow(inner: Arc<Inner>, id: String, mut after: u64, out: mpsc::Sender<Result<StoredEvent, ServiceError>>) {
+    const PAGE: u32 = 500;
+    let mut rx = inner.hub.subscribe(&id);
+    'outer: loop {
+        // Catch up from the store.
+        loop {
+            let batch = match inner.store.events_after(&id, after, PAGE).await {
+                Ok(b) => b,
+                Err(e) => {
+                    let _ = out.send(Err(e.into())).await;
+                    break 'outer;
+                }
+            };
+            let n = batch.len();
+            for ev in batch {
+                after = ev.seq;
+                let terminal = ev.is_terminal();
+                if !send(&inner, &out, ev).await || terminal {
+                    break 'outer;
+                }
+            }
+            if n < PAGE as usize {
+                break;
+            }
+        }
+        // Follow live events until something calls for the store again.
+        loop {
+            let msg = tokio::select! {
+                _ = inner.shutdown.cancelled() => break 'outer,
+                _ = out.closed() => break 'outer,
+                r = tokio::time::timeout(Duration::from_secs(2), rx.recv()) => r,
+            };
+            match msg {
+                Err(_) => continue 'outer,
+                Ok(Ok(ev)) if ev.seq <= after => {}
+                Ok(Ok(ev)) if ev.seq == after + 1 => {
+                    after = ev.seq;
+                    let terminal = ev.is_terminal();
+                    if !send(&inner, &out, ev).await || terminal {
+                        break 'outer;
+                    }
+                }
+                Ok(Ok(_)) | Ok(Err(broadcast::error::RecvError::Lagged(_))) => continue 'outer,
+                Ok(Err(broadcast::error::RecvError::Closed)) => {
+                    if inner.shutdown.is_cancelled() {
+                        break 'outer;
+                    }
+                    rx = inner.hub.subscribe(&id);
+                    continue 'outer;
+                }
+            }
+        }
+    }
+    drop(rx);
+    inner.hub.release(&id);
+}
+
+/// Hand one event to a subscriber; false when it has gone or the server is stopping.
+async fn send(inner: &Inner, out: &mpsc::Sender<Result<StoredEvent, ServiceError>>, ev: StoredEvent) -> bool {
+    tokio::select! {
+        r = out.send(Ok(ev)) => r.is_ok(),
+        _ = inner.shutdown.cancelled() => false,
+    }
+}

@@ -1,0 +1,298 @@
+//! The dispatcher and one job's run: claim from the store, solve on the rayon pool, record progress and
+//! the outcome.
+
+use std::collections::HashSet;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc, oneshot};
+use tokio_util::sync::CancellationToken;
+
+use super::Inner;
+use super::metrics as m;
+use super::model::{
+    EventKind, JobFailure, JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StoredEvent,
+};
+use crate::domain::DomainError;
+use crate::domain::error::from_json_value;
+use crate::domain::solve::{Observer, Progress, SolveResult, solve};
+use crate::domain::spec::JobSpec;
+
+/// Claim queued jobs while fewer than `max_running` run.
+pub(super) async fn dispatch(inner: Arc<Inner>) {
+    let slots = Arc::new(Semaphore::new(inner.config.max_running.max(1)));
+    loop {
+        let permit = tokio::select! {
+            p = slots.clone().acquire_owned() => p.expect("semaphore never closed"),
+            _ = inner.shutdown.cancelled() => return,
+        };
+        let claimed = loop {
+            if inner.shutdown.is_cancelled() {
+                return;
+            }
+            match inner.store.claim_next().await {
+                Ok(Some(c)) => break c,
+                Ok(None) => {}
+                Err(e) => tracing::warn!(error = %e, "cannot claim a job"),
+            }
+            // Woken by a submission; the timeout also picks up jobs queued by another replica.
+            tokio::select! {
+                _ = inner.wake.notified() => {}
+                _ = tokio::time::sleep(Duration::from_secs(1)) => {}
+                _ = inner.shutdown.cancelled() => return,
+            }
+        };
+        let i = inner.clone();
+        inner.tasks.spawn(run_job(i, claimed.0, claimed.1, permit));
+    }
+}
+
+/// Tracks a job's progress from its events (including those of an earlier, interrupted attempt).
+#[derive(Default)]
+struct ProgressTracker {
+    progress: JobProgress,
+    evaluations: std::collections::BTreeMap<usize, u64>,
+    seen_cycles: HashSet<(usize, u32, String)>,
+    seen_k: HashSet<usize>,
+}
+
+impl ProgressTracker {
+    fn key(e: &crate::domain::solve::IterationEvent) -> (usize, u32, String) {
+        (e.k_index, e.cycle, format!("{:?}", e.phase))
+    }
+
+    /// Account for an event; false if an earlier attempt already recorded it.
+    fn ingest(&mut self, p: &Progress) -> bool {
+        match p {
+            Progress::Iteration(e) => {
+                if !self.seen_cycles.insert(Self::key(e)) {
+                    return false;
+                }
+                self.progress.cycles += 1;
+                let v = self.evaluations.entry(e.k_index).or_default();
+                *v = (*v).max(e.evaluations);
+                self.note_f4(e.best_f4);
+            }
+            Progress::KDone(k) => {
+                if !self.seen_k.insert(k.k_index) {
+                    return false;
+                }
+                self.progress.k_done += 1;
+                let v = self.evaluations.entry(k.k_index).or_default();
+                *v = (*v).max(k.evaluations);
+                self.note_f4(k.f4);
+            }
+        }
+        self.progress.evaluations = self.evaluations.values().sum();
+        true
+    }
+
+    fn note_f4(&mut self, f4: f64) {
+        if f4.is_finite() && self.progress.best_f4.is_none_or(|b| f4 < b) {
+            self.progress.best_f4 = Some(f4);
+        }
+    }
+
+    fn replay(&mut self, ev: &StoredEvent) {
+        let p = match ev.kind {
+            EventKind::Iteration => serde_json::from_value(ev.data.clone()).ok().map(Progress::Iteration),
+            EventKind::KDone => serde_json::from_value(ev.data.clone()).ok().map(Progress::KDone),
+            EventKind::Status => None,
+        };
+        if let Some(p) = p {
+            self.ingest(&p);
+        }
+    }
+}
+
+/// What the solver sees: progress goes to a channel, cancellation is a flag or the shutdown.
+struct JobObserver {
+    tx: mpsc::Sender<Progress>,
+    cancel: Arc<AtomicBool>,
+    shutdown: CancellationToken,
+}
+
+impl Observer for JobObserver {
+    fn on_progress(&self, event: &Progress) {
+        // Called on a rayon thread, never inside the runtime: blocking here is back-pressure from the
+        // recorder, bounded by the channel.
+        let _ = self.tx.blocking_send(event.clone());
+    }
+
+    fn cancelled(&self) -> bool {
+        self.cancel.load(Ordering::Relaxed) || self.shutdown.is_cancelled()
+    }
+}
+
+pub(super) fn panic_message(p: &Box<dyn std::any::Any + Send>) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "unknown panic".into())
+}
+
+fn failure(e: &DomainError) -> JobFailure {
+    let (code, field) = match e {
+        DomainError::Spec(s) => ("invalid_input", Some(s.field.clone()).filter(|f| !f.is_empty())),
+        DomainError::UnknownRobot(_) => ("unknown_robot", Some("robot".to_string())),
+        DomainError::DegenerateReference(_) => ("degenerate_reference", None),
+        DomainError::Infeasible(_) => ("infeasible", None),
+        DomainError::Cancelled => ("cancelled", None),
+    };
+    JobFailure {
+        code: code.into(),
+        message: e.to_string(),
+        field,
+    }
+}
+
+fn internal(message: String) -> JobFailure {
+    JobFailure {
+        code: "internal".into(),
+        message,
+        field: None,
+    }
+}
+
+type SolveOutput = std::thread::Result<Result<SolveResult, DomainError>>;
+
+async fn run_job(inner: Arc<Inner>, rec: JobRecord, claimed: StoredEvent, _slot: OwnedSemaphorePermit) {
+    inner.hub.publish(&claimed);
+    let id = rec.id.clone();
+    let started = Instant::now();
+    let cancel = Arc::new(AtomicBool::new(rec.cancel_requested));
+    inner.live.lock().expect("live lock").insert(id.clone(), cancel.clone());
+
+    let outcome = match from_json_value::<JobSpec>(rec.spec.clone()) {
+        Err(e) => Some(Outcome::Failed(failure(&DomainError::Spec(e)))),
+        Ok(spec) => solve_and_record(&inner, &rec, spec, &cancel).await,
+    };
+    inner.live.lock().expect("live lock").remove(&id);
+
+    let Some(outcome) = outcome else {
+        // Stopped by the shutdown: back to the queue, to run again on the next start.
+        let change = StatusChange::new(JobStatus::Queued).with_reason("the server stopped; it will run again");
+        match inner.store.requeue(&id, &change).await {
+            Ok(Some(ev)) => inner.hub.publish(&ev),
+            Ok(None) => {}
+            Err(e) => tracing::warn!(job = %id, error = %e, "cannot requeue; recovery will at start-up"),
+        }
+        return;
+    };
+    let status = match &outcome {
+        Outcome::Succeeded(_) => JobStatus::Succeeded,
+        Outcome::Failed(_) => JobStatus::Failed,
+        Outcome::Cancelled => JobStatus::Cancelled,
+    };
+    match inner.store.finish(&id, &outcome).await {
+        Ok(Some(ev)) => {
+            inner.hub.publish(&ev);
+            ::metrics::counter!(m::FINISHED, "status" => status.as_str()).increment(1);
+            ::metrics::histogram!(m::DURATION, "status" => status.as_str()).record(started.elapsed().as_secs_f64());
+            tracing::info!(job = %id, %status, seconds = started.elapsed().as_secs_f64(), "job finished");
+        }
+        Ok(None) => tracing::warn!(job = %id, "job was no longer running when it finished"),
+        Err(e) => tracing::error!(job = %id, error = %e, "cannot record the end of a job; it will run again"),
+    }
+    // Wake the dispatcher in case jobs wait for this slot (the permit is released on return).
+    inner.wake.notify_one();
+}
+
+/// Run the solver and record its events; `None` when it was stopped by the shutdown.
+async fn solve_and_record(
+    inner: &Arc<Inner>,
+    rec: &JobRecord,
+    spec: JobSpec,
+    cancel: &Arc<AtomicBool>,
+) -> Option<Outcome> {
+    let id = &rec.id;
+    let mut tracker = ProgressTracker {
+        progress: rec.progress.clone(),
+        ..Default::default()
+    };
+    if rec.attempts > 1 {
+        // An earlier attempt recorded some events: do not record them twice.
+        tracker.progress = JobProgress {
+            k_total: rec.progress.k_total,
+            ..Default::default()
+        };
+        let mut after = 0;
+        loop {
+            match inner.store.events_after(id, after, 1000).await {
+                Ok(b) if b.is_empty() => break,
+                Ok(b) => {
+                    after = b.last().map_or(after, |e| e.seq);
+                    b.iter().for_each(|e| tracker.replay(e));
+                }
+                Err(e) => {
+                    tracing::warn!(job = %id, error = %e, "cannot read earlier events");
+                    break;
+                }
+            }
+        }
+    }
+
+    let (tx, mut rx) = mpsc::channel::<Progress>(1024);
+    let (done_tx, done_rx) = oneshot::channel::<SolveOutput>();
+    let observer = JobObserver {
+        tx,
+        cancel: cancel.clone(),
+        shutdown: inner.shutdown.clone(),
+    };
+    inner.pool.spawn(move || {
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| solve(&spec, &observer)));
+        drop(observer);
+        let _ = done_tx.send(r);
+    });
+
+    let mut buf = Vec::with_capacity(256);
+    let mut poll = tokio::time::interval(Duration::from_millis(500));
+    loop {
+        tokio::select! {
+            n = rx.recv_many(&mut buf, 256) => {
+                if n == 0 {
+                    break;
+                }
+                let events: Vec<NewEvent> = buf
+                    .drain(..)
+                    .filter(|p| tracker.ingest(p))
+                    .map(|p| match p {
+                        Progress::Iteration(e) => NewEvent { kind: EventKind::Iteration, data: to_json(&e) },
+                        Progress::KDone(k) => {
+                            ::metrics::counter!(m::EVALUATIONS).increment(k.evaluations);
+                            NewEvent { kind: EventKind::KDone, data: to_json(&k) }
+                        }
+                    })
+                    .collect();
+                if events.is_empty() {
+                    continue;
+                }
+                match inner.store.append_events(id, &events, &tracker.progress).await {
+                    Ok(stored) => stored.iter().for_each(|e| inner.hub.publish(e)),
+                    Err(e) => tracing::warn!(job = %id, error = %e, "cannot record progress"),
+                }
+            }
+            _ = poll.tick() => {
+                // A cancellation requested through another replica.
+                if let Ok(true) = inner.store.cancel_requested(id).await {
+                    cancel.store(true, Ordering::Relaxed);
+                }
+            }
+        }
+    }
+
+    let user_cancelled = cancel.load(Ordering::Relaxed);
+    Some(match done_rx.await {
+        Ok(Ok(Ok(result))) => Outcome::Succeeded(to_json(&result)),
+        Ok(Ok(Err(DomainError::Cancelled))) if user_cancelled => Outcome::Cancelled,
+        Ok(Ok(Err(DomainError::Cancelled))) if inner.shutdown.is_cancelled() => return None,
+        Ok(Ok(Err(e))) => Outcome::Failed(failure(&e)),
+        Ok(Err(p)) => Outcome::Failed(internal(format!("the solver panicked: {}", panic_message(&p)))),
+        Err(_) => Outcome::Failed(internal("the worker pool dropped the job".into())),
+    })
+}
+
+fn to_json<T: serde::Serialize>(v: &T) -> serde_json::Value {
+    serde_json::to_value(v).unwrap_or_else(|e| serde_json::json!({ "error": e.to_string() }))
+}

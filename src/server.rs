@@ -1,0 +1,206 @@
+//! The server: REST and gRPC on one port over one job service and one store. Tests start it on an
+//! ephemeral port with [`Server::bind`]; `taskplace serve` runs it until a signal.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use thiserror::Error;
+use tokio::net::TcpListener;
+use tokio_util::sync::CancellationToken;
+use tonic_health::ServingStatus;
+use tonic_health::server::HealthReporter;
+use utoipa_swagger_ui::SwaggerUi;
+
+use crate::api::grpc::{TaskplaceService, pb};
+use crate::api::rest::{self, AppState};
+use crate::jobs::{JobService, JobsConfig};
+use crate::store::sqlite::SqliteStore;
+
+/// The default store: an SQLite file under `./data/`, created with its folder on first start.
+pub const DEFAULT_DATABASE_URL: &str = "sqlite://data/taskplace.db";
+
+#[derive(Debug, Clone)]
+pub struct ServerConfig {
+    pub addr: SocketAddr,
+    /// `sqlite://PATH` (the file is created if missing).
+    pub database_url: String,
+    pub jobs: JobsConfig,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        Self {
+            addr: SocketAddr::from(([127, 0, 0, 1], 8080)),
+            database_url: DEFAULT_DATABASE_URL.into(),
+            jobs: JobsConfig::default(),
+        }
+    }
+}
+
+#[derive(Debug, Error)]
+pub enum ServerError {
+    #[error("store: {0}")]
+    Store(#[from] crate::store::StoreError),
+    #[error("{0}")]
+    Service(#[from] crate::error::ServiceError),
+    #[error("listening on {addr}: {source}")]
+    Bind { addr: SocketAddr, source: std::io::Error },
+    #[error("gRPC reflection: {0}")]
+    Reflection(#[from] tonic_reflection::server::Error),
+    #[error("serving: {0}")]
+    Serve(std::io::Error),
+}
+
+/// A running server.
+pub struct Server {
+    local_addr: SocketAddr,
+    token: CancellationToken,
+    serving: Arc<AtomicBool>,
+    health: HealthReporter,
+    jobs: JobService,
+    store: Arc<SqliteStore>,
+    task: tokio::task::JoinHandle<std::io::Result<()>>,
+}
+
+impl Server {
+    /// Open the store (running migrations), recover interrupted jobs, and start serving.
+    pub async fn bind(config: ServerConfig) -> Result<Server, ServerError> {
+        let store = Arc::new(SqliteStore::connect(&config.database_url).await?);
+        let token = CancellationToken::new();
+        let jobs = JobService::start(store.clone(), config.jobs, token.clone()).await?;
+        let serving = Arc::new(AtomicBool::new(true));
+
+        let (rest_router, api) = rest::router(AppState {
+            jobs: jobs.clone(),
+            serving: serving.clone(),
+        });
+
+        let (health, health_service) = tonic_health::server::health_reporter();
+        health
+            .set_serving::<pb::taskplace_server::TaskplaceServer<TaskplaceService>>()
+            .await;
+        health.set_service_status("", ServingStatus::Serving).await;
+        let reflection = || {
+            tonic_reflection::server::Builder::configure()
+                .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+                .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        };
+        let grpc = tonic::service::Routes::new(TaskplaceService::server(jobs.clone()))
+            .add_service(health_service)
+            .add_service(reflection().build_v1()?)
+            .add_service(reflection().build_v1alpha()?)
+            .into_axum_router();
+
+        let app = rest_router
+            .merge(SwaggerUi::new("/docs").url("/openapi.json", api))
+            .merge(grpc)
+            .fallback(rest::not_found);
+
+        let listener = TcpListener::bind(config.addr)
+            .await
+            .map_err(|source| ServerError::Bind {
+                addr: config.addr,
+                source,
+            })?;
+        let local_addr = listener.local_addr().map_err(ServerError::Serve)?;
+        let t = token.clone();
+        let task = tokio::spawn(async move {
+            axum::serve(listener, app)
+                .with_graceful_shutdown(t.cancelled_owned())
+                .await
+        });
+        tracing::info!(%local_addr, database = %config.database_url, "taskplace serving REST and gRPC");
+        Ok(Server {
+            local_addr,
+            token,
+            serving,
+            health,
+            jobs,
+            store,
+            task,
+        })
+    }
+
+    pub fn local_addr(&self) -> SocketAddr {
+        self.local_addr
+    }
+
+    /// The job service behind the transports.
+    pub fn jobs(&self) -> &JobService {
+        &self.jobs
+    }
+
+    /// Graceful shutdown: readiness and gRPC health go NOT_SERVING, the listener stops accepting, open
+    /// event streams end, running jobs are stopped and put back in the queue (they resume on the next
+    /// start), and the store is closed.
+    pub async fn shutdown(self) -> Result<(), ServerError> {
+        self.serving.store(false, Ordering::Relaxed);
+        self.health
+            .set_not_serving::<pb::taskplace_server::TaskplaceServer<TaskplaceService>>()
+            .await;
+        self.health.set_service_status("", ServingStatus::NotServing).await;
+        self.token.cancel();
+        let served = self.task.await;
+        self.jobs.wait_stopped().await;
+        self.store.close().await;
+        tracing::info!("taskplace stopped");
+        match served {
+            Ok(r) => r.map_err(ServerError::Serve),
+            Err(e) => Err(ServerError::Serve(std::io::Error::other(e))),
+        }
+    }
+
+    /// Serve until `signal` completes, then shut down gracefully.
+    pub async fn run_until(self, signal: impl std::future::Future<Output = ()>) -> Result<(), ServerError> {
+        signal.await;
+        self.shutdown().await
+    }
+}
+
+/// SIGINT or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
+    }
+    tracing::info!("shutdown signal received");
+}
+
+/// `GET /readyz` over a plain TCP connection (for a container health check without curl).
+pub async fn healthcheck(addr: &str) -> Result<(), String> {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let fut = async {
+        let mut s = tokio::net::TcpStream::connect(addr)
+            .await
+            .map_err(|e| format!("connecting to {addr}: {e}"))?;
+        let req = format!("GET /readyz HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n");
+        s.write_all(req.as_bytes()).await.map_err(|e| e.to_string())?;
+        let mut buf = Vec::new();
+        s.read_to_end(&mut buf).await.map_err(|e| e.to_string())?;
+        let text = String::from_utf8_lossy(&buf);
+        let status = text.lines().next().unwrap_or("").to_string();
+        if status.split_whitespace().nth(1) == Some("200") {
+            Ok(())
+        } else {
+            Err(format!("not ready: {status}"))
+        }
+    };
+    tokio::time::timeout(std::time::Duration::from_secs(5), fut)
+        .await
+        .map_err(|_| format!("no answer from {addr} within 5 s"))?
+}

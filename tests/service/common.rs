@@ -1,0 +1,187 @@
+//! Starting servers and talking to them.
+
+use std::path::Path;
+use std::time::Duration;
+
+use futures::StreamExt;
+use serde_json::{Value, json};
+use taskplace::jobs::JobsConfig;
+use taskplace::server::{Server, ServerConfig};
+
+/// A bound on any single wait of a test, so that a bug fails the test instead of hanging it. Not a
+/// timing assertion: the tests never depend on how fast anything is.
+pub const GUARD: Duration = Duration::from_secs(120);
+
+pub struct TestServer {
+    pub server: Server,
+    pub base: String,
+}
+
+pub fn config(db: &Path) -> ServerConfig {
+    ServerConfig {
+        addr: "127.0.0.1:0".parse().unwrap(),
+        database_url: format!("sqlite://{}", db.display()),
+        jobs: JobsConfig {
+            workers: 2,
+            max_running: 1,
+            queue_capacity: 16,
+            retry_after_secs: 7,
+            run_jobs: true,
+        },
+    }
+}
+
+pub async fn start(config: ServerConfig) -> TestServer {
+    let server = Server::bind(config).await.expect("server starts");
+    let addr = server.local_addr();
+    TestServer {
+        server,
+        base: format!("http://{addr}"),
+    }
+}
+
+pub fn http() -> reqwest::Client {
+    reqwest::Client::builder().build().unwrap()
+}
+
+fn example(name: &str) -> Value {
+    let path = format!("{}/examples/{name}.json", env!("CARGO_MANIFEST_DIR"));
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// Experiment 1 reduced to one k and two tunneling cycles: a job of a moment.
+pub fn small_job() -> Value {
+    let mut v = example("experiment1");
+    v["k"] = json!([0.5]);
+    v["optimizer"] = json!({"max_cycles": 2, "seed": 7});
+    v
+}
+
+/// Experiment 3 with every k and many cycles: a job that runs long enough to be cancelled.
+pub fn big_job() -> Value {
+    let mut v = example("experiment3");
+    v["optimizer"] = json!({"max_cycles": 100000, "patience": 100000, "seed": 1});
+    v
+}
+
+/// One Server-Sent Event.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sse {
+    pub id: Option<u64>,
+    pub event: String,
+    pub data: Value,
+}
+
+/// Read a whole SSE response until the server ends it.
+pub async fn read_sse(resp: reqwest::Response) -> Vec<Sse> {
+    let mut out = Vec::new();
+    let mut stream = resp.bytes_stream();
+    let mut buf = String::new();
+    let collect = async {
+        while let Some(chunk) = stream.next().await {
+            buf.push_str(&String::from_utf8_lossy(&chunk.expect("stream chunk")));
+            while let Some(end) = buf.find("\n\n") {
+                let block: String = buf.drain(..end + 2).collect();
+                if let Some(ev) = parse_block(&block) {
+                    out.push(ev);
+                }
+            }
+        }
+    };
+    tokio::time::timeout(GUARD, collect)
+        .await
+        .expect("the event stream ends");
+    out
+}
+
+/// Read SSE events until `stop` says so, then drop the connection.
+pub async fn read_sse_until(resp: reqwest::Response, mut stop: impl FnMut(&Sse) -> bool) -> Vec<Sse> {
+    let mut out = Vec::new();
+    let mut stream = resp.bytes_stream();
+    let mut buf = String::new();
+    let collect = async {
+        while let Some(chunk) = stream.next().await {
+            buf.push_str(&String::from_utf8_lossy(&chunk.expect("stream chunk")));
+            while let Some(end) = buf.find("\n\n") {
+                let block: String = buf.drain(..end + 2).collect();
+                if let Some(ev) = parse_block(&block) {
+                    let done = stop(&ev);
+                    out.push(ev);
+                    if done {
+                        return;
+                    }
+                }
+            }
+        }
+    };
+    tokio::time::timeout(GUARD, collect)
+        .await
+        .expect("the awaited event arrives");
+    out
+}
+
+fn parse_block(block: &str) -> Option<Sse> {
+    let (mut id, mut event, mut data) = (None, String::from("message"), String::new());
+    let mut any = false;
+    for line in block.lines() {
+        if let Some(v) = line.strip_prefix("id:") {
+            id = v.trim().parse().ok();
+            any = true;
+        } else if let Some(v) = line.strip_prefix("event:") {
+            event = v.trim().to_string();
+            any = true;
+        } else if let Some(v) = line.strip_prefix("data:") {
+            data.push_str(v.strip_prefix(' ').unwrap_or(v));
+            any = true;
+        }
+    }
+    any.then(|| Sse {
+        id,
+        event,
+        data: serde_json::from_str(&data).unwrap_or(Value::String(data)),
+    })
+}
+
+pub async fn submit(base: &str, job: &Value) -> reqwest::Response {
+    http().post(format!("{base}/v1/jobs")).json(job).send().await.unwrap()
+}
+
+pub async fn submit_ok(base: &str, job: &Value) -> String {
+    let r = submit(base, job).await;
+    assert_eq!(r.status(), 202, "{:?}", r.text().await);
+    let v: Value = r.json().await.unwrap();
+    v["id"].as_str().unwrap().to_string()
+}
+
+pub async fn events(base: &str, id: &str, last_event_id: Option<u64>) -> reqwest::Response {
+    let mut req = http().get(format!("{base}/v1/jobs/{id}/events"));
+    if let Some(l) = last_event_id {
+        req = req.header("Last-Event-ID", l.to_string());
+    }
+    let r = req.send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    assert!(
+        r.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/event-stream"),
+        "{:?}",
+        r.headers()
+    );
+    r
+}
+
+/// Follow a job's events to its end; returns them.
+pub async fn follow(base: &str, id: &str) -> Vec<Sse> {
+    read_sse(events(base, id, None).await).await
+}
+
+pub async fn get_job(base: &str, id: &str) -> Value {
+    let r = http().get(format!("{base}/v1/jobs/{id}")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    r.json().await.unwrap()
+}
+
+pub fn status_of(ev: &Sse) -> Option<&str> {
+    (ev.event == "status").then(|| ev.data["status"].as_str()).flatten()
+}

@@ -1,0 +1,312 @@
+//! gRPC on the same port: typed service, WatchJob, errors, health and reflection.
+
+use futures::StreamExt;
+use taskplace::api::grpc::convert;
+use taskplace::api::grpc::pb;
+use taskplace::api::grpc::pb::taskplace_client::TaskplaceClient;
+use taskplace::domain::spec::JobSpec;
+use tonic::Code;
+use tonic::transport::Channel;
+
+use crate::common::*;
+
+async fn client(s: &TestServer) -> TaskplaceClient<Channel> {
+    TaskplaceClient::connect(s.base.clone()).await.expect("gRPC connects")
+}
+
+fn pb_job(v: &serde_json::Value) -> pb::JobSpec {
+    convert::pb_job_spec(&JobSpec::from_json(&v.to_string()).unwrap())
+}
+
+async fn watch(c: &mut TaskplaceClient<Channel>, id: &str, after: u64) -> Vec<pb::JobEvent> {
+    let mut stream = c
+        .watch_job(pb::WatchJobRequest {
+            id: id.into(),
+            after_sequence: after,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut out = Vec::new();
+    tokio::time::timeout(GUARD, async {
+        while let Some(ev) = stream.next().await {
+            out.push(ev.expect("event"));
+        }
+    })
+    .await
+    .expect("the watch ends");
+    out
+}
+
+fn status(e: &pb::JobEvent) -> Option<pb::JobStatus> {
+    match &e.event {
+        Some(pb::job_event::Event::Status(s)) => pb::JobStatus::try_from(s.status).ok(),
+        _ => None,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn robots_evaluate_and_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(&dir.path().join("t.db"))).await;
+    let mut c = client(&s).await;
+    let robots = c.list_robots(pb::ListRobotsRequest {}).await.unwrap().into_inner();
+    assert_eq!(
+        robots.robots.iter().map(|r| r.name.as_str()).collect::<Vec<_>>(),
+        ["puma560", "scara"]
+    );
+    let puma = c
+        .get_robot(pb::GetRobotRequest { name: "puma560".into() })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(puma.joints.len(), 6);
+    let e = c
+        .get_robot(pb::GetRobotRequest { name: "kuka".into() })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+
+    // An inline robot round-trips through the typed messages: the same evaluation as REST.
+    let mut job = small_job();
+    job["robot"] = serde_json::to_value(taskplace::domain::robot::Robot::builtin("scara").unwrap()).unwrap();
+    let got = c
+        .evaluate(pb::EvaluateRequest {
+            job: Some(pb_job(&job)),
+            placement: None,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let rest: serde_json::Value = http()
+        .post(format!("{}/v1/evaluate", s.base))
+        .json(&job)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(got.f1, rest["f1"].as_f64().unwrap());
+    assert_eq!(got.f2, rest["f2"].as_f64().unwrap());
+    assert_eq!(got.samples.len(), rest["samples"].as_array().unwrap().len());
+
+    // Bad input: INVALID_ARGUMENT naming the field, in the message and in metadata.
+    let mut bad = pb_job(&small_job());
+    bad.robot = Some(pb::job_spec::Robot::RobotName("kuka".into()));
+    let e = c.submit_job(pb::SubmitJobRequest { job: Some(bad) }).await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().starts_with("robot:"), "{}", e.message());
+    assert_eq!(e.metadata().get("taskplace-field").unwrap(), "robot");
+    let mut bad = pb_job(&small_job());
+    bad.k = vec![0.2, 7.0];
+    let e = c.submit_job(pb::SubmitJobRequest { job: Some(bad) }).await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert_eq!(e.metadata().get("taskplace-field").unwrap(), "k[1]");
+    let mut bad = pb_job(&small_job());
+    bad.task = None;
+    let e = c.submit_job(pb::SubmitJobRequest { job: Some(bad) }).await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert_eq!(e.metadata().get("taskplace-field").unwrap(), "task");
+    let e = c.submit_job(pb::SubmitJobRequest { job: None }).await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    let e = c.get_job(pb::GetJobRequest { id: "nope".into() }).await.unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    let e = c
+        .cancel_job(pb::CancelJobRequest { id: "nope".into() })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    s.server.shutdown().await.unwrap();
+}
+
+/// SubmitJob, WatchJob from the start and from a sequence number, GetJob and ListJobs, whatever the
+/// solver answers.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn submit_watch_get_list() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(&dir.path().join("t.db"))).await;
+    let mut c = client(&s).await;
+    let job = c
+        .submit_job(pb::SubmitJobRequest {
+            job: Some(pb_job(&small_job())),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(job.status, pb::JobStatus::Queued as i32);
+    assert!(job.created_at.is_some());
+    assert_eq!(job.spec.as_ref().unwrap().k, vec![0.5]);
+    let evs = watch(&mut c, &job.id, 0).await;
+    for (i, e) in evs.iter().enumerate() {
+        assert_eq!(e.sequence, i as u64 + 1);
+        assert_eq!(e.job_id, job.id);
+        assert!(e.event.is_some(), "typed event: {e:?}");
+    }
+    assert_eq!(status(&evs[0]), Some(pb::JobStatus::Queued));
+    assert_eq!(status(&evs[1]), Some(pb::JobStatus::Running));
+    let last = status(evs.last().unwrap()).expect("ends with a status");
+    assert!(matches!(
+        last,
+        pb::JobStatus::Succeeded | pb::JobStatus::Failed | pb::JobStatus::Cancelled
+    ));
+    assert_eq!(watch(&mut c, &job.id, 1).await, evs[1..].to_vec());
+    // The same events as SSE.
+    let sse = follow(&s.base, &job.id).await;
+    assert_eq!(sse.len(), evs.len());
+
+    let got = c
+        .get_job(pb::GetJobRequest { id: job.id.clone() })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(got.status, last as i32);
+    assert!(got.finished_at.is_some());
+    let list = c
+        .list_jobs(pb::ListJobsRequest {
+            status: last as i32,
+            cursor: String::new(),
+            limit: 10,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(list.jobs.len(), 1);
+    assert_eq!(list.jobs[0].id, job.id);
+    assert!(list.next_cursor.is_empty());
+    let e = c.cancel_job(pb::CancelJobRequest { id: job.id.clone() }).await;
+    if last != pb::JobStatus::Cancelled {
+        assert_eq!(e.unwrap_err().code(), Code::FailedPrecondition);
+    }
+    let e = c
+        .watch_job(pb::WatchJobRequest {
+            id: "nope".into(),
+            after_sequence: 0,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    s.server.shutdown().await.unwrap();
+}
+
+/// Needs the optimiser: the typed result of a small job.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn job_result_is_typed() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(&dir.path().join("t.db"))).await;
+    let mut c = client(&s).await;
+    let job = c
+        .submit_job(pb::SubmitJobRequest {
+            job: Some(pb_job(&small_job())),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let evs = watch(&mut c, &job.id, 0).await;
+    assert_eq!(status(evs.last().unwrap()), Some(pb::JobStatus::Succeeded));
+    assert!(
+        evs.iter()
+            .any(|e| matches!(e.event, Some(pb::job_event::Event::Iteration(_))))
+    );
+    assert!(
+        evs.iter()
+            .any(|e| matches!(e.event, Some(pb::job_event::Event::KDone(_))))
+    );
+    let got = c.get_job(pb::GetJobRequest { id: job.id }).await.unwrap().into_inner();
+    let result = got.result.expect("a result");
+    assert_eq!(result.per_k.len(), 1);
+    assert!(result.best.unwrap().optimum.unwrap().placement.is_some());
+    s.server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn queue_full_is_resource_exhausted() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(&dir.path().join("t.db"));
+    cfg.jobs.run_jobs = false;
+    cfg.jobs.queue_capacity = 1;
+    let s = start(cfg).await;
+    let mut c = client(&s).await;
+    let req = || pb::SubmitJobRequest {
+        job: Some(pb_job(&small_job())),
+    };
+    let first = c.submit_job(req()).await.unwrap().into_inner();
+    let e = c.submit_job(req()).await.unwrap_err();
+    assert_eq!(e.code(), Code::ResourceExhausted);
+    assert_eq!(e.metadata().get("retry-after").unwrap(), "7");
+    let cancelled = c
+        .cancel_job(pb::CancelJobRequest { id: first.id.clone() })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(cancelled.status, pb::JobStatus::Cancelled as i32);
+    let again = c
+        .cancel_job(pb::CancelJobRequest { id: first.id })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(again.status, pb::JobStatus::Cancelled as i32);
+    c.submit_job(req()).await.unwrap();
+    s.server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn health_and_reflection() {
+    use tonic_health::pb::health_check_response::ServingStatus;
+    use tonic_health::pb::health_client::HealthClient;
+    use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
+    use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
+    use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
+    use tonic_reflection::pb::v1::{ServerReflectionRequest, ServerReflectionResponse};
+
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(&dir.path().join("t.db"))).await;
+    let channel = Channel::from_shared(s.base.clone()).unwrap().connect().await.unwrap();
+    let mut health = HealthClient::new(channel.clone());
+    for service in ["", "taskplace.v1.Taskplace"] {
+        let r = health
+            .check(tonic_health::pb::HealthCheckRequest {
+                service: service.into(),
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(r.status, ServingStatus::Serving as i32, "{service:?}");
+    }
+    let e = health
+        .check(tonic_health::pb::HealthCheckRequest { service: "nope".into() })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+
+    let mut refl = ServerReflectionClient::new(channel);
+    let ask = |m: MessageRequest| ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(m),
+    };
+    let reqs = vec![
+        ask(MessageRequest::ListServices(String::new())),
+        ask(MessageRequest::FileContainingSymbol("taskplace.v1.Taskplace".into())),
+    ];
+    let mut answers = refl
+        .server_reflection_info(futures::stream::iter(reqs))
+        .await
+        .unwrap()
+        .into_inner();
+    let mut got: Vec<ServerReflectionResponse> = Vec::new();
+    while let Some(a) = answers.next().await {
+        got.push(a.unwrap());
+    }
+    let Some(MessageResponse::ListServicesResponse(list)) = &got[0].message_response else {
+        panic!("{:?}", got[0]);
+    };
+    let names: Vec<&str> = list.service.iter().map(|s| s.name.as_str()).collect();
+    for want in ["taskplace.v1.Taskplace", "grpc.health.v1.Health"] {
+        assert!(names.contains(&want), "{names:?}");
+    }
+    assert!(matches!(
+        got[1].message_response,
+        Some(MessageResponse::FileDescriptorResponse(_))
+    ));
+    s.server.shutdown().await.unwrap();
+}

@@ -1,0 +1,81 @@
+//! Persistence across restarts: a second server on the same SQLite file.
+
+use serde_json::Value;
+use taskplace::store::sqlite::SqliteStore;
+use taskplace::store::{NewJob, Store};
+
+use crate::common::*;
+
+/// A queued job survives a restart and runs on the next server; finished jobs are all there.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn queued_and_finished_jobs_survive_a_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("t.db");
+
+    // First server runs one job to its end, then stops accepting work with another one queued.
+    let a = start(config(&db)).await;
+    let done = submit_ok(&a.base, &small_job()).await;
+    let done_events = follow(&a.base, &done).await;
+    let done_before = get_job(&a.base, &done).await;
+    a.server.shutdown().await.unwrap();
+
+    let mut cfg = config(&db);
+    cfg.jobs.run_jobs = false;
+    let b = start(cfg).await;
+    let queued = submit_ok(&b.base, &small_job()).await;
+    b.server.shutdown().await.unwrap();
+
+    // Third server: the finished job is unchanged, the queued one runs.
+    let c = start(config(&db)).await;
+    assert_eq!(get_job(&c.base, &done).await, done_before);
+    assert_eq!(follow(&c.base, &done).await, done_events);
+    let evs = follow(&c.base, &queued).await;
+    let last = status_of(evs.last().unwrap()).unwrap();
+    assert!(["succeeded", "failed"].contains(&last), "{evs:?}");
+    let job = get_job(&c.base, &queued).await;
+    assert_eq!(job["status"], last);
+    // Deterministic: the same document gives the same outcome as before the restart.
+    assert_eq!(job["result"], done_before["result"]);
+    assert_eq!(job["error"], done_before["error"]);
+    let list: Value = http()
+        .get(format!("{}/v1/jobs", c.base))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(list["jobs"].as_array().unwrap().len(), 2);
+    c.server.shutdown().await.unwrap();
+}
+
+/// A job left `running` by a process that died is queued again at start-up and finishes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn interrupted_running_job_runs_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("t.db");
+    let url = format!("sqlite://{}", db.display());
+    {
+        // What a crashed server leaves behind: a claimed job.
+        let store = SqliteStore::connect(&url).await.unwrap();
+        let job = NewJob {
+            id: "crashed-job".into(),
+            spec: small_job(),
+            k_total: 1,
+            created_at: taskplace::jobs::model::now_rfc3339(),
+        };
+        store.insert_job(&job, 10).await.unwrap().unwrap();
+        let (rec, _) = store.claim_next().await.unwrap().unwrap();
+        assert_eq!(rec.attempts, 1);
+        store.close().await;
+    }
+    let s = start(config(&db)).await;
+    let evs = follow(&s.base, "crashed-job").await;
+    let statuses: Vec<&str> = evs.iter().filter_map(status_of).collect();
+    assert_eq!(&statuses[..4], ["queued", "running", "queued", "running"], "{evs:?}");
+    assert!(evs[2].data["reason"].as_str().unwrap().contains("restart"));
+    let job = get_job(&s.base, "crashed-job").await;
+    assert_eq!(job["attempts"], 2);
+    assert!(["succeeded", "failed"].contains(&job["status"].as_str().unwrap()));
+    s.server.shutdown().await.unwrap();
+}
