@@ -48,6 +48,12 @@ pub struct AppState {
                        robots, one-placement evaluation, and optimisation jobs with live progress.",
         license(name = "MIT OR Apache-2.0")
     ),
+    components(schemas(
+        crate::domain::solve::IterationEvent,
+        crate::domain::solve::KOptimum,
+        crate::jobs::model::StatusChange,
+        crate::jobs::model::EventKind
+    )),
     tags(
         (name = "robots", description = "Built-in robot models"),
         (name = "evaluate", description = "One placement"),
