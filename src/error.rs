@@ -11,6 +11,12 @@ pub enum ServiceError {
     /// The request body is not JSON at all (syntax, truncation, wrong content type) → 400.
     #[error("malformed request: {message}")]
     Malformed { field: Option<String>, message: String },
+    /// The body is larger than the limit → 413.
+    #[error("the request body exceeds the limit of {limit} bytes")]
+    TooLarge { limit: usize },
+    /// The route exists but not with this method → 405.
+    #[error("method not allowed on this path")]
+    MethodNotAllowed,
     /// The body is not sent as JSON → 415.
     #[error("unsupported media type `{0}`; send `application/json`")]
     UnsupportedMediaType(String),
@@ -40,6 +46,8 @@ impl ServiceError {
         match self {
             ServiceError::Malformed { .. } => "malformed_request",
             ServiceError::UnsupportedMediaType(_) => "unsupported_media_type",
+            ServiceError::TooLarge { .. } => "too_large",
+            ServiceError::MethodNotAllowed => "method_not_allowed",
             ServiceError::Invalid(_) => "invalid_input",
             ServiceError::NotFound { .. } => "not_found",
             ServiceError::Conflict(_) => "conflict",

@@ -95,7 +95,8 @@ impl Server {
         let app = rest_router
             .merge(SwaggerUi::new("/docs").url("/openapi.json", api))
             .merge(grpc)
-            .fallback(rest::not_found);
+            .fallback(rest::not_found)
+            .method_not_allowed_fallback(rest::method_not_allowed);
 
         let listener = TcpListener::bind(config.addr)
             .await

@@ -80,6 +80,10 @@ async fn robots_and_unknown_paths() {
     }
     let r = c.get(format!("{}/v1/jobs/no-such-job", s.base)).send().await.unwrap();
     assert_eq!(r.status(), 404);
+    let r = c.put(format!("{}/v1/jobs", s.base)).send().await.unwrap();
+    assert_eq!(r.status(), 405);
+    let e: Value = r.json().await.unwrap();
+    assert_eq!(e["error"]["code"], "method_not_allowed");
     s.server.shutdown().await.unwrap();
 }
 
@@ -197,6 +201,15 @@ async fn bad_input_is_4xx_naming_the_field() {
             }
         }
     }
+    // Too large a body is refused before it is read whole.
+    let (got, v) = post(
+        "/v1/jobs",
+        " ".repeat(taskplace::api::rest::MAX_BODY_BYTES + 1),
+        "application/json",
+    )
+    .await;
+    assert_eq!(got, 413, "{v}");
+    assert_eq!(v["error"]["code"], "too_large");
     // An unknown field is refused by name.
     let (got, v) = post("/v1/jobs", with(&|v| v["epsilonn"] = json!(0.1)), "application/json").await;
     assert_eq!(got, 422);

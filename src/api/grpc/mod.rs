@@ -29,9 +29,11 @@ pub fn status_of(e: ServiceError) -> Status {
         None => e.message(),
     };
     let mut status = match &e {
-        ServiceError::Malformed { .. } | ServiceError::UnsupportedMediaType(_) | ServiceError::Invalid(_) => {
-            Status::invalid_argument(message)
-        }
+        ServiceError::Malformed { .. }
+        | ServiceError::UnsupportedMediaType(_)
+        | ServiceError::Invalid(_)
+        | ServiceError::MethodNotAllowed => Status::invalid_argument(message),
+        ServiceError::TooLarge { .. } => Status::resource_exhausted(message),
         ServiceError::NotFound { .. } => Status::not_found(message),
         ServiceError::Conflict(_) => Status::failed_precondition(message),
         ServiceError::QueueFull { .. } => Status::resource_exhausted(message),

@@ -17,7 +17,7 @@ pub struct ErrorBody {
 #[derive(Debug, Serialize, serde::Deserialize, ToSchema)]
 pub struct ErrorDetail {
     /// Stable machine-readable code: `malformed_request`, `unsupported_media_type`, `invalid_input`,
-    /// `not_found`, `conflict`, `queue_full`, `unavailable`, `internal`.
+    /// `too_large`, `method_not_allowed`, `not_found`, `conflict`, `queue_full`, `unavailable`, `internal`.
     pub code: String,
     pub message: String,
     /// JSON path of the offending value of the request, for bad input (e.g. `task.points[2][0]`).
@@ -29,6 +29,8 @@ pub fn status_of(e: &ServiceError) -> StatusCode {
     match e {
         ServiceError::Malformed { .. } => StatusCode::BAD_REQUEST,
         ServiceError::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+        ServiceError::TooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
+        ServiceError::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
         ServiceError::Invalid(_) => StatusCode::UNPROCESSABLE_ENTITY,
         ServiceError::NotFound { .. } => StatusCode::NOT_FOUND,
         ServiceError::Conflict(_) => StatusCode::CONFLICT,

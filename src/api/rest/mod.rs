@@ -81,6 +81,25 @@ pub fn router(state: AppState) -> (axum::Router, utoipa::openapi::OpenApi) {
     (router, api)
 }
 
+/// The answer to a known path with another method.
+pub async fn method_not_allowed() -> ServiceError {
+    ServiceError::MethodNotAllowed
+}
+
+/// A request body, or the reason it could not be read.
+fn body_bytes(body: Result<Bytes, axum::extract::rejection::BytesRejection>) -> Result<Bytes, ServiceError> {
+    body.map_err(|e| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            ServiceError::TooLarge { limit: MAX_BODY_BYTES }
+        } else {
+            ServiceError::Malformed {
+                field: None,
+                message: e.body_text(),
+            }
+        }
+    })
+}
+
 /// The answer to a path no route knows.
 pub async fn not_found() -> ServiceError {
     ServiceError::NotFound {
@@ -174,6 +193,7 @@ fn parse_placement(s: &str) -> Result<Placement, ServiceError> {
     responses(
         (status = 200, body = EvaluateReport),
         (status = 400, description = "Not JSON", body = ErrorBody),
+        (status = 413, body = ErrorBody),
         (status = 415, body = ErrorBody),
         (status = 422, description = "Invalid document, naming the field", body = ErrorBody)
     ))]
@@ -181,9 +201,10 @@ async fn evaluate(
     State(s): State<AppState>,
     Query(p): Query<EvaluateParams>,
     headers: HeaderMap,
-    body: Bytes,
+    body: Result<Bytes, axum::extract::rejection::BytesRejection>,
 ) -> Result<Json<EvaluateReport>, ServiceError> {
     require_json(&headers)?;
+    let body = body_bytes(body)?;
     let spec: JobSpec = parse_json(&body)?;
     let placement = p.placement.as_deref().map(parse_placement).transpose()?;
     Ok(Json(s.jobs.evaluate(spec, placement).await?))
@@ -196,14 +217,20 @@ async fn evaluate(
         (status = 202, description = "Accepted and queued", body = JobView,
             headers(("Location" = String, description = "URL of the job"))),
         (status = 400, description = "Not JSON", body = ErrorBody),
+        (status = 413, body = ErrorBody),
         (status = 415, body = ErrorBody),
         (status = 422, description = "Invalid job, naming the field", body = ErrorBody),
         (status = 429, description = "The queue is full", body = ErrorBody,
             headers(("Retry-After" = u64, description = "Seconds to wait"))),
         (status = 503, body = ErrorBody)
     ))]
-async fn submit_job(State(s): State<AppState>, headers: HeaderMap, body: Bytes) -> Result<Response, ServiceError> {
+async fn submit_job(
+    State(s): State<AppState>,
+    headers: HeaderMap,
+    body: Result<Bytes, axum::extract::rejection::BytesRejection>,
+) -> Result<Response, ServiceError> {
     require_json(&headers)?;
+    let body = body_bytes(body)?;
     let spec: JobSpec = parse_json(&body)?;
     let rec = s.jobs.submit(spec).await?;
     let location = format!("/v1/jobs/{}", rec.id);
