@@ -79,3 +79,48 @@ async fn interrupted_running_job_runs_again() {
     assert!(["succeeded", "failed"].contains(&job["status"].as_str().unwrap()));
     s.server.shutdown().await.unwrap();
 }
+
+/// Needs the optimiser: a job running when the server stops goes back to the queue, runs again on the
+/// next start, and its log holds each tunneling cycle once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn running_job_resumes_after_a_graceful_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("t.db");
+    let mut job = big_job();
+    job["optimizer"] = serde_json::json!({"max_cycles": 30, "seed": 3});
+
+    let a = start(config(&db)).await;
+    let id = submit_ok(&a.base, &job).await;
+    let seen = read_sse_until(events(&a.base, &id, None).await, |e| e.event == "iteration").await;
+    assert_eq!(seen.last().unwrap().event, "iteration", "the job runs: {seen:?}");
+    a.server.shutdown().await.unwrap();
+
+    let b = start(config(&db)).await;
+    let evs = follow(&b.base, &id).await;
+    let job = get_job(&b.base, &id).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    let statuses: Vec<&str> = evs.iter().filter_map(status_of).collect();
+    if job["attempts"] == 2 {
+        // Interrupted (the usual case): requeued by the shutdown, then run again.
+        assert_eq!(
+            statuses,
+            ["queued", "running", "queued", "running", "succeeded"],
+            "{evs:?}"
+        );
+    } else {
+        // It had finished before the shutdown took effect.
+        assert_eq!(statuses, ["queued", "running", "succeeded"], "{evs:?}");
+    }
+    let mut cycles = std::collections::HashSet::new();
+    for e in evs.iter().filter(|e| e.event == "iteration") {
+        let key = (
+            e.data["k_index"].clone(),
+            e.data["cycle"].clone(),
+            e.data["phase"].clone(),
+        );
+        assert!(cycles.insert(key.to_owned()), "a cycle recorded twice: {e:?}");
+    }
+    assert_eq!(evs.iter().filter(|e| e.event == "k_done").count(), 11);
+    assert_eq!(job["progress"]["k_done"], 11);
+    b.server.shutdown().await.unwrap();
+}
