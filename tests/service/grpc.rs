@@ -310,3 +310,45 @@ async fn health_and_reflection() {
     ));
     s.server.shutdown().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn shutdown_ends_open_watches() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(&dir.path().join("t.db"));
+    cfg.jobs.run_jobs = false;
+    let s = start(cfg).await;
+    let mut c = client(&s).await;
+    let job = c
+        .submit_job(pb::SubmitJobRequest {
+            job: Some(pb_job(&small_job())),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut stream = c
+        .watch_job(pb::WatchJobRequest {
+            id: job.id.clone(),
+            after_sequence: 0,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let first = tokio::time::timeout(GUARD, stream.next())
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    assert_eq!(status(&first), Some(pb::JobStatus::Queued));
+    let reader = tokio::spawn(async move {
+        let mut n = 0;
+        while let Some(Ok(_)) = stream.next().await {
+            n += 1;
+        }
+        n
+    });
+    tokio::time::timeout(GUARD, s.server.shutdown())
+        .await
+        .expect("shutdown completes with a watch open")
+        .unwrap();
+    assert_eq!(tokio::time::timeout(GUARD, reader).await.unwrap().unwrap(), 0);
+}
