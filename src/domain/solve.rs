@@ -15,12 +15,12 @@ use super::dynamics::DynamicsModel;
 use super::error::DomainError;
 use super::objective::{PlacementProblem, Reference, Workspace};
 use super::optimizer::{Bounds, CycleReport, OptimizeError, Sample, feasibility_search, tunneling};
-use super::spec::{JobSpec, OptimizerSettings};
+use super::spec::{JobSpec, OptimizerSettings, ValidJob};
 use super::spline::TaskSpline;
 use super::task::{BasePose, Placement};
 
 /// Which phase of a tunneling cycle an event comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {
     /// Looking for a feasible reference placement (only when the initial one is infeasible).
@@ -30,7 +30,7 @@ pub enum Phase {
 }
 
 /// One tunneling cycle of one k: one "iteration" of the paper's Figures 3, 9 and 14.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct IterationEvent {
     /// Position of this k in the job's k list.
     pub k_index: usize,
@@ -48,7 +48,7 @@ pub struct IterationEvent {
 }
 
 /// Progress of a job, in the order it happens.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum Progress {
     Iteration(IterationEvent),
@@ -72,7 +72,7 @@ impl Observer for NoObserver {
 }
 
 /// The reference values f1⁰, f2⁰ of Eq. 10 and where they come from.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ReferenceResult {
     pub placement: Placement,
     pub f1: f64,
@@ -82,7 +82,7 @@ pub struct ReferenceResult {
 }
 
 /// One tunneling cycle's best values, for the history plots.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct CycleRecord {
     pub cycle: u32,
     pub f3: f64,
@@ -90,7 +90,7 @@ pub struct CycleRecord {
 }
 
 /// The global optimum of f3 for one k.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct KOptimum {
     pub k_index: usize,
     pub k: f64,
@@ -108,7 +108,7 @@ pub struct KOptimum {
 }
 
 /// One sample of the best placement's trajectory.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct TrajectoryPoint {
     pub t: f64,
     pub q: Vec<f64>,
@@ -118,7 +118,7 @@ pub struct TrajectoryPoint {
 }
 
 /// The optimum with the lowest f4, with its trajectory.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct BestResult {
     #[serde(flatten)]
     pub optimum: KOptimum,
@@ -126,7 +126,7 @@ pub struct BestResult {
 }
 
 /// The result of a job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct SolveResult {
     pub reference: ReferenceResult,
     pub per_k: Vec<KOptimum>,
@@ -140,10 +140,13 @@ pub struct SolveResult {
 /// Run a job on the current rayon pool. Same job (including `optimizer.seed`) ⇒ bit-identical result,
 /// whatever the number of threads.
 pub fn solve(spec: &JobSpec, observer: &dyn Observer) -> Result<SolveResult, DomainError> {
-    let problem = spec.problem()?;
-    let ks = spec.k_values()?;
-    let (initial, bounds) = spec.search_box()?;
-    let settings = spec.optimizer_settings()?;
+    let ValidJob {
+        problem,
+        k: ks,
+        initial,
+        bounds,
+        optimizer: settings,
+    } = spec.validate()?;
     let bounds = Bounds::new(bounds.lower(), bounds.upper());
     let cancelled = || observer.cancelled();
 

@@ -15,7 +15,7 @@ use super::robot::{BUILTIN_NAMES, MAX_JOINTS, Robot};
 use super::task::{Placement, TaskSpec};
 
 /// A built-in robot by name, or a whole robot model inline.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 #[serde(untagged)]
 pub enum RobotRef {
     Name(String),
@@ -51,7 +51,7 @@ impl RobotRef {
 }
 
 /// Search box of the design variables (METHOD §3).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct BoundsSpec {
     #[serde(default = "default_beta")]
@@ -92,7 +92,7 @@ impl BoundsSpec {
 }
 
 /// Knobs of the tunneling optimiser (METHOD §7). Every field is optional.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct OptimizerSpec {
     /// Stop after this many consecutive cycles without improvement (the paper: 5).
@@ -174,7 +174,7 @@ impl OptimizerSpec {
 }
 
 /// The job document.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct JobSpec {
     pub robot: RobotRef,
@@ -198,6 +198,16 @@ pub struct JobSpec {
     pub bounds: Option<BoundsSpec>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub optimizer: Option<OptimizerSpec>,
+}
+
+/// A validated job.
+#[derive(Debug, Clone)]
+pub struct ValidJob {
+    pub problem: PlacementProblem,
+    pub k: Vec<f64>,
+    pub initial: Placement,
+    pub bounds: BoundsSpec,
+    pub optimizer: OptimizerSettings,
 }
 
 /// Most k values one job may sweep.
@@ -284,6 +294,22 @@ impl JobSpec {
             }
         }
         Ok(k)
+    }
+
+    /// The whole job checked at once: what `solve` runs on, and what a service checks before it accepts
+    /// a job, so that nothing accepted can fail validation later.
+    pub fn validate(&self) -> Result<ValidJob, SpecError> {
+        let problem = self.problem()?;
+        let k = self.k_values()?;
+        let (initial, bounds) = self.search_box()?;
+        let optimizer = self.optimizer_settings()?;
+        Ok(ValidJob {
+            problem,
+            k,
+            initial,
+            bounds,
+            optimizer,
+        })
     }
 
     /// The optimiser's settings (defaults where the job gives none), checked.
