@@ -3,7 +3,8 @@
 # check that SIGTERM stops it with exit code 0, and stop it whatever happens.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --locked --bin taskplace
+# The test profile: `cargo test` has just built these artifacts, so this only links the binary.
+cargo build --locked --profile test --bin taskplace
 SMOKE_DIR="$(mktemp -d)"
 PORT="$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
 ADDR="127.0.0.1:$PORT"
