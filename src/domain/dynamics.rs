@@ -195,13 +195,7 @@ pub fn rnea(
 
 /// World pose of every link frame (for tests and the potential energy; not on the hot path).
 pub fn link_frames(chain: &Chain, q: &[f64]) -> Vec<Frame> {
-    let mut t = match &chain.base {
-        Some(b) => Frame {
-            rot: *b.rotation.to_rotation_matrix().matrix(),
-            pos: b.translation.vector,
-        },
-        None => Frame::identity(),
-    };
+    let mut t = chain.base_frame;
     chain
         .links
         .iter()

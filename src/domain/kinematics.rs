@@ -193,13 +193,7 @@ pub fn forward(chain: &Chain, q: &[f64]) -> Pose {
 #[inline]
 pub fn forward_into(chain: &Chain, q: &[f64], trig: &mut JointTrig, pose: &mut Pose) {
     trig.update(chain, q);
-    let mut t = match &chain.base {
-        Some(b) => Frame {
-            rot: *b.rotation.to_rotation_matrix().matrix(),
-            pos: b.translation.vector,
-        },
-        None => Frame::identity(),
-    };
+    let mut t = chain.base_frame;
     for (i, link) in chain.links.iter().enumerate() {
         let (st, ct) = trig.sin_cos(i);
         match chain.convention {

@@ -9,6 +9,7 @@ use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuatern
 use serde::{Deserialize, Serialize};
 
 use super::error::{DomainError, SpecError, from_json_str};
+use super::kinematics::Frame;
 
 /// Most joints a chain may have: fixed-size scratch arrays in the hot path are sized by it.
 pub const MAX_JOINTS: usize = 12;
@@ -131,6 +132,9 @@ pub struct Chain {
     pub convention: Convention,
     pub gravity: Vector3<f64>,
     pub base: Option<Isometry3<f64>>,
+    /// `base` as a rotation matrix and translation (identity without one), converted once here rather
+    /// than at every forward-kinematics call.
+    pub base_frame: Frame,
     pub tool: Vector3<f64>,
     pub home: Vec<f64>,
     pub links: Vec<Link>,
@@ -213,11 +217,19 @@ impl Robot {
             }
             links.push(link);
         }
+        let base_frame = match &base {
+            Some(b) => Frame {
+                rot: *b.rotation.to_rotation_matrix().matrix(),
+                pos: b.translation.vector,
+            },
+            None => Frame::identity(),
+        };
         Ok(Chain {
             name: self.name.clone(),
             convention: self.convention,
             gravity: Vector3::from(self.gravity),
             base,
+            base_frame,
             tool: Vector3::from(tool),
             home: self.home.clone(),
             links,
