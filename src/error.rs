@@ -23,6 +23,12 @@ pub enum ServiceError {
     /// The document is JSON but not a valid job / placement → 422 (INVALID_ARGUMENT), naming the field.
     #[error("invalid input: {0}")]
     Invalid(SpecError),
+    /// A limit of this server's configuration → 422 (INVALID_ARGUMENT), naming the field and the limit.
+    #[error("limit exceeded: {field} {message}")]
+    LimitExceeded { field: String, message: String },
+    /// No valid API key → 401 (UNAUTHENTICATED). The message never contains the key.
+    #[error("unauthenticated: {0}")]
+    Unauthenticated(String),
     /// No such job or robot → 404.
     #[error("{what} `{id}` not found")]
     NotFound { what: &'static str, id: String },
@@ -32,6 +38,9 @@ pub enum ServiceError {
     /// The queue is full → 429 with Retry-After (RESOURCE_EXHAUSTED).
     #[error("the queue is full ({capacity} jobs waiting); retry in {retry_after_secs} s")]
     QueueFull { capacity: u64, retry_after_secs: u64 },
+    /// This API key has as many jobs queued as it may → 429 with Retry-After (RESOURCE_EXHAUSTED).
+    #[error("this API key already has {limit} jobs queued (--max-queued-per-key); retry in {retry_after_secs} s")]
+    QuotaExceeded { limit: u64, retry_after_secs: u64 },
     /// The store is down or the server is shutting down → 503 (UNAVAILABLE).
     #[error("unavailable: {0}")]
     Unavailable(String),
@@ -49,6 +58,9 @@ impl ServiceError {
             ServiceError::TooLarge { .. } => "too_large",
             ServiceError::MethodNotAllowed => "method_not_allowed",
             ServiceError::Invalid(_) => "invalid_input",
+            ServiceError::LimitExceeded { .. } => "limit_exceeded",
+            ServiceError::Unauthenticated(_) => "unauthenticated",
+            ServiceError::QuotaExceeded { .. } => "quota_exceeded",
             ServiceError::NotFound { .. } => "not_found",
             ServiceError::Conflict(_) => "conflict",
             ServiceError::QueueFull { .. } => "queue_full",
@@ -62,6 +74,7 @@ impl ServiceError {
         match self {
             ServiceError::Malformed { field, .. } => field.as_deref(),
             ServiceError::Invalid(e) if !e.field.is_empty() => Some(&e.field),
+            ServiceError::LimitExceeded { field, .. } => Some(field),
             _ => None,
         }
     }
@@ -71,6 +84,8 @@ impl ServiceError {
         match self {
             ServiceError::Malformed { message, .. } => message.clone(),
             ServiceError::Invalid(e) => e.message.clone(),
+            ServiceError::LimitExceeded { message, .. } => message.clone(),
+            ServiceError::Unauthenticated(m) => m.clone(),
             other => other.to_string(),
         }
     }

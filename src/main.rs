@@ -12,6 +12,7 @@ use taskplace::domain::solve::solve;
 use taskplace::domain::spec::JobSpec;
 use taskplace::domain::task::Placement;
 use taskplace::experiments;
+use taskplace::jobs::Limits;
 use taskplace::progress::BarObserver;
 
 #[derive(Parser)]
@@ -81,6 +82,44 @@ struct ServeArgs {
     /// Most queued jobs; more get 429 / RESOURCE_EXHAUSTED.
     #[arg(long, env = "TASKPLACE_QUEUE_CAPACITY")]
     queue_capacity: Option<u64>,
+    /// API keys, one `NAME KEY` per line; re-read when it changes and on SIGHUP. Without it the server
+    /// needs no key and every caller sees every job.
+    #[arg(long, env = "TASKPLACE_API_KEYS_FILE")]
+    api_keys_file: Option<PathBuf>,
+    /// Origins browsers may call from, comma-separated (`https://planner.example.com`), or `*`.
+    #[arg(long, env = "TASKPLACE_CORS_ORIGINS", value_delimiter = ',')]
+    cors_origins: Vec<String>,
+    /// Largest request body (REST) or message (gRPC), bytes.
+    #[arg(long, env = "TASKPLACE_MAX_BODY_BYTES", default_value_t = taskplace::api::rest::MAX_BODY_BYTES)]
+    max_body_bytes: usize,
+    /// Most reference points of a task (or samples of a `path`).
+    #[arg(long, env = "TASKPLACE_MAX_POINTS", default_value_t = Limits::default().max_points)]
+    max_points: usize,
+    /// Most samples N of a task.
+    #[arg(long, env = "TASKPLACE_MAX_SAMPLES", default_value_t = Limits::default().max_samples)]
+    max_samples: usize,
+    /// Most joints of a robot.
+    #[arg(long, env = "TASKPLACE_MAX_JOINTS", default_value_t = Limits::default().max_joints)]
+    max_joints: usize,
+    /// Most k values of a job.
+    #[arg(long, env = "TASKPLACE_MAX_K_VALUES", default_value_t = Limits::default().max_k_values)]
+    max_k_values: usize,
+    /// Largest `optimizer.max_cycles` (per k) a job may ask for.
+    #[arg(long, env = "TASKPLACE_MAX_CYCLES", default_value_t = Limits::default().max_cycles)]
+    max_cycles: u32,
+    /// Largest `optimizer.max_evaluations` (per k) a job may ask for.
+    #[arg(long, env = "TASKPLACE_MAX_EVALUATIONS", default_value_t = Limits::default().max_evaluations)]
+    max_evaluations: u64,
+    /// Wall-clock limit of one run of a job (`90s`, `30m`, `2h`; `off` for none); the job then fails with
+    /// `timeout` and keeps its best-so-far.
+    #[arg(long, env = "TASKPLACE_JOB_TIMEOUT", default_value = "1h")]
+    job_timeout: String,
+    /// Most queued jobs of one API key (default: the queue capacity).
+    #[arg(long, env = "TASKPLACE_MAX_QUEUED_PER_KEY")]
+    max_queued_per_key: Option<u64>,
+    /// How long a store operation waits for a locked database before answering 503.
+    #[arg(long, env = "TASKPLACE_STORE_BUSY_TIMEOUT", default_value = "5s")]
+    store_busy_timeout: humantime::Duration,
 }
 
 fn serve(args: ServeArgs) -> Result<()> {
@@ -102,10 +141,32 @@ fn serve(args: ServeArgs) -> Result<()> {
     if let Some(n) = args.queue_capacity {
         jobs.queue_capacity = n;
     }
+    jobs.limits = Limits {
+        max_points: args.max_points,
+        max_samples: args.max_samples,
+        max_joints: args.max_joints,
+        max_k_values: args.max_k_values,
+        max_cycles: args.max_cycles,
+        max_evaluations: args.max_evaluations,
+        job_timeout: match args.job_timeout.as_str() {
+            "off" | "none" | "0" => None,
+            t => Some(
+                humantime::parse_duration(t)
+                    .with_context(|| format!("--job-timeout `{t}` (e.g. 90s, 30m, 2h, off)"))?,
+            ),
+        },
+        max_queued_per_key: args.max_queued_per_key,
+    };
     let config = taskplace::server::ServerConfig {
         addr: args.addr,
         database_url: args.database_url,
+        store: taskplace::store::sqlite::StoreOptions {
+            busy_timeout: args.store_busy_timeout.into(),
+        },
         jobs,
+        api_keys_file: args.api_keys_file,
+        cors_origins: args.cors_origins.into_iter().filter(|o| !o.trim().is_empty()).collect(),
+        max_body_bytes: args.max_body_bytes,
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()

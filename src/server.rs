@@ -12,10 +12,11 @@ use tonic_health::ServingStatus;
 use tonic_health::server::HealthReporter;
 use utoipa_swagger_ui::SwaggerUi;
 
+use crate::api::auth::{ApiKeys, Auth, KeysFileError};
 use crate::api::grpc::{TaskplaceService, pb};
 use crate::api::rest::{self, AppState};
-use crate::jobs::{JobService, JobsConfig};
-use crate::store::sqlite::SqliteStore;
+use crate::jobs::{Caller, JobService, JobsConfig};
+use crate::store::sqlite::{SqliteStore, StoreOptions};
 
 /// The default store: an SQLite file under `./data/`, created with its folder on first start.
 pub const DEFAULT_DATABASE_URL: &str = "sqlite://data/taskplace.db";
@@ -25,7 +26,14 @@ pub struct ServerConfig {
     pub addr: SocketAddr,
     /// `sqlite://PATH` (the file is created if missing).
     pub database_url: String,
+    pub store: StoreOptions,
     pub jobs: JobsConfig,
+    /// The API keys file; `None` serves without keys (every caller sees every job).
+    pub api_keys_file: Option<std::path::PathBuf>,
+    /// Origins browsers may call from (`https://planner.example.com`, or `*`); empty: no CORS headers.
+    pub cors_origins: Vec<String>,
+    /// Largest request body (REST) or message (gRPC), in bytes.
+    pub max_body_bytes: usize,
 }
 
 impl Default for ServerConfig {
@@ -33,7 +41,11 @@ impl Default for ServerConfig {
         Self {
             addr: SocketAddr::from(([127, 0, 0, 1], 8080)),
             database_url: DEFAULT_DATABASE_URL.into(),
+            store: StoreOptions::default(),
             jobs: JobsConfig::default(),
+            api_keys_file: None,
+            cors_origins: Vec::new(),
+            max_body_bytes: rest::MAX_BODY_BYTES,
         }
     }
 }
@@ -50,6 +62,59 @@ pub enum ServerError {
     Reflection(#[from] tonic_reflection::server::Error),
     #[error("serving: {0}")]
     Serve(std::io::Error),
+    #[error("{0}")]
+    Keys(#[from] KeysFileError),
+    #[error("configuration: {0}")]
+    Config(String),
+}
+
+/// The CORS layer for the configured origins.
+fn cors(origins: &[String]) -> Result<tower_http::cors::CorsLayer, ServerError> {
+    use axum::http::{HeaderName, HeaderValue, Method, header};
+    use tower_http::cors::{AllowOrigin, CorsLayer};
+    let allow = if origins.iter().any(|o| o == "*") {
+        AllowOrigin::any()
+    } else {
+        let list = origins
+            .iter()
+            .map(|o| {
+                HeaderValue::from_str(o.trim_end_matches('/'))
+                    .map_err(|_| ServerError::Config(format!("--cors-origins: `{o}` is not a valid origin")))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        AllowOrigin::list(list)
+    };
+    Ok(CorsLayer::new()
+        .allow_origin(allow)
+        .allow_methods([Method::GET, Method::POST, Method::DELETE])
+        .allow_headers([
+            header::AUTHORIZATION,
+            header::CONTENT_TYPE,
+            HeaderName::from_static("idempotency-key"),
+            HeaderName::from_static("last-event-id"),
+        ])
+        .expose_headers([
+            header::LOCATION,
+            header::RETRY_AFTER,
+            HeaderName::from_static("idempotent-replayed"),
+        ])
+        .max_age(std::time::Duration::from_secs(600)))
+}
+
+/// One line per request: method, path (never the query, which may hold an event-stream ticket), status,
+/// milliseconds, and the API key's name (never the key).
+async fn access_log(req: axum::extract::Request, next: axum::middleware::Next) -> axum::response::Response {
+    let method = req.method().clone();
+    let path = req.uri().path().to_string();
+    let start = std::time::Instant::now();
+    let resp = next.run(req).await;
+    let caller = match resp.extensions().get::<Caller>() {
+        Some(Caller::Key(name)) => name.as_str(),
+        _ => "-",
+    };
+    tracing::info!(target: "taskplace::access", %method, %path, status = resp.status().as_u16(),
+        ms = start.elapsed().as_secs_f64() * 1e3, key = caller);
+    resp
 }
 
 /// A running server.
@@ -66,14 +131,32 @@ pub struct Server {
 impl Server {
     /// Open the store (running migrations), recover interrupted jobs, and start serving.
     pub async fn bind(config: ServerConfig) -> Result<Server, ServerError> {
-        let store = Arc::new(SqliteStore::connect(&config.database_url).await?);
+        config.jobs.limits.validate().map_err(ServerError::Config)?;
+        if config.max_body_bytes < 1024 {
+            return Err(ServerError::Config("--max-body-bytes must be at least 1024".into()));
+        }
+        let cors = (!config.cors_origins.is_empty())
+            .then(|| cors(&config.cors_origins))
+            .transpose()?;
         let token = CancellationToken::new();
+        let auth = match &config.api_keys_file {
+            None => Auth::Open,
+            Some(path) => {
+                let keys = Arc::new(ApiKeys::load(path)?);
+                tracing::info!(keys = ?keys.keys().names(), file = %path.display(), "API keys loaded");
+                tokio::spawn(keys.clone().watch(token.clone()));
+                Auth::Keys(keys)
+            }
+        };
+        let store = Arc::new(SqliteStore::connect_with(&config.database_url, config.store).await?);
         let jobs = JobService::start(store.clone(), config.jobs, token.clone()).await?;
         let serving = Arc::new(AtomicBool::new(true));
 
         let (rest_router, api) = rest::router(AppState {
             jobs: jobs.clone(),
             serving: serving.clone(),
+            auth: auth.clone(),
+            max_body_bytes: config.max_body_bytes,
         });
 
         let (health, health_service) = tonic_health::server::health_reporter();
@@ -86,7 +169,7 @@ impl Server {
                 .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
                 .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         };
-        let grpc = tonic::service::Routes::new(TaskplaceService::server(jobs.clone()))
+        let grpc = tonic::service::Routes::new(TaskplaceService::server(jobs.clone(), auth, config.max_body_bytes))
             .add_service(health_service)
             .add_service(reflection().build_v1()?)
             .add_service(reflection().build_v1alpha()?)
@@ -96,7 +179,12 @@ impl Server {
             .merge(SwaggerUi::new("/docs").url("/openapi.json", api))
             .merge(grpc)
             .fallback(rest::not_found)
-            .method_not_allowed_fallback(rest::method_not_allowed);
+            .method_not_allowed_fallback(rest::method_not_allowed)
+            .layer(axum::middleware::from_fn(access_log));
+        let app = match cors {
+            Some(c) => app.layer(c),
+            None => app,
+        };
 
         let listener = TcpListener::bind(config.addr)
             .await

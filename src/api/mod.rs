@@ -1,4 +1,5 @@
 //! The transports: thin adapters over [`crate::jobs::JobService`].
 
+pub mod auth;
 pub mod grpc;
 pub mod rest;

@@ -16,6 +16,8 @@ pub const JOBS: &str = "taskplace_jobs";
 pub const QUEUE_DEPTH: &str = "taskplace_queue_depth";
 pub const QUEUE_CAPACITY: &str = "taskplace_queue_capacity";
 pub const RUNNING: &str = "taskplace_running_jobs";
+pub const STORE_ERRORS: &str = "taskplace_store_errors_total";
+pub const AUTH_FAILURES: &str = "taskplace_auth_failures_total";
 
 static HANDLE: OnceLock<Option<PrometheusHandle>> = OnceLock::new();
 
@@ -48,6 +50,14 @@ fn describe() {
     metrics::describe_gauge!(QUEUE_DEPTH, "Queued jobs");
     metrics::describe_gauge!(QUEUE_CAPACITY, "Most queued jobs accepted");
     metrics::describe_gauge!(RUNNING, "Running jobs");
+    metrics::describe_counter!(
+        STORE_ERRORS,
+        "Store operations of running jobs that failed (and are retried), by operation"
+    );
+    metrics::describe_counter!(
+        AUTH_FAILURES,
+        "Requests refused for a missing or invalid API key, by reason"
+    );
 }
 
 /// Make sure the recorder is installed before anything is recorded.

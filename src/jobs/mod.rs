@@ -13,6 +13,7 @@
 //!   deterministic, and the events an earlier attempt recorded are not recorded twice.
 
 pub mod hub;
+pub mod limits;
 pub mod metrics;
 pub mod model;
 mod run;
@@ -31,7 +32,8 @@ use crate::domain::report::{EvaluateReport, check_placement, evaluate_report};
 use crate::domain::spec::JobSpec;
 use crate::domain::task::Placement;
 use crate::error::ServiceError;
-use crate::store::{CancelOutcome, JobFilter, NewJob, Store};
+use crate::store::{CancelOutcome, Inserted, JobFilter, NewJob, QueueCaps, Store};
+pub use limits::Limits;
 use model::{JobRecord, JobStatus, StatusChange, StoredEvent};
 
 /// Sizes of the queue and the pool.
@@ -48,6 +50,8 @@ pub struct JobsConfig {
     /// Claim and run queued jobs. False makes an API-only instance that accepts and serves jobs but
     /// leaves running them to another instance on the same store.
     pub run_jobs: bool,
+    /// What one job may ask for.
+    pub limits: Limits,
 }
 
 impl Default for JobsConfig {
@@ -59,12 +63,88 @@ impl Default for JobsConfig {
             queue_capacity: 64,
             retry_after_secs: 5,
             run_jobs: true,
+            limits: Limits::default(),
         }
     }
 }
 
 /// Most jobs one list page holds.
 pub const MAX_PAGE: u32 = 200;
+
+/// Who is asking. Jobs belong to the API key that submitted them; another key cannot see them.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Caller {
+    /// The server runs without API keys: one tenant, every job visible.
+    Open,
+    /// Authenticated with the API key of this name.
+    Key(String),
+}
+
+impl Caller {
+    /// The owner recorded with the jobs this caller submits.
+    pub fn owner(&self) -> &str {
+        match self {
+            Caller::Open => "",
+            Caller::Key(name) => name,
+        }
+    }
+
+    fn owner_filter(&self) -> Option<String> {
+        match self {
+            Caller::Open => None,
+            Caller::Key(name) => Some(name.clone()),
+        }
+    }
+
+    fn may_see(&self, rec: &JobRecord) -> bool {
+        match self {
+            Caller::Open => true,
+            Caller::Key(name) => rec.owner == *name,
+        }
+    }
+}
+
+/// A client's key for retrying a submission safely (`Idempotency-Key`): the same key and the same job
+/// document from the same API key return the job the first submission created.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct IdempotencyKey {
+    key: String,
+    /// How the transport names it in errors (`Idempotency-Key`, `idempotency_key`).
+    field: &'static str,
+}
+
+/// Longest accepted idempotency key.
+pub const MAX_IDEMPOTENCY_KEY: usize = 255;
+
+impl IdempotencyKey {
+    pub fn parse(field: &'static str, key: &str) -> Result<IdempotencyKey, ServiceError> {
+        let ok = !key.is_empty() && key.len() <= MAX_IDEMPOTENCY_KEY && key.bytes().all(|b| b.is_ascii_graphic());
+        if !ok {
+            return Err(ServiceError::Invalid(crate::domain::SpecError::new(
+                field,
+                format!(
+                    "must be 1 to {MAX_IDEMPOTENCY_KEY} printable ASCII characters without spaces (a UUID is a good choice)"
+                ),
+            )));
+        }
+        Ok(IdempotencyKey {
+            key: key.to_string(),
+            field,
+        })
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.key
+    }
+}
+
+/// The answer to `submit`.
+#[derive(Debug, Clone)]
+pub struct Submission {
+    pub job: JobRecord,
+    /// True when an earlier submission with the same idempotency key had created the job.
+    pub replayed: bool,
+}
 
 /// The result of `cancel`.
 #[derive(Debug, Clone)]
@@ -136,52 +216,95 @@ impl JobService {
         &self.inner.config
     }
 
-    /// Validate a job document (everything `solve` will check up front), naming the field.
-    pub fn validate(spec: &JobSpec) -> Result<u32, ServiceError> {
-        Ok(spec.validate()?.k.len() as u32)
+    /// Validate a job document (everything `solve` will check up front), naming the field, and check it
+    /// against this server's limits, writing into it the optimiser caps it will run with.
+    pub fn admit(&self, spec: &mut JobSpec) -> Result<u32, ServiceError> {
+        let valid = spec.validate()?;
+        self.inner.config.limits.admit(spec, &valid)?;
+        Ok(valid.k.len() as u32)
     }
 
-    /// Validate and persist a job; it is `queued` when this returns.
-    pub async fn submit(&self, spec: JobSpec) -> Result<JobRecord, ServiceError> {
+    /// Validate and persist a job; it is `queued` when this returns. With an idempotency key already used
+    /// by this caller, the job it created is returned instead (if the document is the same).
+    pub async fn submit(
+        &self,
+        caller: &Caller,
+        mut spec: JobSpec,
+        idempotency_key: Option<IdempotencyKey>,
+    ) -> Result<Submission, ServiceError> {
         if self.inner.shutdown.is_cancelled() {
             return Err(ServiceError::Unavailable("the server is shutting down".into()));
         }
-        let k_total = Self::validate(&spec)?;
+        let k_total = self.admit(&mut spec)?;
+        let spec = serde_json::to_value(&spec).map_err(|e| ServiceError::Internal(e.to_string()))?;
         let job = NewJob {
             id: uuid::Uuid::new_v4().to_string(),
-            spec: serde_json::to_value(&spec).map_err(|e| ServiceError::Internal(e.to_string()))?,
+            spec,
             k_total,
             created_at: model::now_rfc3339(),
+            owner: caller.owner().to_string(),
+            idempotency_key: idempotency_key.as_ref().map(|k| k.key.clone()),
         };
-        let cap = self.inner.config.queue_capacity;
-        match self.inner.store.insert_job(&job, cap).await? {
-            Some((rec, ev)) => {
+        let config = &self.inner.config;
+        let caps = QueueCaps {
+            total: config.queue_capacity,
+            per_owner: config.limits.max_queued_per_key.unwrap_or(u64::MAX),
+        };
+        match self.inner.store.insert_job(&job, caps).await? {
+            Inserted::New(rec, ev) => {
                 ::metrics::counter!(metrics::SUBMITTED).increment(1);
                 self.inner.hub.publish(&ev);
                 self.inner.wake.notify_one();
-                Ok(rec)
+                Ok(Submission {
+                    job: rec,
+                    replayed: false,
+                })
             }
-            None => {
+            Inserted::Existing(rec) if rec.spec == job.spec => Ok(Submission {
+                job: rec,
+                replayed: true,
+            }),
+            Inserted::Existing(rec) => {
+                let field = idempotency_key.map_or("Idempotency-Key", |k| k.field);
+                Err(ServiceError::Invalid(crate::domain::SpecError::new(
+                    field,
+                    format!(
+                        "was already used for job `{}` with a different job document; use a new key for a new job",
+                        rec.id
+                    ),
+                )))
+            }
+            Inserted::QueueFull => {
                 ::metrics::counter!(metrics::REJECTED, "reason" => "queue_full").increment(1);
                 Err(ServiceError::QueueFull {
-                    capacity: cap,
-                    retry_after_secs: self.inner.config.retry_after_secs,
+                    capacity: config.queue_capacity,
+                    retry_after_secs: config.retry_after_secs,
+                })
+            }
+            Inserted::OwnerQueueFull => {
+                ::metrics::counter!(metrics::REJECTED, "reason" => "quota_exceeded").increment(1);
+                Err(ServiceError::QuotaExceeded {
+                    limit: caps.per_owner,
+                    retry_after_secs: config.retry_after_secs,
                 })
             }
         }
     }
 
-    pub async fn get(&self, id: &str) -> Result<JobRecord, ServiceError> {
+    /// One job, if the caller may see it (another key's job is "not found", as if it did not exist).
+    pub async fn get(&self, caller: &Caller, id: &str) -> Result<JobRecord, ServiceError> {
         self.inner
             .store
             .get_job(id)
             .await?
+            .filter(|rec| caller.may_see(rec))
             .ok_or_else(|| ServiceError::not_found("job", id))
     }
 
-    /// Newest first; `cursor` is the `seq` of the last job of the previous page.
+    /// The caller's jobs, newest first; `cursor` is the `seq` of the last job of the previous page.
     pub async fn list(
         &self,
+        caller: &Caller,
         status: Option<JobStatus>,
         cursor: Option<i64>,
         limit: u32,
@@ -191,6 +314,7 @@ impl JobService {
             .inner
             .store
             .list_jobs(&JobFilter {
+                owner: caller.owner_filter(),
                 status,
                 before_seq: cursor,
                 limit: limit + 1,
@@ -206,7 +330,8 @@ impl JobService {
     }
 
     /// Cancel a job. Idempotent: cancelling a cancelled job returns it; a finished job is a conflict.
-    pub async fn cancel(&self, id: &str) -> Result<Cancelled, ServiceError> {
+    pub async fn cancel(&self, caller: &Caller, id: &str) -> Result<Cancelled, ServiceError> {
+        self.get(caller, id).await?;
         match self.inner.store.cancel(id).await? {
             CancelOutcome::NotFound => Err(ServiceError::not_found("job", id)),
             CancelOutcome::CancelledQueued(rec, ev) => {
@@ -232,10 +357,11 @@ impl JobService {
     /// terminal status (or at shutdown, or when the receiver is dropped).
     pub async fn events(
         &self,
+        caller: &Caller,
         id: &str,
         after: u64,
     ) -> Result<ReceiverStream<Result<StoredEvent, ServiceError>>, ServiceError> {
-        self.get(id).await?;
+        self.get(caller, id).await?;
         let (tx, rx) = mpsc::channel(64);
         let inner = self.inner.clone();
         let id = id.to_string();
@@ -245,7 +371,8 @@ impl JobService {
 
     /// One evaluation (`taskplace evaluate`), computed on the worker pool.
     pub async fn evaluate(&self, spec: JobSpec, placement: Option<Placement>) -> Result<EvaluateReport, ServiceError> {
-        Self::validate(&spec)?;
+        let valid = spec.validate()?;
+        self.inner.config.limits.check_size(&spec, &valid)?;
         if let Some(x) = &placement {
             check_placement("placement", x)?;
         }

@@ -67,12 +67,47 @@ pub struct JobProgress {
 /// Why a job failed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct JobFailure {
-    /// `infeasible`, `degenerate_reference`, `invalid_input`, `unknown_robot` or `internal`.
+    /// `infeasible`, `degenerate_reference`, `invalid_input`, `unknown_robot`, `timeout` or `internal`.
     pub code: String,
     pub message: String,
     /// The offending field of the job document, for `invalid_input`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub field: Option<String>,
+    /// What the run had found when it stopped, for `timeout`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_so_far: Option<BestSoFar>,
+}
+
+impl JobFailure {
+    pub fn new(code: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            code: code.into(),
+            message: message.into(),
+            field: None,
+            best_so_far: None,
+        }
+    }
+}
+
+/// The best placement a stopped run had found: the k values it finished, and the lowest f4 of the
+/// cycles it recorded (finished or not).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct BestSoFar {
+    /// The optima of the k values that finished, by k index.
+    pub per_k: Vec<crate::domain::solve::KOptimum>,
+    /// The lowest f4 recorded, over every k, finished or not.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best: Option<BestPlacement>,
+}
+
+/// One placement with its objective values, from the progress of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct BestPlacement {
+    pub k_index: usize,
+    pub k: f64,
+    pub placement: crate::domain::task::Placement,
+    pub f3: f64,
+    pub f4: f64,
 }
 
 /// A job as the store keeps it. `spec` and `result` are the JSON documents of the domain.
@@ -92,6 +127,10 @@ pub struct JobRecord {
     pub cancel_requested: bool,
     /// How many times a worker has started it (more than 1 after a restart interrupted it).
     pub attempts: u32,
+    /// The name of the API key that submitted it (`""` without keys).
+    pub owner: String,
+    /// The submission's `Idempotency-Key`, if it had one.
+    pub idempotency_key: Option<String>,
 }
 
 /// The kinds of event of a job's log.

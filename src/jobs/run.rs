@@ -12,11 +12,12 @@ use tokio_util::sync::CancellationToken;
 use super::Inner;
 use super::metrics as m;
 use super::model::{
-    EventKind, JobFailure, JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StoredEvent,
+    BestPlacement, BestSoFar, EventKind, JobFailure, JobProgress, JobRecord, JobStatus, NewEvent, Outcome,
+    StatusChange, StoredEvent,
 };
 use crate::domain::DomainError;
 use crate::domain::error::from_json_value;
-use crate::domain::solve::{Observer, Progress, SolveResult, solve};
+use crate::domain::solve::{KOptimum, Observer, Progress, SolveResult, solve};
 use crate::domain::spec::JobSpec;
 
 /// Claim queued jobs while fewer than `max_running` run.
@@ -55,6 +56,9 @@ struct ProgressTracker {
     evaluations: std::collections::BTreeMap<usize, u64>,
     seen_cycles: HashSet<(usize, u32, String)>,
     seen_k: HashSet<usize>,
+    /// What a stopped run keeps (`timeout`).
+    per_k: std::collections::BTreeMap<usize, KOptimum>,
+    best: Option<BestPlacement>,
 }
 
 impl ProgressTracker {
@@ -73,6 +77,13 @@ impl ProgressTracker {
                 let v = self.evaluations.entry(e.k_index).or_default();
                 *v = (*v).max(e.evaluations);
                 self.note_f4(e.best_f4);
+                self.note_best(BestPlacement {
+                    k_index: e.k_index,
+                    k: e.k,
+                    placement: e.placement,
+                    f3: e.f3,
+                    f4: e.f4,
+                });
             }
             Progress::KDone(k) => {
                 if !self.seen_k.insert(k.k_index) {
@@ -82,6 +93,14 @@ impl ProgressTracker {
                 let v = self.evaluations.entry(k.k_index).or_default();
                 *v = (*v).max(k.evaluations);
                 self.note_f4(k.f4);
+                self.note_best(BestPlacement {
+                    k_index: k.k_index,
+                    k: k.k,
+                    placement: k.placement,
+                    f3: k.f3,
+                    f4: k.f4,
+                });
+                self.per_k.insert(k.k_index, k.clone());
             }
         }
         self.progress.evaluations = self.evaluations.values().sum();
@@ -91,6 +110,19 @@ impl ProgressTracker {
     fn note_f4(&mut self, f4: f64) {
         if f4.is_finite() && self.progress.best_f4.is_none_or(|b| f4 < b) {
             self.progress.best_f4 = Some(f4);
+        }
+    }
+
+    fn note_best(&mut self, b: BestPlacement) {
+        if b.f4.is_finite() && self.best.as_ref().is_none_or(|x| b.f4 < x.f4) {
+            self.best = Some(b);
+        }
+    }
+
+    fn best_so_far(&self) -> BestSoFar {
+        BestSoFar {
+            per_k: self.per_k.values().cloned().collect(),
+            best: self.best.clone(),
         }
     }
 
@@ -110,6 +142,7 @@ impl ProgressTracker {
 struct JobObserver {
     tx: mpsc::Sender<Progress>,
     cancel: Arc<AtomicBool>,
+    timed_out: Arc<AtomicBool>,
     shutdown: CancellationToken,
 }
 
@@ -121,7 +154,7 @@ impl Observer for JobObserver {
     }
 
     fn cancelled(&self) -> bool {
-        self.cancel.load(Ordering::Relaxed) || self.shutdown.is_cancelled()
+        self.cancel.load(Ordering::Relaxed) || self.timed_out.load(Ordering::Relaxed) || self.shutdown.is_cancelled()
     }
 }
 
@@ -141,18 +174,13 @@ fn failure(e: &DomainError) -> JobFailure {
         DomainError::Cancelled => ("cancelled", None),
     };
     JobFailure {
-        code: code.into(),
-        message: e.to_string(),
         field,
+        ..JobFailure::new(code, e.to_string())
     }
 }
 
 fn internal(message: String) -> JobFailure {
-    JobFailure {
-        code: "internal".into(),
-        message,
-        field: None,
-    }
+    JobFailure::new("internal", message)
 }
 
 type SolveOutput = std::thread::Result<Result<SolveResult, DomainError>>;
@@ -185,15 +213,33 @@ async fn run_job(inner: Arc<Inner>, rec: JobRecord, claimed: StoredEvent, _slot:
         Outcome::Failed(_) => JobStatus::Failed,
         Outcome::Cancelled => JobStatus::Cancelled,
     };
-    match inner.store.finish(&id, &outcome).await {
-        Ok(Some(ev)) => {
-            inner.hub.publish(&ev);
-            ::metrics::counter!(m::FINISHED, "status" => status.as_str()).increment(1);
-            ::metrics::histogram!(m::DURATION, "status" => status.as_str()).record(started.elapsed().as_secs_f64());
-            tracing::info!(job = %id, %status, seconds = started.elapsed().as_secs_f64(), "job finished");
+    // The outcome is only kept once the store has it: retry while the store is down (the job stays
+    // `running`, so a restart meanwhile runs it again and, being deterministic, gets the same result).
+    let mut backoff = Duration::from_millis(200);
+    loop {
+        match inner.store.finish(&id, &outcome).await {
+            Ok(Some(ev)) => {
+                inner.hub.publish(&ev);
+                ::metrics::counter!(m::FINISHED, "status" => status.as_str()).increment(1);
+                ::metrics::histogram!(m::DURATION, "status" => status.as_str()).record(started.elapsed().as_secs_f64());
+                tracing::info!(job = %id, %status, seconds = started.elapsed().as_secs_f64(), "job finished");
+            }
+            Ok(None) => tracing::warn!(job = %id, "job was no longer running when it finished"),
+            Err(e) => {
+                ::metrics::counter!(m::STORE_ERRORS, "op" => "finish").increment(1);
+                tracing::error!(job = %id, error = %e, retry_in = ?backoff, "cannot record the end of a job");
+                tokio::select! {
+                    _ = tokio::time::sleep(backoff) => {}
+                    _ = inner.shutdown.cancelled() => {
+                        tracing::warn!(job = %id, "stopping with the end of a job unrecorded; it runs again at the next start");
+                        return;
+                    }
+                }
+                backoff = (backoff * 2).min(Duration::from_secs(5));
+                continue;
+            }
         }
-        Ok(None) => tracing::warn!(job = %id, "job was no longer running when it finished"),
-        Err(e) => tracing::error!(job = %id, error = %e, "cannot record the end of a job; it will run again"),
+        break;
     }
     // Wake the dispatcher in case jobs wait for this slot (the permit is released on return).
     inner.wake.notify_one();
@@ -235,11 +281,15 @@ async fn solve_and_record(
 
     let (tx, mut rx) = mpsc::channel::<Progress>(1024);
     let (done_tx, done_rx) = oneshot::channel::<SolveOutput>();
+    let timed_out = Arc::new(AtomicBool::new(false));
     let observer = JobObserver {
         tx,
         cancel: cancel.clone(),
+        timed_out: timed_out.clone(),
         shutdown: inner.shutdown.clone(),
     };
+    let timeout = inner.config.limits.job_timeout;
+    let deadline = tokio::time::Instant::now() + timeout.unwrap_or(Duration::from_secs(365 * 24 * 3600));
     inner.pool.spawn(move || {
         let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| solve(&spec, &observer)));
         drop(observer);
@@ -247,6 +297,10 @@ async fn solve_and_record(
     });
 
     let mut buf = Vec::with_capacity(256);
+    // Events not yet recorded because the store failed; retried with the next batch. Bounded: past the
+    // bound, iteration events are dropped (k_done ones are kept: the result does not depend on them, but
+    // a client following the job does).
+    let mut pending: Vec<NewEvent> = Vec::new();
     let mut poll = tokio::time::interval(Duration::from_millis(500));
     loop {
         tokio::select! {
@@ -254,37 +308,62 @@ async fn solve_and_record(
                 if n == 0 {
                     break;
                 }
-                let events: Vec<NewEvent> = buf
-                    .drain(..)
-                    .filter(|p| tracker.ingest(p))
-                    .map(|p| match p {
-                        Progress::Iteration(e) => NewEvent { kind: EventKind::Iteration, data: to_json(&e) },
-                        Progress::KDone(k) => {
-                            ::metrics::counter!(m::EVALUATIONS).increment(k.evaluations);
-                            NewEvent { kind: EventKind::KDone, data: to_json(&k) }
-                        }
-                    })
-                    .collect();
-                if events.is_empty() {
-                    continue;
-                }
-                match inner.store.append_events(id, &events, &tracker.progress).await {
-                    Ok(stored) => stored.iter().for_each(|e| inner.hub.publish(e)),
-                    Err(e) => tracing::warn!(job = %id, error = %e, "cannot record progress"),
-                }
+                pending.extend(
+                    buf.drain(..)
+                        .filter(|p| tracker.ingest(p))
+                        .map(|p| match p {
+                            Progress::Iteration(e) => NewEvent { kind: EventKind::Iteration, data: to_json(&e) },
+                            Progress::KDone(k) => {
+                                ::metrics::counter!(m::EVALUATIONS).increment(k.evaluations);
+                                NewEvent { kind: EventKind::KDone, data: to_json(&k) }
+                            }
+                        }),
+                );
+                record(inner, id, &mut pending, &tracker.progress).await;
+            }
+            _ = tokio::time::sleep_until(deadline), if timeout.is_some() && !timed_out.load(Ordering::Relaxed) => {
+                tracing::warn!(job = %id, timeout = ?timeout, "the job reached its wall-clock limit");
+                timed_out.store(true, Ordering::Relaxed);
             }
             _ = poll.tick() => {
                 // A cancellation requested through another replica.
                 if let Ok(true) = inner.store.cancel_requested(id).await {
                     cancel.store(true, Ordering::Relaxed);
                 }
+                if !pending.is_empty() {
+                    record(inner, id, &mut pending, &tracker.progress).await;
+                }
             }
+        }
+    }
+    // What the solver sent last must be recorded before the terminal status.
+    let mut backoff = Duration::from_millis(200);
+    while !pending.is_empty() && !inner.shutdown.is_cancelled() {
+        record(inner, id, &mut pending, &tracker.progress).await;
+        if !pending.is_empty() {
+            tokio::select! {
+                _ = tokio::time::sleep(backoff) => {}
+                _ = inner.shutdown.cancelled() => {}
+            }
+            backoff = (backoff * 2).min(Duration::from_secs(5));
         }
     }
 
     let user_cancelled = cancel.load(Ordering::Relaxed);
     Some(match done_rx.await {
         Ok(Ok(Ok(result))) => Outcome::Succeeded(to_json(&result)),
+        Ok(Ok(Err(DomainError::Cancelled))) if timed_out.load(Ordering::Relaxed) && !user_cancelled => {
+            let secs = timeout.map_or(0.0, |t| t.as_secs_f64());
+            Outcome::Failed(JobFailure {
+                best_so_far: Some(tracker.best_so_far()),
+                ..JobFailure::new(
+                    "timeout",
+                    format!(
+                        "the job ran longer than this server's limit of {secs} s (--job-timeout); best_so_far has what it had found"
+                    ),
+                )
+            })
+        }
         Ok(Ok(Err(DomainError::Cancelled))) if user_cancelled => Outcome::Cancelled,
         Ok(Ok(Err(DomainError::Cancelled))) if inner.shutdown.is_cancelled() => return None,
         Ok(Ok(Err(e))) => Outcome::Failed(failure(&e)),
@@ -292,6 +371,39 @@ async fn solve_and_record(
         Err(_) => Outcome::Failed(internal("the worker pool dropped the job".into())),
     })
 }
+
+/// Record the pending events (with the progress they lead to); on failure keep them for the next try.
+async fn record(inner: &Arc<Inner>, id: &str, pending: &mut Vec<NewEvent>, progress: &JobProgress) {
+    if pending.is_empty() {
+        return;
+    }
+    match inner.store.append_events(id, pending, progress).await {
+        Ok(stored) => {
+            pending.clear();
+            stored.iter().for_each(|e| inner.hub.publish(e));
+        }
+        Err(e) => {
+            ::metrics::counter!(m::STORE_ERRORS, "op" => "append_events").increment(1);
+            tracing::warn!(job = %id, error = %e, pending = pending.len(), "cannot record progress; will retry");
+            if pending.len() > MAX_PENDING_EVENTS {
+                let before = pending.len();
+                let mut excess = before - MAX_PENDING_EVENTS;
+                pending.retain(|ev| {
+                    if excess > 0 && ev.kind == EventKind::Iteration {
+                        excess -= 1;
+                        false
+                    } else {
+                        true
+                    }
+                });
+                tracing::warn!(job = %id, dropped = before - pending.len(), "dropped unrecorded iteration events");
+            }
+        }
+    }
+}
+
+/// Most events kept in memory while the store cannot record them.
+const MAX_PENDING_EVENTS: usize = 20_000;
 
 fn to_json<T: serde::Serialize>(v: &T) -> serde_json::Value {
     serde_json::to_value(v).unwrap_or_else(|e| serde_json::json!({ "error": e.to_string() }))

@@ -28,11 +28,39 @@ pub struct NewJob {
     pub spec: serde_json::Value,
     pub k_total: u32,
     pub created_at: String,
+    /// The submitting key's name (`""` without keys).
+    pub owner: String,
+    /// With a key, a second insert of the same (owner, key) returns the first job instead.
+    pub idempotency_key: Option<String>,
+}
+
+/// The queue's caps, checked atomically with the insert.
+#[derive(Debug, Clone, Copy)]
+pub struct QueueCaps {
+    /// Queued jobs in all.
+    pub total: u64,
+    /// Queued jobs of one owner.
+    pub per_owner: u64,
+}
+
+/// What `insert_job` did.
+#[derive(Debug, Clone)]
+pub enum Inserted {
+    /// A new queued job, with its first `status` event.
+    New(JobRecord, StoredEvent),
+    /// The owner already submitted a job with this idempotency key: that job, unchanged.
+    Existing(JobRecord),
+    /// `total` jobs are queued already.
+    QueueFull,
+    /// The owner has `per_owner` jobs queued already.
+    OwnerQueueFull,
 }
 
 /// Filter and page of `list_jobs`: newest first, strictly older than `before_seq` when given.
 #[derive(Debug, Clone, Default)]
 pub struct JobFilter {
+    /// Only this owner's jobs (`None`: everyone's).
+    pub owner: Option<String>,
     pub status: Option<JobStatus>,
     pub before_seq: Option<i64>,
     pub limit: u32,
@@ -56,13 +84,10 @@ pub trait Store: Send + Sync + 'static {
     /// Is the database reachable?
     async fn ping(&self) -> Result<(), StoreError>;
 
-    /// Insert a queued job and its first `status` event, unless `queue_capacity` jobs are already queued
-    /// (then `None`). Atomic: two submissions cannot both take the last place.
-    async fn insert_job(
-        &self,
-        job: &NewJob,
-        queue_capacity: u64,
-    ) -> Result<Option<(JobRecord, StoredEvent)>, StoreError>;
+    /// Insert a queued job and its first `status` event, unless the owner already has a job with the
+    /// same idempotency key, or a cap of the queue is reached. Atomic: two submissions cannot both take
+    /// the last place, nor both create a job for one idempotency key.
+    async fn insert_job(&self, job: &NewJob, caps: QueueCaps) -> Result<Inserted, StoreError>;
 
     async fn get_job(&self, id: &str) -> Result<Option<JobRecord>, StoreError>;
 

@@ -1,8 +1,15 @@
 //! The embedded store: one SQLite file in WAL mode, created with its schema on first use. One writer
 //! connection serialises writes (no busy upgrades between concurrent transactions); readers use a pool and
 //! never wait for the writer.
+//!
+//! Every operation first checks that the file is still the one that was opened: SQLite keeps writing to
+//! a deleted file's inode, which would silently lose every job accepted after the deletion. A missing or
+//! read-only file makes every operation [`StoreError::Unavailable`] (→ 503, readiness fails); once the
+//! file is back (restored from a backup, permissions fixed), the store reopens it and carries on.
 
+use std::path::PathBuf;
 use std::str::FromStr;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use async_trait::async_trait;
@@ -11,16 +18,42 @@ use sqlx::sqlite::{
 };
 use sqlx::{Row, Sqlite, Transaction};
 
-use super::{CancelOutcome, JobFilter, NewJob, Store, StoreError};
+use super::{CancelOutcome, Inserted, JobFilter, NewJob, QueueCaps, Store, StoreError};
 use crate::jobs::model::{
     EventKind, JobFailure, JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StatusCounts,
     StoredEvent, now_rfc3339,
 };
 
-pub struct SqliteStore {
+/// How the store waits for a locked database.
+#[derive(Debug, Clone, Copy)]
+pub struct StoreOptions {
+    /// How long a statement waits for another process's lock before the store answers `Unavailable`.
+    pub busy_timeout: Duration,
+}
+
+impl Default for StoreOptions {
+    fn default() -> Self {
+        Self {
+            busy_timeout: Duration::from_secs(5),
+        }
+    }
+}
+
+struct Pools {
     writer: SqlitePool,
     reader: SqlitePool,
 }
+
+pub struct SqliteStore {
+    options: SqliteConnectOptions,
+    pools: Mutex<Arc<Pools>>,
+    /// The database file and its (device, inode) when opened; `None` for an in-memory database.
+    file: Option<(PathBuf, Mutex<FileId>)>,
+    /// One reopening at a time.
+    reopening: tokio::sync::Mutex<()>,
+}
+
+type FileId = (u64, u64);
 
 fn unavailable(e: sqlx::Error) -> StoreError {
     StoreError::Unavailable(e.to_string())
@@ -37,13 +70,63 @@ fn file_path(url: &str) -> Option<std::path::PathBuf> {
     (!path.is_empty() && path != ":memory:").then(|| std::path::PathBuf::from(path))
 }
 
+/// The identity of the database file, or why it cannot be written.
+fn file_id(path: &std::path::Path) -> Result<FileId, StoreError> {
+    let meta = std::fs::metadata(path).map_err(|e| {
+        StoreError::Unavailable(format!(
+            "the database file {} cannot be read ({e}); was it deleted? Restore it: writes are refused meanwhile",
+            path.display()
+        ))
+    })?;
+    if meta.permissions().readonly() {
+        return Err(StoreError::Unavailable(format!(
+            "the database file {} is read-only; writes are refused until it is writable again",
+            path.display()
+        )));
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        Ok((meta.dev(), meta.ino()))
+    }
+    #[cfg(not(unix))]
+    {
+        Ok((0, 0))
+    }
+}
+
 const JOB_COLUMNS: &str = "seq, id, status, spec, created_at, started_at, finished_at, progress, result, error, \
-                           cancel_requested, attempts";
+                           cancel_requested, attempts, owner, idempotency_key";
+
+async fn open_pools(options: &SqliteConnectOptions) -> Result<Pools, StoreError> {
+    let writer = SqlitePoolOptions::new()
+        .max_connections(1)
+        .acquire_timeout(Duration::from_secs(10))
+        .connect_with(options.clone())
+        .await
+        .map_err(unavailable)?;
+    sqlx::migrate!("./migrations")
+        .run(&writer)
+        .await
+        .map_err(|e| StoreError::Unavailable(format!("migrations: {e}")))?;
+    let reader = SqlitePoolOptions::new()
+        .max_connections(4)
+        .acquire_timeout(Duration::from_secs(10))
+        .connect_with(options.clone().read_only(true))
+        .await
+        .map_err(unavailable)?;
+    Ok(Pools { writer, reader })
+}
 
 impl SqliteStore {
     /// Open (creating the file and its folder if needed) and migrate.
     pub async fn connect(url: &str) -> Result<SqliteStore, StoreError> {
-        if let Some(path) = file_path(url)
+        Self::connect_with(url, StoreOptions::default()).await
+    }
+
+    pub async fn connect_with(url: &str, opts: StoreOptions) -> Result<SqliteStore, StoreError> {
+        let path = file_path(url);
+        if let Some(path) = &path
             && let Some(dir) = path.parent()
             && !dir.as_os_str().is_empty()
         {
@@ -55,31 +138,65 @@ impl SqliteStore {
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(SqliteSynchronous::Normal)
-            .busy_timeout(Duration::from_secs(5))
+            .busy_timeout(opts.busy_timeout)
             .foreign_keys(true);
-        let writer = SqlitePoolOptions::new()
-            .max_connections(1)
-            .acquire_timeout(Duration::from_secs(10))
-            .connect_with(options.clone())
-            .await
-            .map_err(unavailable)?;
-        sqlx::migrate!("./migrations")
-            .run(&writer)
-            .await
-            .map_err(|e| StoreError::Unavailable(format!("migrations: {e}")))?;
-        let reader = SqlitePoolOptions::new()
-            .max_connections(4)
-            .acquire_timeout(Duration::from_secs(10))
-            .connect_with(options.read_only(true))
-            .await
-            .map_err(unavailable)?;
-        Ok(SqliteStore { writer, reader })
+        let pools = open_pools(&options).await?;
+        let file = match path {
+            Some(p) => {
+                let id = file_id(&p)?;
+                Some((p, Mutex::new(id)))
+            }
+            None => None,
+        };
+        Ok(SqliteStore {
+            // A reopened file must exist: recreating a deleted database would lose every job silently.
+            options: options.create_if_missing(false),
+            pools: Mutex::new(Arc::new(pools)),
+            file,
+            reopening: tokio::sync::Mutex::new(()),
+        })
+    }
+
+    /// The pools, after checking that the file is still the one they were opened on (reopening it if it
+    /// was replaced, e.g. restored from a backup).
+    async fn pools(&self) -> Result<Arc<Pools>, StoreError> {
+        let current = self.pools.lock().expect("pools lock").clone();
+        let Some((path, opened)) = &self.file else {
+            return Ok(current);
+        };
+        let id = file_id(path)?;
+        if id == *opened.lock().expect("file id lock") {
+            return Ok(current);
+        }
+        let _one = self.reopening.lock().await;
+        if id == *opened.lock().expect("file id lock") {
+            return Ok(self.pools.lock().expect("pools lock").clone());
+        }
+        tracing::warn!(path = %path.display(), "the database file was replaced; reopening it");
+        // Close the old connections first: the last one checkpoints and removes the old file's WAL, which
+        // must not be replayed into the new file.
+        let old = self.pools.lock().expect("pools lock").clone();
+        old.reader.close().await;
+        old.writer.close().await;
+        let pools = Arc::new(open_pools(&self.options).await?);
+        *self.pools.lock().expect("pools lock") = pools.clone();
+        *opened.lock().expect("file id lock") = file_id(path)?;
+        Ok(pools)
+    }
+
+    async fn writer(&self) -> Result<SqlitePool, StoreError> {
+        Ok(self.pools().await?.writer.clone())
+    }
+
+    async fn reader(&self) -> Result<SqlitePool, StoreError> {
+        Ok(self.pools().await?.reader.clone())
     }
 
     /// Close both pools (waits for connections in use).
     pub async fn close(&self) {
-        self.reader.close().await;
-        self.writer.close().await;
+        let p = self.pools.lock().expect("pools lock").clone();
+        p.reader.close().await;
+        p.writer.close().await;
     }
 }
 
@@ -108,6 +225,8 @@ fn job_from_row(row: &SqliteRow) -> Result<JobRecord, StoreError> {
             .map_err(|e| corrupt("error", e))?,
         cancel_requested: row.try_get::<i64, _>("cancel_requested").map_err(unavailable)? != 0,
         attempts: row.try_get::<i64, _>("attempts").map_err(unavailable)? as u32,
+        owner: row.try_get("owner").map_err(unavailable)?,
+        idempotency_key: get("idempotency_key")?,
     })
 }
 
@@ -173,38 +292,55 @@ async fn append(
 impl Store for SqliteStore {
     async fn ping(&self) -> Result<(), StoreError> {
         sqlx::query("SELECT 1")
-            .execute(&self.reader)
+            .execute(&self.reader().await?)
             .await
             .map_err(unavailable)?;
         Ok(())
     }
 
-    async fn insert_job(
-        &self,
-        job: &NewJob,
-        queue_capacity: u64,
-    ) -> Result<Option<(JobRecord, StoredEvent)>, StoreError> {
-        let mut tx = self.writer.begin().await.map_err(unavailable)?;
+    async fn insert_job(&self, job: &NewJob, caps: QueueCaps) -> Result<Inserted, StoreError> {
+        let mut tx = self.writer().await?.begin().await.map_err(unavailable)?;
+        if let Some(key) = &job.idempotency_key {
+            let sql = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE owner = ? AND idempotency_key = ?");
+            let existing = sqlx::query(sqlx::AssertSqlSafe(sql))
+                .bind(&job.owner)
+                .bind(key)
+                .fetch_optional(&mut *tx)
+                .await
+                .map_err(unavailable)?;
+            if let Some(row) = existing {
+                return Ok(Inserted::Existing(job_from_row(&row)?));
+            }
+        }
+        let (total, mine): (i64, i64) =
+            sqlx::query_as("SELECT COUNT(*), COALESCE(SUM(owner = ?), 0) FROM jobs WHERE status = 'queued'")
+                .bind(&job.owner)
+                .fetch_one(&mut *tx)
+                .await
+                .map_err(unavailable)?;
+        if total as u64 >= caps.total {
+            return Ok(Inserted::QueueFull);
+        }
+        if mine as u64 >= caps.per_owner {
+            return Ok(Inserted::OwnerQueueFull);
+        }
         let progress = JobProgress {
             k_total: job.k_total,
             ..Default::default()
         };
-        let inserted = sqlx::query(
-            "INSERT INTO jobs (id, status, spec, created_at, progress) \
-             SELECT ?, 'queued', ?, ?, ? WHERE (SELECT COUNT(*) FROM jobs WHERE status = 'queued') < ?",
+        sqlx::query(
+            "INSERT INTO jobs (id, status, spec, created_at, progress, owner, idempotency_key) \
+             VALUES (?, 'queued', ?, ?, ?, ?, ?)",
         )
         .bind(&job.id)
         .bind(job.spec.to_string())
         .bind(&job.created_at)
         .bind(serde_json::to_string(&progress).expect("progress serialises"))
-        .bind(queue_capacity as i64)
+        .bind(&job.owner)
+        .bind(&job.idempotency_key)
         .execute(&mut *tx)
         .await
-        .map_err(unavailable)?
-        .rows_affected();
-        if inserted == 0 {
-            return Ok(None);
-        }
+        .map_err(unavailable)?;
         let ev = append(
             &mut tx,
             &job.id,
@@ -215,31 +351,32 @@ impl Store for SqliteStore {
             .await?
             .ok_or_else(|| corrupt("job", "vanished after insert"))?;
         tx.commit().await.map_err(unavailable)?;
-        Ok(Some((rec, ev.into_iter().next().expect("one event"))))
+        Ok(Inserted::New(rec, ev.into_iter().next().expect("one event")))
     }
 
     async fn get_job(&self, id: &str) -> Result<Option<JobRecord>, StoreError> {
-        let mut conn = self.reader.acquire().await.map_err(unavailable)?;
+        let mut conn = self.reader().await?.acquire().await.map_err(unavailable)?;
         fetch_job(&mut conn, id).await
     }
 
     async fn list_jobs(&self, filter: &JobFilter) -> Result<Vec<JobRecord>, StoreError> {
         let sql = format!(
             "SELECT {JOB_COLUMNS} FROM jobs WHERE (?1 IS NULL OR status = ?1) AND (?2 IS NULL OR seq < ?2) \
-             ORDER BY seq DESC LIMIT ?3"
+             AND (?4 IS NULL OR owner = ?4) ORDER BY seq DESC LIMIT ?3"
         );
         let rows = sqlx::query(sqlx::AssertSqlSafe(sql))
             .bind(filter.status.map(|s| s.as_str()))
             .bind(filter.before_seq)
             .bind(filter.limit as i64)
-            .fetch_all(&self.reader)
+            .bind(filter.owner.as_deref())
+            .fetch_all(&self.reader().await?)
             .await
             .map_err(unavailable)?;
         rows.iter().map(job_from_row).collect()
     }
 
     async fn claim_next(&self) -> Result<Option<(JobRecord, StoredEvent)>, StoreError> {
-        let mut tx = self.writer.begin().await.map_err(unavailable)?;
+        let mut tx = self.writer().await?.begin().await.map_err(unavailable)?;
         let id: Option<String> = sqlx::query_scalar(
             "UPDATE jobs SET status = 'running', started_at = ?, attempts = attempts + 1 \
              WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1) RETURNING id",
@@ -269,7 +406,7 @@ impl Store for SqliteStore {
         events: &[NewEvent],
         progress: &JobProgress,
     ) -> Result<Vec<StoredEvent>, StoreError> {
-        let mut tx = self.writer.begin().await.map_err(unavailable)?;
+        let mut tx = self.writer().await?.begin().await.map_err(unavailable)?;
         let out = append(&mut tx, job_id, events).await?;
         sqlx::query("UPDATE jobs SET progress = ? WHERE id = ?")
             .bind(serde_json::to_string(progress).expect("progress serialises"))
@@ -287,7 +424,7 @@ impl Store for SqliteStore {
             Outcome::Failed(f) => (JobStatus::Failed, None, Some(f.clone())),
             Outcome::Cancelled => (JobStatus::Cancelled, None, None),
         };
-        let mut tx = self.writer.begin().await.map_err(unavailable)?;
+        let mut tx = self.writer().await?.begin().await.map_err(unavailable)?;
         let n = sqlx::query(
             "UPDATE jobs SET status = ?, result = ?, error = ?, finished_at = ? WHERE id = ? AND status = 'running'",
         )
@@ -318,7 +455,7 @@ impl Store for SqliteStore {
     }
 
     async fn cancel(&self, job_id: &str) -> Result<CancelOutcome, StoreError> {
-        let mut tx = self.writer.begin().await.map_err(unavailable)?;
+        let mut tx = self.writer().await?.begin().await.map_err(unavailable)?;
         let Some(rec) = fetch_job(&mut tx, job_id).await? else {
             return Ok(CancelOutcome::NotFound);
         };
@@ -357,14 +494,14 @@ impl Store for SqliteStore {
     async fn cancel_requested(&self, job_id: &str) -> Result<bool, StoreError> {
         let v: Option<i64> = sqlx::query_scalar("SELECT cancel_requested FROM jobs WHERE id = ?")
             .bind(job_id)
-            .fetch_optional(&self.reader)
+            .fetch_optional(&self.reader().await?)
             .await
             .map_err(unavailable)?;
         Ok(v.unwrap_or(0) != 0)
     }
 
     async fn requeue(&self, job_id: &str, change: &StatusChange) -> Result<Option<StoredEvent>, StoreError> {
-        let mut tx = self.writer.begin().await.map_err(unavailable)?;
+        let mut tx = self.writer().await?.begin().await.map_err(unavailable)?;
         let n = sqlx::query("UPDATE jobs SET status = 'queued', started_at = NULL WHERE id = ? AND status = 'running'")
             .bind(job_id)
             .execute(&mut *tx)
@@ -381,7 +518,7 @@ impl Store for SqliteStore {
 
     async fn running_jobs(&self) -> Result<Vec<String>, StoreError> {
         sqlx::query_scalar("SELECT id FROM jobs WHERE status = 'running' ORDER BY seq")
-            .fetch_all(&self.reader)
+            .fetch_all(&self.reader().await?)
             .await
             .map_err(unavailable)
     }
@@ -393,7 +530,7 @@ impl Store for SqliteStore {
         .bind(job_id)
         .bind(after as i64)
         .bind(limit as i64)
-        .fetch_all(&self.reader)
+        .fetch_all(&self.reader().await?)
         .await
         .map_err(unavailable)?;
         rows.iter().map(event_from_row).collect()
@@ -401,7 +538,7 @@ impl Store for SqliteStore {
 
     async fn counts(&self) -> Result<StatusCounts, StoreError> {
         let rows = sqlx::query("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status")
-            .fetch_all(&self.reader)
+            .fetch_all(&self.reader().await?)
             .await
             .map_err(unavailable)?;
         let mut c = StatusCounts::default();

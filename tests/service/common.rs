@@ -26,8 +26,9 @@ pub fn config(db: &Path) -> ServerConfig {
             max_running: 1,
             queue_capacity: 16,
             retry_after_secs: 7,
-            run_jobs: true,
+            ..JobsConfig::default()
         },
+        ..ServerConfig::default()
     }
 }
 

@@ -94,21 +94,45 @@ async fn robots_evaluate_and_errors() {
     // Bad input: INVALID_ARGUMENT naming the field, in the message and in metadata.
     let mut bad = pb_job(&small_job());
     bad.robot = Some(pb::job_spec::Robot::RobotName("kuka".into()));
-    let e = c.submit_job(pb::SubmitJobRequest { job: Some(bad) }).await.unwrap_err();
+    let e = c
+        .submit_job(pb::SubmitJobRequest {
+            job: Some(bad),
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     assert!(e.message().starts_with("robot:"), "{}", e.message());
     assert_eq!(e.metadata().get("taskplace-field").unwrap(), "robot");
     let mut bad = pb_job(&small_job());
     bad.k = vec![0.2, 7.0];
-    let e = c.submit_job(pb::SubmitJobRequest { job: Some(bad) }).await.unwrap_err();
+    let e = c
+        .submit_job(pb::SubmitJobRequest {
+            job: Some(bad),
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     assert_eq!(e.metadata().get("taskplace-field").unwrap(), "k[1]");
     let mut bad = pb_job(&small_job());
     bad.task = None;
-    let e = c.submit_job(pb::SubmitJobRequest { job: Some(bad) }).await.unwrap_err();
+    let e = c
+        .submit_job(pb::SubmitJobRequest {
+            job: Some(bad),
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     assert_eq!(e.metadata().get("taskplace-field").unwrap(), "task");
-    let e = c.submit_job(pb::SubmitJobRequest { job: None }).await.unwrap_err();
+    let e = c
+        .submit_job(pb::SubmitJobRequest {
+            job: None,
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     let e = c.get_job(pb::GetJobRequest { id: "nope".into() }).await.unwrap_err();
     assert_eq!(e.code(), Code::NotFound);
@@ -130,6 +154,7 @@ async fn submit_watch_get_list() {
     let job = c
         .submit_job(pb::SubmitJobRequest {
             job: Some(pb_job(&small_job())),
+            ..Default::default()
         })
         .await
         .unwrap()
@@ -198,6 +223,7 @@ async fn job_result_is_typed() {
     let job = c
         .submit_job(pb::SubmitJobRequest {
             job: Some(pb_job(&small_job())),
+            ..Default::default()
         })
         .await
         .unwrap()
@@ -229,6 +255,7 @@ async fn queue_full_is_resource_exhausted() {
     let mut c = client(&s).await;
     let req = || pb::SubmitJobRequest {
         job: Some(pb_job(&small_job())),
+        ..Default::default()
     };
     let first = c.submit_job(req()).await.unwrap().into_inner();
     let e = c.submit_job(req()).await.unwrap_err();
@@ -321,6 +348,7 @@ async fn shutdown_ends_open_watches() {
     let job = c
         .submit_job(pb::SubmitJobRequest {
             job: Some(pb_job(&small_job())),
+            ..Default::default()
         })
         .await
         .unwrap()

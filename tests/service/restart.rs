@@ -63,8 +63,17 @@ async fn interrupted_running_job_runs_again() {
             spec: small_job(),
             k_total: 1,
             created_at: taskplace::jobs::model::now_rfc3339(),
+            owner: String::new(),
+            idempotency_key: None,
         };
-        store.insert_job(&job, 10).await.unwrap().unwrap();
+        let caps = taskplace::store::QueueCaps {
+            total: 10,
+            per_owner: 10,
+        };
+        assert!(matches!(
+            store.insert_job(&job, caps).await.unwrap(),
+            taskplace::store::Inserted::New(..)
+        ));
         let (rec, _) = store.claim_next().await.unwrap().unwrap();
         assert_eq!(rec.attempts, 1);
         store.close().await;

@@ -494,6 +494,16 @@ fn pb_failure(f: &JobFailure) -> pb::JobFailure {
         code: f.code.clone(),
         message: f.message.clone(),
         field: f.field.clone().unwrap_or_default(),
+        best_so_far: f.best_so_far.as_ref().map(|b| pb::BestSoFar {
+            per_k: b.per_k.iter().map(pb_k_optimum).collect(),
+            best: b.best.as_ref().map(|p| pb::BestPlacement {
+                k_index: p.k_index as u32,
+                k: p.k,
+                placement: Some(pb_placement(&p.placement)),
+                f3: p.f3,
+                f4: p.f4,
+            }),
+        }),
     }
 }
 
@@ -537,6 +547,7 @@ pub fn pb_job(r: &JobRecord, full: bool) -> pb::Job {
         error: r.error.as_ref().map(pb_failure),
         cancel_requested: r.cancel_requested,
         attempts: r.attempts,
+        idempotency_key: r.idempotency_key.clone().unwrap_or_default(),
     }
 }
 

@@ -8,9 +8,10 @@ use std::pin::Pin;
 use futures::{Stream, StreamExt};
 use tonic::{Request, Response, Status};
 
+use crate::api::auth::Auth;
 use crate::domain::robot::Robot;
 use crate::error::ServiceError;
-use crate::jobs::JobService;
+use crate::jobs::{Caller, IdempotencyKey, JobService};
 
 /// The generated protobuf types, client and server.
 pub mod pb {
@@ -32,7 +33,10 @@ pub fn status_of(e: ServiceError) -> Status {
         ServiceError::Malformed { .. }
         | ServiceError::UnsupportedMediaType(_)
         | ServiceError::Invalid(_)
+        | ServiceError::LimitExceeded { .. }
         | ServiceError::MethodNotAllowed => Status::invalid_argument(message),
+        ServiceError::Unauthenticated(_) => Status::unauthenticated(message),
+        ServiceError::QuotaExceeded { .. } => Status::resource_exhausted(message),
         ServiceError::TooLarge { .. } => Status::resource_exhausted(message),
         ServiceError::NotFound { .. } => Status::not_found(message),
         ServiceError::Conflict(_) => Status::failed_precondition(message),
@@ -48,7 +52,7 @@ pub fn status_of(e: ServiceError) -> Status {
     {
         status.metadata_mut().insert("taskplace-field", v);
     }
-    if let ServiceError::QueueFull { retry_after_secs, .. } = &e
+    if let ServiceError::QueueFull { retry_after_secs, .. } | ServiceError::QuotaExceeded { retry_after_secs, .. } = &e
         && let Ok(v) = retry_after_secs.to_string().parse()
     {
         status.metadata_mut().insert("retry-after", v);
@@ -64,10 +68,38 @@ pub struct TaskplaceService {
     jobs: JobService,
 }
 
-impl TaskplaceService {
-    pub fn server(jobs: JobService) -> TaskplaceServer<TaskplaceService> {
-        TaskplaceServer::new(TaskplaceService { jobs }).max_decoding_message_size(crate::api::rest::MAX_BODY_BYTES)
+/// Checks the `authorization` metadata of every call, as REST checks its header.
+#[derive(Clone)]
+pub struct KeyCheck(Auth);
+
+impl tonic::service::Interceptor for KeyCheck {
+    fn call(&mut self, mut req: Request<()>) -> Result<Request<()>, Status> {
+        let value = req.metadata().get("authorization").map(|v| v.as_bytes());
+        let caller = self.0.caller(value).map_err(status_of)?;
+        req.extensions_mut().insert(caller);
+        Ok(req)
     }
+}
+
+impl TaskplaceService {
+    pub fn server(
+        jobs: JobService,
+        auth: Auth,
+        max_message_bytes: usize,
+    ) -> tonic::service::interceptor::InterceptedService<TaskplaceServer<TaskplaceService>, KeyCheck> {
+        tonic::service::interceptor::InterceptedService::new(
+            TaskplaceServer::new(TaskplaceService { jobs }).max_decoding_message_size(max_message_bytes),
+            KeyCheck(auth),
+        )
+    }
+}
+
+/// The caller the interceptor found.
+fn caller<T>(req: &Request<T>) -> Result<Caller, Status> {
+    req.extensions()
+        .get::<Caller>()
+        .cloned()
+        .ok_or_else(|| Status::internal("the API-key check did not run"))
 }
 
 type EventStream = Pin<Box<dyn Stream<Item = Result<pb::JobEvent, Status>> + Send + 'static>>;
@@ -102,17 +134,33 @@ impl Taskplace for TaskplaceService {
     }
 
     async fn submit_job(&self, req: Request<pb::SubmitJobRequest>) -> Result<Response<pb::Job>, Status> {
-        let spec = convert::job_spec(req.into_inner().job.as_ref()).map_err(invalid)?;
-        let rec = self.jobs.submit(spec).await.map_err(status_of)?;
-        Ok(Response::new(convert::pb_job(&rec, true)))
+        let caller = caller(&req)?;
+        let req = req.into_inner();
+        let spec = convert::job_spec(req.job.as_ref()).map_err(invalid)?;
+        let key = if req.idempotency_key.is_empty() {
+            None
+        } else {
+            Some(IdempotencyKey::parse("idempotency_key", &req.idempotency_key).map_err(status_of)?)
+        };
+        let sub = self.jobs.submit(&caller, spec, key).await.map_err(status_of)?;
+        let mut resp = Response::new(convert::pb_job(&sub.job, true));
+        if sub.replayed {
+            resp.metadata_mut().insert(
+                "idempotent-replayed",
+                tonic::metadata::MetadataValue::from_static("true"),
+            );
+        }
+        Ok(resp)
     }
 
     async fn get_job(&self, req: Request<pb::GetJobRequest>) -> Result<Response<pb::Job>, Status> {
-        let rec = self.jobs.get(&req.into_inner().id).await.map_err(status_of)?;
+        let caller = caller(&req)?;
+        let rec = self.jobs.get(&caller, &req.into_inner().id).await.map_err(status_of)?;
         Ok(Response::new(convert::pb_job(&rec, true)))
     }
 
     async fn list_jobs(&self, req: Request<pb::ListJobsRequest>) -> Result<Response<pb::ListJobsResponse>, Status> {
+        let caller = caller(&req)?;
         let req = req.into_inner();
         let status = convert::status_in(req.status).map_err(invalid)?;
         let cursor = if req.cursor.is_empty() {
@@ -131,7 +179,11 @@ impl Taskplace for TaskplaceService {
                 format!("must be at most {}", crate::jobs::MAX_PAGE),
             )));
         }
-        let (jobs, next) = self.jobs.list(status, cursor, limit).await.map_err(status_of)?;
+        let (jobs, next) = self
+            .jobs
+            .list(&caller, status, cursor, limit)
+            .await
+            .map_err(status_of)?;
         Ok(Response::new(pb::ListJobsResponse {
             jobs: jobs.iter().map(|j| convert::pb_job(j, false)).collect(),
             next_cursor: next.map(|c| c.to_string()).unwrap_or_default(),
@@ -139,7 +191,13 @@ impl Taskplace for TaskplaceService {
     }
 
     async fn cancel_job(&self, req: Request<pb::CancelJobRequest>) -> Result<Response<pb::Job>, Status> {
-        let rec = match self.jobs.cancel(&req.into_inner().id).await.map_err(status_of)? {
+        let caller = caller(&req)?;
+        let rec = match self
+            .jobs
+            .cancel(&caller, &req.into_inner().id)
+            .await
+            .map_err(status_of)?
+        {
             crate::jobs::Cancelled::Done(r) | crate::jobs::Cancelled::Requested(r) => r,
         };
         Ok(Response::new(convert::pb_job(&rec, true)))
@@ -148,8 +206,13 @@ impl Taskplace for TaskplaceService {
     type WatchJobStream = EventStream;
 
     async fn watch_job(&self, req: Request<pb::WatchJobRequest>) -> Result<Response<Self::WatchJobStream>, Status> {
+        let caller = caller(&req)?;
         let req = req.into_inner();
-        let events = self.jobs.events(&req.id, req.after_sequence).await.map_err(status_of)?;
+        let events = self
+            .jobs
+            .events(&caller, &req.id, req.after_sequence)
+            .await
+            .map_err(status_of)?;
         let stream = events.map(|r| r.map(|e| convert::pb_event(&e)).map_err(status_of));
         Ok(Response::new(Box::pin(stream)))
     }

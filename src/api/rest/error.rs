@@ -17,7 +17,8 @@ pub struct ErrorBody {
 #[derive(Debug, Serialize, serde::Deserialize, ToSchema)]
 pub struct ErrorDetail {
     /// Stable machine-readable code: `malformed_request`, `unsupported_media_type`, `invalid_input`,
-    /// `too_large`, `method_not_allowed`, `not_found`, `conflict`, `queue_full`, `unavailable`, `internal`.
+    /// `limit_exceeded`, `unauthenticated`, `too_large`, `method_not_allowed`, `not_found`, `conflict`,
+    /// `queue_full`, `quota_exceeded`, `unavailable`, `internal`.
     pub code: String,
     pub message: String,
     /// JSON path of the offending value of the request, for bad input (e.g. `task.points[2][0]`).
@@ -31,7 +32,9 @@ pub fn status_of(e: &ServiceError) -> StatusCode {
         ServiceError::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
         ServiceError::TooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
         ServiceError::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
-        ServiceError::Invalid(_) => StatusCode::UNPROCESSABLE_ENTITY,
+        ServiceError::Invalid(_) | ServiceError::LimitExceeded { .. } => StatusCode::UNPROCESSABLE_ENTITY,
+        ServiceError::Unauthenticated(_) => StatusCode::UNAUTHORIZED,
+        ServiceError::QuotaExceeded { .. } => StatusCode::TOO_MANY_REQUESTS,
         ServiceError::NotFound { .. } => StatusCode::NOT_FOUND,
         ServiceError::Conflict(_) => StatusCode::CONFLICT,
         ServiceError::QueueFull { .. } => StatusCode::TOO_MANY_REQUESTS,
@@ -56,9 +59,18 @@ impl IntoResponse for ServiceError {
             tracing::error!(error = %self, "internal error");
         }
         let mut resp = (status_of(&self), Json(body_of(&self))).into_response();
-        if let ServiceError::QueueFull { retry_after_secs, .. } = &self {
-            resp.headers_mut()
-                .insert(header::RETRY_AFTER, HeaderValue::from(*retry_after_secs));
+        match &self {
+            ServiceError::QueueFull { retry_after_secs, .. } | ServiceError::QuotaExceeded { retry_after_secs, .. } => {
+                resp.headers_mut()
+                    .insert(header::RETRY_AFTER, HeaderValue::from(*retry_after_secs));
+            }
+            ServiceError::Unauthenticated(_) => {
+                resp.headers_mut().insert(
+                    header::WWW_AUTHENTICATE,
+                    HeaderValue::from_static("Bearer realm=\"taskplace\""),
+                );
+            }
+            _ => {}
         }
         resp
     }

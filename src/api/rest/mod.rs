@@ -7,29 +7,31 @@ use std::convert::Infallible;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use axum::Json;
 use axum::body::Bytes;
 use axum::extract::{DefaultBodyLimit, Path, Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
+use axum::middleware::Next;
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
+use axum::{Extension, Json};
 use futures::{Stream, StreamExt};
 use serde::Deserialize;
 use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
+use crate::api::auth::Auth;
 use crate::domain::report::EvaluateReport;
 use crate::domain::robot::Robot;
 use crate::domain::spec::JobSpec;
 use crate::domain::task::Placement;
 use crate::error::{ServiceError, parse_json};
 use crate::jobs::model::{JobStatus, StoredEvent};
-use crate::jobs::{Cancelled, JobService};
+use crate::jobs::{Caller, Cancelled, IdempotencyKey, JobService};
 use error::ErrorBody;
-use views::{HealthBody, JobList, JobSummary, JobView, RobotList, RobotSummary};
+use views::{EventTicket, HealthBody, JobList, JobSummary, JobView, RobotList, RobotSummary};
 
-/// Largest accepted request body.
+/// Default largest request body (`--max-body-bytes`).
 pub const MAX_BODY_BYTES: usize = 4 * 1024 * 1024;
 
 /// What the handlers share.
@@ -38,6 +40,47 @@ pub struct AppState {
     pub jobs: JobService,
     /// False once shutdown has begun.
     pub serving: Arc<AtomicBool>,
+    pub auth: Auth,
+    /// Largest accepted request body.
+    pub max_body_bytes: usize,
+}
+
+/// Paths that answer without an API key (probes of orchestrators and load balancers).
+const OPEN_PATHS: [&str; 2] = ["/healthz", "/readyz"];
+
+/// The job id of `GET /v1/jobs/{id}/events?ticket=…` and its ticket.
+fn events_ticket(req: &axum::extract::Request) -> Option<(String, String)> {
+    if req.method() != axum::http::Method::GET {
+        return None;
+    }
+    let id = req.uri().path().strip_prefix("/v1/jobs/")?.strip_suffix("/events")?;
+    if id.is_empty() || id.contains('/') {
+        return None;
+    }
+    let Query(q) = Query::<std::collections::HashMap<String, String>>::try_from_uri(req.uri()).ok()?;
+    Some((id.to_string(), q.get("ticket")?.clone()))
+}
+
+/// Every route but the probes needs a valid key (when the server has keys); the caller goes into the
+/// request for the handlers and into the response for the access log.
+async fn authenticate(State(auth): State<Auth>, mut req: axum::extract::Request, next: Next) -> Response {
+    if OPEN_PATHS.contains(&req.uri().path()) {
+        return next.run(req).await;
+    }
+    let header = req.headers().get(header::AUTHORIZATION).map(|v| v.as_bytes());
+    let caller = match (header, events_ticket(&req)) {
+        (None, Some((job, ticket))) => auth.ticket_caller(&ticket, &job),
+        _ => auth.caller(header),
+    };
+    match caller {
+        Ok(c) => {
+            req.extensions_mut().insert(c.clone());
+            let mut resp = next.run(req).await;
+            resp.extensions_mut().insert(c);
+            resp
+        }
+        Err(e) => e.into_response(),
+    }
 }
 
 #[derive(OpenApi)]
@@ -48,6 +91,8 @@ pub struct AppState {
                        robots, one-placement evaluation, and optimisation jobs with live progress.",
         license(name = "MIT OR Apache-2.0")
     ),
+    modifiers(&BearerScheme),
+    security(("api_key" = [])),
     components(schemas(
         crate::domain::solve::IterationEvent,
         crate::domain::solve::KOptimum,
@@ -63,6 +108,28 @@ pub struct AppState {
 )]
 struct ApiDoc;
 
+/// The `api_key` security scheme: `Authorization: Bearer <key>` (required when the server has keys).
+struct BearerScheme;
+
+impl utoipa::Modify for BearerScheme {
+    fn modify(&self, api: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+        let components = api.components.get_or_insert_with(Default::default);
+        components.add_security_scheme(
+            "api_key",
+            SecurityScheme::Http(
+                HttpBuilder::new()
+                    .scheme(HttpAuthScheme::Bearer)
+                    .description(Some(
+                        "An API key of the server's keys file (`--api-keys-file`); not needed when the server \
+                         runs without one. `/healthz` and `/readyz` never need it.",
+                    ))
+                    .build(),
+            ),
+        );
+    }
+}
+
 /// The REST router and its OpenAPI document. `/openapi.json` and `/docs` are added by the server.
 pub fn router(state: AppState) -> (axum::Router, utoipa::openapi::OpenApi) {
     let (router, mut api) = OpenApiRouter::with_openapi(ApiDoc::openapi())
@@ -75,9 +142,14 @@ pub fn router(state: AppState) -> (axum::Router, utoipa::openapi::OpenApi) {
         .routes(routes!(submit_job, list_jobs))
         .routes(routes!(get_job, cancel_job))
         .routes(routes!(job_events))
+        .routes(routes!(event_ticket))
         .split_for_parts();
     api.info.version = env!("CARGO_PKG_VERSION").to_string();
-    let router = router.layer(DefaultBodyLimit::max(MAX_BODY_BYTES)).with_state(state);
+    let auth = state.auth.clone();
+    let router = router
+        .layer(DefaultBodyLimit::max(state.max_body_bytes))
+        .with_state(state)
+        .layer(axum::middleware::from_fn_with_state(auth, authenticate));
     (router, api)
 }
 
@@ -87,10 +159,15 @@ pub async fn method_not_allowed() -> ServiceError {
 }
 
 /// A request body, or the reason it could not be read.
-fn body_bytes(body: Result<Bytes, axum::extract::rejection::BytesRejection>) -> Result<Bytes, ServiceError> {
+fn body_bytes(
+    s: &AppState,
+    body: Result<Bytes, axum::extract::rejection::BytesRejection>,
+) -> Result<Bytes, ServiceError> {
     body.map_err(|e| {
         if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-            ServiceError::TooLarge { limit: MAX_BODY_BYTES }
+            ServiceError::TooLarge {
+                limit: s.max_body_bytes,
+            }
         } else {
             ServiceError::Malformed {
                 field: None,
@@ -122,13 +199,13 @@ fn require_json(headers: &HeaderMap) -> Result<(), ServiceError> {
 }
 
 /// Liveness: the process answers.
-#[utoipa::path(get, path = "/healthz", tag = "ops", responses((status = 200, body = HealthBody)))]
+#[utoipa::path(get, path = "/healthz", tag = "ops", security(()), responses((status = 200, body = HealthBody)))]
 async fn healthz() -> Json<HealthBody> {
     Json(HealthBody { status: "ok".into() })
 }
 
 /// Readiness: the store answers and the server is not shutting down.
-#[utoipa::path(get, path = "/readyz", tag = "ops", responses(
+#[utoipa::path(get, path = "/readyz", tag = "ops", security(()), responses(
     (status = 200, body = HealthBody),
     (status = 503, description = "The store is unreachable or the server is stopping", body = ErrorBody)
 ))]
@@ -142,6 +219,7 @@ async fn readyz(State(s): State<AppState>) -> Result<Json<HealthBody>, ServiceEr
 
 /// Prometheus metrics: jobs by state, queue depth, running jobs, evaluations, job durations.
 #[utoipa::path(get, path = "/metrics", tag = "ops", responses(
+    (status = 401, description = "No valid API key", body = ErrorBody),
     (status = 200, description = "Prometheus text exposition format", body = String, content_type = "text/plain"),
     (status = 503, body = ErrorBody)
 ))]
@@ -151,7 +229,9 @@ async fn metrics(State(s): State<AppState>) -> Result<Response, ServiceError> {
 }
 
 /// The built-in robots.
-#[utoipa::path(get, path = "/v1/robots", tag = "robots", responses((status = 200, body = RobotList)))]
+#[utoipa::path(get, path = "/v1/robots", tag = "robots", responses(
+    (status = 200, body = RobotList),
+    (status = 401, description = "No valid API key", body = ErrorBody)))]
 async fn list_robots() -> Json<RobotList> {
     Json(RobotList {
         robots: Robot::builtins().iter().map(RobotSummary::from).collect(),
@@ -161,7 +241,7 @@ async fn list_robots() -> Json<RobotList> {
 /// One built-in robot's full model, as a job may give it inline.
 #[utoipa::path(get, path = "/v1/robots/{name}", tag = "robots",
     params(("name" = String, Path, description = "Robot name, e.g. `puma560`")),
-    responses((status = 200, body = Robot), (status = 404, body = ErrorBody)))]
+    responses((status = 200, body = Robot), (status = 401, body = ErrorBody), (status = 404, body = ErrorBody)))]
 async fn get_robot(Path(name): Path<String>) -> Result<Json<Robot>, ServiceError> {
     Robot::builtin(&name)
         .map(Json)
@@ -193,9 +273,10 @@ fn parse_placement(s: &str) -> Result<Placement, ServiceError> {
     responses(
         (status = 200, body = EvaluateReport),
         (status = 400, description = "Not JSON", body = ErrorBody),
+        (status = 401, description = "No valid API key", body = ErrorBody),
         (status = 413, body = ErrorBody),
         (status = 415, body = ErrorBody),
-        (status = 422, description = "Invalid document, naming the field", body = ErrorBody)
+        (status = 422, description = "Invalid document, naming the field, or a limit of this server", body = ErrorBody)
     ))]
 async fn evaluate(
     State(s): State<AppState>,
@@ -204,42 +285,65 @@ async fn evaluate(
     body: Result<Bytes, axum::extract::rejection::BytesRejection>,
 ) -> Result<Json<EvaluateReport>, ServiceError> {
     require_json(&headers)?;
-    let body = body_bytes(body)?;
+    let body = body_bytes(&s, body)?;
     let spec: JobSpec = parse_json(&body)?;
     let placement = p.placement.as_deref().map(parse_placement).transpose()?;
     Ok(Json(s.jobs.evaluate(spec, placement).await?))
 }
 
-/// Submit an optimisation job. It is stored as `queued` before the answer.
+/// Submit an optimisation job. It is stored as `queued` before the answer. With an `Idempotency-Key`, a
+/// retried submission (same key, same document, same API key) answers 200 with the job the first one
+/// created, instead of creating another.
 #[utoipa::path(post, path = "/v1/jobs", tag = "jobs",
+    params(("Idempotency-Key" = Option<String>, Header,
+        description = "1 to 255 printable ASCII characters (a UUID); makes retrying the submission safe")),
     request_body(content = JobSpec, content_type = "application/json"),
     responses(
         (status = 202, description = "Accepted and queued", body = JobView,
             headers(("Location" = String, description = "URL of the job"))),
+        (status = 200, description = "Submitted before with this Idempotency-Key: the job it created", body = JobView,
+            headers(("Location" = String, description = "URL of the job"),
+                ("Idempotent-Replayed" = String, description = "`true`"))),
         (status = 400, description = "Not JSON", body = ErrorBody),
+        (status = 401, description = "No valid API key", body = ErrorBody),
         (status = 413, body = ErrorBody),
         (status = 415, body = ErrorBody),
-        (status = 422, description = "Invalid job, naming the field", body = ErrorBody),
-        (status = 429, description = "The queue is full", body = ErrorBody,
+        (status = 422, description = "Invalid job, naming the field; a limit of this server (`limit_exceeded`); \
+            an Idempotency-Key reused with another document", body = ErrorBody),
+        (status = 429, description = "The queue is full (`queue_full`), or this API key has its most jobs \
+            queued (`quota_exceeded`)", body = ErrorBody,
             headers(("Retry-After" = u64, description = "Seconds to wait"))),
         (status = 503, body = ErrorBody)
     ))]
 async fn submit_job(
     State(s): State<AppState>,
+    Extension(caller): Extension<Caller>,
     headers: HeaderMap,
     body: Result<Bytes, axum::extract::rejection::BytesRejection>,
 ) -> Result<Response, ServiceError> {
     require_json(&headers)?;
-    let body = body_bytes(body)?;
+    let key = match headers.get("idempotency-key") {
+        Some(v) => Some(IdempotencyKey::parse("Idempotency-Key", v.to_str().unwrap_or("\u{0}"))?),
+        None => None,
+    };
+    let body = body_bytes(&s, body)?;
     let spec: JobSpec = parse_json(&body)?;
-    let rec = s.jobs.submit(spec).await?;
-    let location = format!("/v1/jobs/{}", rec.id);
-    Ok((
-        StatusCode::ACCEPTED,
-        [(header::LOCATION, location)],
-        Json(JobView::from(rec)),
-    )
-        .into_response())
+    let sub = s.jobs.submit(&caller, spec, key).await?;
+    let location = format!("/v1/jobs/{}", sub.job.id);
+    let view = Json(JobView::from(sub.job));
+    Ok(if sub.replayed {
+        (
+            StatusCode::OK,
+            [
+                (header::LOCATION, location),
+                (header::HeaderName::from_static("idempotent-replayed"), "true".into()),
+            ],
+            view,
+        )
+            .into_response()
+    } else {
+        (StatusCode::ACCEPTED, [(header::LOCATION, location)], view).into_response()
+    })
 }
 
 #[derive(Debug, Deserialize, utoipa::IntoParams)]
@@ -255,8 +359,13 @@ struct ListParams {
 
 /// Jobs, newest first, a page at a time.
 #[utoipa::path(get, path = "/v1/jobs", tag = "jobs", params(ListParams),
-    responses((status = 200, body = JobList), (status = 422, body = ErrorBody), (status = 503, body = ErrorBody)))]
-async fn list_jobs(State(s): State<AppState>, Query(p): Query<ListParams>) -> Result<Json<JobList>, ServiceError> {
+    responses((status = 200, body = JobList), (status = 401, body = ErrorBody), (status = 422, body = ErrorBody),
+        (status = 503, body = ErrorBody)))]
+async fn list_jobs(
+    State(s): State<AppState>,
+    Extension(caller): Extension<Caller>,
+    Query(p): Query<ListParams>,
+) -> Result<Json<JobList>, ServiceError> {
     let invalid = |f: &str, m: String| ServiceError::Invalid(crate::domain::SpecError::new(f, m));
     let status = p
         .status
@@ -283,7 +392,7 @@ async fn list_jobs(State(s): State<AppState>, Query(p): Query<ListParams>) -> Re
             }
         },
     };
-    let (jobs, next) = s.jobs.list(status, cursor, limit).await?;
+    let (jobs, next) = s.jobs.list(&caller, status, cursor, limit).await?;
     Ok(Json(JobList {
         jobs: jobs.into_iter().map(JobSummary::from).collect(),
         next_cursor: next.map(|c| c.to_string()),
@@ -292,9 +401,14 @@ async fn list_jobs(State(s): State<AppState>, Query(p): Query<ListParams>) -> Re
 
 /// One job: its document, status, progress, and its result or failure once finished.
 #[utoipa::path(get, path = "/v1/jobs/{id}", tag = "jobs", params(("id" = String, Path, description = "Job id")),
-    responses((status = 200, body = JobView), (status = 404, body = ErrorBody), (status = 503, body = ErrorBody)))]
-async fn get_job(State(s): State<AppState>, Path(id): Path<String>) -> Result<Json<JobView>, ServiceError> {
-    Ok(Json(s.jobs.get(&id).await?.into()))
+    responses((status = 200, body = JobView), (status = 401, body = ErrorBody), (status = 404, body = ErrorBody),
+        (status = 503, body = ErrorBody)))]
+async fn get_job(
+    State(s): State<AppState>,
+    Extension(caller): Extension<Caller>,
+    Path(id): Path<String>,
+) -> Result<Json<JobView>, ServiceError> {
+    Ok(Json(s.jobs.get(&caller, &id).await?.into()))
 }
 
 /// Cancel a job. Idempotent: a cancelled job stays cancelled (200); a running one is stopped promptly (202).
@@ -302,12 +416,17 @@ async fn get_job(State(s): State<AppState>, Path(id): Path<String>) -> Result<Js
     responses(
         (status = 200, description = "Cancelled", body = JobView),
         (status = 202, description = "Running; cancellation requested", body = JobView),
+        (status = 401, body = ErrorBody),
         (status = 404, body = ErrorBody),
         (status = 409, description = "Already succeeded or failed", body = ErrorBody),
         (status = 503, body = ErrorBody)
     ))]
-async fn cancel_job(State(s): State<AppState>, Path(id): Path<String>) -> Result<Response, ServiceError> {
-    Ok(match s.jobs.cancel(&id).await? {
+async fn cancel_job(
+    State(s): State<AppState>,
+    Extension(caller): Extension<Caller>,
+    Path(id): Path<String>,
+) -> Result<Response, ServiceError> {
+    Ok(match s.jobs.cancel(&caller, &id).await? {
         Cancelled::Done(r) => (StatusCode::OK, Json(JobView::from(r))).into_response(),
         Cancelled::Requested(r) => (StatusCode::ACCEPTED, Json(JobView::from(r))).into_response(),
     })
@@ -318,6 +437,10 @@ async fn cancel_job(State(s): State<AppState>, Path(id): Path<String>) -> Result
 struct EventsParams {
     /// Start after this event id (like the `Last-Event-ID` header, which wins when both are given).
     after: Option<u64>,
+    /// An event-stream ticket (`POST /v1/jobs/{id}/events/ticket`), for clients that cannot send an
+    /// `Authorization` header, such as a browser's EventSource.
+    #[allow(dead_code)]
+    ticket: Option<String>,
 }
 
 /// Server-Sent Events of a job: `iteration` (one per tunneling cycle), `k_done` (one per finished k) and
@@ -329,11 +452,13 @@ struct EventsParams {
     responses(
         (status = 200, description = "An event stream; each `data` is the JSON of an IterationEvent, a KOptimum \
             or a StatusChange, as the event name says", content_type = "text/event-stream", body = String),
+        (status = 401, description = "No valid API key or ticket", body = ErrorBody),
         (status = 404, body = ErrorBody),
         (status = 422, body = ErrorBody)
     ))]
 async fn job_events(
     State(s): State<AppState>,
+    Extension(caller): Extension<Caller>,
     Path(id): Path<String>,
     Query(p): Query<EventsParams>,
     headers: HeaderMap,
@@ -351,7 +476,7 @@ async fn job_events(
             })?,
         None => p.after.unwrap_or(0),
     };
-    let events = s.jobs.events(&id, after).await?;
+    let events = s.jobs.events(&caller, &id, after).await?;
     let stream = events.map(|r| {
         Ok(match r {
             Ok(ev) => sse_event(&ev),
@@ -361,6 +486,40 @@ async fn job_events(
         })
     });
     Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
+}
+
+/// A ticket that opens this job's event stream for five minutes without an `Authorization` header:
+/// `new EventSource(url)` with the answer's `events_url`. It is bound to the job and to the API key
+/// (removing the key revokes it), it only reads, and it is never logged.
+#[utoipa::path(post, path = "/v1/jobs/{id}/events/ticket", tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    responses(
+        (status = 201, body = EventTicket),
+        (status = 401, body = ErrorBody),
+        (status = 404, body = ErrorBody),
+        (status = 503, body = ErrorBody)
+    ))]
+async fn event_ticket(
+    State(s): State<AppState>,
+    Extension(caller): Extension<Caller>,
+    Path(id): Path<String>,
+) -> Result<Response, ServiceError> {
+    s.jobs.get(&caller, &id).await?;
+    let (ticket, expires) = match (&s.auth, &caller) {
+        (Auth::Keys(keys), Caller::Key(owner)) => keys
+            .ticket(owner, &id)
+            .ok_or_else(|| ServiceError::Unauthenticated("the API key was removed".into()))?,
+        // Without keys the stream is open; the ticket is accepted and ignored.
+        _ => ("open".to_string(), 0),
+    };
+    let body = EventTicket {
+        events_url: format!("/v1/jobs/{id}/events?ticket={ticket}"),
+        ticket,
+        expires_at: (expires > 0).then(|| {
+            humantime::format_rfc3339(std::time::UNIX_EPOCH + std::time::Duration::from_secs(expires)).to_string()
+        }),
+    };
+    Ok((StatusCode::CREATED, Json(body)).into_response())
 }
 
 fn sse_event(ev: &StoredEvent) -> Event {

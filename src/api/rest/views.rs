@@ -32,6 +32,9 @@ pub struct JobView {
     pub cancel_requested: bool,
     /// Runs started (more than 1 after a restart interrupted it).
     pub attempts: u32,
+    /// The submission's Idempotency-Key, if it had one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub idempotency_key: Option<String>,
 }
 
 impl From<JobRecord> for JobView {
@@ -48,6 +51,7 @@ impl From<JobRecord> for JobView {
             error: r.error,
             cancel_requested: r.cancel_requested,
             attempts: r.attempts,
+            idempotency_key: r.idempotency_key,
         }
     }
 }
@@ -117,4 +121,15 @@ pub struct RobotList {
 pub struct HealthBody {
     /// `ok` (alive) or `ready` (the store answers).
     pub status: String,
+}
+
+/// A ticket for a job's event stream.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct EventTicket {
+    pub ticket: String,
+    /// The stream's URL with the ticket, relative to the server.
+    pub events_url: String,
+    /// When the ticket stops opening streams (RFC 3339 UTC); absent on a server without keys.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub expires_at: Option<String>,
 }
