@@ -186,3 +186,16 @@ pub async fn get_job(base: &str, id: &str) -> Value {
 pub fn status_of(ev: &Sse) -> Option<&str> {
     (ev.event == "status").then(|| ev.data["status"].as_str()).flatten()
 }
+
+/// Poll a job until it reaches a terminal status; returns it.
+pub async fn wait_finished(base: &str, id: &str) -> Value {
+    let deadline = tokio::time::Instant::now() + GUARD;
+    loop {
+        let v = get_job(base, id).await;
+        if matches!(v["status"].as_str(), Some("succeeded" | "failed" | "cancelled")) {
+            return v;
+        }
+        assert!(tokio::time::Instant::now() < deadline, "job {id} did not finish: {v}");
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+}

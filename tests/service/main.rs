@@ -3,8 +3,11 @@
 //! Tests that need the optimiser (`domain::solve`) to produce results are marked in their doc comment
 //! "needs the optimiser"; everything else holds whatever the solver answers.
 
+mod access;
 mod common;
 mod grpc;
+mod limits;
 mod openapi;
 mod rest;
 mod restart;
+mod store_faults;
