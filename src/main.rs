@@ -128,6 +128,9 @@ fn serve(args: ServeArgs) -> Result<()> {
             tracing_subscriber::EnvFilter::try_from_env("TASKPLACE_LOG")
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
+        // The log goes to stderr (stdout is for data); colours only on a terminal.
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let mut jobs = taskplace::jobs::JobsConfig::default();
     if let Some(n) = args.workers {

@@ -113,7 +113,7 @@ async fn access_log(req: axum::extract::Request, next: axum::middleware::Next) -
         _ => "-",
     };
     tracing::info!(target: "taskplace::access", %method, %path, status = resp.status().as_u16(),
-        ms = start.elapsed().as_secs_f64() * 1e3, key = caller);
+        ms = start.elapsed().as_secs_f64() * 1e3, key = %caller);
     resp
 }
 

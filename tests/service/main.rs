@@ -7,6 +7,7 @@ mod access;
 mod common;
 mod grpc;
 mod limits;
+mod logs;
 mod openapi;
 mod rest;
 mod restart;
