@@ -1,15 +1,19 @@
-//! Arbitrary job documents never panic the validator or the engine: they are refused with a field, or
-//! evaluated to finite (or flagged infeasible) numbers.
+//! Arbitrary job documents never panic the validator, the server's limits or the engine: they are
+//! refused with a field, or evaluated to finite (or flagged infeasible) numbers and solved. The same
+//! for arbitrary protobuf job messages through the gRPC converter.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use proptest::prelude::*;
 use serde_json::{Value, json};
 
+use taskplace::api::grpc::{convert, pb};
 use taskplace::domain::objective::Workspace;
 use taskplace::domain::report::evaluate_report;
+use taskplace::domain::solve::{NoObserver, solve};
 use taskplace::domain::spec::JobSpec;
 use taskplace::domain::task::Placement;
+use taskplace::jobs::Limits;
 
 fn number() -> impl Strategy<Value = f64> {
     prop_oneof![
@@ -44,13 +48,13 @@ fn joint() -> impl Strategy<Value = Value> {
 fn robot() -> impl Strategy<Value = Value> {
     prop_oneof![
         2 => prop_oneof![Just(json!("puma560")), Just(json!("scara")), Just(json!("nope")), Just(json!(3))],
-        3 => (prop::collection::vec(joint(), 0..8), prop::collection::vec(number(), 0..8), any::<bool>(), any::<bool>())
+        2 => (prop::collection::vec(joint(), 0..8), prop::collection::vec(number(), 0..8), any::<bool>(), any::<bool>())
             .prop_map(|(joints, home, modified, strict)| json!({
                 "name": "fuzz", "convention": if modified { "modified" } else { "standard" },
                 "home": home, "joints": joints, "enforce_triangle_inequality": strict,
             })),
         // Mostly plausible robots, so that the engine itself runs on odd but valid models.
-        3 => (prop::collection::vec(joint(), 1..8), any::<bool>()).prop_map(|(mut joints, modified)| {
+        6 => (prop::collection::vec(joint(), 1..8), any::<bool>()).prop_map(|(mut joints, modified)| {
             let mut home = Vec::new();
             for j in &mut joints {
                 let (a, b) = (j["limits"][0].as_f64().unwrap(), j["limits"][1].as_f64().unwrap());
@@ -77,7 +81,7 @@ fn task() -> impl Strategy<Value = Value> {
         prop::collection::vec(prop::array::uniform4(number()), 0..9),
         0usize..40,
         prop_oneof![Just("not_a_knot"), Just("natural"), Just("rest_to_rest")],
-        any::<bool>(),
+        prop::bool::weighted(0.8),
     )
         .prop_map(|(mut pts, n, spline, sorted)| {
             if sorted {
@@ -93,6 +97,20 @@ fn task() -> impl Strategy<Value = Value> {
         })
 }
 
+fn search() -> impl Strategy<Value = (Option<Vec<f64>>, Option<[f64; 4]>, Option<[[f64; 2]; 4]>)> {
+    (
+        proptest::option::of(prop::collection::vec(
+            prop_oneof![6 => 0.0f64..1.0, 1 => number()],
+            0..4,
+        )),
+        proptest::option::of(prop::array::uniform4(prop_oneof![6 => -0.1f64..0.1, 1 => number()])),
+        proptest::option::of(prop::array::uniform4(prop_oneof![
+            8 => (-1.0f64..0.0, 0.0f64..1.0).prop_map(|(a, b)| [a, b]),
+            1 => prop::array::uniform2(number()),
+        ])),
+    )
+}
+
 fn job() -> impl Strategy<Value = Value> {
     (
         robot(),
@@ -100,16 +118,38 @@ fn job() -> impl Strategy<Value = Value> {
         number(),
         proptest::option::of(prop::collection::vec(number(), 0..8)),
         any::<bool>(),
+        search(),
+        (
+            proptest::option::of(0u32..4),
+            proptest::option::of(0u64..80),
+            any::<u64>(),
+        ),
     )
-        .prop_map(|(robot, task, eps, q0, actuated)| {
-            let mut j = json!({"robot": robot, "task": task, "epsilon": eps.abs().min(0.5),
+        .prop_map(
+            |(robot, task, eps, q0, actuated, (k, initial, bounds), (cycles, evals, seed))| {
+                let mut j = json!({"robot": robot, "task": task, "epsilon": eps.abs().min(0.5),
                 "dynamics": if actuated { "actuated" } else { "rigid" }});
-            if let Some(q0) = q0 {
-                j["q0"] = json!(q0);
-            }
-            j
-        })
+                if let Some(q0) = q0 {
+                    j["q0"] = json!(q0);
+                }
+                if let Some(k) = k {
+                    j["k"] = json!(k);
+                }
+                if let Some(x) = initial {
+                    j["initial"] = json!(x);
+                }
+                if let Some([b, x, y, z]) = bounds {
+                    j["bounds"] = json!({"beta": b, "dx": x, "dy": y, "dz": z});
+                }
+                // The engine runs on every document that validates: keep each run short.
+                j["optimizer"] = json!({"max_cycles": cycles.unwrap_or(1), "max_evaluations": evals.unwrap_or(60),
+                "patience": 1, "seed": seed});
+                j
+            },
+        )
 }
+
+static SOLVED: AtomicUsize = AtomicUsize::new(0);
 
 static EVALUATED: AtomicUsize = AtomicUsize::new(0);
 
@@ -130,6 +170,47 @@ proptest! {
                 let _ = evaluate_report(&spec, Some(Placement::from(x)));
             }
         }
+        // The whole job: validation, the server's limits, and the optimiser itself.
+        if let Ok(valid) = spec.validate() {
+            let mut admitted = spec.clone();
+            if Limits::default().admit(&mut admitted, &valid).is_ok() {
+                SOLVED.fetch_add(1, Ordering::Relaxed);
+                if let Ok(r) = solve(&admitted, &NoObserver) {
+                    prop_assert!(r.per_k.iter().all(|k| !k.f4.is_nan()));
+                }
+            }
+        }
+    }
+
+    /// The gRPC converter on arbitrary messages: typed fields, but any numbers and enum values.
+    #[test]
+    fn arbitrary_grpc_jobs_never_panic(
+        doc in job(),
+        convention in -1i32..4,
+        joint_type in -1i32..4,
+        spline in -1i32..5,
+        dynamics in -1i32..4,
+        base in prop::collection::vec(number(), 0..18),
+    ) {
+        let Ok(spec) = serde_json::from_value::<JobSpec>(doc) else { return Ok(()) };
+        let mut m = convert::pb_job_spec(&spec);
+        m.dynamics = dynamics;
+        if let Some(t) = m.task.as_mut() {
+            t.spline = spline;
+        }
+        if let Some(pb::job_spec::Robot::RobotModel(r)) = m.robot.as_mut() {
+            r.convention = convention;
+            r.base = base;
+            if let Some(j) = r.joints.first_mut() {
+                j.r#type = joint_type;
+            }
+        }
+        match convert::job_spec(Some(&m)) {
+            Err(e) => prop_assert!(!e.message.is_empty()),
+            Ok(back) => {
+                let _ = back.validate();
+            }
+        }
     }
 
     #[test]
@@ -142,9 +223,19 @@ proptest! {
 fn the_generator_reaches_the_engine() {
     // Guard against a generator whose documents are all refused, which would make the property vacuous.
     arbitrary_jobs_never_panic();
+    eprintln!(
+        "{} evaluated, {} solved",
+        EVALUATED.load(Ordering::Relaxed),
+        SOLVED.load(Ordering::Relaxed)
+    );
     assert!(
         EVALUATED.load(Ordering::Relaxed) >= 20,
         "only {} jobs reached the engine",
         EVALUATED.load(Ordering::Relaxed)
+    );
+    assert!(
+        SOLVED.load(Ordering::Relaxed) >= 10,
+        "only {} jobs reached the optimiser",
+        SOLVED.load(Ordering::Relaxed)
     );
 }
