@@ -159,7 +159,8 @@ impl Server {
             max_body_bytes: config.max_body_bytes,
         });
 
-        let (health, health_service) = tonic_health::server::health_reporter();
+        let health = HealthReporter::new();
+        let health_service = crate::api::grpc::health::StoppingHealth::server(health.clone(), token.clone());
         health
             .set_serving::<pb::taskplace_server::TaskplaceServer<TaskplaceService>>()
             .await;

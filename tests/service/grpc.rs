@@ -380,3 +380,39 @@ async fn shutdown_ends_open_watches() {
         .unwrap();
     assert_eq!(tokio::time::timeout(GUARD, reader).await.unwrap().unwrap(), 0);
 }
+
+/// A load balancer watching gRPC health sees NOT_SERVING, then its stream ends: it does not hold the
+/// shutdown up.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn shutdown_ends_open_health_watches() {
+    use tonic_health::pb::health_check_response::ServingStatus;
+    use tonic_health::pb::health_client::HealthClient;
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(&dir.path().join("t.db"))).await;
+    let channel = Channel::from_shared(s.base.clone()).unwrap().connect().await.unwrap();
+    let mut health = HealthClient::new(channel);
+    let mut stream = health
+        .watch(tonic_health::pb::HealthCheckRequest { service: String::new() })
+        .await
+        .unwrap()
+        .into_inner();
+    let first = tokio::time::timeout(GUARD, stream.next())
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    assert_eq!(first.status, ServingStatus::Serving as i32);
+    let reader = tokio::spawn(async move {
+        let mut seen = Vec::new();
+        while let Some(Ok(m)) = stream.next().await {
+            seen.push(m.status);
+        }
+        seen
+    });
+    tokio::time::timeout(GUARD, s.server.shutdown())
+        .await
+        .expect("shutdown completes with a health watch open")
+        .unwrap();
+    let seen = tokio::time::timeout(GUARD, reader).await.unwrap().unwrap();
+    assert_eq!(seen, vec![ServingStatus::NotServing as i32]);
+}

@@ -2,6 +2,7 @@
 //! reflection, on the same port as REST.
 
 pub mod convert;
+pub mod health;
 
 use std::pin::Pin;
 
