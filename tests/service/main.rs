@@ -4,6 +4,7 @@
 //! "needs the optimiser"; everything else holds whatever the solver answers.
 
 mod common;
+mod crash;
 mod grpc;
 mod openapi;
 mod rest;
