@@ -7,6 +7,7 @@ mod common;
 mod crash;
 mod grpc;
 mod openapi;
+mod overload;
 mod rest;
 mod restart;
 mod subscriber;
