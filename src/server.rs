@@ -20,6 +20,12 @@ use crate::store::sqlite::SqliteStore;
 /// The default store: an SQLite file under `./data/`, created with its folder on first start.
 pub const DEFAULT_DATABASE_URL: &str = "sqlite://data/taskplace.db";
 
+/// How long a graceful shutdown waits for open connections to finish their responses. A client that
+/// stopped reading an event stream never lets its response finish (the socket buffers stay full), and
+/// would otherwise hold the shutdown forever. Connections still open then are left to the runtime, which
+/// closes them when the process exits.
+pub const DRAIN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
+
 #[derive(Debug, Clone)]
 pub struct ServerConfig {
     pub addr: SocketAddr,
@@ -133,8 +139,8 @@ impl Server {
     }
 
     /// Graceful shutdown: readiness and gRPC health go NOT_SERVING, the listener stops accepting, open
-    /// event streams end, running jobs are stopped and put back in the queue (they resume on the next
-    /// start), and the store is closed.
+    /// event streams end (connections still busy after [`DRAIN_TIMEOUT`] are no longer waited for), running
+    /// jobs are stopped and put back in the queue (they resume on the next start), and the store is closed.
     pub async fn shutdown(self) -> Result<(), ServerError> {
         self.serving.store(false, Ordering::Relaxed);
         self.health
@@ -142,7 +148,17 @@ impl Server {
             .await;
         self.health.set_service_status("", ServingStatus::NotServing).await;
         self.token.cancel();
-        let served = self.task.await;
+        let mut task = self.task;
+        let served = match tokio::time::timeout(DRAIN_TIMEOUT, &mut task).await {
+            Ok(served) => served,
+            Err(_) => {
+                tracing::warn!(
+                    "connections still busy {DRAIN_TIMEOUT:?} after the shutdown began; not waiting for them"
+                );
+                task.abort();
+                Ok(Ok(()))
+            }
+        };
         self.jobs.wait_stopped().await;
         self.store.close().await;
         tracing::info!("taskplace stopped");

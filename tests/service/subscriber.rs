@@ -185,3 +185,28 @@ async fn a_stalled_subscriber_neither_blocks_the_job_nor_loses_events() {
     assert!(from_raw == recorded, "the raw SSE stream differs from the store");
     s.server.shutdown().await.unwrap();
 }
+
+/// Needs the optimiser: a graceful shutdown completes although a client has stopped reading an SSE
+/// response in the middle (its socket buffers full).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn shutdown_completes_with_a_stalled_sse_connection() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(&dir.path().join("t.db"))).await;
+    let id = submit_ok(&s.base, &chatty_job()).await;
+    let raw = raw_sse(&s.base, &id).await;
+    let wait = async {
+        loop {
+            match status(&s.base, &id).await.as_str() {
+                "queued" | "running" => tokio::time::sleep(Duration::from_millis(20)).await,
+                other => return other.to_string(),
+            }
+        }
+    };
+    let end = tokio::time::timeout(GUARD, wait).await.expect("the job finishes");
+    assert_eq!(end, "succeeded");
+    tokio::time::timeout(GUARD, s.server.shutdown())
+        .await
+        .expect("shutdown completes with a stalled subscriber")
+        .unwrap();
+    drop(raw);
+}
