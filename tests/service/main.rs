@@ -5,10 +5,13 @@
 
 mod access;
 mod common;
+mod crash;
 mod grpc;
 mod limits;
 mod logs;
 mod openapi;
+mod overload;
 mod rest;
 mod restart;
 mod store_faults;
+mod subscriber;
