@@ -195,8 +195,15 @@ impl JobService {
             shutdown,
             tasks: TaskTracker::new(),
         });
-        // Start-up recovery: a job still `running` was interrupted (crash, kill); run it again.
-        for id in inner.store.running_jobs().await? {
+        // Start-up recovery: a job still `running` was interrupted (crash, kill); run it again. Only an
+        // instance that runs jobs recovers them: an API-only instance must not requeue the jobs a worker
+        // instance is running. (One worker instance per store: running jobs carry no lease yet.)
+        let recover = if inner.config.run_jobs {
+            inner.store.running_jobs().await?
+        } else {
+            Vec::new()
+        };
+        for id in recover {
             let change =
                 StatusChange::new(JobStatus::Queued).with_reason("interrupted by a restart; it will run again");
             if let Some(ev) = inner.store.requeue(&id, &change).await? {

@@ -78,6 +78,18 @@ async fn interrupted_running_job_runs_again() {
         assert_eq!(rec.attempts, 1);
         store.close().await;
     }
+    // An API-only instance starting on the same store leaves a running job alone: it may be running
+    // in the worker instance.
+    let mut api_only = config(&db);
+    api_only.jobs.run_jobs = false;
+    let s = start(api_only).await;
+    let job = get_job(&s.base, "crashed-job").await;
+    assert_eq!(
+        (job["status"].as_str(), job["attempts"].as_u64()),
+        (Some("running"), Some(1))
+    );
+    s.server.shutdown().await.unwrap();
+
     let s = start(config(&db)).await;
     let evs = follow(&s.base, "crashed-job").await;
     let statuses: Vec<&str> = evs.iter().filter_map(status_of).collect();

@@ -118,7 +118,12 @@ async fn a_stalled_subscriber_neither_blocks_the_job_nor_loses_events() {
     // The chatty job waits behind the blocker while the subscribers attach.
     let blocker = submit_ok(&s.base, &blocker_job()).await;
     let id = submit_ok(&s.base, &chatty_job()).await;
-    let lib = s.server.jobs().events(&id, 0).await.unwrap();
+    let lib = s
+        .server
+        .jobs()
+        .events(&taskplace::jobs::Caller::Open, &id, 0)
+        .await
+        .unwrap();
     let held = events(&s.base, &id, None).await;
     let raw = raw_sse(&s.base, &id).await;
     assert_eq!(
