@@ -66,6 +66,15 @@ pub fn from_json_value<T: serde::de::DeserializeOwned>(value: serde_json::Value)
 
 fn path_error(e: serde_path_to_error::Error<serde_json::Error>) -> SpecError {
     let path = e.path().to_string();
+    let message = e.into_inner().to_string();
     let field = if path == "." { String::new() } else { path };
-    SpecError::new(field, e.into_inner().to_string())
+    // A missing field is reported at the object that lacks it; name the field itself
+    // (`task` + "missing field `samples`" → `task.samples`).
+    match message
+        .strip_prefix("missing field `")
+        .and_then(|rest| rest.split('`').next())
+    {
+        Some(name) => SpecError::new(name, message.clone()).within(&field),
+        None => SpecError::new(field, message),
+    }
 }
