@@ -3,10 +3,10 @@
 
 use std::f64::consts::PI;
 
-use serde::{Deserialize, Deserializer, Serialize, de::Error as _};
+use serde::{Deserialize, Deserializer, Serialize};
 
 use super::dynamics::DynamicsModel;
-use super::error::{SpecError, from_json_str, from_json_value};
+use super::error::{SpecError, from_json_str};
 use super::ik::IkOptions;
 use super::kinematics::ManipulabilityKind;
 use super::objective::PlacementProblem;
@@ -24,15 +24,26 @@ pub enum RobotRef {
 
 impl<'de> Deserialize<'de> for RobotRef {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        match serde_json::Value::deserialize(d)? {
-            serde_json::Value::String(s) => Ok(RobotRef::Name(s)),
-            v @ serde_json::Value::Object(_) => from_json_value::<Robot>(v)
-                .map(|r| RobotRef::Inline(Box::new(r)))
-                .map_err(|e| D::Error::custom(format!("inline robot model: {e}"))),
-            _ => Err(D::Error::custom(
-                "expected a built-in robot name or an inline robot model object",
-            )),
+        // A visitor rather than a detour through `serde_json::Value`, so that an error inside an inline
+        // model keeps its path (`robot.joints[0].a`) instead of being reported at `robot`.
+        struct RobotRefVisitor;
+        impl<'de> serde::de::Visitor<'de> for RobotRefVisitor {
+            type Value = RobotRef;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a built-in robot name or an inline robot model object")
+            }
+            fn visit_str<E: serde::de::Error>(self, s: &str) -> Result<RobotRef, E> {
+                Ok(RobotRef::Name(s.to_string()))
+            }
+            fn visit_string<E: serde::de::Error>(self, s: String) -> Result<RobotRef, E> {
+                Ok(RobotRef::Name(s))
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<RobotRef, A::Error> {
+                Robot::deserialize(serde::de::value::MapAccessDeserializer::new(map))
+                    .map(|r| RobotRef::Inline(Box::new(r)))
+            }
         }
+        d.deserialize_any(RobotRefVisitor)
     }
 }
 
@@ -367,6 +378,7 @@ impl JobSpec {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::domain::error::from_json_value;
 
     const EXP3: &str = include_str!("../../examples/experiment3.json");
 
