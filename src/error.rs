@@ -96,11 +96,21 @@ impl From<StoreError> for ServiceError {
 }
 
 /// Parse a JSON request body: syntax errors are [`ServiceError::Malformed`] (400), type and shape errors
-/// [`ServiceError::Invalid`] (422) naming the field.
+/// [`ServiceError::Invalid`] (422) naming the field. A syntax error inside the document names the field
+/// it was found in too: serde_json refuses a number beyond f64 (`1e999`) as a syntax error.
 pub fn parse_json<T: serde::de::DeserializeOwned>(body: &[u8]) -> Result<T, ServiceError> {
-    let value: serde_json::Value = serde_json::from_slice(body).map_err(|e| ServiceError::Malformed {
-        field: None,
+    let malformed = |field: Option<String>, e: serde_json::Error| ServiceError::Malformed {
+        field,
         message: format!("the body is not valid JSON: {e}"),
+    };
+    let mut de = serde_json::Deserializer::from_slice(body);
+    let value: serde_json::Value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        // `?` is a key the parser had not read yet (`{` and then the end).
+        let path = e.path().to_string();
+        let path = path.trim_end_matches(".?");
+        let field = (!matches!(path, "." | "?")).then(|| path.to_string());
+        malformed(field, e.into_inner())
     })?;
+    de.end().map_err(|e| malformed(None, e))?;
     crate::domain::error::from_json_value(value).map_err(ServiceError::Invalid)
 }
