@@ -17,16 +17,27 @@ use crate::jobs::model::{EventKind, JobFailure, JobProgress, JobRecord, JobStatu
 
 // ---------------------------------------------------------------------------------------------- input
 
+/// A double of a message as JSON. JSON has no NaN or ∞ (serde_json would write `null`, which reads back
+/// as "absent" for an optional field), so a non-finite double becomes the string `"NaN"`, `"inf"` or
+/// `"-inf"`: the document parser then refuses it, naming the field, like any wrong type.
+fn num(v: f64) -> Value {
+    if v.is_finite() { json!(v) } else { json!(v.to_string()) }
+}
+
+fn nums(v: &[f64]) -> Value {
+    Value::Array(v.iter().copied().map(num).collect())
+}
+
 fn points(v: &[pb::TimedPoint]) -> Value {
-    Value::Array(v.iter().map(|p| json!([p.t, p.x, p.y, p.z])).collect())
+    Value::Array(v.iter().map(|p| nums(&[p.t, p.x, p.y, p.z])).collect())
 }
 
 fn range(r: &pb::Range) -> Value {
-    json!([r.lower, r.upper])
+    nums(&[r.lower, r.upper])
 }
 
 fn vec3(v: &pb::Vec3) -> Value {
-    json!([v.x, v.y, v.z])
+    nums(&[v.x, v.y, v.z])
 }
 
 fn unknown_enum(field: &str, v: i32) -> SpecError {
@@ -59,13 +70,13 @@ fn robot_json(r: &pb::Robot) -> Result<Value, SpecError> {
                 format!("needs 16 values (a row-major 4×4 matrix), got {}", r.base.len()),
             ));
         }
-        let rows: Vec<Value> = r.base.chunks(4).map(|c| json!(c)).collect();
+        let rows: Vec<Value> = r.base.chunks(4).map(nums).collect();
         m.insert("base".into(), Value::Array(rows));
     }
     if let Some(t) = &r.tool {
         m.insert("tool".into(), vec3(t));
     }
-    m.insert("home".into(), json!(r.home));
+    m.insert("home".into(), nums(&r.home));
     let mut joints = Vec::with_capacity(r.joints.len());
     for (i, j) in r.joints.iter().enumerate() {
         let f = |name: &str| format!("robot.joints[{i}].{name}");
@@ -77,16 +88,16 @@ fn robot_json(r: &pb::Robot) -> Result<Value, SpecError> {
             Err(_) => return Err(unknown_enum(&f("type"), j.r#type)),
         };
         jm.insert("type".into(), json!(ty));
-        jm.insert("a".into(), json!(j.a));
-        jm.insert("alpha".into(), json!(j.alpha));
-        jm.insert("d".into(), json!(j.d));
-        jm.insert("theta".into(), json!(j.theta));
+        jm.insert("a".into(), num(j.a));
+        jm.insert("alpha".into(), num(j.alpha));
+        jm.insert("d".into(), num(j.d));
+        jm.insert("theta".into(), num(j.theta));
         let limits = j
             .limits
             .as_ref()
             .ok_or_else(|| SpecError::new(f("limits"), "required"))?;
         jm.insert("limits".into(), range(limits));
-        jm.insert("mass".into(), json!(j.mass));
+        jm.insert("mass".into(), num(j.mass));
         jm.insert("com".into(), j.com.as_ref().map_or(json!([0.0, 0.0, 0.0]), vec3));
         let inertia = j
             .inertia
@@ -94,19 +105,19 @@ fn robot_json(r: &pb::Robot) -> Result<Value, SpecError> {
             .ok_or_else(|| SpecError::new(f("inertia"), "required"))?;
         jm.insert(
             "inertia".into(),
-            json!([
+            nums(&[
                 inertia.ixx,
                 inertia.iyy,
                 inertia.izz,
                 inertia.ixy,
                 inertia.iyz,
-                inertia.ixz
+                inertia.ixz,
             ]),
         );
         if let Some(a) = &j.actuator {
             jm.insert(
                 "actuator".into(),
-                json!({"jm": a.jm, "g": a.g, "b": a.b, "tc": [a.tc_positive, a.tc_negative]}),
+                json!({"jm": num(a.jm), "g": num(a.g), "b": num(a.b), "tc": nums(&[a.tc_positive, a.tc_negative])}),
             );
         }
         joints.push(Value::Object(jm));
@@ -155,9 +166,9 @@ pub fn job_json(j: &pb::JobSpec) -> Result<Value, SpecError> {
         tm.insert("path".into(), points(&t.path));
     }
     m.insert("task".into(), Value::Object(tm));
-    m.insert("epsilon".into(), json!(j.epsilon));
+    m.insert("epsilon".into(), num(j.epsilon));
     if !j.q0.is_empty() {
-        m.insert("q0".into(), json!(j.q0));
+        m.insert("q0".into(), nums(&j.q0));
     }
     match pb::DynamicsModel::try_from(j.dynamics) {
         Ok(pb::DynamicsModel::Unspecified) => {}
@@ -180,10 +191,10 @@ pub fn job_json(j: &pb::JobSpec) -> Result<Value, SpecError> {
         Err(_) => return Err(unknown_enum("manipulability", j.manipulability)),
     }
     if !j.k.is_empty() {
-        m.insert("k".into(), json!(j.k));
+        m.insert("k".into(), nums(&j.k));
     }
     if let Some(p) = &j.initial {
-        m.insert("initial".into(), json!([p.beta, p.dx, p.dy, p.dz]));
+        m.insert("initial".into(), nums(&[p.beta, p.dx, p.dy, p.dz]));
     }
     if let Some(b) = &j.bounds {
         let mut bm = Map::new();
@@ -209,7 +220,7 @@ pub fn job_json(j: &pb::JobSpec) -> Result<Value, SpecError> {
             om.insert("seed".into(), json!(v));
         }
         if let Some(v) = o.eta {
-            om.insert("eta".into(), json!(v));
+            om.insert("eta".into(), num(v));
         }
         if let Some(v) = o.directions {
             om.insert("directions".into(), json!(v));
