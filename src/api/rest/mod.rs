@@ -9,6 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use axum::Json;
 use axum::body::Bytes;
+use axum::extract::rejection::{PathRejection, QueryRejection};
 use axum::extract::{DefaultBodyLimit, Path, Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
@@ -100,6 +101,23 @@ fn body_bytes(body: Result<Bytes, axum::extract::rejection::BytesRejection>) -> 
     })
 }
 
+/// A query string that does not fit the operation's parameters (a parameter given twice, say), as the
+/// documented error body rather than axum's plain-text rejection.
+fn query<T>(q: Result<Query<T>, QueryRejection>) -> Result<T, ServiceError> {
+    q.map(|Query(v)| v).map_err(|e| ServiceError::Malformed {
+        field: None,
+        message: e.body_text(),
+    })
+}
+
+/// A path parameter that cannot be read (not UTF-8 once percent-decoded), as the documented error body.
+fn path_param(p: Result<Path<String>, PathRejection>) -> Result<String, ServiceError> {
+    p.map(|Path(v)| v).map_err(|e| ServiceError::Malformed {
+        field: None,
+        message: e.body_text(),
+    })
+}
+
 /// The answer to a path no route knows.
 pub async fn not_found() -> ServiceError {
     ServiceError::NotFound {
@@ -161,8 +179,13 @@ async fn list_robots() -> Json<RobotList> {
 /// One built-in robot's full model, as a job may give it inline.
 #[utoipa::path(get, path = "/v1/robots/{name}", tag = "robots",
     params(("name" = String, Path, description = "Robot name, e.g. `puma560`")),
-    responses((status = 200, body = Robot), (status = 404, body = ErrorBody)))]
-async fn get_robot(Path(name): Path<String>) -> Result<Json<Robot>, ServiceError> {
+    responses(
+        (status = 200, body = Robot),
+        (status = 400, description = "The name is not UTF-8", body = ErrorBody),
+        (status = 404, body = ErrorBody)
+    ))]
+async fn get_robot(name: Result<Path<String>, PathRejection>) -> Result<Json<Robot>, ServiceError> {
+    let name = path_param(name)?;
     Robot::builtin(&name)
         .map(Json)
         .map_err(|_| ServiceError::not_found("robot", name))
@@ -192,17 +215,18 @@ fn parse_placement(s: &str) -> Result<Placement, ServiceError> {
     request_body(content = JobSpec, content_type = "application/json"),
     responses(
         (status = 200, body = EvaluateReport),
-        (status = 400, description = "Not JSON", body = ErrorBody),
+        (status = 400, description = "Not JSON, or a malformed query string", body = ErrorBody),
         (status = 413, body = ErrorBody),
         (status = 415, body = ErrorBody),
         (status = 422, description = "Invalid document, naming the field", body = ErrorBody)
     ))]
 async fn evaluate(
     State(s): State<AppState>,
-    Query(p): Query<EvaluateParams>,
+    p: Result<Query<EvaluateParams>, QueryRejection>,
     headers: HeaderMap,
     body: Result<Bytes, axum::extract::rejection::BytesRejection>,
 ) -> Result<Json<EvaluateReport>, ServiceError> {
+    let p = query(p)?;
     require_json(&headers)?;
     let body = body_bytes(body)?;
     let spec: JobSpec = parse_json(&body)?;
@@ -255,8 +279,17 @@ struct ListParams {
 
 /// Jobs, newest first, a page at a time.
 #[utoipa::path(get, path = "/v1/jobs", tag = "jobs", params(ListParams),
-    responses((status = 200, body = JobList), (status = 422, body = ErrorBody), (status = 503, body = ErrorBody)))]
-async fn list_jobs(State(s): State<AppState>, Query(p): Query<ListParams>) -> Result<Json<JobList>, ServiceError> {
+    responses(
+        (status = 200, body = JobList),
+        (status = 400, description = "A malformed query string", body = ErrorBody),
+        (status = 422, description = "An invalid parameter, naming it", body = ErrorBody),
+        (status = 503, body = ErrorBody)
+    ))]
+async fn list_jobs(
+    State(s): State<AppState>,
+    p: Result<Query<ListParams>, QueryRejection>,
+) -> Result<Json<JobList>, ServiceError> {
+    let p = query(p)?;
     let invalid = |f: &str, m: String| ServiceError::Invalid(crate::domain::SpecError::new(f, m));
     let status = p
         .status
@@ -292,8 +325,17 @@ async fn list_jobs(State(s): State<AppState>, Query(p): Query<ListParams>) -> Re
 
 /// One job: its document, status, progress, and its result or failure once finished.
 #[utoipa::path(get, path = "/v1/jobs/{id}", tag = "jobs", params(("id" = String, Path, description = "Job id")),
-    responses((status = 200, body = JobView), (status = 404, body = ErrorBody), (status = 503, body = ErrorBody)))]
-async fn get_job(State(s): State<AppState>, Path(id): Path<String>) -> Result<Json<JobView>, ServiceError> {
+    responses(
+        (status = 200, body = JobView),
+        (status = 400, description = "The id is not UTF-8", body = ErrorBody),
+        (status = 404, body = ErrorBody),
+        (status = 503, body = ErrorBody)
+    ))]
+async fn get_job(
+    State(s): State<AppState>,
+    id: Result<Path<String>, PathRejection>,
+) -> Result<Json<JobView>, ServiceError> {
+    let id = path_param(id)?;
     Ok(Json(s.jobs.get(&id).await?.into()))
 }
 
@@ -302,11 +344,16 @@ async fn get_job(State(s): State<AppState>, Path(id): Path<String>) -> Result<Js
     responses(
         (status = 200, description = "Cancelled", body = JobView),
         (status = 202, description = "Running; cancellation requested", body = JobView),
+        (status = 400, description = "The id is not UTF-8", body = ErrorBody),
         (status = 404, body = ErrorBody),
         (status = 409, description = "Already succeeded or failed", body = ErrorBody),
         (status = 503, body = ErrorBody)
     ))]
-async fn cancel_job(State(s): State<AppState>, Path(id): Path<String>) -> Result<Response, ServiceError> {
+async fn cancel_job(
+    State(s): State<AppState>,
+    id: Result<Path<String>, PathRejection>,
+) -> Result<Response, ServiceError> {
+    let id = path_param(id)?;
     Ok(match s.jobs.cancel(&id).await? {
         Cancelled::Done(r) => (StatusCode::OK, Json(JobView::from(r))).into_response(),
         Cancelled::Requested(r) => (StatusCode::ACCEPTED, Json(JobView::from(r))).into_response(),
@@ -317,7 +364,8 @@ async fn cancel_job(State(s): State<AppState>, Path(id): Path<String>) -> Result
 #[into_params(parameter_in = Query)]
 struct EventsParams {
     /// Start after this event id (like the `Last-Event-ID` header, which wins when both are given).
-    after: Option<u64>,
+    #[param(value_type = Option<u64>)]
+    after: Option<String>,
 }
 
 /// Server-Sent Events of a job: `iteration` (one per tunneling cycle), `k_done` (one per finished k) and
@@ -329,27 +377,31 @@ struct EventsParams {
     responses(
         (status = 200, description = "An event stream; each `data` is the JSON of an IterationEvent, a KOptimum \
             or a StatusChange, as the event name says", content_type = "text/event-stream", body = String),
+        (status = 400, description = "The id is not UTF-8, or a malformed query string", body = ErrorBody),
         (status = 404, body = ErrorBody),
-        (status = 422, body = ErrorBody)
+        (status = 422, description = "`Last-Event-ID` or `after` is not an event id", body = ErrorBody),
+        (status = 503, body = ErrorBody)
     ))]
 async fn job_events(
     State(s): State<AppState>,
-    Path(id): Path<String>,
-    Query(p): Query<EventsParams>,
+    id: Result<Path<String>, PathRejection>,
+    p: Result<Query<EventsParams>, QueryRejection>,
     headers: HeaderMap,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ServiceError> {
-    let after = match headers.get("last-event-id") {
-        Some(v) => v
-            .to_str()
-            .ok()
-            .and_then(|v| v.trim().parse::<u64>().ok())
-            .ok_or_else(|| {
-                ServiceError::Invalid(crate::domain::SpecError::new(
-                    "Last-Event-ID",
-                    "must be the id of an earlier event (a non-negative integer)",
-                ))
-            })?,
-        None => p.after.unwrap_or(0),
+    let id = path_param(id)?;
+    let p = query(p)?;
+    let event_id = |field: &str, v: Option<&str>| {
+        v.and_then(|v| v.trim().parse::<u64>().ok()).ok_or_else(|| {
+            ServiceError::Invalid(crate::domain::SpecError::new(
+                field,
+                "must be the id of an earlier event (a non-negative integer)",
+            ))
+        })
+    };
+    let after = match (headers.get("last-event-id"), p.after.as_deref()) {
+        (Some(v), _) => event_id("Last-Event-ID", v.to_str().ok())?,
+        (None, Some(v)) => event_id("after", Some(v))?,
+        (None, None) => 0,
     };
     let events = s.jobs.events(&id, after).await?;
     let stream = events.map(|r| {
