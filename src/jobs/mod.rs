@@ -292,6 +292,16 @@ async fn follow(inner: Arc<Inner>, id: String, mut after: u64, out: mpsc::Sender
     const PAGE: u32 = 500;
     let mut rx = inner.hub.subscribe(&id);
     'outer: loop {
+        // A finished job records nothing more (its status and terminal event are recorded in one
+        // transaction): once the recorded events are sent, the stream ends, also for a subscriber that
+        // resumes after the terminal event, which would otherwise wait forever.
+        let finished = match inner.store.get_job(&id).await {
+            Ok(job) => job.is_some_and(|j| j.status.is_terminal()),
+            Err(e) => {
+                let _ = out.send(Err(e.into())).await;
+                break 'outer;
+            }
+        };
         // Catch up from the store.
         loop {
             let batch = match inner.store.events_after(&id, after, PAGE).await {
@@ -312,6 +322,9 @@ async fn follow(inner: Arc<Inner>, id: String, mut after: u64, out: mpsc::Sender
             if n < PAGE as usize {
                 break;
             }
+        }
+        if finished {
+            break 'outer;
         }
         // Follow live events until something calls for the store again.
         loop {

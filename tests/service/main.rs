@@ -9,3 +9,4 @@ mod grpc;
 mod openapi;
 mod rest;
 mod restart;
+mod resume_finished;
