@@ -28,7 +28,7 @@ use crate::error::{ServiceError, parse_json};
 use crate::jobs::model::{JobStatus, StoredEvent};
 use crate::jobs::{Cancelled, JobService};
 use error::ErrorBody;
-use views::{HealthBody, JobList, JobSummary, JobView, RobotList, RobotSummary};
+use views::{HealthBody, JobList, JobSummary, JobView, RobotList, RobotSummary, SseEvent};
 
 /// Largest accepted request body.
 pub const MAX_BODY_BYTES: usize = 4 * 1024 * 1024;
@@ -212,7 +212,9 @@ fn parse_placement(s: &str) -> Result<Placement, ServiceError> {
 
 /// Evaluate one placement of a job: the same output as `taskplace evaluate`. The body is the job document.
 #[utoipa::path(post, path = "/v1/evaluate", tag = "evaluate", params(EvaluateParams),
-    request_body(content = JobSpec, content_type = "application/json"),
+    request_body(content = JobSpec, content_type = "application/json",
+        example = json!({"robot": "scara", "epsilon": 0.001, "k": [0.5], "optimizer": {"max_cycles": 1, "seed": 7},
+        "task": {"samples": 9, "points": [[0, 0.4, 0, -0.3], [1, 0.4, -0.1, -0.3], [2, 0.2, -0.1, -0.3]]}})),
     responses(
         (status = 200, body = EvaluateReport),
         (status = 400, description = "Not JSON, or a malformed query string", body = ErrorBody),
@@ -236,10 +238,17 @@ async fn evaluate(
 
 /// Submit an optimisation job. It is stored as `queued` before the answer.
 #[utoipa::path(post, path = "/v1/jobs", tag = "jobs",
-    request_body(content = JobSpec, content_type = "application/json"),
+    request_body(content = JobSpec, content_type = "application/json",
+        example = json!({"robot": "scara", "epsilon": 0.001, "k": [0.5], "optimizer": {"max_cycles": 1, "seed": 7},
+        "task": {"samples": 9, "points": [[0, 0.4, 0, -0.3], [1, 0.4, -0.1, -0.3], [2, 0.2, -0.1, -0.3]]}})),
     responses(
         (status = 202, description = "Accepted and queued", body = JobView,
-            headers(("Location" = String, description = "URL of the job"))),
+            headers(("Location" = String, description = "URL of the job")),
+            links(
+                ("GetJob" = (operation_id = "get_job", parameters(("id" = "$response.body#/id")))),
+                ("CancelJob" = (operation_id = "cancel_job", parameters(("id" = "$response.body#/id")))),
+                ("JobEvents" = (operation_id = "job_events", parameters(("id" = "$response.body#/id"))))
+            )),
         (status = 400, description = "Not JSON", body = ErrorBody),
         (status = 413, body = ErrorBody),
         (status = 415, body = ErrorBody),
@@ -376,7 +385,7 @@ struct EventsParams {
         ("Last-Event-ID" = Option<u64>, Header, description = "Resume after this event id")),
     responses(
         (status = 200, description = "An event stream; each `data` is the JSON of an IterationEvent, a KOptimum \
-            or a StatusChange, as the event name says", content_type = "text/event-stream", body = String),
+            or a StatusChange, as the event name says", content_type = "text/event-stream", body = SseEvent),
         (status = 400, description = "The id is not UTF-8, or a malformed query string", body = ErrorBody),
         (status = 404, body = ErrorBody),
         (status = 422, description = "`Last-Event-ID` or `after` is not an event id", body = ErrorBody),

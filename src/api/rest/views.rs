@@ -118,3 +118,15 @@ pub struct HealthBody {
     /// `ok` (alive) or `ready` (the store answers).
     pub status: String,
 }
+
+/// One Server-Sent Event of a job's stream, as an event-stream parser reads it.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct SseEvent {
+    /// The event's sequence number in the job's log (1, 2, …); absent on an `error` event.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub id: Option<String>,
+    /// `iteration`, `k_done` or `status`; `error` when the stream broke (its `data` is an ErrorBody).
+    pub event: String,
+    /// The JSON of an IterationEvent, a KOptimum, a StatusChange or an ErrorBody, as `event` says.
+    pub data: String,
+}
