@@ -1,0 +1,73 @@
+#!/usr/bin/env bash
+# Schemathesis against the committed OpenAPI document (openapi/openapi.json) on a live server: every
+# answer must be no server error and conform to the document (status code, content type, body schema,
+# headers). The server is the test-profile binary (`cargo build --locked --profile test --bin taskplace`,
+# as scripts/ci-smoke.sh builds it), started on a free port with a temporary store and stopped whatever
+# happens. Schemathesis lives in a virtualenv under target/ (created once, then reused).
+#
+#   scripts/schemathesis.sh                  # bounded run, as in CI
+#   SCHEMATHESIS_EXAMPLES=200 SCHEMATHESIS_SEED=1 scripts/schemathesis.sh   # a longer / another run
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+SCHEMATHESIS_VERSION=4.32.5
+VENV=target/schemathesis-venv
+EXAMPLES="${SCHEMATHESIS_EXAMPLES:-100}"
+SEED="${SCHEMATHESIS_SEED:-2010}"
+
+if ! "$VENV/bin/schemathesis" --version 2>/dev/null | grep -qx "schemathesis, version $SCHEMATHESIS_VERSION"; then
+  python3 -m venv "$VENV"
+  "$VENV/bin/pip" install --quiet --disable-pip-version-check "schemathesis==$SCHEMATHESIS_VERSION"
+fi
+
+# Up to date after scripts/ci-smoke.sh: this only checks.
+cargo build --locked --profile test --bin taskplace
+
+ST_DIR="$(mktemp -d)"
+PORT="$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
+ADDR="127.0.0.1:$PORT"
+# A small queue so that schemathesis sees 429 too; one job computing at a time on the 2 cores.
+target/debug/taskplace serve --addr "$ADDR" --database-url "sqlite://$ST_DIR/st.db" \
+  --workers 2 --max-running 1 --queue-capacity 8 >"$ST_DIR/server.log" 2>&1 &
+SERVER_PID=$!
+stop_server() {
+  kill -TERM "$SERVER_PID" 2>/dev/null || true
+  wait "$SERVER_PID" 2>/dev/null || true
+  rm -rf "$ST_DIR"
+}
+trap stop_server EXIT
+ready=0
+for _ in $(seq 1 120); do
+  if target/debug/taskplace healthcheck --addr "$ADDR" >/dev/null 2>&1; then ready=1; break; fi
+  kill -0 "$SERVER_PID" 2>/dev/null || break
+  sleep 0.5
+done
+if [ "$ready" != 1 ]; then
+  echo "the server did not become ready:" >&2
+  cat "$ST_DIR/server.log" >&2
+  exit 1
+fi
+
+# Positive and negative data from every phase: examples (the documented example job), coverage, fuzzing,
+# and stateful (links from POST /v1/jobs to its job). `--max-examples` bounds every operation, including
+# POST /v1/jobs and /v1/evaluate, which validate and compute (only the example job is valid and it is
+# small); a request that hangs fails at --request-timeout. A fixed seed makes a CI run reproducible; the
+# run takes about 20 s on 2 cores. Schemathesis keeps a crash cache in .schemathesis/ (git-ignored).
+status=0
+"$VENV/bin/schemathesis" run openapi/openapi.json \
+  --url "http://$ADDR" \
+  --checks not_a_server_error,status_code_conformance,content_type_conformance,response_schema_conformance,response_headers_conformance \
+  --phases examples,coverage,fuzzing,stateful \
+  --max-examples "$EXAMPLES" \
+  --seed "$SEED" \
+  --generation-database none \
+  --request-timeout 60 \
+  --workers 2 \
+  --no-color \
+  || status=$?
+if [ "$status" != 0 ]; then
+  echo "--- server log (tail) ---" >&2
+  tail -n 50 "$ST_DIR/server.log" >&2
+  exit "$status"
+fi
+echo "schemathesis: OK"
