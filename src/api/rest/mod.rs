@@ -279,10 +279,12 @@ async fn submit_job(
 #[into_params(parameter_in = Query)]
 struct ListParams {
     /// Only jobs with this status: `queued`, `running`, `succeeded`, `failed` or `cancelled`.
+    #[param(value_type = Option<JobStatus>)]
     status: Option<String>,
     /// `next_cursor` of the previous page.
     cursor: Option<String>,
     /// Jobs per page, 1 to 200 (default 50).
+    #[param(value_type = Option<u32>, minimum = 1, maximum = 200)]
     limit: Option<String>,
 }
 
