@@ -4,6 +4,7 @@
 //! "needs the optimiser"; everything else holds whatever the solver answers.
 
 mod access;
+mod bad_input;
 mod common;
 mod crash;
 mod grpc;
@@ -13,5 +14,6 @@ mod openapi;
 mod overload;
 mod rest;
 mod restart;
+mod resume_finished;
 mod store_faults;
 mod subscriber;

@@ -8,6 +8,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use axum::body::Bytes;
+use axum::extract::rejection::{PathRejection, QueryRejection};
 use axum::extract::{DefaultBodyLimit, Path, Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::middleware::Next;
@@ -29,7 +30,7 @@ use crate::error::{ServiceError, parse_json};
 use crate::jobs::model::{JobStatus, StoredEvent};
 use crate::jobs::{Caller, Cancelled, IdempotencyKey, JobService};
 use error::ErrorBody;
-use views::{EventTicket, HealthBody, JobList, JobSummary, JobView, RobotList, RobotSummary};
+use views::{EventTicket, HealthBody, JobList, JobSummary, JobView, RobotList, RobotSummary, SseEvent};
 
 /// Default largest request body (`--max-body-bytes`).
 pub const MAX_BODY_BYTES: usize = 4 * 1024 * 1024;
@@ -177,6 +178,23 @@ fn body_bytes(
     })
 }
 
+/// A query string that does not fit the operation's parameters (a parameter given twice, say), as the
+/// documented error body rather than axum's plain-text rejection.
+fn query<T>(q: Result<Query<T>, QueryRejection>) -> Result<T, ServiceError> {
+    q.map(|Query(v)| v).map_err(|e| ServiceError::Malformed {
+        field: None,
+        message: e.body_text(),
+    })
+}
+
+/// A path parameter that cannot be read (not UTF-8 once percent-decoded), as the documented error body.
+fn path_param(p: Result<Path<String>, PathRejection>) -> Result<String, ServiceError> {
+    p.map(|Path(v)| v).map_err(|e| ServiceError::Malformed {
+        field: None,
+        message: e.body_text(),
+    })
+}
+
 /// The answer to a path no route knows.
 pub async fn not_found() -> ServiceError {
     ServiceError::NotFound {
@@ -241,8 +259,14 @@ async fn list_robots() -> Json<RobotList> {
 /// One built-in robot's full model, as a job may give it inline.
 #[utoipa::path(get, path = "/v1/robots/{name}", tag = "robots",
     params(("name" = String, Path, description = "Robot name, e.g. `puma560`")),
-    responses((status = 200, body = Robot), (status = 401, body = ErrorBody), (status = 404, body = ErrorBody)))]
-async fn get_robot(Path(name): Path<String>) -> Result<Json<Robot>, ServiceError> {
+    responses(
+        (status = 200, body = Robot),
+        (status = 400, description = "The name is not UTF-8", body = ErrorBody),
+        (status = 401, body = ErrorBody),
+        (status = 404, body = ErrorBody)
+    ))]
+async fn get_robot(name: Result<Path<String>, PathRejection>) -> Result<Json<Robot>, ServiceError> {
+    let name = path_param(name)?;
     Robot::builtin(&name)
         .map(Json)
         .map_err(|_| ServiceError::not_found("robot", name))
@@ -269,10 +293,12 @@ fn parse_placement(s: &str) -> Result<Placement, ServiceError> {
 
 /// Evaluate one placement of a job: the same output as `taskplace evaluate`. The body is the job document.
 #[utoipa::path(post, path = "/v1/evaluate", tag = "evaluate", params(EvaluateParams),
-    request_body(content = JobSpec, content_type = "application/json"),
+    request_body(content = JobSpec, content_type = "application/json",
+        example = json!({"robot": "scara", "epsilon": 0.001, "k": [0.5], "optimizer": {"max_cycles": 1, "seed": 7},
+        "task": {"samples": 9, "points": [[0, 0.4, 0, -0.3], [1, 0.4, -0.1, -0.3], [2, 0.2, -0.1, -0.3]]}})),
     responses(
         (status = 200, body = EvaluateReport),
-        (status = 400, description = "Not JSON", body = ErrorBody),
+        (status = 400, description = "Not JSON, or a malformed query string", body = ErrorBody),
         (status = 401, description = "No valid API key", body = ErrorBody),
         (status = 413, body = ErrorBody),
         (status = 415, body = ErrorBody),
@@ -280,10 +306,11 @@ fn parse_placement(s: &str) -> Result<Placement, ServiceError> {
     ))]
 async fn evaluate(
     State(s): State<AppState>,
-    Query(p): Query<EvaluateParams>,
+    p: Result<Query<EvaluateParams>, QueryRejection>,
     headers: HeaderMap,
     body: Result<Bytes, axum::extract::rejection::BytesRejection>,
 ) -> Result<Json<EvaluateReport>, ServiceError> {
+    let p = query(p)?;
     require_json(&headers)?;
     let body = body_bytes(&s, body)?;
     let spec: JobSpec = parse_json(&body)?;
@@ -297,10 +324,17 @@ async fn evaluate(
 #[utoipa::path(post, path = "/v1/jobs", tag = "jobs",
     params(("Idempotency-Key" = Option<String>, Header,
         description = "1 to 255 printable ASCII characters (a UUID); makes retrying the submission safe")),
-    request_body(content = JobSpec, content_type = "application/json"),
+    request_body(content = JobSpec, content_type = "application/json",
+        example = json!({"robot": "scara", "epsilon": 0.001, "k": [0.5], "optimizer": {"max_cycles": 1, "seed": 7},
+        "task": {"samples": 9, "points": [[0, 0.4, 0, -0.3], [1, 0.4, -0.1, -0.3], [2, 0.2, -0.1, -0.3]]}})),
     responses(
         (status = 202, description = "Accepted and queued", body = JobView,
-            headers(("Location" = String, description = "URL of the job"))),
+            headers(("Location" = String, description = "URL of the job")),
+            links(
+                ("GetJob" = (operation_id = "get_job", parameters(("id" = "$response.body#/id")))),
+                ("CancelJob" = (operation_id = "cancel_job", parameters(("id" = "$response.body#/id")))),
+                ("JobEvents" = (operation_id = "job_events", parameters(("id" = "$response.body#/id"))))
+            )),
         (status = 200, description = "Submitted before with this Idempotency-Key: the job it created", body = JobView,
             headers(("Location" = String, description = "URL of the job"),
                 ("Idempotent-Replayed" = String, description = "`true`"))),
@@ -350,22 +384,30 @@ async fn submit_job(
 #[into_params(parameter_in = Query)]
 struct ListParams {
     /// Only jobs with this status: `queued`, `running`, `succeeded`, `failed` or `cancelled`.
+    #[param(value_type = Option<JobStatus>)]
     status: Option<String>,
     /// `next_cursor` of the previous page.
     cursor: Option<String>,
     /// Jobs per page, 1 to 200 (default 50).
+    #[param(value_type = Option<u32>, minimum = 1, maximum = 200)]
     limit: Option<String>,
 }
 
 /// Jobs, newest first, a page at a time.
 #[utoipa::path(get, path = "/v1/jobs", tag = "jobs", params(ListParams),
-    responses((status = 200, body = JobList), (status = 401, body = ErrorBody), (status = 422, body = ErrorBody),
-        (status = 503, body = ErrorBody)))]
+    responses(
+        (status = 200, body = JobList),
+        (status = 400, description = "A malformed query string", body = ErrorBody),
+        (status = 401, body = ErrorBody),
+        (status = 422, description = "An invalid parameter, naming it", body = ErrorBody),
+        (status = 503, body = ErrorBody)
+    ))]
 async fn list_jobs(
     State(s): State<AppState>,
     Extension(caller): Extension<Caller>,
-    Query(p): Query<ListParams>,
+    p: Result<Query<ListParams>, QueryRejection>,
 ) -> Result<Json<JobList>, ServiceError> {
+    let p = query(p)?;
     let invalid = |f: &str, m: String| ServiceError::Invalid(crate::domain::SpecError::new(f, m));
     let status = p
         .status
@@ -401,13 +443,19 @@ async fn list_jobs(
 
 /// One job: its document, status, progress, and its result or failure once finished.
 #[utoipa::path(get, path = "/v1/jobs/{id}", tag = "jobs", params(("id" = String, Path, description = "Job id")),
-    responses((status = 200, body = JobView), (status = 401, body = ErrorBody), (status = 404, body = ErrorBody),
-        (status = 503, body = ErrorBody)))]
+    responses(
+        (status = 200, body = JobView),
+        (status = 400, description = "The id is not UTF-8", body = ErrorBody),
+        (status = 401, body = ErrorBody),
+        (status = 404, body = ErrorBody),
+        (status = 503, body = ErrorBody)
+    ))]
 async fn get_job(
     State(s): State<AppState>,
     Extension(caller): Extension<Caller>,
-    Path(id): Path<String>,
+    id: Result<Path<String>, PathRejection>,
 ) -> Result<Json<JobView>, ServiceError> {
+    let id = path_param(id)?;
     Ok(Json(s.jobs.get(&caller, &id).await?.into()))
 }
 
@@ -416,6 +464,7 @@ async fn get_job(
     responses(
         (status = 200, description = "Cancelled", body = JobView),
         (status = 202, description = "Running; cancellation requested", body = JobView),
+        (status = 400, description = "The id is not UTF-8", body = ErrorBody),
         (status = 401, body = ErrorBody),
         (status = 404, body = ErrorBody),
         (status = 409, description = "Already succeeded or failed", body = ErrorBody),
@@ -424,8 +473,9 @@ async fn get_job(
 async fn cancel_job(
     State(s): State<AppState>,
     Extension(caller): Extension<Caller>,
-    Path(id): Path<String>,
+    id: Result<Path<String>, PathRejection>,
 ) -> Result<Response, ServiceError> {
+    let id = path_param(id)?;
     Ok(match s.jobs.cancel(&caller, &id).await? {
         Cancelled::Done(r) => (StatusCode::OK, Json(JobView::from(r))).into_response(),
         Cancelled::Requested(r) => (StatusCode::ACCEPTED, Json(JobView::from(r))).into_response(),
@@ -436,7 +486,8 @@ async fn cancel_job(
 #[into_params(parameter_in = Query)]
 struct EventsParams {
     /// Start after this event id (like the `Last-Event-ID` header, which wins when both are given).
-    after: Option<u64>,
+    #[param(value_type = Option<u64>)]
+    after: Option<String>,
     /// An event-stream ticket (`POST /v1/jobs/{id}/events/ticket`), for clients that cannot send an
     /// `Authorization` header, such as a browser's EventSource.
     #[allow(dead_code)]
@@ -451,30 +502,34 @@ struct EventsParams {
         ("Last-Event-ID" = Option<u64>, Header, description = "Resume after this event id")),
     responses(
         (status = 200, description = "An event stream; each `data` is the JSON of an IterationEvent, a KOptimum \
-            or a StatusChange, as the event name says", content_type = "text/event-stream", body = String),
+            or a StatusChange, as the event name says", content_type = "text/event-stream", body = SseEvent),
+        (status = 400, description = "The id is not UTF-8, or a malformed query string", body = ErrorBody),
         (status = 401, description = "No valid API key or ticket", body = ErrorBody),
         (status = 404, body = ErrorBody),
-        (status = 422, body = ErrorBody)
+        (status = 422, description = "`Last-Event-ID` or `after` is not an event id", body = ErrorBody),
+        (status = 503, body = ErrorBody)
     ))]
 async fn job_events(
     State(s): State<AppState>,
     Extension(caller): Extension<Caller>,
-    Path(id): Path<String>,
-    Query(p): Query<EventsParams>,
+    id: Result<Path<String>, PathRejection>,
+    p: Result<Query<EventsParams>, QueryRejection>,
     headers: HeaderMap,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ServiceError> {
-    let after = match headers.get("last-event-id") {
-        Some(v) => v
-            .to_str()
-            .ok()
-            .and_then(|v| v.trim().parse::<u64>().ok())
-            .ok_or_else(|| {
-                ServiceError::Invalid(crate::domain::SpecError::new(
-                    "Last-Event-ID",
-                    "must be the id of an earlier event (a non-negative integer)",
-                ))
-            })?,
-        None => p.after.unwrap_or(0),
+    let id = path_param(id)?;
+    let p = query(p)?;
+    let event_id = |field: &str, v: Option<&str>| {
+        v.and_then(|v| v.trim().parse::<u64>().ok()).ok_or_else(|| {
+            ServiceError::Invalid(crate::domain::SpecError::new(
+                field,
+                "must be the id of an earlier event (a non-negative integer)",
+            ))
+        })
+    };
+    let after = match (headers.get("last-event-id"), p.after.as_deref()) {
+        (Some(v), _) => event_id("Last-Event-ID", v.to_str().ok())?,
+        (None, Some(v)) => event_id("after", Some(v))?,
+        (None, None) => 0,
     };
     let events = s.jobs.events(&caller, &id, after).await?;
     let stream = events.map(|r| {
