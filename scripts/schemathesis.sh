@@ -26,8 +26,12 @@ cargo build --locked --profile test --bin taskplace
 ST_DIR="$(mktemp -d)"
 PORT="$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
 ADDR="127.0.0.1:$PORT"
-# A small queue so that schemathesis sees 429 too; one job computing at a time on the 2 cores.
+# A small queue so that schemathesis sees 429 too; one job computing at a time on the 2 cores. With an API
+# key, as in production: every request goes through the key check.
+KEY="schemathesis-$(python3 -c 'import secrets; print(secrets.token_hex(16))')"
+echo "schemathesis $KEY" >"$ST_DIR/keys"
 target/debug/taskplace serve --addr "$ADDR" --database-url "sqlite://$ST_DIR/st.db" \
+  --api-keys-file "$ST_DIR/keys" \
   --workers 2 --max-running 1 --queue-capacity 8 >"$ST_DIR/server.log" 2>&1 &
 SERVER_PID=$!
 stop_server() {
@@ -56,6 +60,7 @@ fi
 status=0
 "$VENV/bin/schemathesis" run openapi/openapi.json \
   --url "http://$ADDR" \
+  --header "Authorization: Bearer $KEY" \
   --checks not_a_server_error,status_code_conformance,content_type_conformance,response_schema_conformance,response_headers_conformance \
   --phases examples,coverage,fuzzing,stateful \
   --max-examples "$EXAMPLES" \
