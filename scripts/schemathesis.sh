@@ -23,34 +23,14 @@ fi
 # Up to date after scripts/ci-smoke.sh: this only checks.
 cargo build --locked --profile test --bin taskplace
 
-ST_DIR="$(mktemp -d)"
-PORT="$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
-ADDR="127.0.0.1:$PORT"
 # A small queue so that schemathesis sees 429 too; one job computing at a time on the 2 cores. With an API
 # key, as in production: every request goes through the key check.
+. scripts/serve-lib.sh
+KEYS="$(mktemp)"
 KEY="schemathesis-$(python3 -c 'import secrets; print(secrets.token_hex(16))')"
-echo "schemathesis $KEY" >"$ST_DIR/keys"
-target/debug/taskplace serve --addr "$ADDR" --database-url "sqlite://$ST_DIR/st.db" \
-  --api-keys-file "$ST_DIR/keys" \
-  --workers 2 --max-running 1 --queue-capacity 8 >"$ST_DIR/server.log" 2>&1 &
-SERVER_PID=$!
-stop_server() {
-  kill -TERM "$SERVER_PID" 2>/dev/null || true
-  wait "$SERVER_PID" 2>/dev/null || true
-  rm -rf "$ST_DIR"
-}
-trap stop_server EXIT
-ready=0
-for _ in $(seq 1 120); do
-  if target/debug/taskplace healthcheck --addr "$ADDR" >/dev/null 2>&1; then ready=1; break; fi
-  kill -0 "$SERVER_PID" 2>/dev/null || break
-  sleep 0.5
-done
-if [ "$ready" != 1 ]; then
-  echo "the server did not become ready:" >&2
-  cat "$ST_DIR/server.log" >&2
-  exit 1
-fi
+echo "schemathesis $KEY" >"$KEYS"
+start_server --api-keys-file "$KEYS" --workers 2 --max-running 1 --queue-capacity 8
+trap 'stop_server; rm -f "$KEYS"' EXIT
 
 # Positive and negative data from every phase: examples (the documented example job), coverage, fuzzing,
 # and stateful (links from POST /v1/jobs to its job). `--max-examples` bounds every operation, including
@@ -72,7 +52,7 @@ status=0
   || status=$?
 if [ "$status" != 0 ]; then
   echo "--- server log (tail) ---" >&2
-  tail -n 50 "$ST_DIR/server.log" >&2
+  tail -n 50 "$SERVE_DIR/server.log" >&2
   exit "$status"
 fi
 echo "schemathesis: OK"

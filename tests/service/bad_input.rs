@@ -810,7 +810,13 @@ fn grpc_cases() -> Vec<GrpcCase> {
 
 async fn call(c: &mut TaskplaceClient<Channel>, call: Call) -> Result<(), tonic::Status> {
     match call {
-        Call::Submit(job) => c.submit_job(pb::SubmitJobRequest { job, ..Default::default() }).await.map(drop),
+        Call::Submit(job) => c
+            .submit_job(pb::SubmitJobRequest {
+                job,
+                ..Default::default()
+            })
+            .await
+            .map(drop),
         Call::Evaluate(job, placement) => c.evaluate(pb::EvaluateRequest { job, placement }).await.map(drop),
         Call::GetJob(id) => c.get_job(pb::GetJobRequest { id: id.into() }).await.map(drop),
         Call::Cancel(id) => c.cancel_job(pb::CancelJobRequest { id: id.into() }).await.map(drop),

@@ -121,7 +121,8 @@ pub async fn read_sse_until(resp: reqwest::Response, mut stop: impl FnMut(&Sse) 
     out
 }
 
-fn parse_block(block: &str) -> Option<Sse> {
+/// One SSE block (the lines between blank lines), if it holds a field.
+pub fn parse_block(block: &str) -> Option<Sse> {
     let (mut id, mut event, mut data) = (None, String::from("message"), String::new());
     let mut any = false;
     for line in block.lines() {

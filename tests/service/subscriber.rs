@@ -75,30 +75,7 @@ async fn read_raw_sse(mut s: tokio::net::TcpStream) -> Vec<Sse> {
         payload.push_str(&rest[..size]);
         body = rest[size..].strip_prefix("\r\n").expect("CRLF after a chunk");
     }
-    payload
-        .split("\n\n")
-        .filter_map(|block| {
-            let (mut id, mut event, mut data) = (None, String::from("message"), String::new());
-            let mut any = false;
-            for line in block.lines() {
-                if let Some(v) = line.strip_prefix("id:") {
-                    id = v.trim().parse().ok();
-                    any = true;
-                } else if let Some(v) = line.strip_prefix("event:") {
-                    event = v.trim().to_string();
-                    any = true;
-                } else if let Some(v) = line.strip_prefix("data:") {
-                    data.push_str(v.strip_prefix(' ').unwrap_or(v));
-                    any = true;
-                }
-            }
-            any.then(|| Sse {
-                id,
-                event,
-                data: serde_json::from_str(&data).unwrap_or(Value::String(data)),
-            })
-        })
-        .collect()
+    payload.split("\n\n").filter_map(parse_block).collect()
 }
 
 async fn status(base: &str, id: &str) -> String {

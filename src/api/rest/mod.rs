@@ -550,6 +550,7 @@ async fn job_events(
     params(("id" = String, Path, description = "Job id")),
     responses(
         (status = 201, body = EventTicket),
+        (status = 400, description = "The id is not UTF-8", body = ErrorBody),
         (status = 401, body = ErrorBody),
         (status = 404, body = ErrorBody),
         (status = 503, body = ErrorBody)
@@ -557,8 +558,9 @@ async fn job_events(
 async fn event_ticket(
     State(s): State<AppState>,
     Extension(caller): Extension<Caller>,
-    Path(id): Path<String>,
+    id: Result<Path<String>, PathRejection>,
 ) -> Result<Response, ServiceError> {
+    let id = path_param(id)?;
     s.jobs.get(&caller, &id).await?;
     let (ticket, expires) = match (&s.auth, &caller) {
         (Auth::Keys(keys), Caller::Key(owner)) => keys
