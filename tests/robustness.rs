@@ -97,7 +97,10 @@ fn task() -> impl Strategy<Value = Value> {
         })
 }
 
-fn search() -> impl Strategy<Value = (Option<Vec<f64>>, Option<[f64; 4]>, Option<[[f64; 2]; 4]>)> {
+/// The optional k grid, initial placement and bounds of a job.
+type Search = (Option<Vec<f64>>, Option<[f64; 4]>, Option<[[f64; 2]; 4]>);
+
+fn search() -> impl Strategy<Value = Search> {
     (
         proptest::option::of(prop::collection::vec(
             prop_oneof![6 => 0.0f64..1.0, 1 => number()],
