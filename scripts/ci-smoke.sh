@@ -3,8 +3,10 @@
 # check that SIGTERM stops it with exit code 0, and stop it whatever happens.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-# The test profile: `cargo test` has just built these artifacts, so this only links the binary.
-cargo build --locked --profile test --bin taskplace
+# The binary `cargo test` builds for the black-box tests (target/debug/taskplace). Building it with the
+# test targets keeps the dev-dependencies' features unified as in `cargo test`, so right after it this is
+# a no-op (`cargo build --bin` alone would rebuild half the dependencies with other features).
+cargo test --locked --no-run
 . scripts/serve-lib.sh
 start_server
 if ! scripts/smoke.sh "http://$ADDR"; then

@@ -1,9 +1,8 @@
 #!/usr/bin/env bash
 # Schemathesis against the committed OpenAPI document (openapi/openapi.json) on a live server: every
 # answer must be no server error and conform to the document (status code, content type, body schema,
-# headers). The server is the test-profile binary (`cargo build --locked --profile test --bin taskplace`,
-# as scripts/ci-smoke.sh builds it), started on a free port with a temporary store and stopped whatever
-# happens. Schemathesis lives in a virtualenv under target/ (created once, then reused).
+# headers). The server is the binary `cargo test` builds (target/debug/taskplace; see scripts/ci-smoke.sh),
+# started on a free port with a temporary store and stopped whatever happens. Schemathesis lives in a virtualenv under target/ (created once, then reused).
 #
 #   scripts/schemathesis.sh                  # bounded run, as in CI
 #   SCHEMATHESIS_EXAMPLES=200 SCHEMATHESIS_SEED=1 scripts/schemathesis.sh   # a longer / another run
@@ -20,8 +19,8 @@ if ! "$VENV/bin/schemathesis" --version 2>/dev/null | grep -qx "schemathesis, ve
   "$VENV/bin/pip" install --quiet --disable-pip-version-check "schemathesis==$SCHEMATHESIS_VERSION"
 fi
 
-# Up to date after scripts/ci-smoke.sh: this only checks.
-cargo build --locked --profile test --bin taskplace
+# Up to date after `cargo test`: this only checks (see scripts/ci-smoke.sh).
+cargo test --locked --no-run
 
 # A small queue so that schemathesis sees 429 too; one job computing at a time on the 2 cores. With an API
 # key, as in production: every request goes through the key check.
