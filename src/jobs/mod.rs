@@ -132,10 +132,6 @@ impl IdempotencyKey {
             field,
         })
     }
-
-    pub fn as_str(&self) -> &str {
-        &self.key
-    }
 }
 
 /// The answer to `submit`.

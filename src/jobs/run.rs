@@ -289,7 +289,14 @@ async fn solve_and_record(
         shutdown: inner.shutdown.clone(),
     };
     let timeout = inner.config.limits.job_timeout;
-    let deadline = tokio::time::Instant::now() + timeout.unwrap_or(Duration::from_secs(365 * 24 * 3600));
+    // One timer for the whole run (never with --job-timeout off).
+    let limit = async move {
+        match timeout {
+            Some(t) => tokio::time::sleep(t).await,
+            None => std::future::pending().await,
+        }
+    };
+    tokio::pin!(limit);
     inner.pool.spawn(move || {
         let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| solve(&spec, &observer)));
         drop(observer);
@@ -321,7 +328,7 @@ async fn solve_and_record(
                 );
                 record(inner, id, &mut pending, &tracker.progress).await;
             }
-            _ = tokio::time::sleep_until(deadline), if timeout.is_some() && !timed_out.load(Ordering::Relaxed) => {
+            _ = &mut limit, if !timed_out.load(Ordering::Relaxed) => {
                 tracing::warn!(job = %id, timeout = ?timeout, "the job reached its wall-clock limit");
                 timed_out.store(true, Ordering::Relaxed);
             }

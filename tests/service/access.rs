@@ -176,23 +176,20 @@ async fn jobs_belong_to_the_key_that_submitted_them() {
 
     // The same over gRPC.
     let mut c = TaskplaceClient::connect(s.base.clone()).await.unwrap();
-    let with_key = |key: &str, id: &str| {
-        let mut r = tonic::Request::new(pb::GetJobRequest { id: id.into() });
-        r.metadata_mut()
-            .insert("authorization", format!("Bearer {key}").parse().unwrap());
-        r
-    };
+    let get = |id: &str| pb::GetJobRequest { id: id.into() };
     assert_eq!(
-        c.get_job(with_key(BOB, &alice_job)).await.unwrap_err().code(),
+        c.get_job(with_key(get(&alice_job), BOB)).await.unwrap_err().code(),
         Code::NotFound
     );
     assert_eq!(
-        c.get_job(with_key(ALICE, &alice_job)).await.unwrap().into_inner().id,
+        c.get_job(with_key(get(&alice_job), ALICE))
+            .await
+            .unwrap()
+            .into_inner()
+            .id,
         alice_job
     );
-    let mut list = tonic::Request::new(pb::ListJobsRequest::default());
-    list.metadata_mut()
-        .insert("authorization", format!("Bearer {BOB}").parse().unwrap());
+    let list = with_key(pb::ListJobsRequest::default(), BOB);
     let jobs = c.list_jobs(list).await.unwrap().into_inner().jobs;
     assert_eq!(jobs.iter().map(|j| j.id.clone()).collect::<Vec<_>>(), vec![bob_job]);
 }
@@ -204,13 +201,9 @@ async fn grpc_needs_the_key_in_metadata_and_health_stays_open() {
     let mut c = TaskplaceClient::connect(s.base.clone()).await.unwrap();
     let e = c.list_robots(pb::ListRobotsRequest {}).await.unwrap_err();
     assert_eq!(e.code(), Code::Unauthenticated, "{e:?}");
-    let mut r = tonic::Request::new(pb::ListRobotsRequest {});
-    r.metadata_mut()
-        .insert("authorization", "Bearer wrong-key-000000000000".parse().unwrap());
+    let r = with_key(pb::ListRobotsRequest {}, "wrong-key-000000000000");
     assert_eq!(c.list_robots(r).await.unwrap_err().code(), Code::Unauthenticated);
-    let mut r = tonic::Request::new(pb::ListRobotsRequest {});
-    r.metadata_mut()
-        .insert("authorization", format!("Bearer {ALICE}").parse().unwrap());
+    let r = with_key(pb::ListRobotsRequest {}, ALICE);
     assert!(!c.list_robots(r).await.unwrap().into_inner().robots.is_empty());
 
     let channel = tonic::transport::Channel::from_shared(s.base.clone())
@@ -420,13 +413,11 @@ async fn a_retried_submission_with_an_idempotency_key_returns_the_same_job() {
     let mut c = TaskplaceClient::connect(s.base.clone()).await.unwrap();
     let spec = convert::pb_job_spec(&JobSpec::from_json(&small_job().to_string()).unwrap());
     let submit = |idem: &str| {
-        let mut r = tonic::Request::new(pb::SubmitJobRequest {
+        let job = pb::SubmitJobRequest {
             job: Some(spec.clone()),
             idempotency_key: idem.into(),
-        });
-        r.metadata_mut()
-            .insert("authorization", format!("Bearer {ALICE}").parse().unwrap());
-        r
+        };
+        with_key(job, ALICE)
     };
     let one = c.submit_job(submit("grpc-1")).await.unwrap();
     assert!(one.metadata().get("idempotent-replayed").is_none());

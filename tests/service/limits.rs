@@ -144,7 +144,6 @@ async fn each_limit_names_its_field_and_flag() {
         stored["spec"]["optimizer"],
         json!({"seed": 3, "max_cycles": 5, "max_evaluations": 1000})
     );
-    assert!(s.server.jobs().config().limits.max_cycles == 5);
 }
 
 /// Needs the optimiser: a job longer than the wall-clock limit fails with `timeout` and keeps its

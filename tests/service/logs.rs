@@ -109,10 +109,9 @@ async fn keys_and_tickets_never_reach_the_log() {
     assert_eq!(r.status(), 200);
     read_sse(r).await;
     let mut g = TaskplaceClient::connect(base.clone()).await.unwrap();
-    let mut req = tonic::Request::new(pb::GetJobRequest { id: id.clone() });
-    req.metadata_mut()
-        .insert("authorization", format!("Bearer {KEY}").parse().unwrap());
-    g.get_job(req).await.unwrap();
+    g.get_job(with_key(pb::GetJobRequest { id: id.clone() }, KEY))
+        .await
+        .unwrap();
 
     // A graceful stop flushes the log.
     let pid = server.child.id().to_string();

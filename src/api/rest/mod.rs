@@ -490,6 +490,7 @@ struct EventsParams {
     after: Option<String>,
     /// An event-stream ticket (`POST /v1/jobs/{id}/events/ticket`), for clients that cannot send an
     /// `Authorization` header, such as a browser's EventSource.
+    // Declared for the OpenAPI document; the authentication middleware reads it, before the handler.
     #[allow(dead_code)]
     ticket: Option<String>,
 }
