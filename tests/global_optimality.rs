@@ -1,21 +1,151 @@
-//! The tunneling optimum of each k is the global one: compared with a dense exhaustive grid over the
-//! bounds followed by local refinement of the best grid points (issue 3, "Proof that it finds the global
-//! optimum").
+//! Independent evidence that each k's tunneling optimum is the global one (issue 12).
+//!
+//! The check shares nothing with the solver but the objective itself:
+//! - a dense grid over the bounds with no point twice (β = −π and β = π are one placement, so a full-circle
+//!   β range is sampled at n points of the half-open interval);
+//! - the grid's local minima (no feasible neighbour lower, β wrapping round), grouped into *distinct*
+//!   basins: for these robots joint 1 turns about the base z axis through the origin, so turning the task
+//!   by γ and δ with it, (β + γ, Rz(γ)·δ), leaves the robot's view of the task unchanged; placements with
+//!   the same task-frame offset Rz(−β)·δ lie on one such orbit and count as one basin;
+//! - the best point of each of the best basins refined by Nelder–Mead (derivative-free, written here for
+//!   this test only; the solver uses projected BFGS and tunneling), restarted until it stops improving;
+//! - the tunneling f3 of each k may exceed the best refined value by at most 1e-3 (relative).
 
 use rayon::prelude::*;
 
-use taskplace::domain::objective::{Reference, Workspace};
-use taskplace::domain::optimizer::{Bounds, LocalOptions, Sample, local_minimum};
+use taskplace::domain::objective::{Evaluation, PlacementProblem, Reference, Workspace};
 use taskplace::domain::report::scan;
 use taskplace::domain::solve::{NoObserver, solve};
 use taskplace::domain::spec::JobSpec;
 use taskplace::domain::task::Placement;
 use taskplace::experiments::EXPERIMENTS;
 
-/// Grid points per design variable (β, δx, δy, δz).
-const GRID: [usize; 4] = [12, 9, 9, 9];
-/// Best grid points refined per k.
-const REFINED: usize = 4;
+/// Grid points per design variable (β, δx, δy, δz): 21,296 placements, every 22.5° and 0.1 m.
+const GRID: [usize; 4] = [16, 11, 11, 11];
+/// Basins refined per k, best grid value first. Basins ranked lower start more than the gap between the
+/// tunneling optimum and the grid's best value above it (checked in the log of every run).
+const BASINS: usize = 6;
+/// Tolerance of the comparison (issue 12: 1e-3 relative).
+const TOLERANCE: f64 = 1e-3;
+
+/// The grid's coordinates along design variable `d`, without a duplicated point.
+fn axis(lo: f64, hi: f64, n: usize, periodic: bool) -> Vec<f64> {
+    if periodic {
+        (0..n).map(|i| lo + (hi - lo) * i as f64 / n as f64).collect()
+    } else {
+        (0..n).map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64).collect()
+    }
+}
+
+/// The task-frame offset Rz(−β)·δ: the same for every placement of one rotation orbit.
+fn orbit_key(x: &[f64; 4]) -> [f64; 3] {
+    let (s, c) = x[0].sin_cos();
+    [c * x[1] + s * x[2], -s * x[1] + c * x[2], x[3]]
+}
+
+/// f3 of a placement, +∞ outside the box or where the path is not followed (an infinite penalty).
+struct Objective<'a> {
+    problem: &'a PlacementProblem,
+    reference: Reference,
+    k: f64,
+    lo: [f64; 4],
+    hi: [f64; 4],
+    ws: Workspace,
+    evaluations: u64,
+}
+
+impl Objective<'_> {
+    fn value(&mut self, x: &[f64; 4]) -> f64 {
+        if (0..4).any(|d| x[d] < self.lo[d] || x[d] > self.hi[d]) {
+            return f64::INFINITY;
+        }
+        self.evaluations += 1;
+        let e = self.problem.evaluate(&Placement::from(*x), &mut self.ws);
+        if e.feasible {
+            e.f3(self.k, &self.reference)
+        } else {
+            f64::INFINITY
+        }
+    }
+}
+
+/// Nelder–Mead (reflection 1, expansion 2, contraction ½, shrink ½) from `x0` with initial steps `step`,
+/// until the simplex's values agree to 1e-12 (relative) or `budget` evaluations.
+fn nelder_mead(f: &mut Objective, x0: [f64; 4], step: [f64; 4], budget: u64) -> ([f64; 4], f64) {
+    let mut simplex: Vec<([f64; 4], f64)> = Vec::with_capacity(5);
+    let v0 = f.value(&x0);
+    simplex.push((x0, v0));
+    for d in 0..4 {
+        let mut x = x0;
+        // Step inwards when the outward vertex would leave the box.
+        x[d] = if x0[d] + step[d] <= f.hi[d] {
+            x0[d] + step[d]
+        } else {
+            x0[d] - step[d]
+        };
+        let v = f.value(&x);
+        simplex.push((x, v));
+    }
+    let start = f.evaluations;
+    let lerp = |a: &[f64; 4], b: &[f64; 4], t: f64| -> [f64; 4] { std::array::from_fn(|d| a[d] + t * (b[d] - a[d])) };
+    while f.evaluations - start < budget {
+        simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let (best, worst) = (simplex[0].1, simplex[4].1);
+        if best.is_finite() && worst - best <= 1e-12 * best.abs() {
+            break;
+        }
+        let centroid: [f64; 4] = std::array::from_fn(|d| simplex[..4].iter().map(|v| v.0[d]).sum::<f64>() / 4.0);
+        let xw = simplex[4].0;
+        let xr = lerp(&centroid, &xw, -1.0);
+        let vr = f.value(&xr);
+        if vr < simplex[0].1 {
+            let xe = lerp(&centroid, &xw, -2.0);
+            let ve = f.value(&xe);
+            simplex[4] = if ve < vr { (xe, ve) } else { (xr, vr) };
+        } else if vr < simplex[3].1 {
+            simplex[4] = (xr, vr);
+        } else {
+            // Outside contraction when the reflection beats the worst point, inside otherwise.
+            let (xc, vc) = if vr < worst {
+                let xc = lerp(&centroid, &xw, -0.5);
+                (xc, f.value(&xc))
+            } else {
+                let xc = lerp(&centroid, &xw, 0.5);
+                (xc, f.value(&xc))
+            };
+            if vc < vr.min(worst) {
+                simplex[4] = (xc, vc);
+            } else {
+                let x_best = simplex[0].0;
+                for v in simplex.iter_mut().skip(1) {
+                    v.0 = lerp(&x_best, &v.0, 0.5);
+                    v.1 = f.value(&v.0);
+                }
+            }
+        }
+    }
+    simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+    simplex[0]
+}
+
+/// Nelder–Mead restarted from its own answer with a fresh, smaller simplex until a restart gains less
+/// than 1e-9 (relative): a single run can collapse early against the feasibility boundary.
+fn refine(f: &mut Objective, x0: [f64; 4], spacing: [f64; 4]) -> ([f64; 4], f64) {
+    let mut step = spacing.map(|h| 0.5 * h);
+    let (mut x, mut v) = nelder_mead(f, x0, step, 2_000);
+    for _ in 0..4 {
+        step = step.map(|h| 0.25 * h);
+        let (x2, v2) = nelder_mead(f, x, step, 1_000);
+        let gained = v - v2;
+        if v2 < v {
+            (x, v) = (x2, v2);
+        }
+        if gained.is_nan() || gained <= 1e-9 * v.abs() {
+            break;
+        }
+    }
+    (x, v)
+}
 
 fn check(index: usize) {
     let spec = JobSpec::from_json(EXPERIMENTS[index]).unwrap();
@@ -23,90 +153,178 @@ fn check(index: usize) {
     let (_, b) = spec.search_box().unwrap();
     let (lo, hi) = (b.lower(), b.upper());
     let result = solve(&spec, &NoObserver).unwrap();
-    let r = Reference {
+    let reference = Reference {
         f1: result.reference.f1,
         f2: result.reference.f2,
     };
 
+    let periodic = hi[0] - lo[0] >= 2.0 * std::f64::consts::PI - 1e-9;
+    let axes: Vec<Vec<f64>> = (0..4)
+        .map(|d| axis(lo[d], hi[d], GRID[d], periodic && d == 0))
+        .collect();
+    let spacing: [f64; 4] = std::array::from_fn(|d| axes[d][1] - axes[d][0]);
+    let index_of = |i: [usize; 4]| ((i[0] * GRID[1] + i[1]) * GRID[2] + i[2]) * GRID[3] + i[3];
+    let mut cells = Vec::new();
     let mut grid = Vec::new();
     for i in 0..GRID[0] {
         for j in 0..GRID[1] {
             for k in 0..GRID[2] {
                 for l in 0..GRID[3] {
-                    let at = |d: usize, n: usize| lo[d] + (hi[d] - lo[d]) * n as f64 / (GRID[d] - 1) as f64;
-                    grid.push(Placement::from([at(0, i), at(1, j), at(2, k), at(3, l)]));
+                    cells.push([i, j, k, l]);
+                    grid.push(Placement::from([axes[0][i], axes[1][j], axes[2][k], axes[3][l]]));
                 }
             }
         }
     }
     // f1 and f2 do not depend on k: one scan serves every k.
     let lines = scan(&problem, &grid);
-    let bounds = Bounds::new(lo, hi);
-    let refined: Vec<(f64, [f64; 4])> = result
+    let feasible = lines.iter().filter(|l| l.feasible).count();
+    assert!(
+        feasible > 100,
+        "experiment {}: only {feasible} feasible grid points",
+        index + 1
+    );
+
+    let outcome: Vec<(f64, [f64; 4], usize, usize, u64)> = result
         .per_k
         .par_iter()
         .map(|o| {
             let k = o.k;
-            let mut ranked: Vec<(f64, [f64; 4])> = lines
+            let value: Vec<f64> = lines
                 .iter()
-                .filter(|l| l.feasible)
                 .map(|l| {
-                    let e = taskplace::domain::objective::Evaluation {
+                    let e = Evaluation {
                         f1: l.f1,
                         f2: l.f2,
                         s_e: l.s_e,
                         feasible: l.feasible,
                     };
-                    (e.f3(k, &r), l.placement.into())
+                    if l.feasible { e.f3(k, &reference) } else { f64::INFINITY }
                 })
-                .filter(|(f, _)| f.is_finite())
                 .collect();
-            ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
-            let mut ws = Workspace::new(&problem);
-            let mut obj = |x: &[f64; 4]| {
-                let e = problem.evaluate(&Placement::from(*x), &mut ws);
-                Sample {
-                    value: e.f3(k, &r),
-                    violation: e.s_e,
+            // The grid's local minima: no neighbour (of the 80 in 4-D) lower; ties go to the lower index.
+            let mut minima: Vec<usize> = Vec::new();
+            for (n, c) in cells.iter().enumerate() {
+                if !value[n].is_finite() {
+                    continue;
                 }
+                let mut lowest = true;
+                'neighbours: for o in 0..81usize {
+                    let off = [o / 27 % 3, o / 9 % 3, o / 3 % 3, o % 3];
+                    if off == [1, 1, 1, 1] {
+                        continue;
+                    }
+                    let mut nb = [0usize; 4];
+                    for d in 0..4 {
+                        let v = c[d] as i64 + off[d] as i64 - 1;
+                        let n = GRID[d] as i64;
+                        nb[d] = if periodic && d == 0 {
+                            v.rem_euclid(n) as usize
+                        } else if (0..n).contains(&v) {
+                            v as usize
+                        } else {
+                            continue 'neighbours;
+                        };
+                    }
+                    let m = index_of(nb);
+                    if value[m] < value[n] || (value[m] == value[n] && m < n) {
+                        lowest = false;
+                        break;
+                    }
+                }
+                if lowest {
+                    minima.push(n);
+                }
+            }
+            minima.sort_by(|&a, &b| value[a].total_cmp(&value[b]));
+            // Distinct basins: a minimum whose orbit key is within ¾ of a δ grid step of a better one's
+            // lies on the same rotation orbit.
+            let near = 0.75 * spacing[1].min(spacing[2]).min(spacing[3]);
+            let mut basins: Vec<(usize, [f64; 3])> = Vec::new();
+            for &n in &minima {
+                let key = orbit_key(&grid[n].into());
+                let same = basins
+                    .iter()
+                    .any(|(_, b)| (0..3).map(|d| (b[d] - key[d]).powi(2)).sum::<f64>().sqrt() < near);
+                if !same {
+                    basins.push((n, key));
+                }
+            }
+            let mut f = Objective {
+                problem: &problem,
+                reference,
+                k,
+                lo,
+                hi,
+                ws: Workspace::new(&problem),
+                evaluations: 0,
             };
-            ranked
+            let best = basins
                 .iter()
-                .take(REFINED)
-                .map(|(_, x)| {
-                    let (x, s, _) =
-                        local_minimum(&mut obj, *x, bounds, &LocalOptions::default(), 100_000, &|| false).unwrap();
-                    (s.value, x)
-                })
-                .fold((f64::INFINITY, [0.0; 4]), |a, b| if b.0 < a.0 { b } else { a })
+                .take(BASINS)
+                .map(|&(n, _)| refine(&mut f, grid[n].into(), spacing))
+                .fold(([0.0; 4], f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a });
+            (best.1, best.0, minima.len(), basins.len(), f.evaluations)
         })
         .collect();
-    let mut worst = 0.0f64;
-    for (o, (g, gx)) in result.per_k.iter().zip(&refined) {
+
+    let mut worst = f64::NEG_INFINITY;
+    for (o, (g, gx, minima, basins, evaluations)) in result.per_k.iter().zip(&outcome) {
         eprintln!(
-            "experiment {} k = {:.1}: tunneling f3 = {:.6} at {:.3?} ({} cycles, {} evaluations), grid + refinement {:.6} at {:.3?}",
+            "experiment {} k = {:.1}: tunneling f3 = {:.6} at {:.3?}; {minima} grid minima in {basins} distinct basins, \
+             the best {BASINS} refined by Nelder–Mead ({evaluations} evaluations): {:.6} at {:.3?}",
             index + 1,
             o.k,
             o.f3,
             <[f64; 4]>::from(o.placement),
-            o.cycles,
-            o.evaluations,
             g,
-            gx
+            gx,
+        );
+        assert!(
+            g.is_finite(),
+            "experiment {} k = {}: no feasible refined point",
+            index + 1,
+            o.k
         );
         worst = worst.max(o.f3 / g - 1.0);
     }
-    for (o, (g, _)) in result.per_k.iter().zip(&refined) {
+    for (o, (g, gx, ..)) in result.per_k.iter().zip(&outcome) {
         assert!(
-            o.f3 <= g * 1.005,
-            "experiment {} k = {}: tunneling f3 {} is worse than the grid's {}",
+            o.f3 <= g * (1.0 + TOLERANCE),
+            "experiment {} k = {}: tunneling f3 {} is worse than Nelder–Mead's {} at {:?}",
             index + 1,
             o.k,
             o.f3,
-            g
+            g,
+            gx
         );
     }
-    eprintln!("experiment {}: worst excess {:.3} %", index + 1, 100.0 * worst);
+    eprintln!(
+        "experiment {}: worst excess of tunneling over Nelder–Mead {:+.4} %",
+        index + 1,
+        100.0 * worst
+    );
+}
+
+#[test]
+fn the_grid_has_no_duplicate_point() {
+    let b = axis(-std::f64::consts::PI, std::f64::consts::PI, 16, true);
+    assert_eq!(b.len(), 16);
+    assert!((b[15] + 2.0 * std::f64::consts::PI / 16.0 - std::f64::consts::PI).abs() < 1e-12);
+    let d = axis(-0.5, 0.5, 11, false);
+    assert_eq!((d[0], d[10]), (-0.5, 0.5));
+}
+
+#[test]
+fn orbit_key_is_invariant_under_turning_the_task_with_delta() {
+    let x = [0.3, 0.1, -0.2, 0.05];
+    let g: f64 = 1.1;
+    let (s, c) = g.sin_cos();
+    let turned = [x[0] + g, c * x[1] - s * x[2], s * x[1] + c * x[2], x[3]];
+    let (a, b) = (orbit_key(&x), orbit_key(&turned));
+    for d in 0..3 {
+        assert!((a[d] - b[d]).abs() < 1e-12);
+    }
 }
 
 #[test]
