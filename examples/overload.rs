@@ -15,15 +15,17 @@
 //! crate. `--queue-capacity`, `--max-running` and `--workers` are passed on to `taskplace serve` (its
 //! defaults otherwise: 64, 2, the number of cores). Exits 1 if a job did not succeed or a 5xx was seen.
 
+mod support;
+
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::Parser;
-use serde_json::{Value, json};
+use serde_json::Value;
+use support::{ServerProcess, ms, percentile, server_bin, small_job};
 
 #[derive(Parser)]
 #[command(about = "Drive a taskplace server past its queue capacity and report what it did")]
@@ -48,28 +50,11 @@ struct Args {
     workers: Option<usize>,
 }
 
-/// Kills the server when dropped, whatever happened.
-struct ServerProcess(std::process::Child);
-
-impl Drop for ServerProcess {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 /// One answer to `POST /v1/jobs`.
 struct Answer {
     status: Option<u16>,
     latency: Duration,
     id: Option<String>,
-}
-
-fn small_job() -> Value {
-    let mut v: Value = serde_json::from_str(include_str!("experiment1.json")).expect("experiment1.json");
-    v["k"] = json!([0.5]);
-    v["optimizer"] = json!({"max_cycles": 2, "seed": 7});
-    v
 }
 
 /// A field of /proc/PID/status in kB.
@@ -86,18 +71,6 @@ fn metric(text: &str, name: &str) -> Option<f64> {
         .and_then(|v| v.trim().parse().ok())
 }
 
-fn percentile(sorted: &[Duration], p: f64) -> Duration {
-    if sorted.is_empty() {
-        return Duration::ZERO;
-    }
-    let rank = ((p / 100.0) * sorted.len() as f64).ceil() as usize;
-    sorted[rank.clamp(1, sorted.len()) - 1]
-}
-
-fn ms(d: Duration) -> String {
-    format!("{:.2} ms", d.as_secs_f64() * 1e3)
-}
-
 #[tokio::main]
 async fn main() -> Result<()> {
     let args = Args::parse();
@@ -105,64 +78,23 @@ async fn main() -> Result<()> {
         args.concurrency > 0 && args.seconds > 0,
         "--seconds and --concurrency must be positive"
     );
-    let bin = args
-        .bin
-        .clone()
-        .or_else(|| std::env::var_os("TASKPLACE_BIN").map(PathBuf::from))
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/release/taskplace"));
-    if !bin.exists() {
-        bail!(
-            "{} does not exist: build it with `cargo build --release --bin taskplace`, or pass --bin",
-            bin.display()
-        );
-    }
+    let bin = server_bin(args.bin.clone())?;
 
     // The server, on a free loopback port with a temporary store.
-    let dir = tempfile::tempdir()?;
-    let log_path = dir.path().join("server.log");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
-    let base = format!("http://127.0.0.1:{port}");
-    let log = std::fs::File::create(&log_path)?;
-    let mut cmd = Command::new(&bin);
-    cmd.args(["serve", "--addr", &format!("127.0.0.1:{port}")])
-        .args([
-            "--database-url",
-            &format!("sqlite://{}", dir.path().join("db").display()),
-        ])
-        .env("TASKPLACE_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(log.try_clone()?)
-        .stderr(log);
-    if let Some(n) = args.queue_capacity {
-        cmd.args(["--queue-capacity", &n.to_string()]);
+    let mut serve_args = Vec::new();
+    for (flag, value) in [
+        ("--queue-capacity", args.queue_capacity.map(|n| n.to_string())),
+        ("--max-running", args.max_running.map(|n| n.to_string())),
+        ("--workers", args.workers.map(|n| n.to_string())),
+    ] {
+        if let Some(v) = value {
+            serve_args.extend([flag.to_string(), v]);
+        }
     }
-    if let Some(n) = args.max_running {
-        cmd.args(["--max-running", &n.to_string()]);
-    }
-    if let Some(n) = args.workers {
-        cmd.args(["--workers", &n.to_string()]);
-    }
-    let mut server = ServerProcess(cmd.spawn().with_context(|| format!("starting {}", bin.display()))?);
-    let pid = server.0.id();
+    let server = ServerProcess::start(&bin, &serve_args).await?;
+    let pid = server.pid();
+    let base = server.base.clone();
     let http = reqwest::Client::new();
-    let ready = Instant::now();
-    loop {
-        if let Some(status) = server.0.try_wait()? {
-            bail!("the server exited ({status}):\n{}", std::fs::read_to_string(&log_path)?);
-        }
-        if let Ok(r) = http.get(format!("{base}/readyz")).send().await
-            && r.status() == 200
-        {
-            break;
-        }
-        if ready.elapsed() > Duration::from_secs(60) {
-            bail!(
-                "the server is not ready after 60 s:\n{}",
-                std::fs::read_to_string(&log_path)?
-            );
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
     let metrics_text = |http: reqwest::Client| {
         let url = format!("{base}/metrics");
         async move { http.get(url).send().await.ok()?.text().await.ok() }

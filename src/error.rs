@@ -41,6 +41,15 @@ pub enum ServiceError {
     /// This API key has as many jobs queued as it may → 429 with Retry-After (RESOURCE_EXHAUSTED).
     #[error("this API key already has {limit} jobs queued (--max-queued-per-key); retry in {retry_after_secs} s")]
     QuotaExceeded { limit: u64, retry_after_secs: u64 },
+    /// As many requests of this kind run as the server allows at once (`evaluate`: `--max-evaluates`) →
+    /// 429 with Retry-After (RESOURCE_EXHAUSTED).
+    #[error("this server already computes {limit} {what} at once ({flag}); retry in {retry_after_secs} s")]
+    Busy {
+        what: &'static str,
+        limit: usize,
+        flag: &'static str,
+        retry_after_secs: u64,
+    },
     /// The store is down or the server is shutting down → 503 (UNAVAILABLE).
     #[error("unavailable: {0}")]
     Unavailable(String),
@@ -64,6 +73,7 @@ impl ServiceError {
             ServiceError::NotFound { .. } => "not_found",
             ServiceError::Conflict(_) => "conflict",
             ServiceError::QueueFull { .. } => "queue_full",
+            ServiceError::Busy { .. } => "busy",
             ServiceError::Unavailable(_) => "unavailable",
             ServiceError::Internal(_) => "internal",
         }
@@ -87,6 +97,16 @@ impl ServiceError {
             ServiceError::LimitExceeded { message, .. } => message.clone(),
             ServiceError::Unauthenticated(m) => m.clone(),
             other => other.to_string(),
+        }
+    }
+
+    /// Seconds a client refused for load should wait before retrying.
+    pub fn retry_after_secs(&self) -> Option<u64> {
+        match self {
+            ServiceError::QueueFull { retry_after_secs, .. }
+            | ServiceError::QuotaExceeded { retry_after_secs, .. }
+            | ServiceError::Busy { retry_after_secs, .. } => Some(*retry_after_secs),
+            _ => None,
         }
     }
 

@@ -56,7 +56,7 @@ enum Command {
     /// Run the paper's three experiments and print them beside the paper's Tables 1–3.
     Experiments,
     /// Serve REST and gRPC on one port, with the job queue and the store.
-    Serve(ServeArgs),
+    Serve(Box<ServeArgs>),
     /// Exit 0 if a server answers `GET /readyz` with 200 (for a container health check).
     Healthcheck {
         /// Address of the server.
@@ -73,12 +73,16 @@ struct ServeArgs {
     /// The store: `sqlite://PATH` (created with its folder and schema if missing).
     #[arg(long, env = "TASKPLACE_DATABASE_URL", default_value = taskplace::server::DEFAULT_DATABASE_URL)]
     database_url: String,
-    /// Rayon worker threads (default: the number of cores).
+    /// Threads computing jobs at once, shared fairly between the running jobs (default: the number of cores).
     #[arg(long, env = "TASKPLACE_WORKERS")]
     workers: Option<usize>,
     /// Jobs computing at once.
     #[arg(long, env = "TASKPLACE_MAX_RUNNING")]
     max_running: Option<usize>,
+    /// Evaluations (`/v1/evaluate`, `Evaluate`) computing at once, on threads of their own that jobs
+    /// cannot take; more get 429 / RESOURCE_EXHAUSTED with a retry-after.
+    #[arg(long, env = "TASKPLACE_MAX_EVALUATES")]
+    max_evaluates: Option<usize>,
     /// Most queued jobs; more get 429 / RESOURCE_EXHAUSTED.
     #[arg(long, env = "TASKPLACE_QUEUE_CAPACITY")]
     queue_capacity: Option<u64>,
@@ -140,6 +144,10 @@ fn serve(args: ServeArgs) -> Result<()> {
     if let Some(n) = args.max_running {
         anyhow::ensure!(n > 0, "--max-running must be at least 1");
         jobs.max_running = n;
+    }
+    if let Some(n) = args.max_evaluates {
+        anyhow::ensure!(n > 0, "--max-evaluates must be at least 1");
+        jobs.max_evaluates = n;
     }
     if let Some(n) = args.queue_capacity {
         jobs.queue_capacity = n;
@@ -209,7 +217,7 @@ fn parse_placement(s: &str) -> Result<Placement> {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     let cli = match cli.command {
-        Command::Serve(args) => return serve(args),
+        Command::Serve(args) => return serve(*args),
         Command::Healthcheck { addr } => {
             let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
             return rt

@@ -106,13 +106,18 @@ impl KeySet {
 
     /// The name of the key, checked against every key in constant time.
     pub fn authenticate(&self, presented: &str) -> Option<&str> {
+        self.find(presented).map(|e| e.name.as_str())
+    }
+
+    /// The entry of the key, checked against every key in constant time.
+    fn find(&self, presented: &str) -> Option<&Entry> {
         let d = digest(b"taskplace-api-key\0", presented.as_bytes());
         let mut found = u32::MAX;
         for (i, e) in self.entries.iter().enumerate() {
             let eq = e.digest.ct_eq(&d);
             found = u32::conditional_select(&found, &(i as u32), eq);
         }
-        self.entries.get(found as usize).map(|e| e.name.as_str())
+        self.entries.get(found as usize)
     }
 
     /// Names, for the start-up log.
@@ -129,6 +134,11 @@ impl KeySet {
         mac
     }
 }
+
+/// Which key of the file a request came with: its digest, so that what it signs (tickets) can be tied to
+/// that key and not merely to its name. Never the key itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct KeyId([u8; 32]);
 
 fn unix_now() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_secs())
@@ -173,18 +183,22 @@ impl ApiKeys {
         self.current.read().expect("keys lock").0.clone()
     }
 
-    /// A ticket that opens the event stream of one job for [`TICKET_TTL`], as the key's owner.
-    pub fn ticket(&self, owner: &str, job_id: &str) -> Option<(String, u64)> {
+    /// A ticket that opens the event stream of one job for [`TICKET_TTL`], as the key's owner, signed
+    /// with the secret of the key that asked: it works exactly as long as that key is in the file.
+    /// `None` if the key was removed meanwhile.
+    pub fn ticket(&self, key: &KeyId, job_id: &str) -> Option<(String, u64)> {
         let keys = self.keys();
-        let e = keys.entries.iter().find(|e| e.name == owner)?;
+        let e = keys.entries.iter().find(|e| e.digest == key.0)?;
         let expires = unix_now() + TICKET_TTL.as_secs();
-        let mac = KeySet::ticket_mac(&e.ticket_secret, job_id, owner, expires)
+        let mac = KeySet::ticket_mac(&e.ticket_secret, job_id, &e.name, expires)
             .finalize()
             .into_bytes();
-        Some((format!("v1.{owner}.{expires}.{}", hex::encode(mac)), expires))
+        Some((format!("v1.{}.{expires}.{}", e.name, hex::encode(mac)), expires))
     }
 
-    /// The owner a ticket speaks for, if it is valid for this job now (and its key is still listed).
+    /// The owner a ticket speaks for, if it is valid for this job now and the key that asked for it is
+    /// still listed. Every current key of the owner is tried, in constant time over all of them (no
+    /// early exit), since the ticket does not say which one signed it.
     pub fn verify_ticket(&self, ticket: &str, job_id: &str) -> Option<String> {
         let mut parts = ticket.split('.');
         let (Some("v1"), Some(name), Some(exp), Some(mac), None) =
@@ -198,12 +212,17 @@ impl ApiKeys {
         }
         let mac = hex::decode(mac).ok()?;
         let keys = self.keys();
-        let ok = keys.entries.iter().filter(|e| e.name == name).any(|e| {
-            KeySet::ticket_mac(&e.ticket_secret, job_id, name, expires)
-                .verify_slice(&mac)
-                .is_ok()
-        });
-        ok.then(|| name.to_string())
+        let ok = keys
+            .entries
+            .iter()
+            .filter(|e| e.name == name)
+            .fold(subtle::Choice::from(0), |ok, e| {
+                let expected = KeySet::ticket_mac(&e.ticket_secret, job_id, name, expires)
+                    .finalize()
+                    .into_bytes();
+                ok | expected.as_slice().ct_eq(&mac)
+            });
+        bool::from(ok).then(|| name.to_string())
     }
 
     /// Reload when the file changes (polled every two seconds) or on SIGHUP, until `stop`.
@@ -252,8 +271,13 @@ fn refused(reason: &'static str, message: &str) -> ServiceError {
 impl Auth {
     /// The caller of a request with this `Authorization` header / metadata value.
     pub fn caller(&self, authorization: Option<&[u8]>) -> Result<Caller, ServiceError> {
+        self.identify(authorization).map(|(caller, _)| caller)
+    }
+
+    /// The caller, and which key it presented (none without keys).
+    pub fn identify(&self, authorization: Option<&[u8]>) -> Result<(Caller, Option<KeyId>), ServiceError> {
         let keys = match self {
-            Auth::Open => return Ok(Caller::Open),
+            Auth::Open => return Ok((Caller::Open, None)),
             Auth::Keys(k) => k,
         };
         let Some(value) = authorization else {
@@ -269,8 +293,8 @@ impl Auth {
                 return Err(refused("malformed", "the authorization must be `Bearer <key>`"));
             }
         };
-        match keys.keys().authenticate(token) {
-            Some(name) => Ok(Caller::Key(name.to_string())),
+        match keys.keys().find(token) {
+            Some(e) => Ok((Caller::Key(e.name.clone()), Some(KeyId(e.digest)))),
             None => Err(refused("invalid", "invalid API key")),
         }
     }
@@ -361,7 +385,7 @@ mod tests {
         let path = dir.path().join("keys");
         std::fs::write(&path, FILE).unwrap();
         let keys = ApiKeys::load(&path).unwrap();
-        let (t, _) = keys.ticket("planner-a", "job-1").unwrap();
+        let (t, _) = keys.ticket(&key_id(&keys, "0123456789abcdef0123"), "job-1").unwrap();
         assert_eq!(keys.verify_ticket(&t, "job-1").as_deref(), Some("planner-a"));
         assert_eq!(keys.verify_ticket(&t, "job-2"), None);
         // Tampering with the owner or the expiry breaks the MAC.
@@ -390,6 +414,43 @@ mod tests {
         std::fs::write(&path, "mes-1 ffffffffffffffffffff-key\n").unwrap();
         assert!(keys.reload().unwrap());
         assert_eq!(keys.verify_ticket(&t, "job-1"), None);
+    }
+
+    fn key_id(keys: &ApiKeys, key: &str) -> KeyId {
+        KeyId(keys.keys().find(key).expect("a listed key").digest)
+    }
+
+    #[test]
+    fn a_ticket_lives_exactly_as_long_as_the_key_that_asked_for_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("keys");
+        let (ka, ka2, kb) = (
+            "alice-old-key-0000000000",
+            "alice-new-key-1111111111",
+            "bob-key-22222222222222",
+        );
+        std::fs::write(&path, format!("alice {ka}\nalice {ka2}\nbob {kb}\n")).unwrap();
+        let keys = ApiKeys::load(&path).unwrap();
+        let (old, _) = keys.ticket(&key_id(&keys, ka), "job-1").unwrap();
+        let (new, _) = keys.ticket(&key_id(&keys, ka2), "job-1").unwrap();
+        let (bob, _) = keys.ticket(&key_id(&keys, kb), "job-1").unwrap();
+        // Signed with different secrets: the MACs differ though job, name and expiry may not.
+        assert_ne!(old.rsplit('.').next(), new.rsplit('.').next());
+        for t in [&old, &new] {
+            assert_eq!(keys.verify_ticket(t, "job-1").as_deref(), Some("alice"));
+        }
+        // Bob's key cannot sign for alice: his MAC under alice's name does not verify.
+        let as_alice = bob.replacen("v1.bob.", "v1.alice.", 1);
+        assert_eq!(keys.verify_ticket(&as_alice, "job-1"), None);
+        // Rotation: the old key's line goes; the new key's ticket lives on, the old key's dies.
+        std::fs::write(&path, format!("alice {ka2}\nbob {kb}\n")).unwrap();
+        assert!(keys.reload().unwrap());
+        assert_eq!(keys.verify_ticket(&new, "job-1").as_deref(), Some("alice"));
+        assert_eq!(keys.verify_ticket(&old, "job-1"), None);
+        assert_eq!(keys.verify_ticket(&bob, "job-1").as_deref(), Some("bob"));
+        // A removed key signs nothing more.
+        let gone = KeyId(digest(b"taskplace-api-key\0", ka.as_bytes()));
+        assert_eq!(keys.ticket(&gone, "job-1"), None);
     }
 
     #[test]

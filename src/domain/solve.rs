@@ -1,5 +1,7 @@
 //! The whole method for one job (METHOD §6–§7): the reference placement, one global tunneling
-//! optimisation of f3 per k (in parallel on the current rayon pool), and the optimum with the lowest f4.
+//! optimisation of f3 per k, and the optimum with the lowest f4. [`solve`] runs the k values in parallel on
+//! the current rayon pool; a scheduler runs the same steps ([`prepare`], [`Prepared::run_k`] per k,
+//! [`Prepared::finish`]) as separate units of work.
 //!
 //! The types below are the contract shared by the optimiser, the job layer and the transports.
 
@@ -59,7 +61,9 @@ pub enum Progress {
 /// Receives progress and can stop the run. Called from rayon worker threads.
 pub trait Observer: Sync {
     fn on_progress(&self, event: &Progress);
-    /// Polled between objective evaluations: returning true stops the run within milliseconds.
+    /// Polled between objective evaluations: returning true stops the run within milliseconds. A
+    /// scheduler may also pause the calling thread here, to lend its worker to another job; nothing
+    /// computed depends on when or for how long.
     fn cancelled(&self) -> bool {
         false
     }
@@ -137,9 +141,21 @@ pub struct SolveResult {
     pub spline: Option<TaskSpline>,
 }
 
-/// Run a job on the current rayon pool. Same job (including `optimizer.seed`) ⇒ bit-identical result,
-/// whatever the number of threads.
+/// Run a job on the current rayon pool: [`prepare`], then [`Prepared::run_k`] for every k in parallel,
+/// then [`Prepared::finish`]. Same job (including `optimizer.seed`) ⇒ bit-identical result, whatever the
+/// number of threads.
 pub fn solve(spec: &JobSpec, observer: &dyn Observer) -> Result<SolveResult, DomainError> {
+    let prepared = prepare(spec, observer)?;
+    let per_k: Vec<Result<KOptimum, DomainError>> = (0..prepared.k_count())
+        .into_par_iter()
+        .map(|k_index| prepared.run_k(k_index, observer))
+        .collect();
+    prepared.finish(per_k.into_iter().collect::<Result<Vec<_>, _>>()?)
+}
+
+/// The first unit of work of a job: validation and the reference placement f1⁰, f2⁰ (METHOD §6), searched
+/// for when the initial placement is infeasible. What follows are independent units, one per k.
+pub fn prepare(spec: &JobSpec, observer: &dyn Observer) -> Result<Prepared, DomainError> {
     let ValidJob {
         problem,
         k: ks,
@@ -148,64 +164,99 @@ pub fn solve(spec: &JobSpec, observer: &dyn Observer) -> Result<SolveResult, Dom
         optimizer: settings,
     } = spec.validate()?;
     let bounds = Bounds::new(bounds.lower(), bounds.upper());
-    let cancelled = || observer.cancelled();
-
     let reference = reference(&problem, initial, bounds, &settings, observer, ks[0])?;
-    let r = Reference {
-        f1: reference.f1,
-        f2: reference.f2,
-    };
-    let best_f4 = AtomicU64::new(f64::INFINITY.to_bits());
-    let per_k: Vec<Result<KOptimum, DomainError>> = ks
-        .par_iter()
-        .enumerate()
-        .map(|(k_index, &k)| {
-            let run = KRun {
-                problem: &problem,
-                reference: &reference,
-                r,
-                bounds,
-                settings: &settings,
-                observer,
-                best_f4: &best_f4,
-            };
-            let opt = run.optimise(k_index, k, &cancelled)?;
-            observer.on_progress(&Progress::KDone(opt.clone()));
-            Ok(opt)
-        })
-        .collect();
-    let per_k = per_k.into_iter().collect::<Result<Vec<_>, _>>()?;
-    // Lowest f4; the first such k on a tie, so that the choice does not depend on the schedule.
-    let best = per_k
-        .iter()
-        .fold(None::<&KOptimum>, |b, o| match b {
-            Some(b) if b.f4 <= o.f4 => Some(b),
-            _ => Some(o),
-        })
-        .cloned()
-        .ok_or_else(|| DomainError::Infeasible("no k value to optimise".into()))?;
-    let mut ws = Workspace::new(&problem);
-    let (_, details) = problem.evaluate_detailed(&best.placement, &mut ws);
-    let trajectory = details
-        .into_iter()
-        .map(|d| TrajectoryPoint {
-            t: d.t,
-            q: d.q,
-            qd: d.qd,
-            tau: d.tau,
-            manipulability: d.manipulability,
-        })
-        .collect();
-    Ok(SolveResult {
+    Ok(Prepared {
+        problem,
+        ks,
+        bounds,
+        settings,
         reference,
-        per_k,
-        best: BestResult {
-            optimum: best,
-            trajectory,
-        },
-        dynamics: problem.dynamics,
-        spline: problem.spline,
+        best_f4: AtomicU64::new(f64::INFINITY.to_bits()),
     })
+}
+
+/// A validated job with its reference: each k is then a unit of work of its own.
+///
+/// A k's result depends only on the job document and the k's index (its own random stream, the
+/// reference placement), never on which k ran before it, where, or on how many threads, so a scheduler
+/// may run the k values in any order, at any concurrency, or on another process.
+pub struct Prepared {
+    problem: PlacementProblem,
+    ks: Vec<f64>,
+    bounds: Bounds<4>,
+    settings: OptimizerSettings,
+    reference: ReferenceResult,
+    /// Lowest f4 reported so far by any k of this job in this process: only for the `best_f4` of the
+    /// progress events, never for a result.
+    best_f4: AtomicU64,
+}
+
+impl Prepared {
+    /// How many k values (units of [`Prepared::run_k`]) the job has.
+    pub fn k_count(&self) -> usize {
+        self.ks.len()
+    }
+
+    pub fn reference(&self) -> &ReferenceResult {
+        &self.reference
+    }
+
+    /// The global optimum of f3 for the k at `k_index` (Eq. 10, METHOD §7); reports its cycles and then
+    /// its `KDone` to the observer.
+    pub fn run_k(&self, k_index: usize, observer: &dyn Observer) -> Result<KOptimum, DomainError> {
+        let k = self.ks[k_index];
+        let run = KRun {
+            problem: &self.problem,
+            reference: &self.reference,
+            r: Reference {
+                f1: self.reference.f1,
+                f2: self.reference.f2,
+            },
+            bounds: self.bounds,
+            settings: &self.settings,
+            observer,
+            best_f4: &self.best_f4,
+        };
+        let opt = run.optimise(k_index, k, &|| observer.cancelled())?;
+        observer.on_progress(&Progress::KDone(opt.clone()));
+        Ok(opt)
+    }
+
+    /// The job's result from every k's optimum (in k order): the one with the lowest f4 (Eq. 15), with its
+    /// trajectory.
+    pub fn finish(&self, per_k: Vec<KOptimum>) -> Result<SolveResult, DomainError> {
+        // Lowest f4; the first such k on a tie, so that the choice does not depend on the schedule.
+        let best = per_k
+            .iter()
+            .fold(None::<&KOptimum>, |b, o| match b {
+                Some(b) if b.f4 <= o.f4 => Some(b),
+                _ => Some(o),
+            })
+            .cloned()
+            .ok_or_else(|| DomainError::Infeasible("no k value to optimise".into()))?;
+        let mut ws = Workspace::new(&self.problem);
+        let (_, details) = self.problem.evaluate_detailed(&best.placement, &mut ws);
+        let trajectory = details
+            .into_iter()
+            .map(|d| TrajectoryPoint {
+                t: d.t,
+                q: d.q,
+                qd: d.qd,
+                tau: d.tau,
+                manipulability: d.manipulability,
+            })
+            .collect();
+        Ok(SolveResult {
+            reference: self.reference.clone(),
+            per_k,
+            best: BestResult {
+                optimum: best,
+                trajectory,
+            },
+            dynamics: self.problem.dynamics,
+            spline: self.problem.spline,
+        })
+    }
 }
 
 /// The random stream of one search: the job's seed, and a stream number per search (0 for the reference,

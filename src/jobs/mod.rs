@@ -1,10 +1,12 @@
-//! The job service: validation, a bounded queue kept in the store, a rayon worker pool, live progress,
-//! cancellation and start-up recovery. It knows nothing of HTTP or gRPC: both transports call it.
+//! The job service: validation, a bounded queue kept in the store, a worker pool shared fairly between
+//! running jobs ([`scheduler`]), a separate lane for `evaluate`, live progress, cancellation and start-up
+//! recovery. It knows nothing of HTTP or gRPC: both transports call it.
 //!
 //! - `submit` validates, then persists the job (`queued`) before returning; a full queue is
 //!   [`ServiceError::QueueFull`].
 //! - A dispatcher task claims the oldest queued job from the store whenever fewer than `max_running` run,
-//!   and runs it on the rayon pool; the tokio runtime never computes. Progress comes back through a
+//!   and runs it on the scheduler's rayon pool, which gives every running job its share of the workers;
+//!   the tokio runtime never computes. Progress comes back through a
 //!   channel, is recorded in batches, then fanned out live ([`hub`]).
 //! - Cancellation sets a per-job flag that the solver polls (`Observer::cancelled`); the store keeps the
 //!   request so that any replica's worker sees it.
@@ -17,13 +19,14 @@ pub mod limits;
 pub mod metrics;
 pub mod model;
 mod run;
+pub mod scheduler;
 
 use std::collections::HashMap;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use tokio::sync::{Notify, broadcast, mpsc, oneshot};
+use tokio::sync::{Notify, broadcast, mpsc};
 use tokio_stream::wrappers::ReceiverStream;
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
@@ -41,8 +44,10 @@ use model::{JobRecord, JobStatus, StatusChange, StoredEvent};
 pub struct JobsConfig {
     /// Rayon worker threads.
     pub workers: usize,
-    /// Jobs computing at once (each spreads its k values over the pool).
+    /// Jobs computing at once; the scheduler shares the workers fairly between them.
     pub max_running: usize,
+    /// Evaluations computing at once, on threads of their own; more are refused with [`ServiceError::Busy`].
+    pub max_evaluates: usize,
     /// Most queued (not yet running) jobs; more are refused with `QueueFull`.
     pub queue_capacity: u64,
     /// Seconds a refused client is told to wait.
@@ -60,6 +65,7 @@ impl Default for JobsConfig {
         Self {
             workers: cores,
             max_running: 2,
+            max_evaluates: 2,
             queue_capacity: 64,
             retry_after_secs: 5,
             run_jobs: true,
@@ -67,6 +73,9 @@ impl Default for JobsConfig {
         }
     }
 }
+
+/// Seconds a refused evaluation is told to wait: evaluations take milliseconds.
+pub const EVALUATE_RETRY_AFTER_SECS: u64 = 1;
 
 /// Most jobs one list page holds.
 pub const MAX_PAGE: u32 = 200;
@@ -158,7 +167,8 @@ pub struct JobService {
 
 struct Inner {
     store: Arc<dyn Store>,
-    pool: rayon::ThreadPool,
+    scheduler: scheduler::Scheduler,
+    evaluate_lane: scheduler::EvaluateLane,
     config: JobsConfig,
     wake: Notify,
     hub: hub::Hub,
@@ -176,14 +186,12 @@ impl JobService {
         shutdown: CancellationToken,
     ) -> Result<JobService, ServiceError> {
         metrics::init();
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(config.workers.max(1))
-            .thread_name(|i| format!("taskplace-worker-{i}"))
-            .build()
-            .map_err(|e| ServiceError::Internal(format!("worker pool: {e}")))?;
+        let scheduler = scheduler::Scheduler::new(config.workers, config.max_running)?;
+        let evaluate_lane = scheduler::EvaluateLane::new(config.max_evaluates, EVALUATE_RETRY_AFTER_SECS)?;
         let inner = Arc::new(Inner {
             store,
-            pool,
+            scheduler,
+            evaluate_lane,
             config,
             wake: Notify::new(),
             hub: hub::Hub::default(),
@@ -372,26 +380,20 @@ impl JobService {
         Ok(ReceiverStream::new(rx))
     }
 
-    /// One evaluation (`taskplace evaluate`), computed on the worker pool.
+    /// One evaluation (`taskplace evaluate`), computed on the evaluate lane: threads of its own, so that
+    /// running jobs never delay it; beyond `max_evaluates` at once it is refused with
+    /// [`ServiceError::Busy`].
     pub async fn evaluate(&self, spec: JobSpec, placement: Option<Placement>) -> Result<EvaluateReport, ServiceError> {
         let valid = spec.validate()?;
         self.inner.config.limits.check_size(&spec, &valid)?;
         if let Some(x) = &placement {
             check_placement("placement", x)?;
         }
-        let (tx, rx) = oneshot::channel();
-        self.inner.pool.spawn(move || {
-            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| evaluate_report(&spec, placement)));
-            let _ = tx.send(r);
-        });
-        match rx.await {
-            Ok(Ok(r)) => r.map_err(ServiceError::Invalid),
-            Ok(Err(p)) => Err(ServiceError::Internal(format!(
-                "evaluation panicked: {}",
-                run::panic_message(&p)
-            ))),
-            Err(_) => Err(ServiceError::Internal("the worker pool dropped the evaluation".into())),
-        }
+        self.inner
+            .evaluate_lane
+            .run(move || evaluate_report(&spec, placement))
+            .await?
+            .map_err(ServiceError::Invalid)
     }
 
     /// Is the store reachable?

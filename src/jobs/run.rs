@@ -1,5 +1,5 @@
-//! The dispatcher and one job's run: claim from the store, solve on the rayon pool, record progress and
-//! the outcome.
+//! The dispatcher and one job's run: claim from the store, solve with the scheduler's fair share of the
+//! workers, record progress and the outcome.
 
 use std::collections::HashSet;
 use std::sync::Arc;
@@ -15,9 +15,10 @@ use super::model::{
     BestPlacement, BestSoFar, EventKind, JobFailure, JobProgress, JobRecord, JobStatus, NewEvent, Outcome,
     StatusChange, StoredEvent,
 };
+use super::scheduler::SolveOutput;
 use crate::domain::DomainError;
 use crate::domain::error::from_json_value;
-use crate::domain::solve::{KOptimum, Observer, Progress, SolveResult, solve};
+use crate::domain::solve::{KOptimum, Observer, Progress};
 use crate::domain::spec::JobSpec;
 
 /// Claim queued jobs while fewer than `max_running` run.
@@ -183,8 +184,6 @@ fn internal(message: String) -> JobFailure {
     JobFailure::new("internal", message)
 }
 
-type SolveOutput = std::thread::Result<Result<SolveResult, DomainError>>;
-
 async fn run_job(inner: Arc<Inner>, rec: JobRecord, claimed: StoredEvent, _slot: OwnedSemaphorePermit) {
     inner.hub.publish(&claimed);
     let id = rec.id.clone();
@@ -297,9 +296,9 @@ async fn solve_and_record(
         }
     };
     tokio::pin!(limit);
-    inner.pool.spawn(move || {
-        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| solve(&spec, &observer)));
-        drop(observer);
+    // The job's fair share of the workers; the observer is dropped once every unit has ended, which
+    // ends the loop below.
+    inner.scheduler.solve(spec, Arc::new(observer), move |r| {
         let _ = done_tx.send(r);
     });
 

@@ -303,6 +303,66 @@ async fn an_event_stream_ticket_opens_one_jobs_stream_without_a_header() {
     }
 }
 
+/// The rotation case: alice has two keys; a ticket asked for with the new one keeps opening its
+/// stream when the old key's line is removed, and a ticket asked for with the old one stops.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_ticket_survives_the_removal_of_another_key_of_its_owner() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = keyed_server(dir.path(), false).await;
+    let alice2 = "alice-second-key-77777777";
+    let keys = dir.path().join("keys");
+    write_keys(&keys, &format!("alice {ALICE}\nalice {alice2}\nbob {BOB}\n"));
+    // Wait for the reload: the second key is accepted.
+    let get = |url: String, key: Option<&'static str>| async move {
+        req(reqwest::Method::GET, url, key)
+            .send()
+            .await
+            .unwrap()
+            .status()
+            .as_u16()
+    };
+    let deadline = tokio::time::Instant::now() + GUARD;
+    while get(format!("{}/v1/jobs", s.base), Some(alice2)).await != 200 {
+        assert!(tokio::time::Instant::now() < deadline, "the new key is never accepted");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let id = submit_as(&s.base, alice2, &small_job())
+        .await
+        .json::<Value>()
+        .await
+        .unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let ticket = |key: &'static str| {
+        let url = format!("{}/v1/jobs/{id}/events/ticket", s.base);
+        async move {
+            let r = req(reqwest::Method::POST, url, Some(key)).send().await.unwrap();
+            assert_eq!(r.status(), 201);
+            r.json::<Value>().await.unwrap()["events_url"]
+                .as_str()
+                .unwrap()
+                .to_string()
+        }
+    };
+    let (old_url, new_url) = (ticket(ALICE).await, ticket(alice2).await);
+    for url in [&old_url, &new_url] {
+        assert_eq!(get(format!("{}{url}", s.base), None).await, 200, "before the rotation");
+    }
+    // Remove the old key's line; once the reload is seen (the old key is refused) ...
+    write_keys(&keys, &format!("alice {alice2}\nbob {BOB}\n"));
+    while get(format!("{}/v1/jobs", s.base), Some(ALICE)).await != 401 {
+        assert!(tokio::time::Instant::now() < deadline, "the old key still works");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    // ... the new key's ticket still opens the stream, and the old key's does not.
+    let r = http().get(format!("{}{new_url}", s.base)).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let first = read_sse_until(r, |_| true).await;
+    assert_eq!(status_of(&first[0]), Some("queued"));
+    assert_eq!(get(format!("{}{old_url}", s.base), None).await, 401);
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cors_answers_allowed_origins_only() {
     let dir = tempfile::tempdir().unwrap();

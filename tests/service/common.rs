@@ -5,8 +5,13 @@ use std::time::Duration;
 
 use futures::StreamExt;
 use serde_json::{Value, json};
+use taskplace::api::grpc::convert;
+use taskplace::api::grpc::pb;
+use taskplace::api::grpc::pb::taskplace_client::TaskplaceClient;
+use taskplace::domain::spec::JobSpec;
 use taskplace::jobs::JobsConfig;
 use taskplace::server::{Server, ServerConfig};
+use tonic::transport::Channel;
 
 /// A bound on any single wait of a test, so that a bug fails the test instead of hanging it. Not a
 /// timing assertion: the tests never depend on how fast anything is.
@@ -207,4 +212,14 @@ pub fn with_key<T>(message: T, key: &str) -> tonic::Request<T> {
     r.metadata_mut()
         .insert("authorization", format!("Bearer {key}").parse().unwrap());
     r
+}
+
+/// A gRPC client of the server.
+pub async fn client(s: &TestServer) -> TaskplaceClient<Channel> {
+    TaskplaceClient::connect(s.base.clone()).await.expect("gRPC connects")
+}
+
+/// A job document as the typed gRPC message.
+pub fn pb_job(v: &Value) -> pb::JobSpec {
+    convert::pb_job_spec(&JobSpec::from_json(&v.to_string()).unwrap())
 }

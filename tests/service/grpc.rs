@@ -1,22 +1,12 @@
 //! gRPC on the same port: typed service, WatchJob, errors, health and reflection.
 
 use futures::StreamExt;
-use taskplace::api::grpc::convert;
 use taskplace::api::grpc::pb;
 use taskplace::api::grpc::pb::taskplace_client::TaskplaceClient;
-use taskplace::domain::spec::JobSpec;
 use tonic::Code;
 use tonic::transport::Channel;
 
 use crate::common::*;
-
-async fn client(s: &TestServer) -> TaskplaceClient<Channel> {
-    TaskplaceClient::connect(s.base.clone()).await.expect("gRPC connects")
-}
-
-fn pb_job(v: &serde_json::Value) -> pb::JobSpec {
-    convert::pb_job_spec(&JobSpec::from_json(&v.to_string()).unwrap())
-}
 
 async fn watch(c: &mut TaskplaceClient<Channel>, id: &str, after: u64) -> Vec<pb::JobEvent> {
     let mut stream = c

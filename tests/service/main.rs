@@ -7,6 +7,7 @@ mod access;
 mod bad_input;
 mod common;
 mod crash;
+mod fairness;
 mod grpc;
 mod limits;
 mod logs;

@@ -41,7 +41,7 @@ pub fn status_of(e: ServiceError) -> Status {
         ServiceError::TooLarge { .. } => Status::resource_exhausted(message),
         ServiceError::NotFound { .. } => Status::not_found(message),
         ServiceError::Conflict(_) => Status::failed_precondition(message),
-        ServiceError::QueueFull { .. } => Status::resource_exhausted(message),
+        ServiceError::QueueFull { .. } | ServiceError::Busy { .. } => Status::resource_exhausted(message),
         ServiceError::Unavailable(_) => Status::unavailable(message),
         ServiceError::Internal(_) => {
             tracing::error!(error = %e, "internal error");
@@ -53,8 +53,8 @@ pub fn status_of(e: ServiceError) -> Status {
     {
         status.metadata_mut().insert("taskplace-field", v);
     }
-    if let ServiceError::QueueFull { retry_after_secs, .. } | ServiceError::QuotaExceeded { retry_after_secs, .. } = &e
-        && let Ok(v) = retry_after_secs.to_string().parse()
+    if let Some(secs) = e.retry_after_secs()
+        && let Ok(v) = secs.to_string().parse()
     {
         status.metadata_mut().insert("retry-after", v);
     }

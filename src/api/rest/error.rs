@@ -18,7 +18,7 @@ pub struct ErrorBody {
 pub struct ErrorDetail {
     /// Stable machine-readable code: `malformed_request`, `unsupported_media_type`, `invalid_input`,
     /// `limit_exceeded`, `unauthenticated`, `too_large`, `method_not_allowed`, `not_found`, `conflict`,
-    /// `queue_full`, `quota_exceeded`, `unavailable`, `internal`.
+    /// `queue_full`, `quota_exceeded`, `busy`, `unavailable`, `internal`.
     pub code: String,
     pub message: String,
     /// JSON path of the offending value of the request, for bad input (e.g. `task.points[2][0]`).
@@ -37,7 +37,7 @@ pub fn status_of(e: &ServiceError) -> StatusCode {
         ServiceError::QuotaExceeded { .. } => StatusCode::TOO_MANY_REQUESTS,
         ServiceError::NotFound { .. } => StatusCode::NOT_FOUND,
         ServiceError::Conflict(_) => StatusCode::CONFLICT,
-        ServiceError::QueueFull { .. } => StatusCode::TOO_MANY_REQUESTS,
+        ServiceError::QueueFull { .. } | ServiceError::Busy { .. } => StatusCode::TOO_MANY_REQUESTS,
         ServiceError::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
         ServiceError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
     }
@@ -59,18 +59,14 @@ impl IntoResponse for ServiceError {
             tracing::error!(error = %self, "internal error");
         }
         let mut resp = (status_of(&self), Json(body_of(&self))).into_response();
-        match &self {
-            ServiceError::QueueFull { retry_after_secs, .. } | ServiceError::QuotaExceeded { retry_after_secs, .. } => {
-                resp.headers_mut()
-                    .insert(header::RETRY_AFTER, HeaderValue::from(*retry_after_secs));
-            }
-            ServiceError::Unauthenticated(_) => {
-                resp.headers_mut().insert(
-                    header::WWW_AUTHENTICATE,
-                    HeaderValue::from_static("Bearer realm=\"taskplace\""),
-                );
-            }
-            _ => {}
+        if let Some(secs) = self.retry_after_secs() {
+            resp.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from(secs));
+        }
+        if let ServiceError::Unauthenticated(_) = &self {
+            resp.headers_mut().insert(
+                header::WWW_AUTHENTICATE,
+                HeaderValue::from_static("Bearer realm=\"taskplace\""),
+            );
         }
         resp
     }

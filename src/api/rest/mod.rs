@@ -21,7 +21,7 @@ use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use crate::api::auth::Auth;
+use crate::api::auth::{Auth, KeyId};
 use crate::domain::report::EvaluateReport;
 use crate::domain::robot::Robot;
 use crate::domain::spec::JobSpec;
@@ -70,11 +70,14 @@ async fn authenticate(State(auth): State<Auth>, mut req: axum::extract::Request,
     }
     let header = req.headers().get(header::AUTHORIZATION).map(|v| v.as_bytes());
     let caller = match (header, events_ticket(&req)) {
-        (None, Some((job, ticket))) => auth.ticket_caller(&ticket, &job),
-        _ => auth.caller(header),
+        (None, Some((job, ticket))) => auth.ticket_caller(&ticket, &job).map(|c| (c, None)),
+        _ => auth.identify(header),
     };
     match caller {
-        Ok(c) => {
+        Ok((c, key)) => {
+            if let Some(key) = key {
+                req.extensions_mut().insert(key);
+            }
             req.extensions_mut().insert(c.clone());
             let mut resp = next.run(req).await;
             resp.extensions_mut().insert(c);
@@ -292,6 +295,8 @@ fn parse_placement(s: &str) -> Result<Placement, ServiceError> {
 }
 
 /// Evaluate one placement of a job: the same output as `taskplace evaluate`. The body is the job document.
+/// Evaluations run on threads of their own, never behind running jobs; beyond `--max-evaluates` at once
+/// the answer is 429 with `Retry-After`.
 #[utoipa::path(post, path = "/v1/evaluate", tag = "evaluate", params(EvaluateParams),
     request_body(content = JobSpec, content_type = "application/json",
         example = json!({"robot": "scara", "epsilon": 0.001, "k": [0.5], "optimizer": {"max_cycles": 1, "seed": 7},
@@ -302,7 +307,10 @@ fn parse_placement(s: &str) -> Result<Placement, ServiceError> {
         (status = 401, description = "No valid API key", body = ErrorBody),
         (status = 413, body = ErrorBody),
         (status = 415, body = ErrorBody),
-        (status = 422, description = "Invalid document, naming the field, or a limit of this server", body = ErrorBody)
+        (status = 422, description = "Invalid document, naming the field, or a limit of this server", body = ErrorBody),
+        (status = 429, description = "As many evaluations compute as this server allows at once (`busy`, \
+            `--max-evaluates`)", body = ErrorBody,
+            headers(("Retry-After" = u64, description = "Seconds to wait")))
     ))]
 async fn evaluate(
     State(s): State<AppState>,
@@ -545,8 +553,9 @@ async fn job_events(
 }
 
 /// A ticket that opens this job's event stream for five minutes without an `Authorization` header:
-/// `new EventSource(url)` with the answer's `events_url`. It is bound to the job and to the API key
-/// (removing the key revokes it), it only reads, and it is never logged.
+/// `new EventSource(url)` with the answer's `events_url`. It is bound to the job and to the API key that
+/// asked for it (removing that key revokes it; removing another key of the same name does not), it only
+/// reads, and it is never logged.
 #[utoipa::path(post, path = "/v1/jobs/{id}/events/ticket", tag = "jobs",
     params(("id" = String, Path, description = "Job id")),
     responses(
@@ -559,16 +568,22 @@ async fn job_events(
 async fn event_ticket(
     State(s): State<AppState>,
     Extension(caller): Extension<Caller>,
+    key: Option<Extension<KeyId>>,
     id: Result<Path<String>, PathRejection>,
 ) -> Result<Response, ServiceError> {
     let id = path_param(id)?;
     s.jobs.get(&caller, &id).await?;
-    let (ticket, expires) = match (&s.auth, &caller) {
-        (Auth::Keys(keys), Caller::Key(owner)) => keys
-            .ticket(owner, &id)
+    let (ticket, expires) = match (&s.auth, key) {
+        (Auth::Keys(keys), Some(Extension(key))) => keys
+            .ticket(&key, &id)
             .ok_or_else(|| ServiceError::Unauthenticated("the API key was removed".into()))?,
+        (Auth::Keys(_), None) => {
+            return Err(ServiceError::Unauthenticated(
+                "a ticket is asked for with an API key".into(),
+            ));
+        }
         // Without keys the stream is open; the ticket is accepted and ignored.
-        _ => ("open".to_string(), 0),
+        (Auth::Open, _) => ("open".to_string(), 0),
     };
     let body = EventTicket {
         events_url: format!("/v1/jobs/{id}/events?ticket={ticket}"),
