@@ -30,7 +30,9 @@ impl BarObserver {
 impl Observer for BarObserver {
     fn on_progress(&self, event: &Progress) {
         match event {
-            Progress::Iteration(e) if e.best_f4.is_finite() => self.bar.set_message(format!("{:.4}", e.best_f4)),
+            Progress::Iteration(e) if e.cycle_end && e.best_f4.is_finite() => {
+                self.bar.set_message(format!("{:.4}", e.best_f4))
+            }
             Progress::Iteration(_) => {}
             Progress::KDone(_) => self.bar.inc(1),
         }

@@ -14,7 +14,9 @@ use serde::{Deserialize, Serialize};
 use super::dynamics::DynamicsModel;
 use super::error::DomainError;
 use super::objective::{PlacementProblem, Reference, Workspace};
-use super::optimizer::{Bounds, CycleReport, OptimizeError, Sample, feasibility_search, tunneling};
+use super::optimizer::{
+    Bounds, OptimizeError, Sample, SearchEvent, SearchPhase, Termination, feasibility_search, tunneling,
+};
 use super::spec::{JobSpec, OptimizerSettings, ValidJob};
 use super::spline::TaskSpline;
 use super::task::{BasePose, Placement};
@@ -29,14 +31,23 @@ pub enum Phase {
     Tunneling,
 }
 
-/// One tunneling cycle of one k: one "iteration" of the paper's Figures 3, 9 and 14.
+/// Progress of one k's search: an accepted step of a minimisation or tunneling phase, or the end of a
+/// tunneling cycle (`cycle_end`: one "iteration" of the paper's Figures 3, 9 and 14).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct IterationEvent {
     /// Position of this k in the job's k list.
     pub k_index: usize,
     pub k: f64,
+    /// The cycle (1, 2, …): a minimisation step belongs to the cycle it ends, a tunneling step to the
+    /// cycle whose minimum it leaves; 0 for the feasibility search.
     pub cycle: u32,
     pub phase: Phase,
+    /// Number of this event in its k's search, 1, 2, … over steps and cycle ends (0 for the feasibility
+    /// search): the same job reports the same numbers, whatever the thread count or attempt. A stream may
+    /// skip step events (they are rate-limited), never a cycle end.
+    pub step: u64,
+    /// The end of a cycle's minimisation phase (one per cycle), rather than a step within it.
+    pub cycle_end: bool,
     /// f3 and f4 of the best placement so far of this k.
     pub f3: f64,
     pub f4: f64,
@@ -102,9 +113,36 @@ pub struct KOptimum {
     pub s_e: f64,
     pub cycles: u32,
     pub evaluations: u64,
+    /// Why this k's search stopped.
+    pub stopped: StopReason,
     pub history: Vec<CycleRecord>,
     /// The equivalent robot-base pose for a task that cannot move.
     pub base_pose: BasePose,
+}
+
+/// Why a k's tunneling search stopped (METHOD §7).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// `optimizer.patience` cycles in a row without improvement (the paper's rule).
+    Patience,
+    /// No tunneling start direction led to a point at least as good as the last minimum.
+    NoTunnelPoint,
+    /// `optimizer.max_cycles` reached.
+    CycleCap,
+    /// `optimizer.max_evaluations` reached.
+    EvaluationCap,
+}
+
+impl From<Termination> for StopReason {
+    fn from(t: Termination) -> Self {
+        match t {
+            Termination::Patience => StopReason::Patience,
+            Termination::NoTunnelPoint => StopReason::NoTunnelPoint,
+            Termination::CycleCap => StopReason::CycleCap,
+            Termination::EvaluationCap => StopReason::EvaluationCap,
+        }
+    }
 }
 
 /// One sample of the best placement's trajectory.
@@ -267,6 +305,8 @@ fn reference(
             k: first_k,
             cycle: 0,
             phase: Phase::Feasibility,
+            step: 0,
+            cycle_end: true,
             f3: e.s_e,
             f4: 2.0,
             best_f4: 2.0,
@@ -321,24 +361,35 @@ impl KRun<'_> {
             }
         };
         let mut history = Vec::new();
-        let mut on_cycle = |c: &CycleReport<4>| {
+        // One iteration event per accepted step and per cycle end, carrying the best placement so far.
+        let mut on_event = |e: &SearchEvent<4>| {
+            let (cycle, phase, step, x, value, evaluations, cycle_end) = match e {
+                SearchEvent::Step(s) => {
+                    let phase = match s.phase {
+                        SearchPhase::Minimization => Phase::Minimization,
+                        SearchPhase::Tunneling => Phase::Tunneling,
+                    };
+                    (s.cycle, phase, s.step, s.x, s.value, s.evaluations, false)
+                }
+                SearchEvent::CycleEnd(c) => (c.cycle, Phase::Minimization, c.step, c.x, c.value, c.evaluations, true),
+            };
             let f4 = best.get().1;
             let seen = self.best_f4.fetch_min(f4.to_bits(), Ordering::Relaxed);
-            history.push(CycleRecord {
-                cycle: c.cycle,
-                f3: c.value,
-                f4,
-            });
+            if cycle_end {
+                history.push(CycleRecord { cycle, f3: value, f4 });
+            }
             self.observer.on_progress(&Progress::Iteration(IterationEvent {
                 k_index,
                 k,
-                cycle: c.cycle,
-                phase: Phase::Minimization,
-                f3: c.value,
+                cycle,
+                phase,
+                step,
+                cycle_end,
+                f3: value,
                 f4,
                 best_f4: f64::from_bits(seen).min(f4),
-                placement: Placement::from(c.x),
-                evaluations: c.evaluations,
+                placement: Placement::from(x),
+                evaluations,
             }));
         };
         let mut rng = stream(self.settings.seed, k_index as u64 + 1);
@@ -349,7 +400,7 @@ impl KRun<'_> {
             &self.settings.options,
             &mut rng,
             cancelled,
-            &mut on_cycle,
+            &mut on_event,
         )
         .map_err(|e| optimize_error(e, &format!("k = {k}")))?;
         let placement = Placement::from(result.x);
@@ -365,6 +416,7 @@ impl KRun<'_> {
             s_e: e.s_e,
             cycles: result.cycles,
             evaluations: result.evaluations,
+            stopped: result.termination.into(),
             history,
             base_pose: placement.base_pose(),
         })
@@ -433,6 +485,33 @@ mod tests {
         );
     }
 
+    /// The events of each k are the same whatever the thread count (all but `best_f4`, which is the
+    /// lowest over the k values so far and so depends on their schedule).
+    #[test]
+    fn iteration_events_are_deterministic_per_k() {
+        let spec = job(|_| {});
+        let run = |threads| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let rec = Recorder::new(None);
+            pool.install(|| solve(&spec, &rec)).unwrap();
+            let mut its: Vec<IterationEvent> = rec
+                .events
+                .into_inner()
+                .unwrap()
+                .into_iter()
+                .filter_map(|e| match e {
+                    Progress::Iteration(i) => Some(IterationEvent { best_f4: 0.0, ..i }),
+                    _ => None,
+                })
+                .collect();
+            its.sort_by_key(|i| (i.k_index, i.step));
+            its
+        };
+        let one = run(1);
+        assert!(one.len() > 3 * 2);
+        assert_eq!(one, run(2));
+    }
+
     #[test]
     fn result_is_consistent_and_streams_progress() {
         let spec = job(|_| {});
@@ -482,8 +561,15 @@ mod tests {
                     _ => None,
                 })
                 .collect();
-            assert_eq!(its.len() as u32, o.cycles);
-            assert!(its.iter().all(|i| i.best_f4 <= i.f4 && i.phase == Phase::Minimization));
+            let ends: Vec<&&IterationEvent> = its.iter().filter(|i| i.cycle_end).collect();
+            assert_eq!(ends.len() as u32, o.cycles);
+            assert!(ends.iter().all(|i| i.phase == Phase::Minimization));
+            assert!(its.iter().all(|i| i.best_f4 <= i.f4));
+            // Every accepted step is reported, numbered with the cycle ends in the order of the search.
+            assert!(its.len() > ends.len(), "{} events for {} cycles", its.len(), ends.len());
+            assert!(its.iter().enumerate().all(|(n, i)| i.step == n as u64 + 1));
+            // The best f4 so far of this k reaches the optimum's at the last cycle end.
+            assert_eq!(ends.last().unwrap().f4, o.f4);
         }
     }
 

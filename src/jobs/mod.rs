@@ -399,6 +399,11 @@ impl JobService {
         Ok(self.inner.store.ping().await?)
     }
 
+    /// Jobs per status, over every owner (what an operator watches: the queue is shared).
+    pub async fn counts(&self) -> Result<crate::jobs::model::StatusCounts, ServiceError> {
+        Ok(self.inner.store.counts().await?)
+    }
+
     pub async fn metrics_text(&self) -> Result<String, ServiceError> {
         let counts = self.inner.store.counts().await?;
         Ok(metrics::render(&counts, self.inner.config.queue_capacity))

@@ -137,7 +137,7 @@ pub struct JobRecord {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum EventKind {
-    /// One tunneling cycle of one k (data: `IterationEvent`).
+    /// An accepted step or a cycle's end of one k's search (data: `IterationEvent`).
     Iteration,
     /// A k finished (data: `KOptimum`).
     KDone,

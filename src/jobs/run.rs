@@ -3,7 +3,7 @@
 
 use std::collections::HashSet;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc, oneshot};
@@ -54,7 +54,10 @@ pub(super) async fn dispatch(inner: Arc<Inner>) {
 struct ProgressTracker {
     progress: JobProgress,
     evaluations: std::collections::BTreeMap<usize, u64>,
-    seen_cycles: HashSet<(usize, u32, String)>,
+    /// The last iteration event recorded of each k, by its number in the k's search (`step`): a rerun
+    /// reports the same numbers for the same search, so anything up to it is recorded already (or was
+    /// skipped by the rate limit, and stays skipped so that each k's events stay in the search's order).
+    last_step: std::collections::BTreeMap<usize, u64>,
     seen_k: HashSet<usize>,
     /// What a stopped run keeps (`timeout`).
     per_k: std::collections::BTreeMap<usize, KOptimum>,
@@ -62,18 +65,17 @@ struct ProgressTracker {
 }
 
 impl ProgressTracker {
-    fn key(e: &crate::domain::solve::IterationEvent) -> (usize, u32, String) {
-        (e.k_index, e.cycle, format!("{:?}", e.phase))
-    }
-
     /// Account for an event; false if an earlier attempt already recorded it.
     fn ingest(&mut self, p: &Progress) -> bool {
         match p {
             Progress::Iteration(e) => {
-                if !self.seen_cycles.insert(Self::key(e)) {
+                if self.last_step.get(&e.k_index).is_some_and(|&s| e.step <= s) {
                     return false;
                 }
-                self.progress.cycles += 1;
+                self.last_step.insert(e.k_index, e.step);
+                if e.cycle_end {
+                    self.progress.cycles += 1;
+                }
                 let v = self.evaluations.entry(e.k_index).or_default();
                 *v = (*v).max(e.evaluations);
                 self.note_f4(e.best_f4);
@@ -144,10 +146,44 @@ struct JobObserver {
     cancel: Arc<AtomicBool>,
     timed_out: Arc<AtomicBool>,
     shutdown: CancellationToken,
+    /// When the last iteration event was passed on, in nanoseconds since `started`.
+    last_iteration: AtomicU64,
+    started: Instant,
+}
+
+/// `JobObserver::last_iteration` before the first event.
+const NONE_YET: u64 = u64::MAX;
+
+/// Least time between two step events of one job (issue 13: at most 20 a second, enough for a live chart;
+/// a job's k values report thousands of steps a second together). Cycle ends always pass.
+const STEP_EVENT_INTERVAL: Duration = Duration::from_millis(50);
+
+impl JobObserver {
+    /// Whether an event goes on: every cycle end, k_done and feasibility event; a step only if none went
+    /// for `STEP_EVENT_INTERVAL`. The wall clock decides only which steps are shown, never the result.
+    fn passes(&self, event: &Progress) -> bool {
+        let Progress::Iteration(e) = event else {
+            return true;
+        };
+        let now = self.started.elapsed().as_nanos() as u64;
+        let last = self.last_iteration.load(Ordering::Relaxed);
+        if e.cycle_end {
+            self.last_iteration.store(now, Ordering::Relaxed);
+            return true;
+        }
+        (last == NONE_YET || now.saturating_sub(last) >= STEP_EVENT_INTERVAL.as_nanos() as u64)
+            && self
+                .last_iteration
+                .compare_exchange(last, now, Ordering::Relaxed, Ordering::Relaxed)
+                .is_ok()
+    }
 }
 
 impl Observer for JobObserver {
     fn on_progress(&self, event: &Progress) {
+        if !self.passes(event) {
+            return;
+        }
         // Called on a rayon thread, never inside the runtime: blocking here is back-pressure from the
         // recorder, bounded by the channel.
         let _ = self.tx.blocking_send(event.clone());
@@ -287,6 +323,8 @@ async fn solve_and_record(
         cancel: cancel.clone(),
         timed_out: timed_out.clone(),
         shutdown: inner.shutdown.clone(),
+        last_iteration: AtomicU64::new(NONE_YET),
+        started: Instant::now(),
     };
     let timeout = inner.config.limits.job_timeout;
     // One timer for the whole run (never with --job-timeout off).

@@ -208,3 +208,36 @@ pub fn with_key<T>(message: T, key: &str) -> tonic::Request<T> {
         .insert("authorization", format!("Bearer {key}").parse().unwrap());
     r
 }
+
+/// A job's iteration events as recorded, however many attempts ran it: per k, each event once and in the
+/// search's order (`step` rises), and every cycle's end there (cycles 1 to the k's `cycles`, once each),
+/// while steps between them may be skipped by the rate limit. Returns the number of cycle ends, which
+/// `progress.cycles` must equal.
+pub fn check_iteration_log(evs: &[Sse], result: &Value) -> usize {
+    let mut last_step: std::collections::BTreeMap<u64, u64> = Default::default();
+    let mut ends: std::collections::BTreeMap<u64, Vec<u64>> = Default::default();
+    for e in evs.iter().filter(|e| e.event == "iteration") {
+        let k = e.data["k_index"].as_u64().unwrap();
+        let step = e.data["step"].as_u64().unwrap();
+        if let Some(&s) = last_step.get(&k) {
+            assert!(
+                step > s,
+                "k {k}: step {step} after step {s}: recorded twice or out of order: {e:?}"
+            );
+        }
+        last_step.insert(k, step);
+        if e.data["cycle_end"] == true && e.data["phase"] != "feasibility" {
+            ends.entry(k).or_default().push(e.data["cycle"].as_u64().unwrap());
+        }
+    }
+    for o in result["per_k"].as_array().unwrap() {
+        let k = o["k_index"].as_u64().unwrap();
+        let want: Vec<u64> = (1..=o["cycles"].as_u64().unwrap()).collect();
+        assert_eq!(ends.get(&k), Some(&want), "k {k}: the cycle ends recorded");
+    }
+    let feasibility = evs
+        .iter()
+        .filter(|e| e.event == "iteration" && e.data["phase"] == "feasibility")
+        .count();
+    ends.values().map(Vec::len).sum::<usize>() + feasibility
+}

@@ -1,7 +1,7 @@
 //! Crash recovery: the real binary killed with SIGKILL in the middle of a job, restarted on the same
 //! SQLite file.
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -211,13 +211,9 @@ async fn sigkill_mid_job_then_restart_resumes_it() {
         k_seen.keys().copied().collect::<Vec<_>>(),
         (0..k_total as u64).collect::<Vec<_>>()
     );
-    let mut cycles = HashSet::new();
-    for e in evs.iter().filter(|e| e.event == "iteration") {
-        let key = format!("{} {} {}", e.data["k_index"], e.data["cycle"], e.data["phase"]);
-        assert!(cycles.insert(key), "a cycle recorded twice: {e:?}");
-    }
+    let cycles = check_iteration_log(&evs, &after["result"]);
     assert_eq!(after["progress"]["k_done"], k_total);
-    assert_eq!(after["progress"]["cycles"], cycles.len());
+    assert_eq!(after["progress"]["cycles"], cycles);
 
     // The result is that of an uninterrupted run.
     let want = tokio::time::timeout(GUARD, uninterrupted).await.unwrap().unwrap();

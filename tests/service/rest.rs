@@ -313,6 +313,38 @@ async fn job_succeeds_with_result() {
     assert_eq!(evs.iter().filter(|e| e.event == "k_done").count(), 1);
     assert_eq!(job["result"]["per_k"].as_array().unwrap().len(), 1);
     assert_eq!(job["progress"]["k_done"], 1);
+    // Steps between the cycle ends too, rate-limited: the first always passes, then at most one per
+    // 50 ms over the run (a second's margin for the clocks of started_at and finished_at).
+    assert_eq!(job["progress"]["cycles"], check_iteration_log(&evs, &job["result"]));
+    let steps = evs
+        .iter()
+        .filter(|e| e.event == "iteration" && e.data["cycle_end"] == false)
+        .count();
+    let seconds = |f: &str| {
+        humantime::parse_rfc3339(job[f].as_str().unwrap())
+            .unwrap()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_secs_f64()
+    };
+    let ran = seconds("finished_at") - seconds("started_at");
+    assert!(steps >= 1, "{evs:?}");
+    assert!(steps as f64 <= 20.0 * (ran + 1.0), "{steps} step events in {ran} s");
+    // The queue at a glance.
+    let q: Value = http()
+        .get(format!("{}/v1/queue", s.base))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let cfg = config(&dir.path().join("t.db")).jobs;
+    assert_eq!(
+        q,
+        json!({"queued": 0, "running": 0, "queue_capacity": cfg.queue_capacity, "max_running": cfg.max_running,
+               "succeeded": 1, "failed": 0, "cancelled": 0})
+    );
     let list: Value = http()
         .get(format!("{}/v1/jobs?status=succeeded", s.base))
         .send()

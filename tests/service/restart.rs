@@ -102,7 +102,7 @@ async fn interrupted_running_job_runs_again() {
 }
 
 /// Needs the optimiser: a job running when the server stops goes back to the queue, runs again on the
-/// next start, and its log holds each tunneling cycle once.
+/// next start, and its log holds each event once, in order, with every cycle's end.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn running_job_resumes_after_a_graceful_restart() {
     let dir = tempfile::tempdir().unwrap();
@@ -132,15 +132,8 @@ async fn running_job_resumes_after_a_graceful_restart() {
         // It had finished before the shutdown took effect.
         assert_eq!(statuses, ["queued", "running", "succeeded"], "{evs:?}");
     }
-    let mut cycles = std::collections::HashSet::new();
-    for e in evs.iter().filter(|e| e.event == "iteration") {
-        let key = (
-            e.data["k_index"].clone(),
-            e.data["cycle"].clone(),
-            e.data["phase"].clone(),
-        );
-        assert!(cycles.insert(key.to_owned()), "a cycle recorded twice: {e:?}");
-    }
+    let cycles = check_iteration_log(&evs, &job["result"]);
+    assert_eq!(job["progress"]["cycles"], cycles);
     assert_eq!(evs.iter().filter(|e| e.event == "k_done").count(), 11);
     assert_eq!(job["progress"]["k_done"], 11);
     b.server.shutdown().await.unwrap();

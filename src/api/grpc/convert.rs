@@ -9,7 +9,7 @@ use crate::domain::dynamics::DynamicsModel;
 use crate::domain::kinematics::ManipulabilityKind;
 use crate::domain::report::{EvaluateReport, ReferenceReport};
 use crate::domain::robot::{Convention, JointType, Robot};
-use crate::domain::solve::{IterationEvent, KOptimum, Phase, SolveResult};
+use crate::domain::solve::{IterationEvent, KOptimum, Phase, SolveResult, StopReason};
 use crate::domain::spec::{JobSpec, RobotRef};
 use crate::domain::spline::TaskSpline;
 use crate::domain::task::{BasePose, Placement};
@@ -411,6 +411,12 @@ pub fn pb_k_optimum(k: &KOptimum) -> pb::KOptimum {
             })
             .collect(),
         base_pose: Some(pb_base_pose(&k.base_pose)),
+        stopped: match k.stopped {
+            StopReason::Patience => pb::StopReason::Patience,
+            StopReason::NoTunnelPoint => pb::StopReason::NoTunnelPoint,
+            StopReason::CycleCap => pb::StopReason::CycleCap,
+            StopReason::EvaluationCap => pb::StopReason::EvaluationCap,
+        } as i32,
     }
 }
 
@@ -580,6 +586,8 @@ pub fn pb_event(e: &StoredEvent) -> pb::JobEvent {
                 best_f4: i.best_f4,
                 placement: Some(pb_placement(&i.placement)),
                 evaluations: i.evaluations,
+                step: i.step,
+                cycle_end: i.cycle_end,
             })
         }),
         EventKind::KDone => serde_json::from_value::<KOptimum>(e.data.clone())

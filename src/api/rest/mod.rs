@@ -30,7 +30,7 @@ use crate::error::{ServiceError, parse_json};
 use crate::jobs::model::{JobStatus, StoredEvent};
 use crate::jobs::{Caller, Cancelled, IdempotencyKey, JobService};
 use error::ErrorBody;
-use views::{EventTicket, HealthBody, JobList, JobSummary, JobView, RobotList, RobotSummary, SseEvent};
+use views::{EventTicket, HealthBody, JobList, JobSummary, JobView, QueueView, RobotList, RobotSummary, SseEvent};
 
 /// Default largest request body (`--max-body-bytes`).
 pub const MAX_BODY_BYTES: usize = 4 * 1024 * 1024;
@@ -137,6 +137,7 @@ pub fn router(state: AppState) -> (axum::Router, utoipa::openapi::OpenApi) {
         .routes(routes!(healthz))
         .routes(routes!(readyz))
         .routes(routes!(metrics))
+        .routes(routes!(queue))
         .routes(routes!(list_robots))
         .routes(routes!(get_robot))
         .routes(routes!(evaluate))
@@ -244,6 +245,27 @@ async fn readyz(State(s): State<AppState>) -> Result<Json<HealthBody>, ServiceEr
 async fn metrics(State(s): State<AppState>) -> Result<Response, ServiceError> {
     let text = s.jobs.metrics_text().await?;
     Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], text).into_response())
+}
+
+/// The queue: jobs waiting and running, the server's capacity, and how many jobs ended how (the
+/// `/metrics` gauges, as JSON).
+#[utoipa::path(get, path = "/v1/queue", tag = "ops", responses(
+    (status = 200, body = QueueView),
+    (status = 401, description = "No valid API key", body = ErrorBody),
+    (status = 503, body = ErrorBody)
+))]
+async fn queue(State(s): State<AppState>) -> Result<Json<QueueView>, ServiceError> {
+    let c = s.jobs.counts().await?;
+    let config = s.jobs.config();
+    Ok(Json(QueueView {
+        queued: c.queued,
+        running: c.running,
+        queue_capacity: config.queue_capacity,
+        max_running: config.max_running as u64,
+        succeeded: c.succeeded,
+        failed: c.failed,
+        cancelled: c.cancelled,
+    }))
 }
 
 /// The built-in robots.
@@ -495,8 +517,9 @@ struct EventsParams {
     ticket: Option<String>,
 }
 
-/// Server-Sent Events of a job: `iteration` (one per tunneling cycle), `k_done` (one per finished k) and
-/// `status`. Every event has an `id` (its sequence number); a late subscriber first gets the events so far;
+/// Server-Sent Events of a job: `iteration` (accepted steps of the minimisation and tunneling phases, at
+/// most about 20 a second per job, and every tunneling cycle's end, marked `cycle_end`), `k_done` (one per
+/// finished k) and `status`. Every event has an `id` (its sequence number); a late subscriber first gets the events so far;
 /// `Last-Event-ID` resumes; the stream ends after the terminal status.
 #[utoipa::path(get, path = "/v1/jobs/{id}/events", tag = "jobs",
     params(("id" = String, Path, description = "Job id"), EventsParams,

@@ -145,3 +145,20 @@ pub struct SseEvent {
     /// The JSON of an IterationEvent, a KOptimum, a StatusChange or an ErrorBody, as `event` says.
     pub data: String,
 }
+
+/// The queue at a glance: what `/metrics` has as gauges, as JSON for a console.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct QueueView {
+    /// Jobs waiting to run, over every API key.
+    pub queued: u64,
+    /// Jobs computing now.
+    pub running: u64,
+    /// Most queued jobs this server accepts (`--queue-capacity`).
+    pub queue_capacity: u64,
+    /// Most jobs computing at once (`--max-running`).
+    pub max_running: u64,
+    /// Finished jobs, by how they ended.
+    pub succeeded: u64,
+    pub failed: u64,
+    pub cancelled: u64,
+}

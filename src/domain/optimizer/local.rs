@@ -6,8 +6,8 @@
 //! a failed one, so the iterates stay feasible. Gradients are forward differences (D evaluations).
 
 use super::{
-    Bounds, Counted, Flow, Interrupt, Mode, Objective, OptimizeError, Point, Sample, bfgs_update, clamp_unit, dot,
-    fd_gradient, identity, norm_inf,
+    Bounds, Counted, Flow, Interrupt, Mode, Objective, OptimizeError, Point, Sample, SearchPhase, bfgs_update,
+    clamp_unit, dot, fd_gradient, identity, norm_inf,
 };
 
 /// Knobs of the minimisation phase (all in unit-box coordinates).
@@ -128,6 +128,7 @@ pub(crate) fn minimize<const D: usize, O: Objective<D>>(
             h = identity();
             continue;
         };
+        c.accepted(mode, SearchPhase::Minimization);
         let gt = fd_gradient(&t, ft, opts.fd_step, &free, |p| {
             c.probe(p, mode).map(|sp| mode.local_score(&sp))
         })?;
@@ -165,7 +166,8 @@ pub fn local_minimum<const D: usize, O: Objective<D>>(
     max_evaluations: u64,
     cancelled: &dyn Fn() -> bool,
 ) -> Result<([f64; D], Sample, u64), OptimizeError> {
-    let mut c = Counted::new(objective, bounds, max_evaluations, cancelled);
+    let mut ignore = |_: &_| {};
+    let mut c = Counted::new(objective, bounds, max_evaluations, cancelled, &mut ignore);
     let u0 = c.to_unit(&start);
     let run = (|| -> Result<(Point<D>, Sample), Flow<D>> {
         let s0 = c.probe(&u0, Mode::Constrained { penalty: 0.0 })?;

@@ -16,7 +16,8 @@ pub mod tunneling;
 
 pub use local::{LocalOptions, local_minimum};
 pub use tunneling::{
-    CycleReport, Termination, TunnelingOptions, TunnelingResult, auxiliary_function, feasibility_search, tunneling,
+    CycleReport, SearchEvent, SearchPhase, StepReport, Termination, TunnelingOptions, TunnelingResult,
+    auxiliary_function, feasibility_search, tunneling,
 };
 
 /// What the objective says about one point.
@@ -94,10 +95,21 @@ pub(crate) struct Counted<'a, const D: usize, O: Objective<D>> {
     pub best: Option<(Point<D>, Sample)>,
     /// Smallest violation seen, with its point (for the feasibility search).
     pub least_violation: Option<(Point<D>, Sample)>,
+    /// The cycle the search is in (1 for the first; 0 before the first minimisation phase).
+    pub cycle: u32,
+    /// Events reported so far: their numbers in the search, 1, 2, …
+    pub reported: u64,
+    on_event: &'a mut dyn FnMut(&SearchEvent<D>),
 }
 
 impl<'a, const D: usize, O: Objective<D>> Counted<'a, D, O> {
-    pub fn new(objective: &'a mut O, bounds: Bounds<D>, max_evaluations: u64, cancelled: &'a dyn Fn() -> bool) -> Self {
+    pub fn new(
+        objective: &'a mut O,
+        bounds: Bounds<D>,
+        max_evaluations: u64,
+        cancelled: &'a dyn Fn() -> bool,
+        on_event: &'a mut dyn FnMut(&SearchEvent<D>),
+    ) -> Self {
         Self {
             objective,
             bounds,
@@ -106,7 +118,37 @@ impl<'a, const D: usize, O: Objective<D>> Counted<'a, D, O> {
             cancelled,
             best: None,
             least_violation: None,
+            cycle: 0,
+            reported: 0,
+            on_event,
         }
+    }
+
+    /// Report an event, numbered in the order of the search (deterministic: it depends on nothing but the
+    /// search itself).
+    pub fn report(&mut self, event: impl FnOnce(u64) -> SearchEvent<D>) {
+        self.reported += 1;
+        let e = event(self.reported);
+        (self.on_event)(&e);
+    }
+
+    /// Report an accepted step of a phase on the value (not of the feasibility search, whose steps lower
+    /// the violation and have no objective value yet).
+    pub fn accepted(&mut self, mode: Mode, phase: SearchPhase) {
+        let (Mode::Constrained { .. }, Some((ub, sb))) = (mode, self.best) else {
+            return;
+        };
+        let (cycle, evaluations, x) = (self.cycle, self.evaluations, self.to_user(&ub));
+        self.report(|step| {
+            SearchEvent::Step(StepReport {
+                cycle,
+                phase,
+                step,
+                x,
+                value: sb.value,
+                evaluations,
+            })
+        });
     }
 
     /// Which coordinates can move at all (a zero-width bound fixes one).

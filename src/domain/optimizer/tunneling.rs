@@ -13,6 +13,35 @@ use super::{
     dot, fd_gradient, identity, norm_inf,
 };
 
+/// The phase of a cycle a step belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SearchPhase {
+    Minimization,
+    Tunneling,
+}
+
+/// An accepted step of a line search in a minimisation or tunneling phase.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepReport<const D: usize> {
+    /// The cycle whose minimisation phase this is, or whose minimum this tunneling phase leaves.
+    pub cycle: u32,
+    pub phase: SearchPhase,
+    /// This event's number among the search's events (steps and cycle ends), 1, 2, …
+    pub step: u64,
+    /// Best feasible point so far and its value.
+    pub x: [f64; D],
+    pub value: f64,
+    pub evaluations: u64,
+}
+
+/// What a search reports as it goes, in order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SearchEvent<const D: usize> {
+    Step(StepReport<D>),
+    /// A cycle's minimisation phase ended (once per cycle).
+    CycleEnd(CycleReport<D>),
+}
+
 /// Knobs of the tunneling algorithm. Lengths are fractions of the search box.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TunnelingOptions {
@@ -77,6 +106,8 @@ pub struct CycleReport<const D: usize> {
     pub evaluations: u64,
     /// Whether this cycle lowered the best value (by more than `improvement`).
     pub improved: bool,
+    /// This event's number among the search's events (steps and cycle ends), 1, 2, …
+    pub step: u64,
 }
 
 /// Why a run stopped.
@@ -224,6 +255,7 @@ impl<const D: usize> Tunnel<'_, D> {
                     hess = identity();
                     continue;
                 };
+                c.accepted(self.mode, SearchPhase::Tunneling);
                 let ght = fd_gradient(&t, ht, opts.local.fd_step, &free, |p| self.probe(c, p))?;
                 let (ft, gft) = auxiliary_function(&t, ht, &ght, &self.u_star, self.level, &poles[..n_poles], eta);
                 let step: Point<D> = std::array::from_fn(|i| t[i] - u[i]);
@@ -401,7 +433,8 @@ pub fn feasibility_search<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
     rng: &mut R,
     cancelled: &dyn Fn() -> bool,
 ) -> Result<([f64; D], Sample, u64), OptimizeError> {
-    let mut c = Counted::new(objective, bounds, opts.max_evaluations, cancelled);
+    let mut ignore = |_: &_| {};
+    let mut c = Counted::new(objective, bounds, opts.max_evaluations, cancelled, &mut ignore);
     let u0 = c.to_unit(&start);
     let found = c.eval(&u0).and_then(|s0| feasibility(&mut c, u0, s0, opts, rng));
     match found {
@@ -412,7 +445,8 @@ pub fn feasibility_search<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
 }
 
 /// Global minimisation of the value subject to violation = 0 inside `bounds` by the tunneling algorithm,
-/// from `start` (searched for first if infeasible). `on_cycle` sees every cycle's best point.
+/// from `start` (searched for first if infeasible). `on_event` sees every accepted step of the
+/// minimisation and tunneling phases and every cycle's end with its best point.
 /// `cancelled` is polled before every evaluation.
 pub fn tunneling<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
     objective: &mut O,
@@ -421,9 +455,9 @@ pub fn tunneling<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
     opts: &TunnelingOptions,
     rng: &mut R,
     cancelled: &dyn Fn() -> bool,
-    on_cycle: &mut dyn FnMut(&CycleReport<D>),
+    on_event: &mut dyn FnMut(&SearchEvent<D>),
 ) -> Result<TunnelingResult<D>, OptimizeError> {
-    let mut c = Counted::new(objective, bounds, opts.max_evaluations, cancelled);
+    let mut c = Counted::new(objective, bounds, opts.max_evaluations, cancelled, on_event);
     let mode = Mode::Constrained { penalty: opts.penalty };
     let u0 = c.to_unit(&start);
     let s0 = c.eval(&u0).map_err(|i| interrupt_error(&c, i))?;
@@ -442,6 +476,7 @@ pub fn tunneling<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
     let mut best_value = s.value;
     let termination = loop {
         cycle += 1;
+        c.cycle = cycle;
         let flow = minimize(&mut c, u, s, mode, &opts.local).map(|_| ());
         let interrupted = match flow {
             Err(Flow::Interrupt(i)) => Some(i),
@@ -454,15 +489,19 @@ pub fn tunneling<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
         let improved = sb.value < best_value - opts.improvement * (1.0 + best_value.abs());
         best_value = best_value.min(sb.value);
         stale = if improved { 0 } else { stale + 1 };
-        let report = CycleReport {
+        let mut report = CycleReport {
             cycle,
             x: c.to_user(&ub),
             value: sb.value,
             evaluations: c.evaluations,
             improved,
+            step: 0,
         };
+        c.report(|step| {
+            report.step = step;
+            SearchEvent::CycleEnd(report)
+        });
         history.push(report);
-        on_cycle(&report);
         match interrupted {
             Some(Interrupt::Cancelled) => return Err(OptimizeError::Cancelled),
             Some(Interrupt::EvaluationCap) => break Termination::EvaluationCap,

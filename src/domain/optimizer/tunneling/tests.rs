@@ -202,8 +202,10 @@ fn evaluation_cap_and_cycle_reports() {
     let mut obj = |x: &[f64; 4]| free(levy(x));
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut seen = Vec::new();
-    let r = tunneling(&mut obj, [-6.3, 4.7, -3.1, 7.9], b, &opts, &mut rng, &never, &mut |c| {
-        seen.push(*c)
+    let r = tunneling(&mut obj, [-6.3, 4.7, -3.1, 7.9], b, &opts, &mut rng, &never, &mut |e| {
+        if let SearchEvent::CycleEnd(c) = e {
+            seen.push(*c)
+        }
     })
     .unwrap();
     assert_eq!(r.termination, Termination::EvaluationCap);
@@ -247,4 +249,74 @@ fn local_phase_alone_respects_the_box() {
     let (x, s, _) = local_minimum(&mut obj, [-1.0, -1.0], b, &LocalOptions::default(), 10_000, &never).unwrap();
     assert_eq!(x, [-2.5, -2.5]);
     assert!((s.value + 2.0 * 36.71875).abs() < 1e-12);
+}
+
+/// Every accepted step of both phases is reported, numbered 1, 2, … with the cycle ends, in the order of
+/// the search; the best value they carry never rises, and re-running the same search reports the same
+/// events (what a job's rerun relies on to recognise the events it already recorded).
+#[test]
+fn step_events_number_the_search_and_repeat_exactly() {
+    let b = Bounds::new([-10.0; 4], [10.0; 4]);
+    let opts = TunnelingOptions {
+        max_evaluations: 4000,
+        ..Default::default()
+    };
+    let run = || {
+        let mut obj = |x: &[f64; 4]| free(levy(x));
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut events = Vec::new();
+        let r = tunneling(&mut obj, [-6.3, 4.7, -3.1, 7.9], b, &opts, &mut rng, &never, &mut |e| {
+            events.push(*e)
+        })
+        .unwrap();
+        (r, events)
+    };
+    let (r, events) = run();
+    let number = |e: &SearchEvent<4>| match e {
+        SearchEvent::Step(s) => s.step,
+        SearchEvent::CycleEnd(c) => c.step,
+    };
+    assert!(events.iter().enumerate().all(|(i, e)| number(e) == i as u64 + 1));
+    let steps: Vec<&StepReport<4>> = events
+        .iter()
+        .filter_map(|e| match e {
+            SearchEvent::Step(s) => Some(s),
+            _ => None,
+        })
+        .collect();
+    let phases = |p| steps.iter().filter(|s| s.phase == p).count();
+    assert!(
+        phases(SearchPhase::Minimization) > r.cycles as usize,
+        "{} steps",
+        steps.len()
+    );
+    assert!(phases(SearchPhase::Tunneling) > 0);
+    // The value is the best so far: it never rises, and the last one is no better than the result.
+    let values: Vec<f64> = events
+        .iter()
+        .map(|e| match e {
+            SearchEvent::Step(s) => s.value,
+            SearchEvent::CycleEnd(c) => c.value,
+        })
+        .collect();
+    assert!(values.windows(2).all(|w| w[1] <= w[0]));
+    assert!(*values.last().unwrap() >= r.sample.value);
+    // Cycle numbers: minimisation steps of cycle c come before its end, tunneling steps after it.
+    let mut cycle_ended = 0;
+    for e in &events {
+        match e {
+            SearchEvent::CycleEnd(c) => cycle_ended = c.cycle,
+            SearchEvent::Step(s) if s.phase == SearchPhase::Minimization => assert_eq!(s.cycle, cycle_ended + 1),
+            SearchEvent::Step(s) => assert_eq!(s.cycle, cycle_ended),
+        }
+    }
+    let ends: Vec<CycleReport<4>> = events
+        .iter()
+        .filter_map(|e| match e {
+            SearchEvent::CycleEnd(c) => Some(*c),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(ends, r.history);
+    assert_eq!(run().1, events);
 }
