@@ -9,6 +9,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for f in &files {
         println!("cargo:rerun-if-changed={f}");
     }
+    // The web console's files are embedded (src/api/console.rs); a file added to or removed from the
+    // folder must rebuild the crate too, which the embedding macro alone does not notice.
+    println!("cargo:rerun-if-changed=console");
     let fds = protox::compile(files, ["proto"])?;
     let out = std::path::PathBuf::from(std::env::var("OUT_DIR")?);
     std::fs::write(

@@ -184,6 +184,7 @@ impl Server {
 
         let app = rest_router
             .merge(SwaggerUi::new("/docs").url("/openapi.json", api))
+            .merge(crate::api::console::router())
             .merge(grpc)
             .fallback(rest::not_found)
             .method_not_allowed_fallback(rest::method_not_allowed)

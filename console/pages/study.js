@@ -1,0 +1,303 @@
+// New study: a job document built from a form (robot, task points, ε, k grid, initial placement, bounds,
+// optimiser knobs), evaluated at once or submitted. Every check is the server's: its errors name the
+// field of the document, and are shown next to it.
+
+import { api, ApiError } from "../api.js";
+import { clearFieldErrors, h, num, showFieldError } from "../dom.js";
+import { CUSTOM_ROBOT } from "./robots.js";
+
+// The server's defaults (src/domain/spec.rs, src/domain/optimizer/tunneling.rs), shown as placeholders:
+// an empty field sends nothing, and the server uses these.
+const DEFAULTS = {
+  k: "0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1",
+  initial: [0, 0, 0, 0],
+  bounds: { beta: [-Math.PI, Math.PI], dx: [-0.5, 0.5], dy: [-0.5, 0.5], dz: [-0.5, 0.5] },
+  optimizer: [
+    ["patience", "5", "cycles without improvement before a k stops (the paper: 5)"],
+    ["max_cycles", "50", "most tunneling cycles per k (or the server's cap)"],
+    ["max_evaluations", "20000", "most objective evaluations per k (or the server's cap)"],
+    ["seed", "2010", "random start directions; the same seed gives the same result"],
+    ["eta", "2", "pole strength η of Eq. 14 (> 1)"],
+    ["directions", "3·D = 12", "start directions per tunneling phase"],
+  ],
+};
+
+/** A number typed in a field, or the text itself when it is not one (so that the server names it). */
+function value(input) {
+  const t = input.value.trim();
+  if (t === "") return undefined;
+  const v = Number(t);
+  return Number.isFinite(v) ? v : t;
+}
+
+function numberInput(field, attrs = {}) {
+  return h("input", { type: "text", inputmode: "decimal", "data-field": field, ...attrs });
+}
+
+function fieldBlock(label, input, hint) {
+  const id = input.id || `f-${input.dataset.field.replace(/[^a-z0-9]+/gi, "-")}`;
+  input.id = id;
+  return h("div", { class: "field" }, h("label", { for: id }, label), input, hint ? h("span", { class: "hint" }, hint) : null, h("div", { class: "error" }));
+}
+
+/** The points table: rows of t, x, y, z inputs, each naming its place in the document. */
+function pointsTable() {
+  const body = h("tbody");
+  const table = h(
+    "table",
+    { class: "points", id: "points" },
+    h("thead", {}, h("tr", {}, h("th", {}, "#"), ["t (s)", "x (m)", "y (m)", "z (m)"].map((c) => h("th", {}, c)), h("th", {}))),
+    body,
+  );
+  const renumber = () => {
+    [...body.rows].forEach((tr, i) => {
+      tr.cells[0].textContent = String(i);
+      tr.dataset.field = `task.points[${i}]`;
+      [...tr.querySelectorAll("input")].forEach((inp, j) => {
+        inp.dataset.field = `task.points[${i}][${j}]`;
+        inp.setAttribute("aria-label", `point ${i} ${"txyz"[j]}`);
+      });
+    });
+  };
+  const addRow = (vals = ["", "", "", ""]) => {
+    const tr = h(
+      "tr",
+      {},
+      h("td", {}),
+      vals.map((v) => h("td", {}, numberInput("", { value: String(v) }))),
+      h("td", {}, h("button", { type: "button", class: "secondary remove-row", title: "Remove this point", onclick: () => (tr.remove(), renumber()) }, "×")),
+    );
+    body.append(tr);
+    renumber();
+  };
+  const set = (rows) => {
+    body.replaceChildren();
+    rows.forEach((r) => addRow(r));
+    if (!rows.length) addRow();
+  };
+  const get = () => [...body.rows].map((tr) => [...tr.querySelectorAll("input")].map(value)).filter((r) => r.some((v) => v !== undefined));
+  return { table, addRow, set, get };
+}
+
+/** `t,x,y,z` lines (a header line and blank lines are skipped). */
+function parseCsv(text) {
+  return text
+    .split(/\r?\n/)
+    .map((l) => l.trim())
+    .filter((l) => l && !/^[a-z]/i.test(l))
+    .map((l) => l.split(/[,;\t ]+/).map(Number));
+}
+
+export async function studyPage(params = new URLSearchParams()) {
+  const robots = (await api("GET", "/v1/robots")).data.robots;
+  const custom = sessionStorage.getItem(CUSTOM_ROBOT);
+  const robot = h(
+    "select",
+    { id: "robot", "data-field": "robot" },
+    robots.map((r) => h("option", { value: r.name }, `${r.name} (${r.joints} joints)`)),
+    custom ? h("option", { value: "__custom" }, "the robot pasted on the Robots page") : null,
+  );
+  if (params.get("robot") === "custom" && custom) robot.value = "__custom";
+
+  const points = pointsTable();
+  points.set([["", "", "", ""], ["", "", "", ""]]);
+  const mode = h("select", { id: "task-mode" }, h("option", { value: "points" }, "reference points, interpolated"), h("option", { value: "path" }, "samples, used as they are"));
+  const samples = numberInput("task.samples", { id: "samples", placeholder: "e.g. 27" });
+  const csv = h("textarea", { rows: 4, id: "csv", placeholder: "t,x,y,z\n0,0.4,0,-0.3\n1,0.4,-0.1,-0.3" });
+  const epsilon = numberInput("epsilon", { id: "epsilon", placeholder: "e.g. 0.001 (the paper)" });
+  const k = h("input", { type: "text", id: "k", "data-field": "k", placeholder: DEFAULTS.k });
+  const [kFrom, kTo, kStep] = ["from", "to", "step"].map((n) => h("input", { type: "text", inputmode: "decimal", id: `k-${n}`, "aria-label": `k grid ${n}`, size: 4, placeholder: { from: "0", to: "1", step: "0.1" }[n] }));
+  const initial = ["beta", "dx", "dy", "dz"].map((n, i) => numberInput(`initial[${i}]`, { id: `initial-${n}`, placeholder: "0" }));
+  const bounds = {};
+  for (const [n, [lo, hi]] of Object.entries(DEFAULTS.bounds)) {
+    bounds[n] = [0, 1].map((i) => numberInput(`bounds.${n}[${i}]`, { id: `bounds-${n}-${i}`, placeholder: String(+[lo, hi][i].toFixed(4)), "aria-label": `bounds ${n} ${i ? "upper" : "lower"}` }));
+  }
+  const optimizer = Object.fromEntries(DEFAULTS.optimizer.map(([n, d]) => [n, numberInput(`optimizer.${n}`, { id: `opt-${n}`, placeholder: d })]));
+  const upload = h("input", { type: "file", id: "upload", accept: "application/json,.json" });
+  const message = h("div", { id: "study-message", "aria-live": "polite" });
+  const evaluation = h("div", { id: "evaluation" });
+  let extra = {}; // fields of an uploaded job the form has no place for (dynamics, spline, q0, …)
+
+  const doc = () => {
+    const d = { ...extra };
+    d.robot = robot.value === "__custom" ? JSON.parse(sessionStorage.getItem(CUSTOM_ROBOT) || "null") : robot.value;
+    const task = { ...(extra.task || {}) };
+    delete task.points;
+    delete task.path;
+    delete task.samples;
+    task[mode.value] = points.get();
+    if (mode.value === "points" && value(samples) !== undefined) task.samples = value(samples);
+    d.task = task;
+    d.epsilon = value(epsilon);
+    if (k.value.trim()) d.k = k.value.split(/[,;\s]+/).filter(Boolean).map((v) => (Number.isFinite(Number(v)) ? Number(v) : v));
+    if (initial.some((i) => i.value.trim())) d.initial = initial.map((i) => value(i) ?? 0);
+    const b = {};
+    for (const [n, pair] of Object.entries(bounds)) {
+      if (pair.some((i) => i.value.trim())) b[n] = pair.map((inp, i) => value(inp) ?? DEFAULTS.bounds[n][i]);
+    }
+    if (Object.keys(b).length) d.bounds = { ...(extra.bounds || {}), ...b };
+    const o = { ...(extra.optimizer || {}) };
+    for (const [n, inp] of Object.entries(optimizer)) if (value(inp) !== undefined) o[n] = value(inp);
+    if (Object.keys(o).length) d.optimizer = o;
+    return d;
+  };
+
+  const fill = (job) => {
+    extra = { ...job };
+    for (const f of ["robot", "epsilon", "k", "initial"]) delete extra[f];
+    if (typeof job.robot === "string") robot.value = job.robot;
+    else if (job.robot && typeof job.robot === "object") {
+      sessionStorage.setItem(CUSTOM_ROBOT, JSON.stringify(job.robot));
+      if (![...robot.options].some((o) => o.value === "__custom")) robot.append(h("option", { value: "__custom" }, "the robot of the uploaded job"));
+      robot.value = "__custom";
+    }
+    const t = job.task || {};
+    mode.value = t.path ? "path" : "points";
+    points.set(t.path || t.points || []);
+    samples.value = t.samples ?? "";
+    epsilon.value = job.epsilon ?? "";
+    k.value = Array.isArray(job.k) ? job.k.join(", ") : "";
+    (job.initial || ["", "", "", ""]).forEach((v, i) => (initial[i].value = v));
+    for (const [n, pair] of Object.entries(bounds)) pair.forEach((inp, i) => (inp.value = job.bounds?.[n]?.[i] ?? ""));
+    for (const [n, inp] of Object.entries(optimizer)) inp.value = job.optimizer?.[n] ?? "";
+    delete extra.bounds;
+    delete extra.optimizer;
+  };
+
+  const form = h("form", { id: "study", novalidate: true, onsubmit: (e) => e.preventDefault() });
+  const fail = (e) => {
+    if (e instanceof ApiError && e.field) {
+      const slot = showFieldError(form, e.field, e.message);
+      message.replaceChildren(h("p", { class: "notice bad" }, `The server refused the study: ${e.field}: ${e.message}`));
+      slot?.scrollIntoView?.({ block: "center" });
+    } else {
+      message.replaceChildren(h("p", { class: "notice bad" }, `The server refused the study: ${e.message}`));
+    }
+  };
+  const run = async (what) => {
+    clearFieldErrors(form);
+    message.replaceChildren();
+    let d;
+    try {
+      d = doc();
+    } catch (e) {
+      return fail(e);
+    }
+    try {
+      if (what === "evaluate") {
+        const r = (await api("POST", "/v1/evaluate", d)).data;
+        evaluation.replaceChildren(
+          h(
+            "div",
+            { class: "card", id: "evaluation-result" },
+            h("h2", {}, "At the initial placement"),
+            h(
+              "dl",
+              { class: "kv" },
+              h("dt", {}, "minimal manipulability f1"),
+              h("dd", { id: "eval-f1" }, num(r.f1)),
+              h("dt", {}, "mechanical power f2"),
+              h("dd", { id: "eval-f2" }, num(r.f2)),
+              h("dt", {}, "feasible"),
+              h("dd", { id: "eval-feasible" }, r.feasible ? "yes: the robot follows the whole task" : `no: the tool misses the path by up to ${num(r.s_e)} m (s_E)`),
+              h("dt", {}, "samples"),
+              h("dd", {}, String(r.samples.length)),
+            ),
+          ),
+        );
+      } else {
+        const key = crypto.randomUUID ? crypto.randomUUID() : String(Math.random()).slice(2);
+        // Retry-safe: a resubmission after a lost answer returns the same job.
+        const r = await api("POST", "/v1/jobs", JSON.stringify(d), { "Idempotency-Key": key });
+        location.hash = `#/jobs/${encodeURIComponent(r.data.id)}`;
+      }
+    } catch (e) {
+      fail(e);
+    }
+  };
+
+  upload.addEventListener("change", async () => {
+    const f = upload.files[0];
+    if (!f) return;
+    try {
+      fill(JSON.parse(await f.text()));
+      message.replaceChildren(h("p", { class: "notice" }, `Loaded ${f.name}.`));
+    } catch (e) {
+      message.replaceChildren(h("p", { class: "notice bad" }, `${f.name} is not a JSON job: ${e.message}`));
+    }
+  });
+
+  form.append(
+    h(
+      "div",
+      { class: "card" },
+      h("h2", {}, "Robot"),
+      h("div", { class: "grid" }, fieldBlock("robot", robot), h("div", { class: "field" }, h("label", { for: "upload" }, "or upload a JSON job"), upload)),
+    ),
+    h(
+      "div",
+      { class: "card" },
+      h("h2", {}, "Task"),
+      h("div", { class: "grid" }, h("div", { class: "field" }, h("label", { for: "task-mode" }, "the rows are"), mode), fieldBlock("samples N", samples, "equally spaced samples along the interpolated path")),
+      h("div", { class: "field", "data-field": "task.points" }, h("span", { class: "label" }, "points (world frame, before placement)"), h("div", { class: "table-wrap" }, points.table), h("div", { class: "error", id: "points-error" })),
+      h("div", { class: "actions" }, h("button", { type: "button", class: "secondary", id: "add-point", onclick: () => points.addRow() }, "Add a point")),
+      h(
+        "div",
+        { class: "field" },
+        h("label", { for: "csv" }, "or paste CSV t,x,y,z"),
+        csv,
+        h("div", { class: "actions" }, h("button", { type: "button", class: "secondary", id: "use-csv", onclick: () => points.set(parseCsv(csv.value)) }, "Use these points")),
+      ),
+    ),
+    h(
+      "div",
+      { class: "card" },
+      h("h2", {}, "Method"),
+      h(
+        "div",
+        { class: "grid" },
+        fieldBlock("IK tolerance ε (m)", epsilon, "Eq. 7; the paper uses 0.001"),
+        h(
+          "div",
+          { class: "field", "data-field": "k" },
+          h("label", { for: "k" }, "k grid (weights of Eq. 10)"),
+          k,
+          h("span", { class: "hint" }, "from ", kFrom, " to ", kTo, " step ", kStep, " ", h("button", { type: "button", class: "secondary", id: "k-fill", onclick: () => {
+            const [a, b, s] = [kFrom, kTo, kStep].map((i) => Number(i.value || i.placeholder));
+            if (!(s > 0) || !(b >= a)) return;
+            const n = Math.round((b - a) / s);
+            k.value = Array.from({ length: n + 1 }, (_, i) => +(a + i * s).toFixed(10)).join(", ");
+          } }, "fill")),
+          h("div", { class: "error" }),
+        ),
+      ),
+      h("h2", {}, "Initial placement (β rad, δx, δy, δz m)"),
+      h(
+        "div",
+        { class: "field", "data-field": "initial" },
+        h("div", { class: "grid" }, initial.map((inp, i) => h("div", { class: "field" }, h("label", { for: inp.id }, ["β (rad)", "δx (m)", "δy (m)", "δz (m)"][i]), inp))),
+        h("div", { class: "error" }),
+      ),
+      h("h2", {}, "Bounds of the search"),
+      h(
+        "div",
+        { class: "grid" },
+        Object.entries(bounds).map(([n, pair]) =>
+          h("div", { class: "field", "data-field": `bounds.${n}` }, h("span", { class: "label" }, `${n === "beta" ? "β (rad)" : n.replace("d", "δ") + " (m)"}: lower, upper`), h("div", { class: "pair" }, pair), h("div", { class: "error" })),
+        ),
+      ),
+      h("h2", {}, "Optimiser (empty: the default shown)"),
+      h("div", { class: "grid" }, DEFAULTS.optimizer.map(([n, , hint]) => fieldBlock(n.replace("_", " "), optimizer[n], hint))),
+    ),
+    h("div", { "data-field-default": true, class: "field" }, h("div", { class: "error" })),
+    message,
+    h(
+      "div",
+      { class: "actions" },
+      h("button", { type: "button", id: "evaluate", class: "secondary", onclick: () => run("evaluate") }, "Evaluate"),
+      h("button", { type: "button", id: "solve", onclick: () => run("solve") }, "Solve"),
+    ),
+    evaluation,
+  );
+  return { node: h("section", {}, h("h1", {}, "New study"), form) };
+}

@@ -1,0 +1,341 @@
+// The web console in a real headless Chromium (Debian's /usr/bin/chromium, driven by playwright-core)
+// against the real server (the binary `cargo test` built). Run by scripts/browser-tests.sh from the
+// repository root. Screenshots go to target/console-screenshots/.
+//
+// Every page of every test is watched: no request may leave the server's origin, and the page may log
+// no error (only the HTTP errors a test provokes on purpose, 401 and 422, are expected).
+
+import { after, before, test } from "node:test";
+import assert from "node:assert/strict";
+import { mkdirSync, mkdtempSync, readFileSync, rmSync } from "node:fs";
+import { tmpdir } from "node:os";
+import { join } from "node:path";
+import { chromium } from "playwright-core";
+
+import { startServer } from "./serve.js";
+
+const ROOT = new URL("../../", import.meta.url).pathname;
+const SHOTS = join(ROOT, "target/console-screenshots");
+const EXP1 = JSON.parse(readFileSync(join(ROOT, "examples/experiment1.json"), "utf8"));
+const WAIT = 120_000;
+
+let open; // a server without keys: one job computing at a time on one worker, so jobs last a while
+const contexts = [];
+
+before(async () => {
+  mkdirSync(SHOTS, { recursive: true });
+  open = await startServer({ flags: ["--workers", "1", "--max-running", "1"] });
+});
+
+after(async () => {
+  for (const c of contexts) await c.close().catch(() => {});
+  await open?.stop();
+});
+
+/** A fresh browser (its own user-data dir) and one page, with its request log and its errors. */
+async function browser(base, { width = 1280, height = 900, expectHttp = [] } = {}) {
+  const profile = mkdtempSync(join(tmpdir(), "taskplace-chromium-"));
+  const context = await chromium.launchPersistentContext(profile, {
+    executablePath: "/usr/bin/chromium",
+    headless: true,
+    args: [
+      "--headless",
+      "--no-sandbox",
+      "--disable-gpu",
+      "--disable-background-networking",
+      "--disable-component-update",
+      "--disable-sync",
+      "--disable-quic",
+      "--no-first-run",
+    ],
+    viewport: { width, height },
+    acceptDownloads: true,
+  });
+  contexts.push(context);
+  const page = context.pages()[0] || (await context.newPage());
+  const requests = [];
+  const errors = [];
+  const origin = new URL(base).origin;
+  context.on("request", (r) => requests.push(r.url()));
+  page.on("pageerror", (e) => errors.push(`page error: ${e.message}`));
+  page.on("console", (m) => {
+    if (m.type() !== "error") return;
+    const expected = expectHttp.some((s) => m.text().includes(`status of ${s}`));
+    if (!expected) errors.push(`console error: ${m.text()}`);
+  });
+  const check = () => {
+    const foreign = requests.filter((u) => new URL(u).origin !== origin);
+    assert.deepEqual(foreign, [], "requests that left the server's origin");
+    assert.deepEqual(errors, [], "errors on the page");
+  };
+  const close = async () => {
+    await context.close();
+    rmSync(profile, { recursive: true, force: true });
+  };
+  return { page, requests, errors, check, close };
+}
+
+async function shot(page, name) {
+  await page.screenshot({ path: `${SHOTS}/${name}.png`, fullPage: true });
+}
+
+/** Fill the new-study form with a job document's robot, points, N, ε and k, as a person types them. */
+async function fillStudy(page, job) {
+  await page.selectOption("#robot", job.robot);
+  const rows = job.task.points.length;
+  while ((await page.locator("#points tbody tr").count()) < rows) await page.click("#add-point");
+  for (let i = 0; i < rows; i++) {
+    for (let j = 0; j < 4; j++) {
+      await page.fill(`[data-field="task.points[${i}][${j}]"]`, String(job.task.points[i][j]));
+    }
+  }
+  await page.fill("#samples", String(job.task.samples));
+  await page.fill("#epsilon", String(job.epsilon));
+  // The k grid 0, 0.1, …, 1 through the grid helper.
+  await page.fill("#k-from", "0");
+  await page.fill("#k-to", "1");
+  await page.fill("#k-step", "0.1");
+  await page.click("#k-fill");
+}
+
+async function api(base, method, path, body, key) {
+  const headers = { "content-type": "application/json" };
+  if (key) headers.authorization = `Bearer ${key}`;
+  const r = await fetch(base + path, { method, headers, body: body && JSON.stringify(body) });
+  return { status: r.status, data: await r.json() };
+}
+
+/** Every event of a finished job, from its stream (which ends after the terminal status). */
+async function allEvents(base, id, key) {
+  const headers = key ? { authorization: `Bearer ${key}` } : {};
+  const text = await (await fetch(`${base}/v1/jobs/${id}/events`, { headers })).text();
+  return text
+    .split("\n\n")
+    .map((block) => {
+      const ev = {};
+      for (const line of block.split("\n")) {
+        const [k, ...rest] = line.split(":");
+        if (["id", "event", "data"].includes(k)) ev[k] = rest.join(":").trim();
+      }
+      return ev;
+    })
+    .filter((e) => e.event)
+    .map((e) => ({ ...e, data: JSON.parse(e.data) }));
+}
+
+test("/ redirects to the console, served with a strict CSP, its content types and revalidation", async () => {
+  const r = await fetch(`${open.base}/`, { redirect: "manual" });
+  assert.equal(r.status, 308);
+  assert.equal(r.headers.get("location"), "/console/");
+  for (const [path, type] of [
+    ["/console/", "text/html"],
+    ["/console/app.js", "text/javascript"],
+    ["/console/style.css", "text/css"],
+    ["/console/icon.svg", "image/svg+xml"],
+  ]) {
+    const f = await fetch(open.base + path);
+    assert.equal(f.status, 200, path);
+    assert.ok(f.headers.get("content-type").startsWith(type), `${path}: ${f.headers.get("content-type")}`);
+    const csp = f.headers.get("content-security-policy");
+    assert.match(csp, /default-src 'self'/);
+    assert.doesNotMatch(csp, /unsafe-inline|unsafe-eval|\*/);
+    assert.equal(f.headers.get("cache-control"), "no-cache");
+    const etag = f.headers.get("etag");
+    assert.ok(etag, path);
+    assert.equal((await fetch(open.base + path, { headers: { "if-none-match": etag } })).status, 304);
+  }
+  assert.equal((await fetch(`${open.base}/console/nope.js`)).status, 404);
+});
+
+test("experiment 1 through the form: evaluate, solve, the chart fills while it runs, the table shows the best k", async () => {
+  const b = await browser(open.base);
+  const { page } = b;
+  await page.goto(`${open.base}/`);
+  assert.equal(new URL(page.url()).pathname, "/console/");
+  await page.waitForSelector("#study");
+  await fillStudy(page, EXP1);
+  await shot(page, "new-study");
+
+  // Evaluate shows what the server computes for the paper's experiment 1 file itself.
+  const want = (await api(open.base, "POST", "/v1/evaluate", EXP1)).data;
+  await page.click("#evaluate");
+  await page.waitForSelector("#evaluation-result");
+  assert.equal(await page.textContent("#eval-f1"), want.f1.toPrecision(4));
+  assert.equal(await page.textContent("#eval-f2"), want.f2.toPrecision(4));
+  assert.match(await page.textContent("#eval-feasible"), /^yes/);
+  await shot(page, "evaluate");
+
+  await page.click("#solve");
+  await page.waitForURL(/#\/jobs\//);
+  const id = decodeURIComponent(page.url().split("#/jobs/")[1]);
+  // Record what the page shows each time the status or the chart changes.
+  await page.waitForSelector("#live-chart");
+  await page.evaluate(() => {
+    window.__seen = [];
+    const note = () => {
+      const pts = document.querySelector("#live-chart")?.dataset.points;
+      window.__seen.push([document.querySelector("#job-status")?.textContent, Number(pts || 0)]);
+    };
+    new MutationObserver(note).observe(document.querySelector("main"), { subtree: true, childList: true, characterData: true, attributes: true });
+    note();
+  });
+  await page.waitForFunction(() => {
+    const pts = Number(document.querySelector("#live-chart")?.dataset.points || 0);
+    return document.querySelector("#job-status")?.textContent === "running" && pts > 0;
+  }, null, { timeout: WAIT });
+  await shot(page, "job-running");
+  await page.waitForSelector("#per-k", { timeout: WAIT });
+  const seen = await page.evaluate(() => window.__seen);
+  const running = seen.filter(([s, n]) => s === "running" && n > 0).map(([, n]) => n);
+  assert.ok(running.length >= 1, `the chart had points while the job ran: ${JSON.stringify(seen)}`);
+
+  const job = (await api(open.base, "GET", `/v1/jobs/${id}`)).data;
+  assert.equal(job.status, "succeeded");
+  // The form sent experiment 1.
+  assert.deepEqual(job.spec.task.points, EXP1.task.points);
+  assert.deepEqual(job.spec.k, EXP1.k);
+  assert.equal(job.spec.epsilon, EXP1.epsilon);
+  const bestK = job.result.best.k;
+  assert.equal(await page.textContent("#best-k"), String(bestK));
+  assert.equal(await page.getAttribute("#per-k tr.chosen", "data-k"), String(bestK));
+  assert.equal(await page.locator("#per-k tbody tr").count(), EXP1.k.length);
+  // Once finished, the chart holds every iteration event the server recorded, each once.
+  const its = (await allEvents(open.base, id)).filter((e) => e.event === "iteration");
+  assert.equal(Number(await page.getAttribute("#live-chart", "data-points")), its.length);
+  for (const sel of ["#pareto-chart", "#history-chart", "#path-top", "#path-side"]) await page.waitForSelector(sel);
+  await shot(page, "result");
+
+  // The job with its result downloads as the server sent it.
+  const [dl] = await Promise.all([page.waitForEvent("download"), page.click("#download-json")]);
+  assert.equal(readFileSync(await dl.path(), "utf8"), await (await fetch(`${open.base}/v1/jobs/${id}`)).text());
+
+  // The other pages.
+  await page.goto(`${open.base}/console/#/robots`);
+  await page.waitForSelector('[data-robot="puma560"]');
+  await shot(page, "robots");
+  await page.goto(`${open.base}/console/#/jobs`);
+  await page.waitForSelector(`[data-job="${id}"]`);
+  assert.match(await page.textContent("#queue-running"), /of at most 1 at once/);
+  await page.selectOption("#status-filter", "failed");
+  await page.waitForFunction(() => document.querySelector("#jobs-rows")?.textContent.includes("No jobs."));
+  await page.selectOption("#status-filter", "succeeded");
+  await page.waitForSelector(`[data-job="${id}"]`);
+  await shot(page, "jobs");
+  b.check();
+  await b.close();
+});
+
+test("bad input shows the server's message next to the field it names", async () => {
+  const b = await browser(open.base, { expectHttp: [422] });
+  const { page } = b;
+  await page.goto(`${open.base}/console/#/new`);
+  await page.waitForSelector("#study");
+  await fillStudy(page, EXP1);
+
+  // ε = 0.
+  await page.fill("#epsilon", "0");
+  const bad = await api(open.base, "POST", "/v1/evaluate", { ...EXP1, epsilon: 0 });
+  assert.equal(bad.status, 422);
+  assert.equal(bad.data.error.field, "epsilon");
+  await page.click("#evaluate");
+  const epsError = page.locator('.field:has(#epsilon) .error');
+  await epsError.waitFor();
+  assert.equal(await epsError.textContent(), `epsilon: ${bad.data.error.message}`);
+  assert.equal(await page.getAttribute("#epsilon", "aria-invalid"), "true");
+  await shot(page, "bad-epsilon");
+
+  // A non-increasing time: point 2 at the time of point 1.
+  await page.fill("#epsilon", "0.001");
+  await page.fill('[data-field="task.points[2][0]"]', "1");
+  const points = structuredClone(EXP1.task.points);
+  points[2][0] = 1;
+  const bad2 = await api(open.base, "POST", "/v1/jobs", { ...EXP1, task: { ...EXP1.task, points } });
+  assert.equal(bad2.status, 422);
+  assert.equal(bad2.data.error.field, "task.points[2][0]");
+  await page.click("#solve");
+  await page.locator("#points-error").filter({ hasText: "strictly increasing" }).waitFor();
+  assert.equal(await page.textContent("#points-error"), `task.points[2][0]: ${bad2.data.error.message}`);
+  assert.equal(await page.getAttribute('[data-field="task.points[2][0]"]', "aria-invalid"), "true");
+  // The earlier error is gone, and no job was created.
+  assert.equal(await epsError.textContent(), "");
+  assert.match(page.url(), /#\/new$/);
+  await shot(page, "bad-time");
+  b.check();
+  await b.close();
+});
+
+test("with API keys the console asks for the key once and never puts it in a URL", async () => {
+  const key = "console-test-" + "0123456789abcdef0123";
+  const keyed = await startServer({ keys: { planner: key }, flags: ["--workers", "1"] });
+  try {
+    const b = await browser(keyed.base, { expectHttp: [401] });
+    const { page, requests } = b;
+    await page.goto(`${keyed.base}/console/#/new`);
+    await page.waitForSelector("#key-dialog[open]");
+    await shot(page, "key-dialog");
+    await page.fill("#key-input", key);
+    await page.click("#key-ok");
+    await page.waitForSelector("#study");
+    const small = { ...EXP1, k: [0.5] };
+    await fillStudy(page, small);
+    await page.fill("#k", "0.5");
+    await page.fill("#opt-max_cycles", "2");
+    await page.click("#solve");
+    await page.waitForSelector("#per-k", { timeout: WAIT });
+    await page.goto(`${keyed.base}/console/#/jobs`);
+    await page.waitForSelector("#jobs-rows tr[data-job]");
+    // Asked once: the key stays for this tab.
+    assert.equal(await page.locator("#key-dialog[open]").count(), 0);
+    assert.ok(requests.some((u) => u.includes("/events?ticket=")), "the stream was opened with a ticket");
+    const leaks = requests.filter((u) => u.includes(key) || decodeURIComponent(u).includes(key));
+    assert.deepEqual(leaks, [], "URLs with the key");
+    assert.equal(await page.evaluate(() => sessionStorage.getItem("taskplace.apiKey")), key);
+    await shot(page, "jobs-with-key");
+    b.check();
+    await b.close();
+  } finally {
+    await keyed.stop();
+  }
+});
+
+test("a reload during a running job resumes the chart with no duplicated point", async () => {
+  // Experiment 3 with a large budget: long enough to reload while it runs.
+  const exp3 = JSON.parse(readFileSync(join(ROOT, "examples/experiment3.json"), "utf8"));
+  exp3.optimizer = { patience: 1000, max_cycles: 10000, max_evaluations: 3000, seed: 5 };
+  const { data: sub } = await api(open.base, "POST", "/v1/jobs", exp3);
+  const b = await browser(open.base);
+  const { page } = b;
+  await page.goto(`${open.base}/console/#/jobs/${sub.id}`);
+  await page.waitForFunction(() => Number(document.querySelector("#live-chart")?.dataset.points || 0) > 5, null, { timeout: WAIT });
+  await page.reload();
+  await page.waitForSelector("#live-chart");
+  const during = await page.evaluate(() => document.querySelector("#job-status").textContent);
+  assert.equal(during, "running", "reloaded while it ran");
+  await page.waitForSelector("#per-k", { timeout: WAIT });
+  const keys = await page.$$eval("#live-chart circle.pt", (cs) => cs.map((c) => c.dataset.key));
+  assert.equal(new Set(keys).size, keys.length, "a point drawn twice");
+  const its = (await allEvents(open.base, sub.id)).filter((e) => e.event === "iteration" && e.data.phase !== "feasibility");
+  assert.deepEqual(new Set(keys), new Set(its.map((e) => `${e.data.k_index}:${e.data.step}`)));
+  b.check();
+  await b.close();
+});
+
+test("the pages work at a phone's width (390 px)", async () => {
+  const b = await browser(open.base, { width: 390, height: 844 });
+  const { page } = b;
+  const { data } = await api(open.base, "GET", "/v1/jobs?status=succeeded&limit=1");
+  for (const [hash, name, sel] of [
+    ["#/new", "phone-new-study", "#study"],
+    [`#/jobs/${data.jobs[0].id}`, "phone-result", "#per-k"],
+    ["#/jobs", "phone-jobs", "#jobs"],
+  ]) {
+    await page.goto(`${open.base}/console/${hash}`);
+    await page.waitForSelector(sel, { timeout: WAIT });
+    // Nothing wider than the screen but the tables, which scroll in their own box.
+    const wide = await page.evaluate(() => document.documentElement.scrollWidth);
+    assert.ok(wide <= 390, `${name}: the page is ${wide} px wide`);
+    await shot(page, name);
+  }
+  b.check();
+  await b.close();
+});
