@@ -78,7 +78,7 @@ export async function jobsPage() {
       h(
         "div",
         { class: "table-wrap card" },
-        h("table", { id: "jobs" }, h("thead", {}, h("tr", {}, ["job", "status", "created (UTC)", "k done", "best f4", ""].map((c) => h("th", {}, c)))), rows),
+        h("table", { id: "jobs" }, h("thead", {}, h("tr", {}, ["job", "status", "created (UTC)", "k done", "best f4", ""].map((c, i) => h("th", { class: i === 3 || i === 4 ? "num" : null }, c)))), rows),
       ),
       pager,
     ),

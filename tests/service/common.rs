@@ -179,8 +179,13 @@ pub async fn follow(base: &str, id: &str) -> Vec<Sse> {
 }
 
 pub async fn get_job(base: &str, id: &str) -> Value {
-    let r = http().get(format!("{base}/v1/jobs/{id}")).send().await.unwrap();
-    assert_eq!(r.status(), 200);
+    get_json(&format!("{base}/v1/jobs/{id}")).await
+}
+
+/// `GET url`, which must answer 200 with JSON.
+pub async fn get_json(url: &str) -> Value {
+    let r = http().get(url).send().await.unwrap();
+    assert_eq!(r.status(), 200, "GET {url}");
     r.json().await.unwrap()
 }
 

@@ -331,28 +331,14 @@ async fn job_succeeds_with_result() {
     assert!(steps >= 1, "{evs:?}");
     assert!(steps as f64 <= 20.0 * (ran + 1.0), "{steps} step events in {ran} s");
     // The queue at a glance.
-    let q: Value = http()
-        .get(format!("{}/v1/queue", s.base))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let q = get_json(&format!("{}/v1/queue", s.base)).await;
     let cfg = config(&dir.path().join("t.db")).jobs;
     assert_eq!(
         q,
         json!({"queued": 0, "running": 0, "queue_capacity": cfg.queue_capacity, "max_running": cfg.max_running,
                "succeeded": 1, "failed": 0, "cancelled": 0})
     );
-    let list: Value = http()
-        .get(format!("{}/v1/jobs?status=succeeded", s.base))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let list = get_json(&format!("{}/v1/jobs?status=succeeded", s.base)).await;
     assert_eq!(list["jobs"][0]["id"], id);
     s.server.shutdown().await.unwrap();
 }
