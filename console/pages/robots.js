@@ -88,7 +88,7 @@ export async function robotsPage() {
       "section",
       {},
       h("h1", {}, "Robots"),
-      ...models.map((m) => robotCard(m.data, h("div", { class: "actions" }, h("a", { href: `#/new` }, "New study →")))),
+      ...models.map((m) => robotCard(m.data, h("div", { class: "actions" }, h("a", { href: `#/new?robot=${encodeURIComponent(m.data.name)}` }, `New study with ${m.data.name} →`)))),
       h(
         "div",
         { class: "card" },

@@ -97,7 +97,9 @@ export async function studyPage(params = new URLSearchParams()) {
     robots.map((r) => h("option", { value: r.name }, `${r.name} (${r.joints} joints)`)),
     custom ? h("option", { value: "__custom" }, "the robot pasted on the Robots page") : null,
   );
-  if (params.get("robot") === "custom" && custom) robot.value = "__custom";
+  const wanted = params.get("robot");
+  if (wanted === "custom" && custom) robot.value = "__custom";
+  else if (robots.some((r) => r.name === wanted)) robot.value = wanted;
 
   const points = pointsTable();
   points.set([["", "", "", ""], ["", "", "", ""]]);

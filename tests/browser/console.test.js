@@ -213,6 +213,9 @@ test("experiment 1 through the form: evaluate, solve, the chart fills while it r
   await page.goto(`${open.base}/console/#/robots`);
   await page.waitForSelector('[data-robot="puma560"]');
   await shot(page, "robots");
+  await page.click('[data-robot="scara"] a');
+  await page.waitForSelector("#study");
+  assert.equal(await page.inputValue("#robot"), "scara");
   await page.goto(`${open.base}/console/#/jobs`);
   await page.waitForSelector(`[data-job="${id}"]`);
   assert.match(await page.textContent("#queue-running"), /of at most 1 at once/);
@@ -260,6 +263,53 @@ test("bad input shows the server's message next to the field it names", async ()
   assert.equal(await epsError.textContent(), "");
   assert.match(page.url(), /#\/new$/);
   await shot(page, "bad-time");
+  b.check();
+  await b.close();
+});
+
+test("a pasted robot, pasted CSV and an uploaded JSON job each make the document they describe", async () => {
+  const b = await browser(open.base);
+  const { page } = b;
+  const want = (await api(open.base, "POST", "/v1/evaluate", EXP1)).data;
+  const evaluated = async () => {
+    await page.click("#evaluate");
+    await page.waitForSelector("#evaluation-result");
+    return page.textContent("#eval-f1");
+  };
+
+  // An uploaded job fills the whole form.
+  await page.goto(`${open.base}/console/#/new`);
+  await page.waitForSelector("#study");
+  await page.setInputFiles("#upload", join(ROOT, "examples/experiment1.json"));
+  await page.locator("#study-message").filter({ hasText: "Loaded experiment1.json" }).waitFor();
+  assert.equal(await evaluated(), want.f1.toPrecision(4));
+
+  // CSV t,x,y,z (with a header line) fills the points table.
+  await page.reload();
+  await page.waitForSelector("#study");
+  const csv = ["t,x,y,z", ...EXP1.task.points.map((p) => p.join(","))].join("\n");
+  await page.selectOption("#robot", EXP1.robot);
+  await page.fill("#csv", csv);
+  await page.click("#use-csv");
+  assert.equal(await page.locator("#points tbody tr").count(), EXP1.task.points.length);
+  await page.fill("#samples", String(EXP1.task.samples));
+  await page.fill("#epsilon", String(EXP1.epsilon));
+  assert.equal(await evaluated(), want.f1.toPrecision(4));
+
+  // A robot pasted as JSON (the SCARA's own model, renamed) shows its joints and serves a study inline.
+  const scara = (await api(open.base, "GET", "/v1/robots/scara")).data;
+  await page.goto(`${open.base}/console/#/robots`);
+  await page.fill("#robot-json", JSON.stringify({ ...scara, name: "my-scara" }));
+  await page.click("#robot-json-show");
+  await page.waitForSelector('#pasted-robot [data-robot="my-scara"]');
+  assert.equal(await page.locator('#pasted-robot [data-robot="my-scara"] tbody tr').count(), scara.joints.length);
+  await shot(page, "robot-pasted");
+  await page.click("#pasted-robot a");
+  await page.waitForSelector("#study");
+  assert.equal(await page.inputValue("#robot"), "__custom");
+  await fillStudy(page, { ...EXP1, robot: "scara" });
+  await page.selectOption("#robot", "__custom");
+  assert.equal(await evaluated(), want.f1.toPrecision(4));
   b.check();
   await b.close();
 });
