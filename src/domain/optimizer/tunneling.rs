@@ -479,6 +479,9 @@ pub fn tunneling<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
         c.cycle = cycle;
         let flow = minimize(&mut c, u, s, mode, &opts.local).map(|_| ());
         let interrupted = match flow {
+            // A cancelled phase ends no cycle: its end would not be the one an uninterrupted run reports
+            // (and a rerun after a restart must find only events the uninterrupted run reports too).
+            Err(Flow::Interrupt(Interrupt::Cancelled)) => return Err(OptimizeError::Cancelled),
             Err(Flow::Interrupt(i)) => Some(i),
             _ => None,
         };
@@ -502,10 +505,8 @@ pub fn tunneling<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
             SearchEvent::CycleEnd(report)
         });
         history.push(report);
-        match interrupted {
-            Some(Interrupt::Cancelled) => return Err(OptimizeError::Cancelled),
-            Some(Interrupt::EvaluationCap) => break Termination::EvaluationCap,
-            None => {}
+        if interrupted == Some(Interrupt::EvaluationCap) {
+            break Termination::EvaluationCap;
         }
         if stale >= opts.patience {
             break Termination::Patience;

@@ -320,3 +320,46 @@ fn step_events_number_the_search_and_repeat_exactly() {
     assert_eq!(ends, r.history);
     assert_eq!(run().1, events);
 }
+
+/// A run cancelled part-way reports a prefix of what the uninterrupted run reports, and no cycle end of
+/// its own: a job rerun after a restart then finds nothing recorded that it would not report itself.
+#[test]
+fn a_cancelled_run_reports_a_prefix_of_the_uninterrupted_one() {
+    let b = Bounds::new([-10.0; 4], [10.0; 4]);
+    let opts = TunnelingOptions {
+        max_evaluations: 3000,
+        ..Default::default()
+    };
+    let run = |cancel_after: u64| {
+        let mut obj = |x: &[f64; 4]| free(levy(x));
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let polls = std::cell::Cell::new(0u64);
+        let cancel = || {
+            polls.set(polls.get() + 1);
+            polls.get() > cancel_after
+        };
+        let mut events = Vec::new();
+        let r = tunneling(
+            &mut obj,
+            [-6.3, 4.7, -3.1, 7.9],
+            b,
+            &opts,
+            &mut rng,
+            &cancel,
+            &mut |e| events.push(*e),
+        );
+        (r, events)
+    };
+    let (full, all) = run(u64::MAX);
+    let full = full.unwrap();
+    assert!(full.cycles >= 2, "{} cycles", full.cycles);
+    let mut shorter = 0;
+    for cut in [10, 150, 700, full.evaluations / 2, full.evaluations - 3] {
+        let (r, events) = run(cut);
+        assert_eq!(r.unwrap_err(), OptimizeError::Cancelled);
+        assert!(events.len() <= all.len());
+        assert_eq!(events[..], all[..events.len()], "cancelled after {cut} evaluations");
+        shorter += usize::from(events.len() < all.len());
+    }
+    assert!(shorter >= 4);
+}
