@@ -238,10 +238,33 @@ async fn job_result_is_typed() {
         evs.iter()
             .any(|e| matches!(e.event, Some(pb::job_event::Event::KDone(_))))
     );
+    let rest = get_job(&s.base, &job.id).await;
     let got = c.get_job(pb::GetJobRequest { id: job.id }).await.unwrap().into_inner();
     let result = got.result.expect("a result");
     assert_eq!(result.per_k.len(), 1);
     assert!(result.best.unwrap().optimum.unwrap().placement.is_some());
+    // The iteration events carry their step numbers (rising) and mark every cycle's end; each k says why
+    // it stopped, as over REST.
+    let its: Vec<&pb::IterationEvent> = evs
+        .iter()
+        .filter_map(|e| match &e.event {
+            Some(pb::job_event::Event::Iteration(i)) => Some(i),
+            _ => None,
+        })
+        .collect();
+    assert!(its.windows(2).all(|w| w[1].step > w[0].step), "{its:?}");
+    assert_eq!(
+        its.iter().filter(|i| i.cycle_end).count() as u32,
+        result.per_k[0].cycles
+    );
+    let stopped = match rest["result"]["per_k"][0]["stopped"].as_str().unwrap() {
+        "patience" => pb::StopReason::Patience,
+        "no_tunnel_point" => pb::StopReason::NoTunnelPoint,
+        "cycle_cap" => pb::StopReason::CycleCap,
+        "evaluation_cap" => pb::StopReason::EvaluationCap,
+        other => panic!("{other}"),
+    };
+    assert_eq!(result.per_k[0].stopped, stopped as i32);
     s.server.shutdown().await.unwrap();
 }
 
