@@ -79,7 +79,9 @@ impl ProgressTracker {
                 }
                 let v = self.evaluations.entry(e.k_index).or_default();
                 *v = (*v).max(e.evaluations);
-                self.note_f4(e.best_f4);
+                // Its own f4, not `best_f4`: that may come from a step the rate limit did not pass, whose
+                // placement is then not recorded, and `best_so_far` must have a placement for the best f4.
+                self.note_f4(e.f4);
                 self.note_best(BestPlacement {
                     k_index: e.k_index,
                     k: e.k,
