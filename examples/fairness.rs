@@ -1,16 +1,17 @@
 //! Fair-compute figures for the service (issue 9): start the real `taskplace serve` as a child process on
 //! a loopback port with a temporary store and print
 //!
-//! 1. the latency p50/p99 of `POST /v1/evaluate` (experiment 3) idle, then beside a saturating job (the
-//!    issue's: experiment 3 with 101 k values and N = 200, computing on every worker);
-//! 2. beside that job, for several small jobs (experiment 1, one k, two tunneling cycles) one after the
-//!    other: the time from submission to the job's first `iteration` event, and to `succeeded`.
+//! 1. the latency p50/p99 of `POST /v1/evaluate` (experiment 3, N = `--evaluate-samples`) idle;
+//! 2. beside a saturating job (the issue's: experiment 3 with 101 k values and N = 200, computing on every
+//!    worker), for several small jobs (experiment 1, one k, two tunneling cycles) one after the other: the
+//!    time from submission to the job's first `iteration` event, and to `succeeded`;
+//! 3. the latency of the same evaluations beside that job.
 //!
 //! The large job is cancelled at the end. It stops by itself and only talks to 127.0.0.1.
 //!
 //! ```sh
 //! cargo build --release --bin taskplace --example fairness
-//! cargo run --release --example fairness -- --evaluations 200 --small-jobs 10
+//! cargo run --release --example fairness -- --evaluations 200 --small-jobs 10 --evaluate-samples 54
 //! ```
 //!
 //! The server binary is `--bin PATH`, else `$TASKPLACE_BIN`, else `target/release/taskplace` of this
@@ -33,6 +34,9 @@ struct Args {
     /// Evaluations measured idle, and again beside the large job (one after the other).
     #[arg(long, default_value_t = 200)]
     evaluations: usize,
+    /// N (`task.samples`) of the evaluated experiment 3.
+    #[arg(long, default_value_t = 54)]
+    evaluate_samples: u64,
     /// Small jobs submitted one after the other beside the large job.
     #[arg(long, default_value_t = 10)]
     small_jobs: usize,
@@ -60,8 +64,9 @@ fn large_job() -> Value {
 }
 
 /// `n` evaluations one after the other; their latencies, sorted.
-async fn evaluations(http: &reqwest::Client, base: &str, n: usize) -> Result<Vec<Duration>> {
-    let job = experiment3();
+async fn evaluations(http: &reqwest::Client, base: &str, n: usize, samples: u64) -> Result<Vec<Duration>> {
+    let mut job = experiment3();
+    job["task"]["samples"] = json!(samples);
     let mut out = Vec::with_capacity(n);
     for _ in 0..n {
         let t = Instant::now();
@@ -154,9 +159,14 @@ async fn main() -> Result<()> {
         args.max_running.map_or("default".into(), |n| n.to_string()),
     );
 
-    evaluations(&http, &base, 5).await?; // warm-up
-    let idle = evaluations(&http, &base, args.evaluations).await?;
-    println!("evaluate, idle               {} ({} calls)", summary(&idle), idle.len());
+    let n = args.evaluate_samples;
+    evaluations(&http, &base, 5, n).await?; // warm-up
+    let idle = evaluations(&http, &base, args.evaluations, n).await?;
+    println!(
+        "evaluate N = {n}, idle         {} ({} calls)",
+        summary(&idle),
+        idle.len()
+    );
 
     // The large job, until its k values compute.
     let large = submit(&http, &base, &large_job()).await?;
@@ -171,9 +181,6 @@ async fn main() -> Result<()> {
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    let busy = evaluations(&http, &base, args.evaluations).await?;
-    println!("evaluate, beside the large   {} ({} calls)", summary(&busy), busy.len());
-
     let (mut firsts, mut ends) = (Vec::new(), Vec::new());
     for _ in 0..args.small_jobs {
         let t = Instant::now();
@@ -187,13 +194,19 @@ async fn main() -> Result<()> {
     }
     firsts.sort();
     ends.sort();
-    let v: Value = http.get(format!("{base}/v1/jobs/{large}")).send().await?.json().await?;
     println!(
         "small job beside the large   first event {}; succeeded {} ({} jobs)",
         summary(&firsts),
         summary(&ends),
         firsts.len()
     );
+    let busy = evaluations(&http, &base, args.evaluations, n).await?;
+    println!(
+        "evaluate N = {n}, beside it    {} ({} calls)",
+        summary(&busy),
+        busy.len()
+    );
+    let v: Value = http.get(format!("{base}/v1/jobs/{large}")).send().await?.json().await?;
     println!(
         "the large job meanwhile      {} with {}/{} k done after {:.1} s",
         v["status"].as_str().unwrap_or("?"),

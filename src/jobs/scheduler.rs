@@ -130,7 +130,7 @@ impl Slot {
                 lane.parked -= 1;
                 break;
             }
-            st = sh.granted.wait(st).expect("scheduler lock");
+            st = sh.granted.wait(st).unwrap_or_else(|p| p.into_inner());
         }
         sh.update_rebalance(&st);
     }
