@@ -33,7 +33,7 @@ after(async () => {
 });
 
 /** A fresh browser (its own user-data dir) and one page, with its request log and its errors. */
-async function browser(base, { width = 1280, height = 900, expectHttp = [] } = {}) {
+async function browser(base, { width = 1280, height = 900, expectHttp = [], allowNetworkErrors = false } = {}) {
   const profile = mkdtempSync(join(tmpdir(), "taskplace-chromium-"));
   const context = await chromium.launchPersistentContext(profile, {
     executablePath: "/usr/bin/chromium",
@@ -60,7 +60,9 @@ async function browser(base, { width = 1280, height = 900, expectHttp = [] } = {
   page.on("pageerror", (e) => errors.push(`page error: ${e.message}`));
   page.on("console", (m) => {
     if (m.type() !== "error") return;
-    const expected = expectHttp.some((s) => m.text().includes(`status of ${s}`));
+    const expected =
+      expectHttp.some((s) => m.text().includes(`status of ${s}`)) ||
+      (allowNetworkErrors && /net::ERR_(CONNECTION_REFUSED|INCOMPLETE_CHUNKED_ENCODING|EMPTY_RESPONSE)/.test(m.text()));
     if (!expected) errors.push(`console error: ${m.text()}`);
   });
   const check = () => {
@@ -348,26 +350,43 @@ test("with API keys the console asks for the key once and never puts it in a URL
   }
 });
 
-test("a reload during a running job resumes the chart with no duplicated point", async () => {
-  // Experiment 3 with a large budget: long enough to reload while it runs.
-  const exp3 = JSON.parse(readFileSync(join(ROOT, "examples/experiment3.json"), "utf8"));
-  exp3.optimizer = { patience: 1000, max_cycles: 10000, max_evaluations: 3000, seed: 5 };
-  const { data: sub } = await api(open.base, "POST", "/v1/jobs", exp3);
-  const b = await browser(open.base);
-  const { page } = b;
-  await page.goto(`${open.base}/console/#/jobs/${sub.id}`);
-  await page.waitForFunction(() => Number(document.querySelector("#live-chart")?.dataset.points || 0) > 5, null, { timeout: WAIT });
-  await page.reload();
-  await page.waitForSelector("#live-chart");
-  const during = await page.evaluate(() => document.querySelector("#job-status").textContent);
-  assert.equal(during, "running", "reloaded while it ran");
-  await page.waitForSelector("#per-k", { timeout: WAIT });
-  const keys = await page.$$eval("#live-chart circle.pt", (cs) => cs.map((c) => c.dataset.key));
-  assert.equal(new Set(keys).size, keys.length, "a point drawn twice");
-  const its = (await allEvents(open.base, sub.id)).filter((e) => e.event === "iteration" && e.data.phase !== "feasibility");
-  assert.deepEqual(new Set(keys), new Set(its.map((e) => `${e.data.k_index}:${e.data.step}`)));
-  b.check();
-  await b.close();
+test("a server restart and a reload during a running job resume the chart without gap or duplicate", async () => {
+  // Experiment 3 with a large budget: long enough to restart the server and reload while it runs.
+  const server = await startServer({ flags: ["--workers", "1"] });
+  try {
+    const exp3 = JSON.parse(readFileSync(join(ROOT, "examples/experiment3.json"), "utf8"));
+    exp3.optimizer = { patience: 1000, max_cycles: 10000, max_evaluations: 8000, seed: 5 };
+    const { data: sub } = await api(server.base, "POST", "/v1/jobs", exp3);
+    const b = await browser(server.base, { allowNetworkErrors: true });
+    const { page } = b;
+    const points = () => page.evaluate(() => Number(document.querySelector("#live-chart")?.dataset.points || 0));
+    await page.goto(`${server.base}/console/#/jobs/${sub.id}`);
+    await page.waitForFunction(() => Number(document.querySelector("#live-chart")?.dataset.points || 0) > 5, null, { timeout: WAIT });
+
+    // The server stops (ending the stream; the job goes back to the queue) and starts again: the
+    // EventSource reconnects from the last event it had, and the rerun adds only what is new.
+    await server.restart();
+    const before = await points();
+    await page.waitForFunction((n) => Number(document.querySelector("#live-chart")?.dataset.points || 0) > n, before, { timeout: WAIT });
+    const streams = b.requests.filter((u) => u.includes(`/v1/jobs/${sub.id}/events?`)).length;
+    assert.ok(streams >= 2, `the stream was opened again after the restart (${streams} requests)`);
+    assert.equal(await page.textContent("#job-status"), "running", "reconnected while it ran");
+
+    // A reload starts from the beginning of the log.
+    await page.reload();
+    await page.waitForSelector("#live-chart");
+    assert.equal(await page.textContent("#job-status"), "running", "reloaded while it ran");
+    await page.waitForSelector("#per-k", { timeout: WAIT });
+    const keys = await page.$$eval("#live-chart circle.pt", (cs) => cs.map((c) => c.dataset.key));
+    assert.equal(new Set(keys).size, keys.length, "a point drawn twice");
+    const its = (await allEvents(server.base, sub.id)).filter((e) => e.event === "iteration" && e.data.phase !== "feasibility");
+    assert.deepEqual(new Set(keys), new Set(its.map((e) => `${e.data.k_index}:${e.data.step}`)));
+    assert.equal((await api(server.base, "GET", `/v1/jobs/${sub.id}`)).data.attempts, 2);
+    b.check();
+    await b.close();
+  } finally {
+    await server.stop();
+  }
 });
 
 test("the pages work at a phone's width (390 px)", async () => {

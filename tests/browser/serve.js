@@ -31,30 +31,42 @@ export async function startServer({ keys, flags = [] } = {}) {
     args.push("--api-keys-file", file);
   }
   const log = [];
-  const child = spawn(BIN, args, { stdio: ["ignore", "pipe", "pipe"], env: { ...process.env, TASKPLACE_LOG: "warn" } });
-  child.stdout.on("data", (d) => log.push(String(d)));
-  child.stderr.on("data", (d) => log.push(String(d)));
   const base = `http://127.0.0.1:${port}`;
-  const deadline = Date.now() + 60_000;
-  for (;;) {
-    if (child.exitCode !== null) throw new Error(`the server exited: ${log.join("")}`);
-    try {
-      if ((await fetch(`${base}/readyz`)).ok) break;
-    } catch {
-      // not listening yet
+  let child;
+  const launch = async () => {
+    child = spawn(BIN, args, { stdio: ["ignore", "pipe", "pipe"], env: { ...process.env, TASKPLACE_LOG: "warn" } });
+    child.stdout.on("data", (d) => log.push(String(d)));
+    child.stderr.on("data", (d) => log.push(String(d)));
+    const deadline = Date.now() + 60_000;
+    for (;;) {
+      if (child.exitCode !== null) throw new Error(`the server exited: ${log.join("")}`);
+      try {
+        if ((await fetch(`${base}/readyz`)).ok) return;
+      } catch {
+        // not listening yet
+      }
+      if (Date.now() > deadline) throw new Error(`the server did not become ready: ${log.join("")}`);
+      await new Promise((r) => setTimeout(r, 200));
     }
-    if (Date.now() > deadline) throw new Error(`the server did not become ready: ${log.join("")}`);
-    await new Promise((r) => setTimeout(r, 200));
-  }
+  };
+  const terminate = async () => {
+    if (child.exitCode === null) {
+      const exited = new Promise((r) => child.once("exit", r));
+      child.kill("SIGTERM");
+      await exited;
+    }
+  };
+  await launch();
   return {
     base,
     log,
+    /** Stop gracefully and start again on the same port and store (running jobs run again). */
+    async restart() {
+      await terminate();
+      await launch();
+    },
     async stop() {
-      if (child.exitCode === null) {
-        const exited = new Promise((r) => child.once("exit", r));
-        child.kill("SIGTERM");
-        await exited;
-      }
+      await terminate();
       rmSync(dir, { recursive: true, force: true });
     },
   };
