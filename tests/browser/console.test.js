@@ -389,6 +389,23 @@ test("a server restart and a reload during a running job resume the chart withou
   }
 });
 
+test("cancel stops a running job", async () => {
+  const exp3 = JSON.parse(readFileSync(join(ROOT, "examples/experiment3.json"), "utf8"));
+  exp3.optimizer = { patience: 1000, max_cycles: 10000, max_evaluations: 100000, seed: 6 };
+  const { data: sub } = await api(open.base, "POST", "/v1/jobs", exp3);
+  const b = await browser(open.base);
+  const { page } = b;
+  await page.goto(`${open.base}/console/#/jobs/${sub.id}`);
+  await page.waitForFunction(() => document.querySelector("#job-status")?.textContent === "running", null, { timeout: WAIT });
+  await page.click("#cancel");
+  await page.waitForFunction(() => document.querySelector("#job-status")?.textContent === "cancelled", null, { timeout: WAIT });
+  assert.equal(await page.isHidden("#cancel"), true);
+  assert.equal((await api(open.base, "GET", `/v1/jobs/${sub.id}`)).data.status, "cancelled");
+  await shot(page, "job-cancelled");
+  b.check();
+  await b.close();
+});
+
 test("the pages work at a phone's width (390 px)", async () => {
   const b = await browser(open.base, { width: 390, height: 844 });
   const { page } = b;
