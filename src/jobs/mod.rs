@@ -42,7 +42,7 @@ use model::{JobRecord, JobStatus, StatusChange, StoredEvent};
 /// Sizes of the queue and the pool.
 #[derive(Debug, Clone)]
 pub struct JobsConfig {
-    /// Rayon worker threads.
+    /// Threads computing jobs at once (the scheduler's slots, shared fairly between running jobs).
     pub workers: usize,
     /// Jobs computing at once; the scheduler shares the workers fairly between them.
     pub max_running: usize,

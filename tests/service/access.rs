@@ -42,6 +42,25 @@ fn req(method: reqwest::Method, url: String, key: Option<&str>) -> reqwest::Requ
     }
 }
 
+/// The status of `GET url` with this key, or without one.
+async fn get_status(url: String, key: Option<&str>) -> u16 {
+    req(reqwest::Method::GET, url, key)
+        .send()
+        .await
+        .unwrap()
+        .status()
+        .as_u16()
+}
+
+/// Poll `GET url` with `key` until it answers `want`: the server has seen a change of the keys file.
+async fn wait_status(url: &str, key: &str, want: u16, failure: &str) {
+    let deadline = tokio::time::Instant::now() + GUARD;
+    while get_status(url.to_string(), Some(key)).await != want {
+        assert!(tokio::time::Instant::now() < deadline, "{failure}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
 async fn submit_as(base: &str, key: &str, job: &Value) -> reqwest::Response {
     req(reqwest::Method::POST, format!("{base}/v1/jobs"), Some(key))
         .json(job)
@@ -231,22 +250,9 @@ async fn keys_are_rotated_by_rewriting_the_file() {
     let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string();
     let new_alice = "alice-rotated-key-55555555";
     write_keys(&dir.path().join("keys"), &format!("alice {new_alice}\nbob {BOB}\n"));
-    let status = |key: &'static str| {
-        let url = format!("{}/v1/jobs/{id}", s.base);
-        async move {
-            req(reqwest::Method::GET, url, Some(key))
-                .send()
-                .await
-                .unwrap()
-                .status()
-                .as_u16()
-        }
-    };
-    let deadline = tokio::time::Instant::now() + GUARD;
-    while status(ALICE).await != 401 {
-        assert!(tokio::time::Instant::now() < deadline, "the old key still works");
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
+    let url = format!("{}/v1/jobs/{id}", s.base);
+    let status = |key: &'static str| get_status(url.clone(), Some(key));
+    wait_status(&url, ALICE, 401, "the old key still works").await;
     // The new key speaks for the same owner: Alice's job is hers still.
     assert_eq!(status(new_alice).await, 200);
     assert_eq!(status(BOB).await, 404);
@@ -313,19 +319,8 @@ async fn a_ticket_survives_the_removal_of_another_key_of_its_owner() {
     let keys = dir.path().join("keys");
     write_keys(&keys, &format!("alice {ALICE}\nalice {alice2}\nbob {BOB}\n"));
     // Wait for the reload: the second key is accepted.
-    let get = |url: String, key: Option<&'static str>| async move {
-        req(reqwest::Method::GET, url, key)
-            .send()
-            .await
-            .unwrap()
-            .status()
-            .as_u16()
-    };
-    let deadline = tokio::time::Instant::now() + GUARD;
-    while get(format!("{}/v1/jobs", s.base), Some(alice2)).await != 200 {
-        assert!(tokio::time::Instant::now() < deadline, "the new key is never accepted");
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
+    let jobs = format!("{}/v1/jobs", s.base);
+    wait_status(&jobs, alice2, 200, "the new key is never accepted").await;
     let id = submit_as(&s.base, alice2, &small_job())
         .await
         .json::<Value>()
@@ -347,20 +342,21 @@ async fn a_ticket_survives_the_removal_of_another_key_of_its_owner() {
     };
     let (old_url, new_url) = (ticket(ALICE).await, ticket(alice2).await);
     for url in [&old_url, &new_url] {
-        assert_eq!(get(format!("{}{url}", s.base), None).await, 200, "before the rotation");
+        assert_eq!(
+            get_status(format!("{}{url}", s.base), None).await,
+            200,
+            "before the rotation"
+        );
     }
     // Remove the old key's line; once the reload is seen (the old key is refused) ...
     write_keys(&keys, &format!("alice {alice2}\nbob {BOB}\n"));
-    while get(format!("{}/v1/jobs", s.base), Some(ALICE)).await != 401 {
-        assert!(tokio::time::Instant::now() < deadline, "the old key still works");
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
+    wait_status(&jobs, ALICE, 401, "the old key still works").await;
     // ... the new key's ticket still opens the stream, and the old key's does not.
     let r = http().get(format!("{}{new_url}", s.base)).send().await.unwrap();
     assert_eq!(r.status(), 200);
     let first = read_sse_until(r, |_| true).await;
     assert_eq!(status_of(&first[0]), Some("queued"));
-    assert_eq!(get(format!("{}{old_url}", s.base), None).await, 401);
+    assert_eq!(get_status(format!("{}{old_url}", s.base), None).await, 401);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
