@@ -448,7 +448,7 @@ mod tests {
         from_json_value(v).unwrap()
     }
 
-    /// Records the order of k values seen, and the first time a k of this job reported a cycle.
+    /// When the job first reported progress; cancels the job on request.
     struct Watch {
         first_cycle: Mutex<Option<Instant>>,
         cancel: AtomicBool,
