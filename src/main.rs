@@ -70,7 +70,8 @@ struct ServeArgs {
     /// Address to listen on (REST and gRPC).
     #[arg(long, env = "TASKPLACE_ADDR", default_value = "127.0.0.1:8080")]
     addr: std::net::SocketAddr,
-    /// The store: `sqlite://PATH` (created with its folder and schema if missing).
+    /// The store: `sqlite://PATH` (created with its folder and schema if missing), or
+    /// `postgres://USER@HOST:PORT/DB`, which any number of replicas share.
     #[arg(long, env = "TASKPLACE_DATABASE_URL", default_value = taskplace::server::DEFAULT_DATABASE_URL)]
     database_url: String,
     /// Rayon worker threads (default: the number of cores).
@@ -120,6 +121,16 @@ struct ServeArgs {
     /// How long a store operation waits for a locked database before answering 503.
     #[arg(long, env = "TASKPLACE_STORE_BUSY_TIMEOUT", default_value = "5s")]
     store_busy_timeout: humantime::Duration,
+    /// How long a running job stays leased to this replica without a renewal (renewed every third of
+    /// it); a replica that dies has its jobs run again elsewhere after about this long.
+    #[arg(long, env = "TASKPLACE_LEASE_TTL", default_value = "30s")]
+    lease_ttl: humantime::Duration,
+    /// Runs a job may start: when the lease of its last one lapses, it fails with `abandoned`.
+    #[arg(long, env = "TASKPLACE_MAX_ATTEMPTS", default_value_t = 3)]
+    max_attempts: u32,
+    /// This replica's name in leases and logs (a random suffix is added; default `replica`).
+    #[arg(long, env = "TASKPLACE_REPLICA_ID")]
+    replica_id: Option<String>,
 }
 
 fn serve(args: ServeArgs) -> Result<()> {
@@ -144,6 +155,14 @@ fn serve(args: ServeArgs) -> Result<()> {
     if let Some(n) = args.queue_capacity {
         jobs.queue_capacity = n;
     }
+    jobs.lease_ttl = args.lease_ttl.into();
+    anyhow::ensure!(
+        jobs.lease_ttl >= std::time::Duration::from_millis(300),
+        "--lease-ttl must be at least 300ms (it is renewed every third of it)"
+    );
+    anyhow::ensure!(args.max_attempts > 0, "--max-attempts must be at least 1");
+    jobs.max_attempts = args.max_attempts;
+    jobs.replica_id = taskplace::jobs::replica_id(args.replica_id.as_deref());
     jobs.limits = Limits {
         max_points: args.max_points,
         max_samples: args.max_samples,
@@ -163,7 +182,7 @@ fn serve(args: ServeArgs) -> Result<()> {
     let config = taskplace::server::ServerConfig {
         addr: args.addr,
         database_url: args.database_url,
-        store: taskplace::store::sqlite::StoreOptions {
+        store: taskplace::store::StoreOptions {
             busy_timeout: args.store_busy_timeout.into(),
         },
         jobs,

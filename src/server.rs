@@ -16,7 +16,7 @@ use crate::api::auth::{ApiKeys, Auth, KeysFileError};
 use crate::api::grpc::{TaskplaceService, pb};
 use crate::api::rest::{self, AppState};
 use crate::jobs::{Caller, JobService, JobsConfig};
-use crate::store::sqlite::{SqliteStore, StoreOptions};
+use crate::store::{Store, StoreOptions};
 
 /// The default store: an SQLite file under `./data/`, created with its folder on first start.
 pub const DEFAULT_DATABASE_URL: &str = "sqlite://data/taskplace.db";
@@ -30,7 +30,7 @@ pub const DRAIN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5)
 #[derive(Debug, Clone)]
 pub struct ServerConfig {
     pub addr: SocketAddr,
-    /// `sqlite://PATH` (the file is created if missing).
+    /// `sqlite://PATH` (the file is created if missing) or `postgres://…` (shared by replicas).
     pub database_url: String,
     pub store: StoreOptions,
     pub jobs: JobsConfig,
@@ -123,6 +123,20 @@ async fn access_log(req: axum::extract::Request, next: axum::middleware::Next) -
     resp
 }
 
+/// A database URL for the log: a password in it is replaced by `***`.
+fn redacted(url: &str) -> String {
+    match (url.find("://"), url.rfind('@')) {
+        (Some(scheme), Some(at)) if at > scheme => {
+            let creds = &url[scheme + 3..at];
+            match creds.split_once(':') {
+                Some((user, _)) => format!("{}{user}:***{}", &url[..scheme + 3], &url[at..]),
+                None => url.to_string(),
+            }
+        }
+        _ => url.to_string(),
+    }
+}
+
 /// A running server.
 pub struct Server {
     local_addr: SocketAddr,
@@ -130,7 +144,7 @@ pub struct Server {
     serving: Arc<AtomicBool>,
     health: HealthReporter,
     jobs: JobService,
-    store: Arc<SqliteStore>,
+    store: Arc<dyn Store>,
     task: tokio::task::JoinHandle<std::io::Result<()>>,
 }
 
@@ -154,7 +168,8 @@ impl Server {
                 Auth::Keys(keys)
             }
         };
-        let store = Arc::new(SqliteStore::connect_with(&config.database_url, config.store).await?);
+        let store = crate::store::connect(&config.database_url, config.store).await?;
+        let replica = config.jobs.replica_id.clone();
         let jobs = JobService::start(store.clone(), config.jobs, token.clone()).await?;
         let serving = Arc::new(AtomicBool::new(true));
 
@@ -206,7 +221,8 @@ impl Server {
                 .with_graceful_shutdown(t.cancelled_owned())
                 .await
         });
-        tracing::info!(%local_addr, database = %config.database_url, "taskplace serving REST and gRPC");
+        tracing::info!(%local_addr, database = %redacted(&config.database_url), replica = %replica,
+            "taskplace serving REST and gRPC");
         Ok(Server {
             local_addr,
             token,

@@ -1,6 +1,7 @@
 //! Live fan-out of recorded events to subscribers in this process. The store is the truth: a subscriber
 //! first reads what is recorded, then follows the live channel, and falls back to the store whenever it
-//! lags, the channel closes, or nothing arrives for a while (another replica may be writing).
+//! lags, the channel closes, or nothing arrives for a while. Events another replica recorded arrive as
+//! [`Live::Recorded`] (from the store's notifications): the subscriber then reads them from the store.
 
 use std::collections::HashMap;
 use std::sync::Mutex;
@@ -11,13 +12,22 @@ use super::model::StoredEvent;
 
 const CHANNEL_CAPACITY: usize = 1024;
 
+/// What a subscriber of a job hears.
+#[derive(Debug, Clone)]
+pub enum Live {
+    /// An event this process recorded.
+    Event(StoredEvent),
+    /// Events up to this sequence number were recorded, possibly by another replica.
+    Recorded(u64),
+}
+
 #[derive(Default)]
 pub struct Hub {
-    channels: Mutex<HashMap<String, broadcast::Sender<StoredEvent>>>,
+    channels: Mutex<HashMap<String, broadcast::Sender<Live>>>,
 }
 
 impl Hub {
-    pub fn subscribe(&self, job_id: &str) -> broadcast::Receiver<StoredEvent> {
+    pub fn subscribe(&self, job_id: &str) -> broadcast::Receiver<Live> {
         let mut map = self.channels.lock().expect("hub lock");
         map.entry(job_id.to_string())
             .or_insert_with(|| broadcast::channel(CHANNEL_CAPACITY).0)
@@ -29,10 +39,17 @@ impl Hub {
     pub fn publish(&self, ev: &StoredEvent) {
         let mut map = self.channels.lock().expect("hub lock");
         if let Some(tx) = map.get(&ev.job_id) {
-            let _ = tx.send(ev.clone());
+            let _ = tx.send(Live::Event(ev.clone()));
         }
         if ev.is_terminal() {
             map.remove(&ev.job_id);
+        }
+    }
+
+    /// Tell a job's subscribers, if it has any here, that events up to `seq` were recorded.
+    pub fn notify(&self, job_id: &str, seq: u64) {
+        if let Some(tx) = self.channels.lock().expect("hub lock").get(job_id) {
+            let _ = tx.send(Live::Recorded(seq));
         }
     }
 

@@ -18,6 +18,8 @@ pub const QUEUE_CAPACITY: &str = "taskplace_queue_capacity";
 pub const RUNNING: &str = "taskplace_running_jobs";
 pub const STORE_ERRORS: &str = "taskplace_store_errors_total";
 pub const AUTH_FAILURES: &str = "taskplace_auth_failures_total";
+pub const LEASES_EXPIRED: &str = "taskplace_leases_expired_total";
+pub const LEASES_LOST: &str = "taskplace_leases_lost_total";
 
 static HANDLE: OnceLock<Option<PrometheusHandle>> = OnceLock::new();
 
@@ -53,6 +55,14 @@ fn describe() {
     metrics::describe_counter!(
         STORE_ERRORS,
         "Store operations of running jobs that failed (and are retried), by operation"
+    );
+    metrics::describe_counter!(
+        LEASES_EXPIRED,
+        "Running jobs this replica took back because their lease expired, by what became of them"
+    );
+    metrics::describe_counter!(
+        LEASES_LOST,
+        "Runs on this replica stopped because their lease had expired and was taken back"
     );
     metrics::describe_counter!(
         AUTH_FAILURES,

@@ -8,11 +8,15 @@
 //!   channel, is recorded in batches, then fanned out live ([`hub`]).
 //! - Cancellation sets a per-job flag that the solver polls (`Observer::cancelled`); the store keeps the
 //!   request so that any replica's worker sees it.
-//! - Shutdown stops the dispatcher and asks running solves to stop; their jobs go back to `queued`.
-//!   At start-up, jobs left `running` by a process that died are queued again. Results are
-//!   deterministic, and the events an earlier attempt recorded are not recorded twice.
+//! - A claimed job is leased to this replica and its lease renewed while it runs ([`lease`]); every
+//!   replica that runs jobs takes back jobs whose lease expired (their replica died), so any number of
+//!   replicas can share one store. Shutdown stops the dispatcher and asks running solves to stop; their
+//!   jobs go back to `queued` at once. Results are deterministic, and the events an earlier attempt
+//!   recorded are not recorded twice.
+//! - Events recorded by another replica reach this one's subscribers through the store's notifications.
 
 pub mod hub;
+mod lease;
 pub mod limits;
 pub mod metrics;
 pub mod model;
@@ -33,8 +37,9 @@ use crate::domain::spec::JobSpec;
 use crate::domain::task::Placement;
 use crate::error::ServiceError;
 use crate::store::{CancelOutcome, Inserted, JobFilter, NewJob, QueueCaps, Store};
+use hub::Live;
 pub use limits::Limits;
-use model::{JobRecord, JobStatus, StatusChange, StoredEvent};
+use model::{JobRecord, JobStatus, StoredEvent};
 
 /// Sizes of the queue and the pool.
 #[derive(Debug, Clone)]
@@ -52,7 +57,28 @@ pub struct JobsConfig {
     pub run_jobs: bool,
     /// What one job may ask for.
     pub limits: Limits,
+    /// This replica's name in the leases it holds (unique per process: see [`replica_id`]).
+    pub replica_id: String,
+    /// How long a claimed job stays leased without a renewal (`--lease-ttl`); its holder renews it every
+    /// third of this. A dead replica's jobs run again about this long after it died.
+    pub lease_ttl: Duration,
+    /// Runs a job may start before a lapsed lease ends it `abandoned` instead of queueing it again.
+    pub max_attempts: u32,
 }
+
+/// A replica id unique to this process: `NAME-` (or none) followed by a random suffix, so that two
+/// processes given the same name still hold distinct leases.
+pub fn replica_id(name: Option<&str>) -> String {
+    let suffix = &uuid::Uuid::new_v4().simple().to_string()[..8];
+    match name {
+        Some(n) if !n.is_empty() => format!("{n}-{suffix}"),
+        _ => format!("replica-{suffix}"),
+    }
+}
+
+/// The default lease: renewed every 10 s, so a replica must be unreachable or stalled for 30 s before
+/// its jobs are taken back (the default).
+pub const DEFAULT_LEASE_TTL: Duration = Duration::from_secs(30);
 
 impl Default for JobsConfig {
     fn default() -> Self {
@@ -64,6 +90,9 @@ impl Default for JobsConfig {
             retry_after_secs: 5,
             run_jobs: true,
             limits: Limits::default(),
+            replica_id: replica_id(None),
+            lease_ttl: DEFAULT_LEASE_TTL,
+            max_attempts: 3,
         }
     }
 }
@@ -191,24 +220,28 @@ impl JobService {
             shutdown,
             tasks: TaskTracker::new(),
         });
-        // Start-up recovery: a job still `running` was interrupted (crash, kill); run it again. Only an
-        // instance that runs jobs recovers them: an API-only instance must not requeue the jobs a worker
-        // instance is running. (One worker instance per store: running jobs carry no lease yet.)
-        let recover = if inner.config.run_jobs {
-            inner.store.running_jobs().await?
-        } else {
-            Vec::new()
-        };
-        for id in recover {
-            let change =
-                StatusChange::new(JobStatus::Queued).with_reason("interrupted by a restart; it will run again");
-            if let Some(ev) = inner.store.requeue(&id, &change).await? {
-                tracing::info!(job = %id, "requeued an interrupted job");
-                inner.hub.publish(&ev);
-            }
+        if let Some(mut notified) = inner.store.notifications() {
+            // Events recorded by other replicas (and this one's, which subscribers skip as seen).
+            let i = inner.clone();
+            inner.tasks.spawn(async move {
+                loop {
+                    tokio::select! {
+                        r = notified.recv() => match r {
+                            Ok(n) => i.hub.notify(&n.job_id, n.seq),
+                            Err(broadcast::error::RecvError::Lagged(_)) => {}
+                            Err(broadcast::error::RecvError::Closed) => return,
+                        },
+                        _ = i.shutdown.cancelled() => return,
+                    }
+                }
+            });
         }
         let svc = JobService { inner };
         if svc.inner.config.run_jobs {
+            // Only an instance that runs jobs takes back expired leases: an API-only one (`run_jobs`
+            // false) touches no running job. The first reap also recovers the jobs a previous process
+            // left running, once their lease has expired.
+            svc.inner.tasks.spawn(lease::reap(svc.inner.clone()));
             let d = svc.inner.clone();
             svc.inner.tasks.spawn(run::dispatch(d));
         }
@@ -465,8 +498,10 @@ async fn follow(inner: Arc<Inner>, id: String, mut after: u64, out: mpsc::Sender
             };
             match msg {
                 Err(_) => continue 'outer,
-                Ok(Ok(ev)) if ev.seq <= after => {}
-                Ok(Ok(ev)) if ev.seq == after + 1 => {
+                Ok(Ok(Live::Recorded(seq))) if seq <= after => {}
+                Ok(Ok(Live::Recorded(_))) => continue 'outer,
+                Ok(Ok(Live::Event(ev))) if ev.seq <= after => {}
+                Ok(Ok(Live::Event(ev))) if ev.seq == after + 1 => {
                     after = ev.seq;
                     let terminal = ev.is_terminal();
                     if !send(&inner, &out, ev).await || terminal {

@@ -10,6 +10,7 @@ use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc, oneshot};
 use tokio_util::sync::CancellationToken;
 
 use super::Inner;
+use super::lease::{self, Held};
 use super::metrics as m;
 use super::model::{
     BestPlacement, BestSoFar, EventKind, JobFailure, JobProgress, JobRecord, JobStatus, NewEvent, Outcome,
@@ -19,6 +20,7 @@ use crate::domain::DomainError;
 use crate::domain::error::from_json_value;
 use crate::domain::solve::{KOptimum, Observer, Progress, SolveResult, solve};
 use crate::domain::spec::JobSpec;
+use crate::store::Claimed;
 
 /// Claim queued jobs while fewer than `max_running` run.
 pub(super) async fn dispatch(inner: Arc<Inner>) {
@@ -32,7 +34,11 @@ pub(super) async fn dispatch(inner: Arc<Inner>) {
             if inner.shutdown.is_cancelled() {
                 return;
             }
-            match inner.store.claim_next().await {
+            match inner
+                .store
+                .claim_next(&inner.config.replica_id, inner.config.lease_ttl)
+                .await
+            {
                 Ok(Some(c)) => break c,
                 Ok(None) => {}
                 Err(e) => tracing::warn!(error = %e, "cannot claim a job"),
@@ -45,7 +51,7 @@ pub(super) async fn dispatch(inner: Arc<Inner>) {
             }
         };
         let i = inner.clone();
-        inner.tasks.spawn(run_job(i, claimed.0, claimed.1, permit));
+        inner.tasks.spawn(run_job(i, claimed, permit));
     }
 }
 
@@ -142,6 +148,7 @@ impl ProgressTracker {
 struct JobObserver {
     tx: mpsc::Sender<Progress>,
     cancel: Arc<AtomicBool>,
+    held: Arc<Held>,
     timed_out: Arc<AtomicBool>,
     shutdown: CancellationToken,
 }
@@ -154,7 +161,10 @@ impl Observer for JobObserver {
     }
 
     fn cancelled(&self) -> bool {
-        self.cancel.load(Ordering::Relaxed) || self.timed_out.load(Ordering::Relaxed) || self.shutdown.is_cancelled()
+        self.cancel.load(Ordering::Relaxed)
+            || self.timed_out.load(Ordering::Relaxed)
+            || self.shutdown.is_cancelled()
+            || self.held.is_lost()
     }
 }
 
@@ -185,8 +195,10 @@ fn internal(message: String) -> JobFailure {
 
 type SolveOutput = std::thread::Result<Result<SolveResult, DomainError>>;
 
-async fn run_job(inner: Arc<Inner>, rec: JobRecord, claimed: StoredEvent, _slot: OwnedSemaphorePermit) {
-    inner.hub.publish(&claimed);
+async fn run_job(inner: Arc<Inner>, claimed: Claimed, _slot: OwnedSemaphorePermit) {
+    inner.hub.publish(&claimed.event);
+    let rec = claimed.job;
+    let held = lease::hold(&inner, claimed.lease);
     let id = rec.id.clone();
     let started = Instant::now();
     let cancel = Arc::new(AtomicBool::new(rec.cancel_requested));
@@ -194,14 +206,18 @@ async fn run_job(inner: Arc<Inner>, rec: JobRecord, claimed: StoredEvent, _slot:
 
     let outcome = match from_json_value::<JobSpec>(rec.spec.clone()) {
         Err(e) => Some(Outcome::Failed(failure(&DomainError::Spec(e)))),
-        Ok(spec) => solve_and_record(&inner, &rec, spec, &cancel).await,
+        Ok(spec) => solve_and_record(&inner, &rec, spec, &cancel, &held).await,
     };
     inner.live.lock().expect("live lock").remove(&id);
+    if held.is_lost() {
+        // Another replica runs it now; this run's end is not ours to record.
+        return;
+    }
 
     let Some(outcome) = outcome else {
         // Stopped by the shutdown: back to the queue, to run again on the next start.
         let change = StatusChange::new(JobStatus::Queued).with_reason("the server stopped; it will run again");
-        match inner.store.requeue(&id, &change).await {
+        match inner.store.requeue(&held.lease, &change).await {
             Ok(Some(ev)) => inner.hub.publish(&ev),
             Ok(None) => {}
             Err(e) => tracing::warn!(job = %id, error = %e, "cannot requeue; recovery will at start-up"),
@@ -217,14 +233,14 @@ async fn run_job(inner: Arc<Inner>, rec: JobRecord, claimed: StoredEvent, _slot:
     // `running`, so a restart meanwhile runs it again and, being deterministic, gets the same result).
     let mut backoff = Duration::from_millis(200);
     loop {
-        match inner.store.finish(&id, &outcome).await {
+        match inner.store.finish(&held.lease, &outcome).await {
             Ok(Some(ev)) => {
                 inner.hub.publish(&ev);
                 ::metrics::counter!(m::FINISHED, "status" => status.as_str()).increment(1);
                 ::metrics::histogram!(m::DURATION, "status" => status.as_str()).record(started.elapsed().as_secs_f64());
                 tracing::info!(job = %id, %status, seconds = started.elapsed().as_secs_f64(), "job finished");
             }
-            Ok(None) => tracing::warn!(job = %id, "job was no longer running when it finished"),
+            Ok(None) => held.mark_lost(),
             Err(e) => {
                 ::metrics::counter!(m::STORE_ERRORS, "op" => "finish").increment(1);
                 tracing::error!(job = %id, error = %e, retry_in = ?backoff, "cannot record the end of a job");
@@ -251,6 +267,7 @@ async fn solve_and_record(
     rec: &JobRecord,
     spec: JobSpec,
     cancel: &Arc<AtomicBool>,
+    held: &Arc<Held>,
 ) -> Option<Outcome> {
     let id = &rec.id;
     let mut tracker = ProgressTracker {
@@ -285,6 +302,7 @@ async fn solve_and_record(
     let observer = JobObserver {
         tx,
         cancel: cancel.clone(),
+        held: held.clone(),
         timed_out: timed_out.clone(),
         shutdown: inner.shutdown.clone(),
     };
@@ -326,7 +344,7 @@ async fn solve_and_record(
                             }
                         }),
                 );
-                record(inner, id, &mut pending, &tracker.progress).await;
+                record(inner, held, &mut pending, &tracker.progress).await;
             }
             _ = &mut limit, if !timed_out.load(Ordering::Relaxed) => {
                 tracing::warn!(job = %id, timeout = ?timeout, "the job reached its wall-clock limit");
@@ -338,7 +356,7 @@ async fn solve_and_record(
                     cancel.store(true, Ordering::Relaxed);
                 }
                 if !pending.is_empty() {
-                    record(inner, id, &mut pending, &tracker.progress).await;
+                    record(inner, held, &mut pending, &tracker.progress).await;
                 }
             }
         }
@@ -346,7 +364,7 @@ async fn solve_and_record(
     // What the solver sent last must be recorded before the terminal status.
     let mut backoff = Duration::from_millis(200);
     while !pending.is_empty() && !inner.shutdown.is_cancelled() {
-        record(inner, id, &mut pending, &tracker.progress).await;
+        record(inner, held, &mut pending, &tracker.progress).await;
         if !pending.is_empty() {
             tokio::select! {
                 _ = tokio::time::sleep(backoff) => {}
@@ -380,14 +398,20 @@ async fn solve_and_record(
 }
 
 /// Record the pending events (with the progress they lead to); on failure keep them for the next try.
-async fn record(inner: &Arc<Inner>, id: &str, pending: &mut Vec<NewEvent>, progress: &JobProgress) {
+/// Refused (the lease was lost): they are dropped, and the run stops.
+async fn record(inner: &Arc<Inner>, held: &Held, pending: &mut Vec<NewEvent>, progress: &JobProgress) {
     if pending.is_empty() {
         return;
     }
-    match inner.store.append_events(id, pending, progress).await {
-        Ok(stored) => {
+    let id = &held.lease.job_id;
+    match inner.store.append_events(&held.lease, pending, progress).await {
+        Ok(Some(stored)) => {
             pending.clear();
             stored.iter().for_each(|e| inner.hub.publish(e));
+        }
+        Ok(None) => {
+            pending.clear();
+            held.mark_lost();
         }
         Err(e) => {
             ::metrics::counter!(m::STORE_ERRORS, "op" => "append_events").increment(1);

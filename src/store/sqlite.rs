@@ -13,31 +13,17 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use async_trait::async_trait;
-use sqlx::sqlite::{
-    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteRow, SqliteSynchronous,
-};
-use sqlx::{Row, Sqlite, Transaction};
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{Sqlite, Transaction};
 
-use super::{CancelOutcome, Inserted, JobFilter, NewJob, QueueCaps, Store, StoreError};
+use super::rows::{self, corrupt};
+use super::{
+    CancelOutcome, Claimed, EndColumns, Expired, Inserted, JobFilter, Lease, NewJob, QueueCaps, Store, StoreError,
+    StoreOptions, expired_lease,
+};
 use crate::jobs::model::{
-    EventKind, JobFailure, JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StatusCounts,
-    StoredEvent, now_rfc3339,
+    JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StatusCounts, StoredEvent, now_rfc3339,
 };
-
-/// How the store waits for a locked database.
-#[derive(Debug, Clone, Copy)]
-pub struct StoreOptions {
-    /// How long a statement waits for another process's lock before the store answers `Unavailable`.
-    pub busy_timeout: Duration,
-}
-
-impl Default for StoreOptions {
-    fn default() -> Self {
-        Self {
-            busy_timeout: Duration::from_secs(5),
-        }
-    }
-}
 
 struct Pools {
     writer: SqlitePool,
@@ -57,10 +43,6 @@ type FileId = (u64, u64);
 
 fn unavailable(e: sqlx::Error) -> StoreError {
     StoreError::Unavailable(e.to_string())
-}
-
-fn corrupt(what: &str, e: impl std::fmt::Display) -> StoreError {
-    StoreError::Corrupt(format!("{what}: {e}"))
 }
 
 /// The file path of a `sqlite:` URL, if it names a file.
@@ -105,7 +87,7 @@ async fn open_pools(options: &SqliteConnectOptions) -> Result<Pools, StoreError>
         .connect_with(options.clone())
         .await
         .map_err(unavailable)?;
-    sqlx::migrate!("./migrations")
+    sqlx::migrate!("./migrations/sqlite")
         .run(&writer)
         .await
         .map_err(|e| StoreError::Unavailable(format!("migrations: {e}")))?;
@@ -188,6 +170,17 @@ impl SqliteStore {
         Ok(self.pools().await?.writer.clone())
     }
 
+    /// A write transaction that takes the database's write lock at once (`BEGIN IMMEDIATE`, waiting up
+    /// to the busy timeout): a deferred one that reads first could not upgrade while another process
+    /// (a second replica on the file) writes, and would fail at once instead of waiting.
+    async fn write(&self) -> Result<Transaction<'static, Sqlite>, StoreError> {
+        self.writer()
+            .await?
+            .begin_with("BEGIN IMMEDIATE")
+            .await
+            .map_err(unavailable)
+    }
+
     async fn reader(&self) -> Result<SqlitePool, StoreError> {
         Ok(self.pools().await?.reader.clone())
     }
@@ -200,48 +193,6 @@ impl SqliteStore {
     }
 }
 
-fn job_from_row(row: &SqliteRow) -> Result<JobRecord, StoreError> {
-    let get =
-        |c: &str| -> Result<Option<String>, StoreError> { row.try_get::<Option<String>, _>(c).map_err(unavailable) };
-    let status: String = row.try_get("status").map_err(unavailable)?;
-    let spec: String = row.try_get("spec").map_err(unavailable)?;
-    let progress: String = row.try_get("progress").map_err(unavailable)?;
-    Ok(JobRecord {
-        seq: row.try_get("seq").map_err(unavailable)?,
-        id: row.try_get("id").map_err(unavailable)?,
-        status: JobStatus::parse(&status).ok_or_else(|| corrupt("status", &status))?,
-        spec: serde_json::from_str(&spec).map_err(|e| corrupt("spec", e))?,
-        created_at: row.try_get("created_at").map_err(unavailable)?,
-        started_at: get("started_at")?,
-        finished_at: get("finished_at")?,
-        progress: serde_json::from_str(&progress).map_err(|e| corrupt("progress", e))?,
-        result: get("result")?
-            .map(|s| serde_json::from_str(&s))
-            .transpose()
-            .map_err(|e| corrupt("result", e))?,
-        error: get("error")?
-            .map(|s| serde_json::from_str::<JobFailure>(&s))
-            .transpose()
-            .map_err(|e| corrupt("error", e))?,
-        cancel_requested: row.try_get::<i64, _>("cancel_requested").map_err(unavailable)? != 0,
-        attempts: row.try_get::<i64, _>("attempts").map_err(unavailable)? as u32,
-        owner: row.try_get("owner").map_err(unavailable)?,
-        idempotency_key: get("idempotency_key")?,
-    })
-}
-
-fn event_from_row(row: &SqliteRow) -> Result<StoredEvent, StoreError> {
-    let kind: String = row.try_get("kind").map_err(unavailable)?;
-    let data: String = row.try_get("data").map_err(unavailable)?;
-    Ok(StoredEvent {
-        job_id: row.try_get("job_id").map_err(unavailable)?,
-        seq: row.try_get::<i64, _>("seq").map_err(unavailable)? as u64,
-        kind: EventKind::parse(&kind).ok_or_else(|| corrupt("event kind", &kind))?,
-        data: serde_json::from_str(&data).map_err(|e| corrupt("event data", e))?,
-        created_at: row.try_get("created_at").map_err(unavailable)?,
-    })
-}
-
 async fn fetch_job(conn: &mut sqlx::SqliteConnection, id: &str) -> Result<Option<JobRecord>, StoreError> {
     let sql = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?");
     sqlx::query(sqlx::AssertSqlSafe(sql))
@@ -249,7 +200,7 @@ async fn fetch_job(conn: &mut sqlx::SqliteConnection, id: &str) -> Result<Option
         .fetch_optional(conn)
         .await
         .map_err(unavailable)?
-        .map(|r| job_from_row(&r))
+        .map(|r| rows::job(&r))
         .transpose()
 }
 
@@ -288,6 +239,66 @@ async fn append(
     Ok(out)
 }
 
+/// Milliseconds since the Unix epoch: lease expiries (one process, one clock).
+fn now_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64)
+}
+
+/// The rows a lease may write: its job, still running, still claimed by this replica for this attempt.
+const HELD: &str = "id = ? AND status = 'running' AND lease_owner = ? AND attempts = ?";
+
+/// Does `lease` still hold its job? Asked inside the write transaction that then writes, so the answer
+/// holds until it commits (one writer).
+async fn holds(tx: &mut Transaction<'_, Sqlite>, lease: &Lease) -> Result<bool, StoreError> {
+    let n: i64 = sqlx::query_scalar(sqlx::AssertSqlSafe(format!("SELECT COUNT(*) FROM jobs WHERE {HELD}")))
+        .bind(&lease.job_id)
+        .bind(&lease.replica)
+        .bind(lease.attempt as i64)
+        .fetch_one(&mut **tx)
+        .await
+        .map_err(unavailable)?;
+    Ok(n == 1)
+}
+
+/// End a job in `tx` with its terminal status event (`finish`, or the reaper ending one).
+async fn end_job(tx: &mut Transaction<'_, Sqlite>, job_id: &str, outcome: &Outcome) -> Result<StoredEvent, StoreError> {
+    let end = EndColumns::of(outcome);
+    sqlx::query(
+        "UPDATE jobs SET status = ?, result = ?, error = ?, finished_at = ?, lease_owner = NULL, \
+         lease_expires_at = NULL WHERE id = ?",
+    )
+    .bind(end.status.as_str())
+    .bind(end.result)
+    .bind(end.error)
+    .bind(now_rfc3339())
+    .bind(job_id)
+    .execute(&mut **tx)
+    .await
+    .map_err(unavailable)?;
+    let ev = append(tx, job_id, &[NewEvent::status(&end.change)]).await?;
+    Ok(ev.into_iter().next().expect("one event"))
+}
+
+/// Put a job back in the queue in `tx` with its status event.
+async fn requeue_job(
+    tx: &mut Transaction<'_, Sqlite>,
+    job_id: &str,
+    change: &StatusChange,
+) -> Result<StoredEvent, StoreError> {
+    sqlx::query(
+        "UPDATE jobs SET status = 'queued', started_at = NULL, lease_owner = NULL, lease_expires_at = NULL \
+         WHERE id = ?",
+    )
+    .bind(job_id)
+    .execute(&mut **tx)
+    .await
+    .map_err(unavailable)?;
+    let ev = append(tx, job_id, &[NewEvent::status(change)]).await?;
+    Ok(ev.into_iter().next().expect("one event"))
+}
+
 #[async_trait]
 impl Store for SqliteStore {
     async fn ping(&self) -> Result<(), StoreError> {
@@ -299,7 +310,9 @@ impl Store for SqliteStore {
     }
 
     async fn insert_job(&self, job: &NewJob, caps: QueueCaps) -> Result<Inserted, StoreError> {
-        let mut tx = self.writer().await?.begin().await.map_err(unavailable)?;
+        // One writer connection: the transaction is the only writer, so the checks and the insert are
+        // atomic.
+        let mut tx = self.write().await?;
         if let Some(key) = &job.idempotency_key {
             let sql = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE owner = ? AND idempotency_key = ?");
             let existing = sqlx::query(sqlx::AssertSqlSafe(sql))
@@ -309,7 +322,7 @@ impl Store for SqliteStore {
                 .await
                 .map_err(unavailable)?;
             if let Some(row) = existing {
-                return Ok(Inserted::Existing(job_from_row(&row)?));
+                return Ok(Inserted::Existing(rows::job(&row)?));
             }
         }
         let (total, mine): (i64, i64) =
@@ -324,10 +337,6 @@ impl Store for SqliteStore {
         if mine as u64 >= caps.per_owner {
             return Ok(Inserted::OwnerQueueFull);
         }
-        let progress = JobProgress {
-            k_total: job.k_total,
-            ..Default::default()
-        };
         sqlx::query(
             "INSERT INTO jobs (id, status, spec, created_at, progress, owner, idempotency_key) \
              VALUES (?, 'queued', ?, ?, ?, ?, ?)",
@@ -335,7 +344,7 @@ impl Store for SqliteStore {
         .bind(&job.id)
         .bind(job.spec.to_string())
         .bind(&job.created_at)
-        .bind(serde_json::to_string(&progress).expect("progress serialises"))
+        .bind(super::initial_progress(job.k_total))
         .bind(&job.owner)
         .bind(&job.idempotency_key)
         .execute(&mut *tx)
@@ -372,90 +381,89 @@ impl Store for SqliteStore {
             .fetch_all(&self.reader().await?)
             .await
             .map_err(unavailable)?;
-        rows.iter().map(job_from_row).collect()
+        rows.iter().map(rows::job).collect()
     }
 
-    async fn claim_next(&self) -> Result<Option<(JobRecord, StoredEvent)>, StoreError> {
-        let mut tx = self.writer().await?.begin().await.map_err(unavailable)?;
+    async fn claim_next(&self, replica: &str, ttl: Duration) -> Result<Option<Claimed>, StoreError> {
+        let mut tx = self.write().await?;
         let id: Option<String> = sqlx::query_scalar(
-            "UPDATE jobs SET status = 'running', started_at = ?, attempts = attempts + 1 \
+            "UPDATE jobs SET status = 'running', started_at = ?, attempts = attempts + 1, lease_owner = ?, \
+             lease_expires_at = ? \
              WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1) RETURNING id",
         )
         .bind(now_rfc3339())
+        .bind(replica)
+        .bind(now_ms() + ttl.as_millis() as i64)
         .fetch_optional(&mut *tx)
         .await
         .map_err(unavailable)?;
         let Some(id) = id else {
             return Ok(None);
         };
-        let rec = fetch_job(&mut tx, &id)
+        let job = fetch_job(&mut tx, &id)
             .await?
             .ok_or_else(|| corrupt("job", "vanished after claim"))?;
-        let mut change = StatusChange::new(JobStatus::Running);
-        if rec.attempts > 1 {
-            change = change.with_reason(format!("attempt {}", rec.attempts));
-        }
-        let ev = append(&mut tx, &id, &[NewEvent::status(&change)]).await?;
+        let ev = append(&mut tx, &id, &[NewEvent::status(&super::running_change(job.attempts))]).await?;
         tx.commit().await.map_err(unavailable)?;
-        Ok(Some((rec, ev.into_iter().next().expect("one event"))))
+        Ok(Some(Claimed {
+            lease: Lease {
+                job_id: id,
+                replica: replica.to_string(),
+                attempt: job.attempts,
+            },
+            job,
+            event: ev.into_iter().next().expect("one event"),
+        }))
     }
 
-    async fn append_events(
-        &self,
-        job_id: &str,
-        events: &[NewEvent],
-        progress: &JobProgress,
-    ) -> Result<Vec<StoredEvent>, StoreError> {
-        let mut tx = self.writer().await?.begin().await.map_err(unavailable)?;
-        let out = append(&mut tx, job_id, events).await?;
-        sqlx::query("UPDATE jobs SET progress = ? WHERE id = ?")
-            .bind(serde_json::to_string(progress).expect("progress serialises"))
-            .bind(job_id)
+    async fn renew(&self, lease: &Lease, ttl: Duration) -> Result<bool, StoreError> {
+        let mut tx = self.write().await?;
+        if !holds(&mut tx, lease).await? {
+            return Ok(false);
+        }
+        sqlx::query("UPDATE jobs SET lease_expires_at = ? WHERE id = ?")
+            .bind(now_ms() + ttl.as_millis() as i64)
+            .bind(&lease.job_id)
             .execute(&mut *tx)
             .await
             .map_err(unavailable)?;
         tx.commit().await.map_err(unavailable)?;
-        Ok(out)
+        Ok(true)
     }
 
-    async fn finish(&self, job_id: &str, outcome: &Outcome) -> Result<Option<StoredEvent>, StoreError> {
-        let (status, result, error) = match outcome {
-            Outcome::Succeeded(r) => (JobStatus::Succeeded, Some(r.to_string()), None),
-            Outcome::Failed(f) => (JobStatus::Failed, None, Some(f.clone())),
-            Outcome::Cancelled => (JobStatus::Cancelled, None, None),
-        };
-        let mut tx = self.writer().await?.begin().await.map_err(unavailable)?;
-        let n = sqlx::query(
-            "UPDATE jobs SET status = ?, result = ?, error = ?, finished_at = ? WHERE id = ? AND status = 'running'",
-        )
-        .bind(status.as_str())
-        .bind(result)
-        .bind(
-            error
-                .as_ref()
-                .map(|e| serde_json::to_string(e).expect("failure serialises")),
-        )
-        .bind(now_rfc3339())
-        .bind(job_id)
-        .execute(&mut *tx)
-        .await
-        .map_err(unavailable)?
-        .rows_affected();
-        if n == 0 {
+    async fn append_events(
+        &self,
+        lease: &Lease,
+        events: &[NewEvent],
+        progress: &JobProgress,
+    ) -> Result<Option<Vec<StoredEvent>>, StoreError> {
+        let mut tx = self.write().await?;
+        if !holds(&mut tx, lease).await? {
             return Ok(None);
         }
-        let change = StatusChange {
-            status,
-            reason: error.as_ref().map(|e| e.message.clone()),
-            error,
-        };
-        let ev = append(&mut tx, job_id, &[NewEvent::status(&change)]).await?;
+        sqlx::query("UPDATE jobs SET progress = ? WHERE id = ?")
+            .bind(super::progress_text(progress))
+            .bind(&lease.job_id)
+            .execute(&mut *tx)
+            .await
+            .map_err(unavailable)?;
+        let out = append(&mut tx, &lease.job_id, events).await?;
         tx.commit().await.map_err(unavailable)?;
-        Ok(ev.into_iter().next())
+        Ok(Some(out))
+    }
+
+    async fn finish(&self, lease: &Lease, outcome: &Outcome) -> Result<Option<StoredEvent>, StoreError> {
+        let mut tx = self.write().await?;
+        if !holds(&mut tx, lease).await? {
+            return Ok(None);
+        }
+        let ev = end_job(&mut tx, &lease.job_id, outcome).await?;
+        tx.commit().await.map_err(unavailable)?;
+        Ok(Some(ev))
     }
 
     async fn cancel(&self, job_id: &str) -> Result<CancelOutcome, StoreError> {
-        let mut tx = self.writer().await?.begin().await.map_err(unavailable)?;
+        let mut tx = self.write().await?;
         let Some(rec) = fetch_job(&mut tx, job_id).await? else {
             return Ok(CancelOutcome::NotFound);
         };
@@ -500,27 +508,37 @@ impl Store for SqliteStore {
         Ok(v.unwrap_or(0) != 0)
     }
 
-    async fn requeue(&self, job_id: &str, change: &StatusChange) -> Result<Option<StoredEvent>, StoreError> {
-        let mut tx = self.writer().await?.begin().await.map_err(unavailable)?;
-        let n = sqlx::query("UPDATE jobs SET status = 'queued', started_at = NULL WHERE id = ? AND status = 'running'")
-            .bind(job_id)
-            .execute(&mut *tx)
-            .await
-            .map_err(unavailable)?
-            .rows_affected();
-        if n == 0 {
+    async fn requeue(&self, lease: &Lease, change: &StatusChange) -> Result<Option<StoredEvent>, StoreError> {
+        let mut tx = self.write().await?;
+        if !holds(&mut tx, lease).await? {
             return Ok(None);
         }
-        let ev = append(&mut tx, job_id, &[NewEvent::status(change)]).await?;
+        let ev = requeue_job(&mut tx, &lease.job_id, change).await?;
         tx.commit().await.map_err(unavailable)?;
-        Ok(ev.into_iter().next())
+        Ok(Some(ev))
     }
 
-    async fn running_jobs(&self) -> Result<Vec<String>, StoreError> {
-        sqlx::query_scalar("SELECT id FROM jobs WHERE status = 'running' ORDER BY seq")
-            .fetch_all(&self.reader().await?)
-            .await
-            .map_err(unavailable)
+    async fn reap_expired(&self, max_attempts: u32) -> Result<Vec<StoredEvent>, StoreError> {
+        let mut tx = self.write().await?;
+        let expired: Vec<(String, i64, i64, Option<String>)> = sqlx::query_as(
+            "SELECT id, attempts, cancel_requested, lease_owner FROM jobs WHERE status = 'running' \
+             AND (lease_expires_at IS NULL OR lease_expires_at < ?) ORDER BY seq",
+        )
+        .bind(now_ms())
+        .fetch_all(&mut *tx)
+        .await
+        .map_err(unavailable)?;
+        let mut out = Vec::with_capacity(expired.len());
+        for (id, attempts, cancel, owner) in expired {
+            out.push(
+                match expired_lease(attempts as u32, cancel != 0, max_attempts, owner.as_deref()) {
+                    Expired::Requeue(change) => requeue_job(&mut tx, &id, &change).await?,
+                    Expired::End(outcome) => end_job(&mut tx, &id, &outcome).await?,
+                },
+            );
+        }
+        tx.commit().await.map_err(unavailable)?;
+        Ok(out)
     }
 
     async fn events_after(&self, job_id: &str, after: u64, limit: u32) -> Result<Vec<StoredEvent>, StoreError> {
@@ -533,27 +551,18 @@ impl Store for SqliteStore {
         .fetch_all(&self.reader().await?)
         .await
         .map_err(unavailable)?;
-        rows.iter().map(event_from_row).collect()
+        rows.iter().map(rows::event).collect()
     }
 
     async fn counts(&self) -> Result<StatusCounts, StoreError> {
-        let rows = sqlx::query("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status")
+        let rows: Vec<(String, i64)> = sqlx::query_as("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status")
             .fetch_all(&self.reader().await?)
             .await
             .map_err(unavailable)?;
-        let mut c = StatusCounts::default();
-        for r in rows {
-            let s: String = r.try_get("status").map_err(unavailable)?;
-            let n = r.try_get::<i64, _>("n").map_err(unavailable)? as u64;
-            match JobStatus::parse(&s) {
-                Some(JobStatus::Queued) => c.queued = n,
-                Some(JobStatus::Running) => c.running = n,
-                Some(JobStatus::Succeeded) => c.succeeded = n,
-                Some(JobStatus::Failed) => c.failed = n,
-                Some(JobStatus::Cancelled) => c.cancelled = n,
-                None => return Err(corrupt("status", s)),
-            }
-        }
-        Ok(c)
+        rows::counts(rows)
+    }
+
+    async fn close(&self) {
+        SqliteStore::close(self).await
     }
 }

@@ -49,7 +49,7 @@ async fn queued_and_finished_jobs_survive_a_restart() {
     c.server.shutdown().await.unwrap();
 }
 
-/// A job left `running` by a process that died is queued again at start-up and finishes.
+/// A job left `running` by a process that died is queued again once its lease has expired, and finishes.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn interrupted_running_job_runs_again() {
     let dir = tempfile::tempdir().unwrap();
@@ -74,8 +74,13 @@ async fn interrupted_running_job_runs_again() {
             store.insert_job(&job, caps).await.unwrap(),
             taskplace::store::Inserted::New(..)
         ));
-        let (rec, _) = store.claim_next().await.unwrap().unwrap();
-        assert_eq!(rec.attempts, 1);
+        // Its lease is short, as a crashed server's would be past by the time a new one starts.
+        let claimed = store
+            .claim_next("crashed-replica", std::time::Duration::from_secs(1))
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(claimed.job.attempts, 1);
         store.close().await;
     }
     // An API-only instance starting on the same store leaves a running job alone: it may be running
@@ -90,7 +95,11 @@ async fn interrupted_running_job_runs_again() {
     );
     s.server.shutdown().await.unwrap();
 
-    let s = start(config(&db)).await;
+    // A worker instance takes the job back once its lease has expired (it reaps every third of its own
+    // lease TTL).
+    let mut worker = config(&db);
+    worker.jobs.lease_ttl = std::time::Duration::from_secs(2);
+    let s = start(worker).await;
     let evs = follow(&s.base, "crashed-job").await;
     let statuses: Vec<&str> = evs.iter().filter_map(status_of).collect();
     assert_eq!(&statuses[..4], ["queued", "running", "queued", "running"], "{evs:?}");

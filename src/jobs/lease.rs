@@ -1,0 +1,116 @@
+//! Leases of running jobs (issue 11). A claim leases the job to this replica for `lease_ttl`; while it
+//! runs, a heartbeat renews the lease every third of the TTL, so two renewals can fail before it lapses.
+//! Every replica that runs jobs also reaps: running jobs whose lease expired (their replica died, was
+//! paused, or lost the database) are queued again, or end `abandoned` after `max_attempts` runs.
+//! Recording progress and the outcome is fenced by the lease in the store, so a worker that lost its
+//! lease stops at its next write and cannot write over the next holder's log.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use tokio_util::sync::CancellationToken;
+
+use super::Inner;
+use super::metrics as m;
+use crate::store::Lease;
+
+/// A lease this replica holds, and whether it has learnt that it lost it.
+pub(super) struct Held {
+    pub lease: Lease,
+    lost: AtomicBool,
+    stop: CancellationToken,
+}
+
+impl Held {
+    pub fn is_lost(&self) -> bool {
+        self.lost.load(Ordering::Relaxed)
+    }
+
+    /// The store refused a write or a renewal: another replica has the job now. The run stops.
+    pub fn mark_lost(&self) {
+        if !self.lost.swap(true, Ordering::Relaxed) {
+            ::metrics::counter!(m::LEASES_LOST).increment(1);
+            tracing::warn!(job = %self.lease.job_id, attempt = self.lease.attempt,
+                "lost the lease of a running job (it expired and was taken back); stopping this run");
+        }
+    }
+}
+
+impl Drop for Held {
+    fn drop(&mut self) {
+        self.stop.cancel();
+    }
+}
+
+/// How often the holder renews: a third of the TTL.
+fn renew_period(ttl: Duration) -> Duration {
+    (ttl / 3).max(Duration::from_millis(10))
+}
+
+/// Hold a claimed job's lease: renew it until the returned handle is dropped (the run has ended).
+pub(super) fn hold(inner: &Arc<Inner>, lease: Lease) -> Arc<Held> {
+    tracing::info!(job = %lease.job_id, replica = %lease.replica, attempt = lease.attempt, "claimed a job");
+    let held = Arc::new(Held {
+        lease,
+        lost: AtomicBool::new(false),
+        stop: CancellationToken::new(),
+    });
+    let (h, i) = (held.clone(), inner.clone());
+    inner.tasks.spawn(async move {
+        let ttl = i.config.lease_ttl;
+        let mut period = renew_period(ttl);
+        loop {
+            tokio::select! {
+                _ = tokio::time::sleep(period) => {}
+                _ = h.stop.cancelled() => return,
+            }
+            match i.store.renew(&h.lease, ttl).await {
+                Ok(true) => period = renew_period(ttl),
+                Ok(false) => {
+                    h.mark_lost();
+                    return;
+                }
+                Err(e) => {
+                    // Try again sooner: the lease lapses only if the store stays away for the TTL.
+                    ::metrics::counter!(m::STORE_ERRORS, "op" => "renew").increment(1);
+                    tracing::warn!(job = %h.lease.job_id, error = %e, "cannot renew a lease; retrying");
+                    period = (renew_period(ttl) / 4).max(Duration::from_millis(10));
+                }
+            }
+        }
+    });
+    held
+}
+
+/// Take back expired leases, every third of the TTL, until the shutdown.
+pub(super) async fn reap(inner: Arc<Inner>) {
+    let period = renew_period(inner.config.lease_ttl);
+    loop {
+        match inner.store.reap_expired(inner.config.max_attempts).await {
+            Ok(events) => {
+                for ev in &events {
+                    let status = ev.status().map_or("?", |s| s.as_str());
+                    tracing::warn!(job = %ev.job_id, %status, reason = ?ev.data.get("reason"),
+                        "took back a job whose lease expired");
+                    ::metrics::counter!(m::LEASES_EXPIRED, "then" => status).increment(1);
+                    if ev.is_terminal() {
+                        ::metrics::counter!(m::FINISHED, "status" => status).increment(1);
+                    }
+                    inner.hub.publish(ev);
+                }
+                if !events.is_empty() {
+                    inner.wake.notify_one();
+                }
+            }
+            Err(e) => {
+                ::metrics::counter!(m::STORE_ERRORS, "op" => "reap").increment(1);
+                tracing::warn!(error = %e, "cannot look for expired leases");
+            }
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(period) => {}
+            _ = inner.shutdown.cancelled() => return,
+        }
+    }
+}

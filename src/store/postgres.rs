@@ -1,0 +1,520 @@
+//! The shared store: one PostgreSQL database for any number of replicas. Every method is one
+//! transaction; what must not happen twice across replicas is decided by the database:
+//!
+//! - claims take the oldest queued job with `FOR UPDATE SKIP LOCKED` (two replicas never take the same);
+//! - inserts hold a transaction-scoped advisory lock ([`INSERT_LOCK`]) while they check the idempotency
+//!   key and the queue caps, so the caps and keys hold across replicas;
+//! - every writer of a job's log first locks the job's row, so MAX(seq) + 1 is never taken twice, and
+//!   fenced writes check the lease under that lock;
+//! - lease expiry is the database's clock (`now()`), the same for every replica.
+//!
+//! Each append also sends `NOTIFY taskplace_events, '<job id> <seq>'` (delivered at commit); every
+//! replica LISTENs and hands the notifications to its subscribers, which then read the events from the
+//! table. The migrations (`migrations/postgres/`) run under sqlx's session advisory lock, so replicas
+//! starting at once apply them once.
+
+use std::str::FromStr;
+use std::time::Duration;
+
+use async_trait::async_trait;
+use sqlx::postgres::{PgConnectOptions, PgListener, PgPool, PgPoolOptions};
+use sqlx::{Postgres, Transaction};
+use tokio::sync::broadcast;
+
+use super::rows::{self, corrupt};
+use super::{
+    CancelOutcome, Claimed, EndColumns, Expired, Inserted, JobFilter, Lease, NewJob, QueueCaps, Recorded, Store,
+    StoreError, StoreOptions, expired_lease,
+};
+use crate::jobs::model::{
+    JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StatusCounts, StoredEvent, now_rfc3339,
+};
+
+/// The advisory lock key inserts hold (`pg_advisory_xact_lock`): the bytes of "taskplac", an arbitrary
+/// key that other applications on the database are unlikely to use.
+const INSERT_LOCK: i64 = 0x7461_736b_706c_6163;
+
+/// The NOTIFY channel of recorded events.
+const CHANNEL: &str = "taskplace_events";
+
+/// Connections per replica: the request handlers, the running jobs' recorders, and the listener's one.
+const MAX_CONNECTIONS: u32 = 16;
+
+/// Notifications buffered for this replica's subscribers; a follower that misses some still polls.
+const NOTIFY_BUFFER: usize = 4096;
+
+const JOB_COLUMNS: &str = "seq, id, status, spec, created_at, started_at, finished_at, progress, result, error, \
+                           cancel_requested::int4::int8 AS cancel_requested, attempts, owner, idempotency_key";
+
+/// The rows a lease may write: its job, still running, still claimed by this replica for this attempt.
+const HELD: &str = "id = $1 AND status = 'running' AND lease_owner = $2 AND attempts = $3";
+
+pub struct PostgresStore {
+    pool: PgPool,
+    notified: broadcast::Sender<Recorded>,
+}
+
+fn unavailable(e: sqlx::Error) -> StoreError {
+    StoreError::Unavailable(e.to_string())
+}
+
+impl PostgresStore {
+    pub async fn connect(url: &str) -> Result<PostgresStore, StoreError> {
+        Self::connect_with(url, StoreOptions::default()).await
+    }
+
+    /// Connect, migrate (under the migrator's advisory lock) and start listening for notifications.
+    /// A statement waiting longer than `busy_timeout` for a lock fails (`lock_timeout`).
+    pub async fn connect_with(url: &str, opts: StoreOptions) -> Result<PostgresStore, StoreError> {
+        let lock_timeout = format!("{}ms", opts.busy_timeout.as_millis().max(1));
+        let options = PgConnectOptions::from_str(url)
+            .map_err(unavailable)?
+            .application_name("taskplace")
+            .options([("lock_timeout", lock_timeout.as_str())]);
+        let pool = PgPoolOptions::new()
+            .max_connections(MAX_CONNECTIONS)
+            .acquire_timeout(Duration::from_secs(10))
+            .connect_with(options)
+            .await
+            .map_err(unavailable)?;
+        sqlx::migrate!("./migrations/postgres")
+            .run(&pool)
+            .await
+            .map_err(|e| StoreError::Unavailable(format!("migrations: {e}")))?;
+        let (notified, _) = broadcast::channel(NOTIFY_BUFFER);
+        let mut listener = PgListener::connect_with(&pool).await.map_err(unavailable)?;
+        listener.listen(CHANNEL).await.map_err(unavailable)?;
+        tokio::spawn(listen(listener, notified.clone()));
+        Ok(PostgresStore { pool, notified })
+    }
+}
+
+/// Forward NOTIFYs to the subscribers until the pool closes. `recv` reconnects (and LISTENs again) by
+/// itself after a lost connection; notifications sent meanwhile are lost, which the followers' polling
+/// covers.
+async fn listen(mut listener: PgListener, out: broadcast::Sender<Recorded>) {
+    loop {
+        match listener.recv().await {
+            Ok(n) => {
+                if let Some((job, seq)) = n.payload().split_once(' ')
+                    && let Ok(seq) = seq.parse()
+                {
+                    let _ = out.send(Recorded {
+                        job_id: job.to_string(),
+                        seq,
+                    });
+                }
+            }
+            Err(sqlx::Error::PoolClosed) => return,
+            Err(e) => {
+                tracing::warn!(error = %e, "listening for event notifications; retrying");
+                tokio::time::sleep(Duration::from_secs(1)).await;
+            }
+        }
+    }
+}
+
+async fn fetch_job(conn: &mut sqlx::PgConnection, id: &str, for_update: bool) -> Result<Option<JobRecord>, StoreError> {
+    let lock = if for_update { " FOR UPDATE" } else { "" };
+    let sql = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = $1{lock}");
+    sqlx::query(sqlx::AssertSqlSafe(sql))
+        .bind(id)
+        .fetch_optional(conn)
+        .await
+        .map_err(unavailable)?
+        .map(|r| rows::job(&r))
+        .transpose()
+}
+
+/// Append events inside a transaction that holds the job's row lock, numbering them after the job's
+/// last one (one statement for the whole batch), and notify the listeners at commit.
+async fn append(
+    tx: &mut Transaction<'_, Postgres>,
+    job_id: &str,
+    events: &[NewEvent],
+) -> Result<Vec<StoredEvent>, StoreError> {
+    if events.is_empty() {
+        return Ok(Vec::new());
+    }
+    let last: i64 = sqlx::query_scalar("SELECT COALESCE(MAX(seq), 0)::int8 FROM events WHERE job_id = $1")
+        .bind(job_id)
+        .fetch_one(&mut **tx)
+        .await
+        .map_err(unavailable)?;
+    let now = now_rfc3339();
+    let kinds: Vec<&str> = events.iter().map(|e| e.kind.as_str()).collect();
+    let data: Vec<String> = events.iter().map(|e| e.data.to_string()).collect();
+    sqlx::query(
+        "INSERT INTO events (job_id, seq, kind, data, created_at) \
+         SELECT $1, $2 + t.n, t.kind, t.data, $5 FROM UNNEST($3::text[], $4::text[]) WITH ORDINALITY AS t(kind, data, n)",
+    )
+    .bind(job_id)
+    .bind(last)
+    .bind(&kinds)
+    .bind(&data)
+    .bind(&now)
+    .execute(&mut **tx)
+    .await
+    .map_err(unavailable)?;
+    let through = last as u64 + events.len() as u64;
+    sqlx::query("SELECT pg_notify($1, $2)")
+        .bind(CHANNEL)
+        .bind(format!("{job_id} {through}"))
+        .execute(&mut **tx)
+        .await
+        .map_err(unavailable)?;
+    Ok(events
+        .iter()
+        .enumerate()
+        .map(|(i, e)| StoredEvent {
+            job_id: job_id.to_string(),
+            seq: last as u64 + 1 + i as u64,
+            kind: e.kind,
+            data: e.data.clone(),
+            created_at: now.clone(),
+        })
+        .collect())
+}
+
+/// Does `lease` still hold its job? Locks the job's row until the transaction ends, so the answer holds
+/// for the writes that follow.
+async fn holds(tx: &mut Transaction<'_, Postgres>, lease: &Lease) -> Result<bool, StoreError> {
+    let sql = format!("SELECT 1::int8 FROM jobs WHERE {HELD} FOR UPDATE");
+    let row: Option<i64> = sqlx::query_scalar(sqlx::AssertSqlSafe(sql))
+        .bind(&lease.job_id)
+        .bind(&lease.replica)
+        .bind(lease.attempt as i64)
+        .fetch_optional(&mut **tx)
+        .await
+        .map_err(unavailable)?;
+    Ok(row.is_some())
+}
+
+/// End a job whose row `tx` has locked, with its terminal status event.
+async fn end_job(
+    tx: &mut Transaction<'_, Postgres>,
+    job_id: &str,
+    outcome: &Outcome,
+) -> Result<StoredEvent, StoreError> {
+    let end = EndColumns::of(outcome);
+    sqlx::query(
+        "UPDATE jobs SET status = $1, result = $2, error = $3, finished_at = $4, lease_owner = NULL, \
+         lease_expires_at = NULL WHERE id = $5",
+    )
+    .bind(end.status.as_str())
+    .bind(end.result)
+    .bind(end.error)
+    .bind(now_rfc3339())
+    .bind(job_id)
+    .execute(&mut **tx)
+    .await
+    .map_err(unavailable)?;
+    let ev = append(tx, job_id, &[NewEvent::status(&end.change)]).await?;
+    Ok(ev.into_iter().next().expect("one event"))
+}
+
+/// Put a job whose row `tx` has locked back in the queue, with its status event.
+async fn requeue_job(
+    tx: &mut Transaction<'_, Postgres>,
+    job_id: &str,
+    change: &StatusChange,
+) -> Result<StoredEvent, StoreError> {
+    sqlx::query(
+        "UPDATE jobs SET status = 'queued', started_at = NULL, lease_owner = NULL, lease_expires_at = NULL \
+         WHERE id = $1",
+    )
+    .bind(job_id)
+    .execute(&mut **tx)
+    .await
+    .map_err(unavailable)?;
+    let ev = append(tx, job_id, &[NewEvent::status(change)]).await?;
+    Ok(ev.into_iter().next().expect("one event"))
+}
+
+fn millis(ttl: Duration) -> f64 {
+    ttl.as_secs_f64() * 1e3
+}
+
+#[async_trait]
+impl Store for PostgresStore {
+    async fn ping(&self) -> Result<(), StoreError> {
+        sqlx::query("SELECT 1").execute(&self.pool).await.map_err(unavailable)?;
+        Ok(())
+    }
+
+    async fn insert_job(&self, job: &NewJob, caps: QueueCaps) -> Result<Inserted, StoreError> {
+        let mut tx = self.pool.begin().await.map_err(unavailable)?;
+        // One insert at a time across every replica, until this transaction ends: the checks below and
+        // the insert are then atomic, whatever the isolation level.
+        sqlx::query("SELECT pg_advisory_xact_lock($1)")
+            .bind(INSERT_LOCK)
+            .execute(&mut *tx)
+            .await
+            .map_err(unavailable)?;
+        if let Some(key) = &job.idempotency_key {
+            let sql = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE owner = $1 AND idempotency_key = $2");
+            let existing = sqlx::query(sqlx::AssertSqlSafe(sql))
+                .bind(&job.owner)
+                .bind(key)
+                .fetch_optional(&mut *tx)
+                .await
+                .map_err(unavailable)?;
+            if let Some(row) = existing {
+                return Ok(Inserted::Existing(rows::job(&row)?));
+            }
+        }
+        let (total, mine): (i64, i64) =
+            sqlx::query_as("SELECT COUNT(*), COUNT(*) FILTER (WHERE owner = $1) FROM jobs WHERE status = 'queued'")
+                .bind(&job.owner)
+                .fetch_one(&mut *tx)
+                .await
+                .map_err(unavailable)?;
+        if total as u64 >= caps.total {
+            return Ok(Inserted::QueueFull);
+        }
+        if mine as u64 >= caps.per_owner {
+            return Ok(Inserted::OwnerQueueFull);
+        }
+        let sql = format!(
+            "INSERT INTO jobs (id, status, spec, created_at, progress, owner, idempotency_key) \
+             VALUES ($1, 'queued', $2, $3, $4, $5, $6) RETURNING {JOB_COLUMNS}"
+        );
+        let row = sqlx::query(sqlx::AssertSqlSafe(sql))
+            .bind(&job.id)
+            .bind(job.spec.to_string())
+            .bind(&job.created_at)
+            .bind(super::initial_progress(job.k_total))
+            .bind(&job.owner)
+            .bind(&job.idempotency_key)
+            .fetch_one(&mut *tx)
+            .await
+            .map_err(unavailable)?;
+        let rec = rows::job(&row)?;
+        let ev = append(
+            &mut tx,
+            &job.id,
+            &[NewEvent::status(&StatusChange::new(JobStatus::Queued))],
+        )
+        .await?;
+        tx.commit().await.map_err(unavailable)?;
+        Ok(Inserted::New(rec, ev.into_iter().next().expect("one event")))
+    }
+
+    async fn get_job(&self, id: &str) -> Result<Option<JobRecord>, StoreError> {
+        let mut conn = self.pool.acquire().await.map_err(unavailable)?;
+        fetch_job(&mut conn, id, false).await
+    }
+
+    async fn list_jobs(&self, filter: &JobFilter) -> Result<Vec<JobRecord>, StoreError> {
+        let sql = format!(
+            "SELECT {JOB_COLUMNS} FROM jobs WHERE ($1::text IS NULL OR status = $1) \
+             AND ($2::int8 IS NULL OR seq < $2) AND ($4::text IS NULL OR owner = $4) ORDER BY seq DESC LIMIT $3"
+        );
+        let rows = sqlx::query(sqlx::AssertSqlSafe(sql))
+            .bind(filter.status.map(|s| s.as_str()))
+            .bind(filter.before_seq)
+            .bind(filter.limit as i64)
+            .bind(filter.owner.as_deref())
+            .fetch_all(&self.pool)
+            .await
+            .map_err(unavailable)?;
+        rows.iter().map(rows::job).collect()
+    }
+
+    async fn claim_next(&self, replica: &str, ttl: Duration) -> Result<Option<Claimed>, StoreError> {
+        let mut tx = self.pool.begin().await.map_err(unavailable)?;
+        let sql = format!(
+            "UPDATE jobs SET status = 'running', started_at = $1, attempts = attempts + 1, lease_owner = $2, \
+             lease_expires_at = now() + $3 * interval '1 millisecond' \
+             WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1 FOR UPDATE SKIP LOCKED) \
+             RETURNING {JOB_COLUMNS}"
+        );
+        let row = sqlx::query(sqlx::AssertSqlSafe(sql))
+            .bind(now_rfc3339())
+            .bind(replica)
+            .bind(millis(ttl))
+            .fetch_optional(&mut *tx)
+            .await
+            .map_err(unavailable)?;
+        let Some(row) = row else {
+            return Ok(None);
+        };
+        let job = rows::job(&row)?;
+        let ev = append(
+            &mut tx,
+            &job.id,
+            &[NewEvent::status(&super::running_change(job.attempts))],
+        )
+        .await?;
+        tx.commit().await.map_err(unavailable)?;
+        Ok(Some(Claimed {
+            lease: Lease {
+                job_id: job.id.clone(),
+                replica: replica.to_string(),
+                attempt: job.attempts,
+            },
+            job,
+            event: ev.into_iter().next().expect("one event"),
+        }))
+    }
+
+    async fn renew(&self, lease: &Lease, ttl: Duration) -> Result<bool, StoreError> {
+        let sql = format!("UPDATE jobs SET lease_expires_at = now() + $4 * interval '1 millisecond' WHERE {HELD}");
+        let n = sqlx::query(sqlx::AssertSqlSafe(sql))
+            .bind(&lease.job_id)
+            .bind(&lease.replica)
+            .bind(lease.attempt as i64)
+            .bind(millis(ttl))
+            .execute(&self.pool)
+            .await
+            .map_err(unavailable)?
+            .rows_affected();
+        Ok(n == 1)
+    }
+
+    async fn append_events(
+        &self,
+        lease: &Lease,
+        events: &[NewEvent],
+        progress: &JobProgress,
+    ) -> Result<Option<Vec<StoredEvent>>, StoreError> {
+        let mut tx = self.pool.begin().await.map_err(unavailable)?;
+        let sql = format!("UPDATE jobs SET progress = $4 WHERE {HELD}");
+        let n = sqlx::query(sqlx::AssertSqlSafe(sql))
+            .bind(&lease.job_id)
+            .bind(&lease.replica)
+            .bind(lease.attempt as i64)
+            .bind(super::progress_text(progress))
+            .execute(&mut *tx)
+            .await
+            .map_err(unavailable)?
+            .rows_affected();
+        if n == 0 {
+            return Ok(None);
+        }
+        let out = append(&mut tx, &lease.job_id, events).await?;
+        tx.commit().await.map_err(unavailable)?;
+        Ok(Some(out))
+    }
+
+    async fn finish(&self, lease: &Lease, outcome: &Outcome) -> Result<Option<StoredEvent>, StoreError> {
+        let mut tx = self.pool.begin().await.map_err(unavailable)?;
+        if !holds(&mut tx, lease).await? {
+            return Ok(None);
+        }
+        let ev = end_job(&mut tx, &lease.job_id, outcome).await?;
+        tx.commit().await.map_err(unavailable)?;
+        Ok(Some(ev))
+    }
+
+    async fn cancel(&self, job_id: &str) -> Result<CancelOutcome, StoreError> {
+        let mut tx = self.pool.begin().await.map_err(unavailable)?;
+        let Some(rec) = fetch_job(&mut tx, job_id, true).await? else {
+            return Ok(CancelOutcome::NotFound);
+        };
+        let out = match rec.status {
+            JobStatus::Queued => {
+                sqlx::query(
+                    "UPDATE jobs SET status = 'cancelled', cancel_requested = TRUE, finished_at = $1 WHERE id = $2",
+                )
+                .bind(now_rfc3339())
+                .bind(job_id)
+                .execute(&mut *tx)
+                .await
+                .map_err(unavailable)?;
+                let change = StatusChange::new(JobStatus::Cancelled).with_reason("cancelled before it started");
+                let ev = append(&mut tx, job_id, &[NewEvent::status(&change)]).await?;
+                let rec = fetch_job(&mut tx, job_id, false)
+                    .await?
+                    .ok_or_else(|| corrupt("job", "vanished"))?;
+                CancelOutcome::CancelledQueued(rec, ev.into_iter().next().expect("one event"))
+            }
+            JobStatus::Running => {
+                sqlx::query("UPDATE jobs SET cancel_requested = TRUE WHERE id = $1")
+                    .bind(job_id)
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(unavailable)?;
+                let rec = fetch_job(&mut tx, job_id, false)
+                    .await?
+                    .ok_or_else(|| corrupt("job", "vanished"))?;
+                CancelOutcome::Requested(rec)
+            }
+            _ => CancelOutcome::AlreadyFinished(rec),
+        };
+        tx.commit().await.map_err(unavailable)?;
+        Ok(out)
+    }
+
+    async fn cancel_requested(&self, job_id: &str) -> Result<bool, StoreError> {
+        let v: Option<bool> = sqlx::query_scalar("SELECT cancel_requested FROM jobs WHERE id = $1")
+            .bind(job_id)
+            .fetch_optional(&self.pool)
+            .await
+            .map_err(unavailable)?;
+        Ok(v.unwrap_or(false))
+    }
+
+    async fn requeue(&self, lease: &Lease, change: &StatusChange) -> Result<Option<StoredEvent>, StoreError> {
+        let mut tx = self.pool.begin().await.map_err(unavailable)?;
+        if !holds(&mut tx, lease).await? {
+            return Ok(None);
+        }
+        let ev = requeue_job(&mut tx, &lease.job_id, change).await?;
+        tx.commit().await.map_err(unavailable)?;
+        Ok(Some(ev))
+    }
+
+    async fn reap_expired(&self, max_attempts: u32) -> Result<Vec<StoredEvent>, StoreError> {
+        let mut tx = self.pool.begin().await.map_err(unavailable)?;
+        // SKIP LOCKED: a job another replica is reaping (or whose holder is writing) is left to it.
+        let expired: Vec<(String, i64, bool, Option<String>)> = sqlx::query_as(
+            "SELECT id, attempts, cancel_requested, lease_owner FROM jobs WHERE status = 'running' \
+             AND (lease_expires_at IS NULL OR lease_expires_at < now()) ORDER BY seq FOR UPDATE SKIP LOCKED",
+        )
+        .fetch_all(&mut *tx)
+        .await
+        .map_err(unavailable)?;
+        let mut out = Vec::with_capacity(expired.len());
+        for (id, attempts, cancel, owner) in expired {
+            out.push(
+                match expired_lease(attempts as u32, cancel, max_attempts, owner.as_deref()) {
+                    Expired::Requeue(change) => requeue_job(&mut tx, &id, &change).await?,
+                    Expired::End(outcome) => end_job(&mut tx, &id, &outcome).await?,
+                },
+            );
+        }
+        tx.commit().await.map_err(unavailable)?;
+        Ok(out)
+    }
+
+    async fn events_after(&self, job_id: &str, after: u64, limit: u32) -> Result<Vec<StoredEvent>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT job_id, seq, kind, data, created_at FROM events WHERE job_id = $1 AND seq > $2 \
+             ORDER BY seq LIMIT $3",
+        )
+        .bind(job_id)
+        .bind(after as i64)
+        .bind(limit as i64)
+        .fetch_all(&self.pool)
+        .await
+        .map_err(unavailable)?;
+        rows.iter().map(rows::event).collect()
+    }
+
+    async fn counts(&self) -> Result<StatusCounts, StoreError> {
+        let rows: Vec<(String, i64)> = sqlx::query_as("SELECT status, COUNT(*) FROM jobs GROUP BY status")
+            .fetch_all(&self.pool)
+            .await
+            .map_err(unavailable)?;
+        rows::counts(rows)
+    }
+
+    fn notifications(&self) -> Option<broadcast::Receiver<Recorded>> {
+        Some(self.notified.subscribe())
+    }
+
+    async fn close(&self) {
+        self.pool.close().await;
+    }
+}

@@ -1,0 +1,314 @@
+//! Several stateless replicas on one Postgres database (issue 11): real `taskplace serve` processes on a
+//! fresh database each, killed (`kill -9`), paused (SIGSTOP) and cut off from the database
+//! (`pg_terminate_backend`) while they run jobs. Skipped, with the reason, where Postgres does not answer
+//! (never under `CI=true`).
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+
+use crate::common::*;
+use crate::pg::PgDb;
+use crate::process::{ServerProcess, clean_log, solve_in_process};
+
+struct Replicas {
+    procs: Vec<Option<ServerProcess>>,
+    logs: Vec<PathBuf>,
+    _dir: tempfile::TempDir,
+}
+
+impl Replicas {
+    /// `n` replicas `r0`, `r1`, … started at once (so they also migrate the fresh database at once), one
+    /// worker and one running job each.
+    async fn start(db: &PgDb, n: usize, lease_ttl: &str) -> Replicas {
+        let dir = tempfile::tempdir().unwrap();
+        let logs: Vec<PathBuf> = (0..n).map(|i| dir.path().join(format!("r{i}.log"))).collect();
+        let starts = (0..n).map(|i| {
+            let (url, log) = (db.url.clone(), logs[i].clone());
+            let ttl = lease_ttl.to_string();
+            async move {
+                let name = format!("r{i}");
+                let args = ["--workers", "1", "--max-running", "1", "--queue-capacity", "64"];
+                let args: Vec<&str> = args
+                    .into_iter()
+                    .chain(["--lease-ttl", &ttl, "--replica-id", &name])
+                    .collect();
+                ServerProcess::start(&url, &args, &log).await
+            }
+        });
+        let procs = futures::future::join_all(starts).await.into_iter().map(Some).collect();
+        Replicas { procs, logs, _dir: dir }
+    }
+
+    fn base(&self, i: usize) -> &str {
+        &self.procs[i].as_ref().expect("a live replica").base
+    }
+
+    fn log(&self, i: usize) -> String {
+        std::fs::read_to_string(&self.logs[i]).unwrap_or_default()
+    }
+
+    /// Which replica claimed the job for its `attempt`-th run, waiting for the claim.
+    async fn holder(&self, id: &str, attempt: u32) -> usize {
+        let (job, att) = (format!("job={id}"), format!("attempt={attempt}"));
+        let find = async {
+            loop {
+                let found = (0..self.logs.len()).find(|&i| {
+                    self.log(i)
+                        .lines()
+                        .any(|l| l.contains("claimed a job") && l.contains(&job) && l.contains(&att))
+                });
+                if let Some(i) = found {
+                    return i;
+                }
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        };
+        tokio::time::timeout(GUARD, find).await.expect("the job is claimed")
+    }
+}
+
+/// Experiment 3 over `n` values of k: seconds of computing on one worker, so that a replica is killed,
+/// paused or cut off in the middle of it.
+fn long_job(n: usize, seed: u64) -> Value {
+    let mut v = big_job();
+    v["k"] = json!((0..n).map(|i| i as f64 / (n - 1) as f64).collect::<Vec<_>>());
+    v["optimizer"] = json!({"max_cycles": 30, "seed": seed});
+    v
+}
+
+fn small(seed: u64) -> Value {
+    let mut v = small_job();
+    v["optimizer"]["seed"] = json!(seed);
+    v
+}
+
+/// Read a job's events on `base` until `k` of its k values have finished.
+async fn until_k_done(base: &str, id: &str, k: usize) -> Vec<Sse> {
+    let mut n = 0;
+    read_sse_until(events(base, id, None).await, |e| {
+        n += (e.event == "k_done") as usize;
+        n >= k
+    })
+    .await
+}
+
+/// Needs the optimiser. Three replicas, one queue: a subscriber on one replica follows live a job that
+/// another runs, and a cancel sent to the third stops it; then jobs submitted round-robin all succeed
+/// exactly once with the single-process results although the replica running the long one is
+/// `kill -9`ed in the middle of it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn three_replicas_serve_one_queue_and_survive_a_kill() {
+    let Some(db) = PgDb::create().await else {
+        return;
+    };
+    let mut r = Replicas::start(&db, 3, "2s").await;
+
+    // Live across replicas, and a cancel through a third one.
+    let target = submit_ok(r.base(0), &big_job()).await;
+    let b = r.holder(&target, 1).await;
+    let (a, c) = ((b + 1) % 3, (b + 2) % 3);
+    let stream = events(r.base(a), &target, None).await;
+    let canceller = {
+        let (base, id) = (r.base(c).to_string(), target.clone());
+        let mut seen_iterations = 0;
+        let mut cancelled_at = None;
+        read_sse_until(stream, move |e| {
+            seen_iterations += (e.event == "iteration") as usize;
+            if seen_iterations == 3 && cancelled_at.is_none() {
+                // Cancel through the third replica, without waiting here.
+                let (base, id) = (base.clone(), id.clone());
+                cancelled_at = Some(Instant::now());
+                tokio::spawn(async move {
+                    let r = http().delete(format!("{base}/v1/jobs/{id}")).send().await.unwrap();
+                    assert_eq!(r.status(), 202, "a running job's cancel is accepted");
+                });
+            }
+            matches!(status_of(e), Some("cancelled" | "succeeded" | "failed"))
+        })
+    };
+    let started = Instant::now();
+    let live = canceller.await;
+    eprintln!(
+        "the cancelled job's stream on another replica ended {:?} after it began",
+        started.elapsed()
+    );
+    assert_eq!(status_of(live.last().unwrap()), Some("cancelled"), "{:?}", live.last());
+    assert!(live.iter().filter(|e| e.event == "iteration").count() >= 3);
+    // What the subscriber got live is the job's log, as every replica serves it.
+    for i in 0..3 {
+        assert_eq!(
+            follow(r.base(i), &target).await,
+            live,
+            "replica {i} serves the same log"
+        );
+    }
+    for (i, e) in live.iter().enumerate() {
+        assert_eq!(e.id, Some(i as u64 + 1));
+    }
+    assert_eq!(get_job(r.base(c), &target).await["status"], "cancelled");
+
+    // Round-robin submissions; the long job's replica is killed while it runs it.
+    let long = long_job(11, 3);
+    let long_id = submit_ok(r.base(0), &long).await;
+    let mut jobs = vec![(long_id.clone(), long.clone())];
+    for i in 0..12 {
+        let job = small(i % 3);
+        jobs.push((submit_ok(r.base((i as usize + 1) % 3), &job).await, job));
+    }
+    let want_long = solve_in_process(&long);
+    let want_small: Vec<_> = (0..3).map(|s| solve_in_process(&small(s))).collect();
+    let k = r.holder(&long_id, 1).await;
+    let watcher = (k + 1) % 3;
+    let seen = until_k_done(r.base(watcher), &long_id, 2).await;
+    assert_eq!(
+        get_job(r.base(watcher), &long_id).await["status"],
+        "running",
+        "killed mid-job"
+    );
+    r.procs[k].as_mut().unwrap().kill9();
+    r.procs[k] = None;
+    let killed = format!("`r{k}-");
+
+    let mut want = vec![tokio::time::timeout(GUARD, want_long).await.unwrap().unwrap()];
+    for w in want_small {
+        want.push(tokio::time::timeout(GUARD, w).await.unwrap().unwrap());
+    }
+    for (n, (id, job)) in jobs.iter().enumerate() {
+        let done = wait_finished(r.base(watcher), id).await;
+        assert_eq!(done["status"], "succeeded", "{done}");
+        let k_total = job["k"].as_array().unwrap().len();
+        let evs = clean_log(r.base(watcher), id, k_total).await;
+        let want = if n == 0 { &want[0] } else { &want[1 + (n - 1) % 3] };
+        assert_eq!(&done["result"], want, "job {n}: the single-process result, bit for bit");
+        if *id == long_id {
+            assert_eq!(done["attempts"], 2, "{done}");
+            assert_eq!(evs[..seen.len()], seen[..], "what was recorded before the kill is kept");
+            let statuses: Vec<&str> = evs.iter().filter_map(status_of).collect();
+            assert_eq!(statuses, ["queued", "running", "queued", "running", "succeeded"]);
+            let requeue = evs.iter().filter(|e| e.event == "status").nth(2).unwrap();
+            assert!(
+                requeue.data["reason"].as_str().unwrap().contains(&killed),
+                "{requeue:?}"
+            );
+        }
+    }
+    // The queue's metrics are the shared queue's: both survivors count the same.
+    for i in (0..3).filter(|&i| i != k) {
+        let text = http()
+            .get(format!("{}/metrics", r.base(i)))
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        assert!(text.contains("taskplace_jobs{status=\"succeeded\"} 13"), "{text}");
+        assert!(text.contains("taskplace_queue_depth 0"), "{text}");
+    }
+}
+
+/// Needs the optimiser. A replica paused (SIGSTOP) past its lease loses the job to the other one; when it
+/// wakes (SIGCONT) its late writes are refused, so the log holds each k and each cycle once and the result
+/// is the single-process one.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_paused_replica_loses_its_lease_and_its_late_writes_are_refused() {
+    let Some(db) = PgDb::create().await else {
+        return;
+    };
+    let r = Replicas::start(&db, 2, "1s").await;
+    let job = long_job(11, 5);
+    let want = solve_in_process(&job);
+    let id = submit_ok(r.base(0), &job).await;
+    let h = r.holder(&id, 1).await;
+    let other = 1 - h;
+    let seen = until_k_done(r.base(other), &id, 1).await;
+    r.procs[h].as_ref().unwrap().signal("STOP");
+    // The other replica takes it over once the lease lapses.
+    assert_eq!(r.holder(&id, 2).await, other);
+    r.procs[h].as_ref().unwrap().signal("CONT");
+
+    let done = wait_finished(r.base(other), &id).await;
+    assert_eq!(done["status"], "succeeded", "{done}");
+    assert_eq!(done["attempts"], 2);
+    let evs = clean_log(r.base(other), &id, 11).await;
+    assert_eq!(evs[..seen.len()], seen[..]);
+    let statuses: Vec<&str> = evs.iter().filter_map(status_of).collect();
+    assert_eq!(statuses, ["queued", "running", "queued", "running", "succeeded"]);
+    assert_eq!(
+        done["result"],
+        tokio::time::timeout(GUARD, want).await.unwrap().unwrap()
+    );
+
+    // The paused replica learnt that it lost the lease (a renewal or a write was refused) and stopped.
+    let lost = async {
+        loop {
+            let text = http()
+                .get(format!("{}/metrics", r.base(h)))
+                .send()
+                .await
+                .unwrap()
+                .text()
+                .await
+                .unwrap();
+            if text
+                .lines()
+                .any(|l| l.starts_with("taskplace_leases_lost_total") && !l.ends_with(" 0"))
+            {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    };
+    tokio::time::timeout(GUARD, lost)
+        .await
+        .expect("the paused replica counts the lost lease");
+    assert!(r.log(h).contains("lost the lease"), "{}", r.log(h));
+    // Nothing it did after waking reached the log.
+    assert_eq!(follow(r.base(h), &id).await, evs);
+}
+
+/// Needs the optimiser. The database kills a replica's connections (`pg_terminate_backend`) in the middle
+/// of a job: the replica reconnects, the job finishes on its first attempt, nothing is lost, and a
+/// subscriber following it on that replica gets it to the end.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_replica_reconnects_after_its_connections_are_killed() {
+    let Some(db) = PgDb::create().await else {
+        return;
+    };
+    let r = Replicas::start(&db, 1, "10s").await;
+    let job = long_job(11, 7);
+    let want = solve_in_process(&job);
+    let id = submit_ok(r.base(0), &job).await;
+    let subscriber = tokio::spawn(follow_owned(r.base(0).to_string(), id.clone()));
+    until_k_done(r.base(0), &id, 1).await;
+
+    use sqlx::Connection;
+    let mut admin = sqlx::PgConnection::connect(&db.url).await.unwrap();
+    let killed: Vec<bool> = sqlx::query_scalar(
+        "SELECT pg_terminate_backend(pid) FROM pg_stat_activity \
+         WHERE datname = current_database() AND application_name = 'taskplace' AND pid <> pg_backend_pid()",
+    )
+    .fetch_all(&mut admin)
+    .await
+    .unwrap();
+    assert!(!killed.is_empty() && killed.iter().all(|&k| k), "{killed:?}");
+
+    let done = wait_finished(r.base(0), &id).await;
+    assert_eq!(done["status"], "succeeded", "{done}");
+    assert_eq!(done["attempts"], 1, "the lease survived the reconnection: {done}");
+    let evs = clean_log(r.base(0), &id, 11).await;
+    assert_eq!(
+        done["result"],
+        tokio::time::timeout(GUARD, want).await.unwrap().unwrap()
+    );
+    let streamed = tokio::time::timeout(GUARD, subscriber).await.unwrap().unwrap();
+    assert_eq!(streamed, evs, "the subscriber got the whole log");
+    let ready = http().get(format!("{}/readyz", r.base(0))).send().await.unwrap();
+    assert_eq!(ready.status(), 200);
+}
+
+async fn follow_owned(base: String, id: String) -> Vec<Sse> {
+    follow(&base, &id).await
+}

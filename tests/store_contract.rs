@@ -1,0 +1,584 @@
+//! One contract for both stores: every test body below runs on a temporary SQLite file and on a fresh
+//! Postgres database (`tests/support/pg.rs`), through the public `Store` trait only, so the two
+//! implementations cannot drift apart. Where a test needs two replicas, it opens a second store on the
+//! same database (for SQLite, a second process would do the same).
+
+#[path = "support/pg.rs"]
+mod pg;
+
+use std::collections::{BTreeSet, HashSet};
+use std::sync::Arc;
+use std::time::Duration;
+
+use serde_json::json;
+use taskplace::jobs::model::{EventKind, JobProgress, JobStatus, NewEvent, Outcome, StatusChange, StoredEvent};
+use taskplace::store::{CancelOutcome, Inserted, JobFilter, Lease, NewJob, QueueCaps, Store};
+
+/// A bound on any single wait, so that a bug fails instead of hanging.
+const GUARD: Duration = Duration::from_secs(60);
+const ROOMY: QueueCaps = QueueCaps {
+    total: 1000,
+    per_owner: 1000,
+};
+const TTL: Duration = Duration::from_secs(30);
+
+enum Db {
+    Sqlite(tempfile::TempDir),
+    Postgres(pg::PgDb),
+}
+
+struct Backend {
+    db: Db,
+    store: Arc<dyn Store>,
+}
+
+impl Backend {
+    fn url(db: &Db) -> String {
+        match db {
+            Db::Sqlite(dir) => format!("sqlite://{}", dir.path().join("t.db").display()),
+            Db::Postgres(p) => p.url.clone(),
+        }
+    }
+
+    async fn with(db: Db) -> Backend {
+        let store = taskplace::store::connect(&Self::url(&db), Default::default())
+            .await
+            .expect("the store opens");
+        Backend { db, store }
+    }
+
+    async fn sqlite() -> Backend {
+        Self::with(Db::Sqlite(tempfile::tempdir().unwrap())).await
+    }
+
+    async fn postgres() -> Option<Backend> {
+        Some(Self::with(Db::Postgres(pg::PgDb::create().await?)).await)
+    }
+
+    /// Another store on the same database: a second replica.
+    async fn open(&self) -> Arc<dyn Store> {
+        taskplace::store::connect(&Self::url(&self.db), Default::default())
+            .await
+            .expect("a second store opens")
+    }
+}
+
+/// Each body runs as `NAME::sqlite` and `NAME::postgres`.
+macro_rules! contract {
+    ($($name:ident),* $(,)?) => {$(
+        mod $name {
+            #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+            async fn sqlite() {
+                super::$name(&super::Backend::sqlite().await).await;
+            }
+            #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+            async fn postgres() {
+                if let Some(b) = super::Backend::postgres().await {
+                    super::$name(&b).await;
+                }
+            }
+        }
+    )*};
+}
+
+contract!(
+    insert_get_list_and_events,
+    idempotency_keys_and_caps,
+    concurrent_inserts_hold_caps_and_keys,
+    claims_are_fifo_and_exclusive,
+    writes_are_fenced_by_the_lease,
+    expired_leases_are_requeued_then_abandoned,
+    cancellation,
+    events_page_in_order,
+);
+
+fn new_job(id: &str, owner: &str, key: Option<&str>) -> NewJob {
+    NewJob {
+        id: id.to_string(),
+        spec: json!({"robot": "scara", "id": id, "nested": {"b": 1, "a": [0.1, 1e-300]}}),
+        k_total: 3,
+        created_at: taskplace::jobs::model::now_rfc3339(),
+        owner: owner.to_string(),
+        idempotency_key: key.map(str::to_string),
+    }
+}
+
+async fn insert(store: &dyn Store, id: &str) -> StoredEvent {
+    match store.insert_job(&new_job(id, "", None), ROOMY).await.unwrap() {
+        Inserted::New(rec, ev) => {
+            assert_eq!((rec.id.as_str(), rec.status, rec.attempts), (id, JobStatus::Queued, 0));
+            ev
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+fn iteration(i: u64) -> NewEvent {
+    NewEvent {
+        kind: EventKind::Iteration,
+        data: json!({"k_index": 0, "cycle": i, "f4": 1.0 / (i as f64 + 3.0)}),
+    }
+}
+
+fn progress(k_done: u32) -> JobProgress {
+    JobProgress {
+        k_total: 3,
+        k_done,
+        ..Default::default()
+    }
+}
+
+async fn all_events(store: &dyn Store, id: &str) -> Vec<StoredEvent> {
+    store.events_after(id, 0, 100_000).await.unwrap()
+}
+
+fn statuses(evs: &[StoredEvent]) -> Vec<JobStatus> {
+    evs.iter().filter_map(StoredEvent::status).collect()
+}
+
+fn assert_gap_free(evs: &[StoredEvent]) {
+    let seqs: Vec<u64> = evs.iter().map(|e| e.seq).collect();
+    assert_eq!(
+        seqs,
+        (1..=evs.len() as u64).collect::<Vec<_>>(),
+        "sequence numbers 1..N"
+    );
+}
+
+async fn insert_get_list_and_events(b: &Backend) {
+    let s = &*b.store;
+    for id in ["a", "b", "c"] {
+        let ev = insert(s, id).await;
+        assert_eq!((ev.seq, ev.status()), (1, Some(JobStatus::Queued)));
+    }
+    let a = s.get_job("a").await.unwrap().unwrap();
+    // The document comes back exactly (key order and numbers included).
+    assert_eq!(a.spec.to_string(), new_job("a", "", None).spec.to_string());
+    assert_eq!(a.progress, progress(0));
+    assert!(s.get_job("nope").await.unwrap().is_none());
+    let list = s
+        .list_jobs(&JobFilter {
+            limit: 10,
+            ..Default::default()
+        })
+        .await
+        .unwrap();
+    assert_eq!(list.iter().map(|j| j.id.as_str()).collect::<Vec<_>>(), ["c", "b", "a"]);
+    let page = s
+        .list_jobs(&JobFilter {
+            limit: 10,
+            before_seq: Some(list[1].seq),
+            ..Default::default()
+        })
+        .await
+        .unwrap();
+    assert_eq!(page.iter().map(|j| j.id.as_str()).collect::<Vec<_>>(), ["a"]);
+    let none = s
+        .list_jobs(&JobFilter {
+            limit: 10,
+            status: Some(JobStatus::Running),
+            ..Default::default()
+        })
+        .await
+        .unwrap();
+    assert!(none.is_empty());
+    let counts = s.counts().await.unwrap();
+    assert_eq!((counts.queued, counts.running), (3, 0));
+    s.ping().await.unwrap();
+}
+
+async fn idempotency_keys_and_caps(b: &Backend) {
+    let s = &*b.store;
+    let first = match s.insert_job(&new_job("k1", "alice", Some("key")), ROOMY).await.unwrap() {
+        Inserted::New(rec, _) => rec,
+        other => panic!("{other:?}"),
+    };
+    match s.insert_job(&new_job("k2", "alice", Some("key")), ROOMY).await.unwrap() {
+        Inserted::Existing(rec) => assert_eq!(rec, first),
+        other => panic!("{other:?}"),
+    }
+    // Keys are per owner.
+    assert!(matches!(
+        s.insert_job(&new_job("k3", "bob", Some("key")), ROOMY).await.unwrap(),
+        Inserted::New(..)
+    ));
+    // Two jobs queued (alice's and bob's): alice is at her cap of one, the queue has one place left.
+    let caps = QueueCaps { total: 3, per_owner: 1 };
+    assert!(matches!(
+        s.insert_job(&new_job("k4", "alice", None), caps).await.unwrap(),
+        Inserted::OwnerQueueFull
+    ));
+    assert!(matches!(
+        s.insert_job(&new_job("k5", "carol", None), caps).await.unwrap(),
+        Inserted::New(..)
+    ));
+    assert!(matches!(
+        s.insert_job(&new_job("k6", "dave", None), caps).await.unwrap(),
+        Inserted::QueueFull
+    ));
+    let owned = s
+        .list_jobs(&JobFilter {
+            owner: Some("alice".into()),
+            limit: 10,
+            ..Default::default()
+        })
+        .await
+        .unwrap();
+    assert_eq!(owned.iter().map(|j| j.id.as_str()).collect::<Vec<_>>(), ["k1"]);
+}
+
+/// Two replicas submitting at once: the cap admits exactly its number, one idempotency key makes one job.
+async fn concurrent_inserts_hold_caps_and_keys(b: &Backend) {
+    let stores = [b.store.clone(), b.open().await];
+    let caps = QueueCaps {
+        total: 10,
+        per_owner: 1000,
+    };
+    let tasks: Vec<_> = (0..24)
+        .map(|i| {
+            let s = stores[i % 2].clone();
+            tokio::spawn(async move { s.insert_job(&new_job(&format!("c{i}"), "", None), caps).await.unwrap() })
+        })
+        .collect();
+    let mut new = 0;
+    for t in tasks {
+        match tokio::time::timeout(GUARD, t).await.unwrap().unwrap() {
+            Inserted::New(..) => new += 1,
+            Inserted::QueueFull => {}
+            other => panic!("{other:?}"),
+        }
+    }
+    assert_eq!(new, 10);
+    assert_eq!(b.store.counts().await.unwrap().queued, 10);
+
+    let tasks: Vec<_> = (0..8)
+        .map(|i| {
+            let s = stores[i % 2].clone();
+            tokio::spawn(async move {
+                s.insert_job(&new_job(&format!("idem{i}"), "erin", Some("same")), ROOMY)
+                    .await
+                    .unwrap()
+            })
+        })
+        .collect();
+    let mut ids = HashSet::new();
+    let mut created = 0;
+    for t in tasks {
+        match tokio::time::timeout(GUARD, t).await.unwrap().unwrap() {
+            Inserted::New(rec, _) => {
+                created += 1;
+                ids.insert(rec.id);
+            }
+            Inserted::Existing(rec) => {
+                ids.insert(rec.id);
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+    assert_eq!((created, ids.len()), (1, 1), "{ids:?}");
+}
+
+/// The oldest queued job is claimed first; claimers on two replicas never take one job twice.
+async fn claims_are_fifo_and_exclusive(b: &Backend) {
+    let s = &*b.store;
+    assert!(s.claim_next("r0", TTL).await.unwrap().is_none());
+    insert(s, "old").await;
+    insert(s, "new").await;
+    let c = s.claim_next("r0", TTL).await.unwrap().unwrap();
+    assert_eq!(
+        (c.job.id.as_str(), c.job.status, c.job.attempts),
+        ("old", JobStatus::Running, 1)
+    );
+    assert_eq!(
+        c.lease,
+        Lease {
+            job_id: "old".into(),
+            replica: "r0".into(),
+            attempt: 1
+        }
+    );
+    assert_eq!((c.event.seq, c.event.status()), (2, Some(JobStatus::Running)));
+    assert_eq!(s.claim_next("r0", TTL).await.unwrap().unwrap().job.id, "new");
+
+    for i in 0..16 {
+        insert(s, &format!("q{i}")).await;
+    }
+    let stores = [b.store.clone(), b.open().await];
+    let claimers: Vec<_> = (0..6)
+        .map(|i| {
+            let s = stores[i % 2].clone();
+            tokio::spawn(async move {
+                let mut mine = Vec::new();
+                while let Some(c) = s.claim_next(&format!("r{i}"), TTL).await.unwrap() {
+                    mine.push(c.job.id);
+                }
+                mine
+            })
+        })
+        .collect();
+    let mut all = Vec::new();
+    for c in claimers {
+        all.extend(tokio::time::timeout(GUARD, c).await.unwrap().unwrap());
+    }
+    let distinct: BTreeSet<_> = all.iter().cloned().collect();
+    assert_eq!(all.len(), 16, "{all:?}");
+    assert_eq!(distinct.len(), 16, "a job claimed twice: {all:?}");
+    assert_eq!(s.counts().await.unwrap().running, 18);
+}
+
+/// Progress, the end and a requeue are recorded only while the caller holds the lease.
+async fn writes_are_fenced_by_the_lease(b: &Backend) {
+    let s = &*b.store;
+    insert(s, "f").await;
+    let lease = s.claim_next("r1", TTL).await.unwrap().unwrap().lease;
+    let stored = s
+        .append_events(&lease, &[iteration(0), iteration(1)], &progress(0))
+        .await
+        .unwrap()
+        .expect("the holder records");
+    assert_eq!(stored.iter().map(|e| e.seq).collect::<Vec<_>>(), [3, 4]);
+    assert!(s.renew(&lease, TTL).await.unwrap());
+
+    for stale in [
+        Lease {
+            attempt: 2,
+            ..lease.clone()
+        },
+        Lease {
+            replica: "r2".into(),
+            ..lease.clone()
+        },
+    ] {
+        assert!(
+            s.append_events(&stale, &[iteration(9)], &progress(3))
+                .await
+                .unwrap()
+                .is_none()
+        );
+        assert!(!s.renew(&stale, TTL).await.unwrap());
+        assert!(s.finish(&stale, &Outcome::Cancelled).await.unwrap().is_none());
+        let change = StatusChange::new(JobStatus::Queued);
+        assert!(s.requeue(&stale, &change).await.unwrap().is_none());
+    }
+    let job = s.get_job("f").await.unwrap().unwrap();
+    assert_eq!((job.status, job.progress.k_done), (JobStatus::Running, 0));
+
+    let end = s
+        .finish(&lease, &Outcome::Succeeded(json!({"best": 1})))
+        .await
+        .unwrap()
+        .expect("the holder finishes");
+    assert_eq!(end.status(), Some(JobStatus::Succeeded));
+    // Finished: the lease holds nothing any more.
+    assert!(
+        s.append_events(&lease, &[iteration(2)], &progress(3))
+            .await
+            .unwrap()
+            .is_none()
+    );
+    assert!(!s.renew(&lease, TTL).await.unwrap());
+    let job = s.get_job("f").await.unwrap().unwrap();
+    assert_eq!(job.result, Some(json!({"best": 1})));
+    let evs = all_events(s, "f").await;
+    assert_gap_free(&evs);
+    assert_eq!(
+        statuses(&evs),
+        [JobStatus::Queued, JobStatus::Running, JobStatus::Succeeded]
+    );
+    // Graceful requeue by the holder.
+    insert(s, "g").await;
+    let lease = s.claim_next("r1", TTL).await.unwrap().unwrap().lease;
+    let change = StatusChange::new(JobStatus::Queued).with_reason("stopping");
+    assert!(s.requeue(&lease, &change).await.unwrap().is_some());
+    assert_eq!(s.get_job("g").await.unwrap().unwrap().status, JobStatus::Queued);
+}
+
+/// A lapsed lease is taken back (with a `status` event naming its replica); the old holder's writes are
+/// refused; past `max_attempts` the job fails `abandoned`. A live lease is left alone.
+async fn expired_leases_are_requeued_then_abandoned(b: &Backend) {
+    let s = &*b.store;
+    let short = Duration::from_millis(50);
+    insert(s, "live").await;
+    s.claim_next("alive", TTL).await.unwrap().unwrap();
+    insert(s, "x").await;
+    let first = s.claim_next("dies", short).await.unwrap().unwrap().lease;
+    s.append_events(&first, &[iteration(0)], &progress(0))
+        .await
+        .unwrap()
+        .unwrap();
+    tokio::time::sleep(short * 4).await;
+
+    let reaped = b.open().await.reap_expired(2).await.unwrap();
+    assert_eq!(reaped.len(), 1, "only the lapsed lease: {reaped:?}");
+    assert_eq!(
+        (reaped[0].job_id.as_str(), reaped[0].status()),
+        ("x", Some(JobStatus::Queued))
+    );
+    assert!(
+        reaped[0].data["reason"].as_str().unwrap().contains("`dies`"),
+        "{reaped:?}"
+    );
+    assert!(
+        s.append_events(&first, &[iteration(1)], &progress(1))
+            .await
+            .unwrap()
+            .is_none()
+    );
+    assert!(s.finish(&first, &Outcome::Cancelled).await.unwrap().is_none());
+    assert_eq!(s.get_job("live").await.unwrap().unwrap().status, JobStatus::Running);
+
+    let second = s.claim_next("dies-again", short).await.unwrap().unwrap();
+    assert_eq!((second.job.id.as_str(), second.lease.attempt), ("x", 2));
+    tokio::time::sleep(short * 4).await;
+    let reaped = s.reap_expired(2).await.unwrap();
+    assert_eq!(reaped.len(), 1);
+    assert_eq!(reaped[0].status(), Some(JobStatus::Failed));
+    let job = s.get_job("x").await.unwrap().unwrap();
+    assert_eq!((job.status, job.attempts), (JobStatus::Failed, 2));
+    assert_eq!(job.error.unwrap().code, "abandoned");
+    let evs = all_events(s, "x").await;
+    assert_gap_free(&evs);
+    use JobStatus::*;
+    assert_eq!(statuses(&evs), [Queued, Running, Queued, Running, Failed]);
+    assert!(s.reap_expired(2).await.unwrap().is_empty());
+}
+
+async fn cancellation(b: &Backend) {
+    let s = &*b.store;
+    assert!(matches!(s.cancel("none").await.unwrap(), CancelOutcome::NotFound));
+    insert(s, "q").await;
+    match s.cancel("q").await.unwrap() {
+        CancelOutcome::CancelledQueued(rec, ev) => {
+            assert_eq!(rec.status, JobStatus::Cancelled);
+            assert_eq!((ev.seq, ev.status()), (2, Some(JobStatus::Cancelled)));
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(matches!(
+        s.cancel("q").await.unwrap(),
+        CancelOutcome::AlreadyFinished(_)
+    ));
+    assert!(
+        s.claim_next("r", TTL).await.unwrap().is_none(),
+        "a cancelled job is not claimed"
+    );
+
+    insert(s, "run").await;
+    let short = Duration::from_millis(50);
+    s.claim_next("r", short).await.unwrap().unwrap();
+    assert!(!s.cancel_requested("run").await.unwrap());
+    // Requested through another replica.
+    assert!(matches!(
+        b.open().await.cancel("run").await.unwrap(),
+        CancelOutcome::Requested(_)
+    ));
+    assert!(s.cancel_requested("run").await.unwrap());
+    // Its holder died before it stopped: the reaper ends it as cancelled instead of running it again.
+    tokio::time::sleep(short * 4).await;
+    let reaped = s.reap_expired(3).await.unwrap();
+    assert_eq!(reaped.len(), 1);
+    assert_eq!(reaped[0].status(), Some(JobStatus::Cancelled));
+    assert_eq!(s.get_job("run").await.unwrap().unwrap().status, JobStatus::Cancelled);
+}
+
+async fn events_page_in_order(b: &Backend) {
+    let s = &*b.store;
+    insert(s, "p").await;
+    let lease = s.claim_next("r", TTL).await.unwrap().unwrap().lease;
+    for batch in 0..5u64 {
+        let evs: Vec<NewEvent> = (0..250).map(|i| iteration(batch * 250 + i)).collect();
+        s.append_events(&lease, &evs, &progress(0)).await.unwrap().unwrap();
+    }
+    let mut after = 0;
+    let mut all = Vec::new();
+    loop {
+        let page = s.events_after("p", after, 400).await.unwrap();
+        if page.is_empty() {
+            break;
+        }
+        assert!(page.len() <= 400);
+        after = page.last().unwrap().seq;
+        all.extend(page);
+    }
+    assert_eq!(all.len(), 1252);
+    assert_gap_free(&all);
+    assert_eq!(all[2].data["cycle"], 0);
+    assert_eq!(all[1251].data["cycle"], 1249);
+}
+
+/// Postgres: replicas starting at once on a fresh database migrate it once (sqlx's migrator takes a
+/// session advisory lock), and all of them work.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn postgres_replicas_starting_at_once_migrate_safely() {
+    let Some(db) = pg::PgDb::create().await else {
+        return;
+    };
+    let starts: Vec<_> = (0..4)
+        .map(|_| {
+            let url = db.url.clone();
+            tokio::spawn(async move { taskplace::store::connect(&url, Default::default()).await })
+        })
+        .collect();
+    let mut stores = Vec::new();
+    for s in starts {
+        stores.push(
+            tokio::time::timeout(GUARD, s)
+                .await
+                .unwrap()
+                .unwrap()
+                .expect("each replica starts"),
+        );
+    }
+    for (i, s) in stores.iter().enumerate() {
+        insert(&**s, &format!("m{i}")).await;
+    }
+    assert_eq!(stores[0].counts().await.unwrap().queued, 4);
+    use sqlx::Connection;
+    let mut c = sqlx::PgConnection::connect(&db.url).await.unwrap();
+    let applied: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM _sqlx_migrations")
+        .fetch_one(&mut c)
+        .await
+        .unwrap();
+    assert_eq!(applied, 1);
+}
+
+/// Postgres: an append on one replica notifies the others with the job and its last sequence number.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn postgres_notifies_other_replicas_of_recorded_events() {
+    let Some(b) = Backend::postgres().await else {
+        return;
+    };
+    let other = b.open().await;
+    let mut rx = other.notifications().expect("Postgres notifies");
+    insert(&*b.store, "n").await;
+    let lease = b.store.claim_next("r", TTL).await.unwrap().unwrap().lease;
+    b.store
+        .append_events(&lease, &[iteration(0), iteration(1)], &progress(0))
+        .await
+        .unwrap()
+        .unwrap();
+    let mut seen = Vec::new();
+    let wait = async {
+        loop {
+            let n = rx.recv().await.unwrap();
+            seen.push((n.job_id.clone(), n.seq));
+            if n.seq == 4 {
+                return;
+            }
+        }
+    };
+    tokio::time::timeout(GUARD, wait)
+        .await
+        .expect("the notification arrives");
+    // Insert (1), claim (2), then the batch of two (through 4), in commit order.
+    assert_eq!(seen, [("n".to_string(), 1), ("n".into(), 2), ("n".into(), 4)]);
+}
+
+#[tokio::test]
+async fn an_unknown_database_scheme_is_refused() {
+    let e = taskplace::store::connect("mysql://x/y", Default::default())
+        .await
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("sqlite:// or postgres://"), "{e}");
+}
