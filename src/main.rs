@@ -26,6 +26,8 @@ struct Cli {
     command: Command,
 }
 
+// The `serve` variant holds every server flag; the enum is parsed once at start-up, so its size is moot.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Command {
     /// List the built-in robots, or print one's full model with `show NAME`.

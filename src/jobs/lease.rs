@@ -15,10 +15,11 @@ use super::Inner;
 use super::metrics as m;
 use crate::store::Lease;
 
-/// A lease this replica holds, and whether it has learnt that it lost it.
+/// A lease this replica holds, and whether it has learnt that it lost it. Dropping it (the run has
+/// ended) stops the heartbeat.
 pub(super) struct Held {
     pub lease: Lease,
-    lost: AtomicBool,
+    lost: Arc<AtomicBool>,
     stop: CancellationToken,
 }
 
@@ -27,13 +28,14 @@ impl Held {
         self.lost.load(Ordering::Relaxed)
     }
 
-    /// The store refused a write or a renewal: another replica has the job now. The run stops.
+    /// The store refused a write: another replica has the job now. The run stops.
     pub fn mark_lost(&self) {
-        if !self.lost.swap(true, Ordering::Relaxed) {
-            ::metrics::counter!(m::LEASES_LOST).increment(1);
-            tracing::warn!(job = %self.lease.job_id, attempt = self.lease.attempt,
-                "lost the lease of a running job (it expired and was taken back); stopping this run");
-        }
+        mark_lost(&self.lease, &self.lost);
+    }
+
+    /// The run's end is recorded: stop renewing (a renewal now would find the lease gone).
+    pub fn release(&self) {
+        self.stop.cancel();
     }
 }
 
@@ -43,38 +45,46 @@ impl Drop for Held {
     }
 }
 
+fn mark_lost(lease: &Lease, lost: &AtomicBool) {
+    if !lost.swap(true, Ordering::Relaxed) {
+        ::metrics::counter!(m::LEASES_LOST).increment(1);
+        tracing::warn!(job = %lease.job_id, attempt = lease.attempt,
+            "lost the lease of a running job (it expired and was taken back); stopping this run");
+    }
+}
+
 /// How often the holder renews: a third of the TTL.
 fn renew_period(ttl: Duration) -> Duration {
     (ttl / 3).max(Duration::from_millis(10))
 }
 
-/// Hold a claimed job's lease: renew it until the returned handle is dropped (the run has ended).
-pub(super) fn hold(inner: &Arc<Inner>, lease: Lease) -> Arc<Held> {
+/// Hold a claimed job's lease: renew it until the returned handle is dropped or released.
+pub(super) fn hold(inner: &Arc<Inner>, lease: Lease) -> Held {
     tracing::info!(job = %lease.job_id, replica = %lease.replica, attempt = lease.attempt, "claimed a job");
-    let held = Arc::new(Held {
+    let held = Held {
         lease,
-        lost: AtomicBool::new(false),
+        lost: Arc::new(AtomicBool::new(false)),
         stop: CancellationToken::new(),
-    });
-    let (h, i) = (held.clone(), inner.clone());
+    };
+    // The heartbeat owns copies, not the handle, so that dropping the handle ends it.
+    let (lease, lost, stop, i) = (held.lease.clone(), held.lost.clone(), held.stop.clone(), inner.clone());
     inner.tasks.spawn(async move {
         let ttl = i.config.lease_ttl;
         let mut period = renew_period(ttl);
         loop {
             tokio::select! {
                 _ = tokio::time::sleep(period) => {}
-                _ = h.stop.cancelled() => return,
+                _ = stop.cancelled() => return,
             }
-            match i.store.renew(&h.lease, ttl).await {
+            match i.store.renew(&lease, ttl).await {
                 Ok(true) => period = renew_period(ttl),
-                Ok(false) => {
-                    h.mark_lost();
-                    return;
-                }
+                // Gone because the run just recorded its end: nothing was lost.
+                Ok(false) if stop.is_cancelled() => return,
+                Ok(false) => return mark_lost(&lease, &lost),
                 Err(e) => {
                     // Try again sooner: the lease lapses only if the store stays away for the TTL.
                     ::metrics::counter!(m::STORE_ERRORS, "op" => "renew").increment(1);
-                    tracing::warn!(job = %h.lease.job_id, error = %e, "cannot renew a lease; retrying");
+                    tracing::warn!(job = %lease.job_id, error = %e, "cannot renew a lease; retrying");
                     period = (renew_period(ttl) / 4).max(Duration::from_millis(10));
                 }
             }

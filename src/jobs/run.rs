@@ -198,7 +198,7 @@ type SolveOutput = std::thread::Result<Result<SolveResult, DomainError>>;
 async fn run_job(inner: Arc<Inner>, claimed: Claimed, _slot: OwnedSemaphorePermit) {
     inner.hub.publish(&claimed.event);
     let rec = claimed.job;
-    let held = lease::hold(&inner, claimed.lease);
+    let held = Arc::new(lease::hold(&inner, claimed.lease));
     let id = rec.id.clone();
     let started = Instant::now();
     let cancel = Arc::new(AtomicBool::new(rec.cancel_requested));
@@ -218,7 +218,10 @@ async fn run_job(inner: Arc<Inner>, claimed: Claimed, _slot: OwnedSemaphorePermi
         // Stopped by the shutdown: back to the queue, to run again on the next start.
         let change = StatusChange::new(JobStatus::Queued).with_reason("the server stopped; it will run again");
         match inner.store.requeue(&held.lease, &change).await {
-            Ok(Some(ev)) => inner.hub.publish(&ev),
+            Ok(Some(ev)) => {
+                held.release();
+                inner.hub.publish(&ev);
+            }
             Ok(None) => {}
             Err(e) => tracing::warn!(job = %id, error = %e, "cannot requeue; recovery will at start-up"),
         }
@@ -235,6 +238,7 @@ async fn run_job(inner: Arc<Inner>, claimed: Claimed, _slot: OwnedSemaphorePermi
     loop {
         match inner.store.finish(&held.lease, &outcome).await {
             Ok(Some(ev)) => {
+                held.release();
                 inner.hub.publish(&ev);
                 ::metrics::counter!(m::FINISHED, "status" => status.as_str()).increment(1);
                 ::metrics::histogram!(m::DURATION, "status" => status.as_str()).record(started.elapsed().as_secs_f64());
