@@ -208,3 +208,15 @@ pub fn with_key<T>(message: T, key: &str) -> tonic::Request<T> {
         .insert("authorization", format!("Bearer {key}").parse().unwrap());
     r
 }
+
+/// The Prometheus text of `GET /metrics`.
+pub async fn metrics_text(base: &str) -> String {
+    http()
+        .get(format!("{base}/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap()
+}

@@ -196,14 +196,7 @@ async fn three_replicas_serve_one_queue_and_survive_a_kill() {
     }
     // The queue's metrics are the shared queue's: both survivors count the same.
     for i in (0..3).filter(|&i| i != k) {
-        let text = http()
-            .get(format!("{}/metrics", r.base(i)))
-            .send()
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
+        let text = metrics_text(r.base(i)).await;
         assert!(text.contains("taskplace_jobs{status=\"succeeded\"} 13"), "{text}");
         assert!(text.contains("taskplace_queue_depth 0"), "{text}");
     }
@@ -244,14 +237,7 @@ async fn a_paused_replica_loses_its_lease_and_its_late_writes_are_refused() {
     // The paused replica learnt that it lost the lease (a renewal or a write was refused) and stopped.
     let lost = async {
         loop {
-            let text = http()
-                .get(format!("{}/metrics", r.base(h)))
-                .send()
-                .await
-                .unwrap()
-                .text()
-                .await
-                .unwrap();
+            let text = metrics_text(r.base(h)).await;
             if text
                 .lines()
                 .any(|l| l.starts_with("taskplace_leases_lost_total") && !l.ends_with(" 0"))

@@ -406,14 +406,7 @@ async fn queue_full_is_429_with_retry_after() {
         .unwrap();
     assert_eq!(r.status(), 200);
     submit_ok(&s.base, &small_job()).await;
-    let m = http()
-        .get(format!("{}/metrics", s.base))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = metrics_text(&s.base).await;
     assert!(m.contains("taskplace_queue_depth 2"), "{m}");
     s.server.shutdown().await.unwrap();
 }

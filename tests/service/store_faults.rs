@@ -61,14 +61,7 @@ async fn a_locked_database_answers_503_and_recovers() {
         "running",
         "the job cannot finish while locked"
     );
-    let metrics = http()
-        .get(format!("{}/metrics", s.base))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = metrics_text(&s.base).await;
     let failed_writes: f64 = metrics
         .lines()
         .filter(|l| l.starts_with("taskplace_store_errors_total"))
