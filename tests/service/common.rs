@@ -261,3 +261,15 @@ pub fn check_iteration_log(evs: &[Sse], result: &Value) -> usize {
         .count();
     ends.values().map(Vec::len).sum::<usize>() + feasibility
 }
+
+/// The Prometheus text of `GET /metrics`.
+pub async fn metrics_text(base: &str) -> String {
+    http()
+        .get(format!("{base}/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap()
+}
