@@ -355,7 +355,10 @@ test("a server restart and a reload during a running job resume the chart withou
   const server = await startServer({ flags: ["--workers", "1"] });
   try {
     const exp3 = JSON.parse(readFileSync(join(ROOT, "examples/experiment3.json"), "utf8"));
-    exp3.optimizer = { patience: 1000, max_cycles: 10000, max_evaluations: 8000, seed: 5 };
+    // Ten times the samples: every evaluation costs ten times as much, so the job lasts (its k values stop
+    // when no tunnel point is found, whatever the budget).
+    exp3.task.samples = 540;
+    exp3.optimizer = { patience: 1000, max_cycles: 10000, seed: 5 };
     const { data: sub } = await api(server.base, "POST", "/v1/jobs", exp3);
     const b = await browser(server.base, { allowNetworkErrors: true });
     const { page } = b;
@@ -391,7 +394,8 @@ test("a server restart and a reload during a running job resume the chart withou
 
 test("cancel stops a running job", async () => {
   const exp3 = JSON.parse(readFileSync(join(ROOT, "examples/experiment3.json"), "utf8"));
-  exp3.optimizer = { patience: 1000, max_cycles: 10000, max_evaluations: 100000, seed: 6 };
+  exp3.task.samples = 540;
+  exp3.optimizer = { patience: 1000, max_cycles: 10000, seed: 6 };
   const { data: sub } = await api(open.base, "POST", "/v1/jobs", exp3);
   const b = await browser(open.base);
   const { page } = b;
