@@ -78,10 +78,7 @@ impl ProgressTracker {
                 }
                 let v = self.evaluations.entry(e.k_index).or_default();
                 *v = (*v).max(e.evaluations);
-                // This k's own best, not the event's `best_f4` (the lowest over every k when it was sent):
-                // that one may come from another k's step the rate limit did not pass, and the progress must
-                // agree with the best placement recorded (`best_so_far` of a timeout).
-                self.note_f4(e.f4);
+                self.note_f4(e.best_f4);
                 self.note_best(BestPlacement {
                     k_index: e.k_index,
                     k: e.k,
