@@ -13,13 +13,26 @@ use taskplace::domain::robot::Robot;
 use taskplace::domain::spec::JobSpec;
 use taskplace::domain::task::Placement;
 
+/// The Puma 560 in both forms: its DH rows, and the same arm written as URDF joints.
+fn forms() -> [(&'static str, Robot); 2] {
+    let dh = Robot::builtin("puma560").unwrap();
+    let urdf = dh.to_urdf_form().unwrap();
+    [("puma560", dh), ("puma560_urdf", urdf)]
+}
+
 fn core(c: &mut Criterion) {
-    let puma = Robot::builtin("puma560").unwrap().validate().unwrap();
+    for (label, robot) in forms() {
+        chain_benches(c, label, &robot);
+    }
+}
+
+fn chain_benches(c: &mut Criterion, label: &str, robot: &Robot) {
+    let puma = robot.validate().unwrap();
     let q = [0.3, 0.9, -2.5, 0.2, 0.7, 0.1];
     let qd = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
     let qdd = [0.5, -0.4, 0.3, -0.2, 0.1, 0.0];
 
-    c.bench_function("puma560/fk+jacobian+manipulability", |b| {
+    c.bench_function(&format!("{label}/fk+jacobian+manipulability"), |b| {
         b.iter(|| {
             let pose = forward(&puma, black_box(&q));
             let j = Jacobian::from_pose(&puma, &pose);
@@ -31,7 +44,7 @@ fn core(c: &mut Criterion) {
     let prev = [0.28, 0.88, -2.48, 0.2, 0.7, 0.1];
     let target: Vector3<f64> = forward(&puma, &q).tool;
     let mut scratch = IkScratch::new();
-    c.bench_function("puma560/ik_sample_warm", |b| {
+    c.bench_function(&format!("{label}/ik_sample_warm"), |b| {
         b.iter(|| {
             let mut qq = prev;
             let mut trig = JointTrig::new();
@@ -47,7 +60,7 @@ fn core(c: &mut Criterion) {
         })
     });
 
-    c.bench_function("puma560/rnea_rigid", |b| {
+    c.bench_function(&format!("{label}/rnea_rigid"), |b| {
         b.iter(|| {
             inverse_dynamics(
                 &puma,
@@ -59,11 +72,14 @@ fn core(c: &mut Criterion) {
         })
     });
 
-    let job = JobSpec::from_json(include_str!("../examples/experiment3.json")).unwrap();
+    // Experiment 3 with this form of the Puma.
+    let mut job: serde_json::Value = serde_json::from_str(include_str!("../examples/experiment3.json")).unwrap();
+    job["robot"] = serde_json::to_value(robot).unwrap();
+    let job = JobSpec::from_json(&job.to_string()).unwrap();
     let problem = job.problem().unwrap();
     let mut ws = Workspace::new(&problem);
     let x = Placement::from([0.391, 0.101, 0.169, 0.418]);
-    c.bench_function("experiment3/evaluate_placement_n54", |b| {
+    c.bench_function(&format!("{label}/experiment3_evaluate_placement_n54"), |b| {
         b.iter(|| problem.evaluate(black_box(&x), &mut ws))
     });
 }

@@ -4,6 +4,7 @@
 use thiserror::Error;
 
 use crate::domain::SpecError;
+use crate::domain::robot::import::UrdfError;
 use crate::store::StoreError;
 
 #[derive(Debug, Error)]
@@ -17,9 +18,9 @@ pub enum ServiceError {
     /// The route exists but not with this method → 405.
     #[error("method not allowed on this path")]
     MethodNotAllowed,
-    /// The body is not sent as JSON → 415.
-    #[error("unsupported media type `{0}`; send `application/json`")]
-    UnsupportedMediaType(String),
+    /// The body is not sent as the route's media type → 415.
+    #[error("unsupported media type `{got}`; send {expected}")]
+    UnsupportedMediaType { got: String, expected: &'static str },
     /// The document is JSON but not a valid job / placement → 422 (INVALID_ARGUMENT), naming the field.
     #[error("invalid input: {0}")]
     Invalid(SpecError),
@@ -54,7 +55,7 @@ impl ServiceError {
     pub fn code(&self) -> &'static str {
         match self {
             ServiceError::Malformed { .. } => "malformed_request",
-            ServiceError::UnsupportedMediaType(_) => "unsupported_media_type",
+            ServiceError::UnsupportedMediaType { .. } => "unsupported_media_type",
             ServiceError::TooLarge { .. } => "too_large",
             ServiceError::MethodNotAllowed => "method_not_allowed",
             ServiceError::Invalid(_) => "invalid_input",
@@ -98,6 +99,17 @@ impl ServiceError {
 impl From<SpecError> for ServiceError {
     fn from(e: SpecError) -> Self {
         ServiceError::Invalid(e)
+    }
+}
+
+/// A URDF that cannot be imported is invalid input naming its element (`joint[elbow].type`), except one
+/// over the size limit.
+impl From<UrdfError> for ServiceError {
+    fn from(e: UrdfError) -> Self {
+        match e {
+            UrdfError::TooLarge { limit, .. } => ServiceError::TooLarge { limit },
+            other => ServiceError::Invalid(SpecError::new(other.element(), other.to_string())),
+        }
     }
 }
 

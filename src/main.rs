@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 
 use taskplace::domain::report::{check_placement, evaluate_report, scan};
 use taskplace::domain::robot::Robot;
+use taskplace::domain::robot::import::{ImportOptions, import};
 use taskplace::domain::solve::solve;
 use taskplace::domain::spec::JobSpec;
 use taskplace::domain::task::Placement;
@@ -187,6 +188,20 @@ fn serve(args: ServeArgs) -> Result<()> {
 enum RobotsAction {
     /// Print a built-in robot's full JSON model.
     Show { name: String },
+    /// Import a URDF file (expanded: run xacro first): the robot JSON on stdout, what was done on stderr.
+    Import {
+        /// The URDF file.
+        file: PathBuf,
+        /// The tip link (default: the one leaf reached through the most movable joints).
+        #[arg(long)]
+        tip: Option<String>,
+        /// The base link (default: the root link).
+        #[arg(long)]
+        base: Option<String>,
+        /// The robot's name (default: the URDF's).
+        #[arg(long)]
+        name: Option<String>,
+    },
 }
 
 fn read_job(path: &PathBuf) -> Result<JobSpec> {
@@ -225,10 +240,11 @@ fn main() -> Result<()> {
             for r in Robot::builtins() {
                 writeln!(
                     out,
-                    "{}\t{} joints\t{}",
+                    "{}\t{} joints\treach {:.3} m\t{}",
                     r.name,
                     r.dof(),
-                    r.description.as_deref().unwrap_or("")
+                    r.reach(),
+                    r.source.as_deref().or(r.description.as_deref()).unwrap_or("")
                 )?;
             }
         }
@@ -238,6 +254,23 @@ fn main() -> Result<()> {
             let r = Robot::builtin(&name)?;
             serde_json::to_writer_pretty(&mut out, &r)?;
             writeln!(out)?;
+        }
+        Command::Robots {
+            action: Some(RobotsAction::Import { file, tip, base, name }),
+        } => {
+            let bytes = std::fs::read(&file).with_context(|| format!("reading {}", file.display()))?;
+            let text = String::from_utf8(bytes).with_context(|| format!("{} is not UTF-8", file.display()))?;
+            let opts = ImportOptions {
+                tip,
+                base,
+                name,
+                max_bytes: taskplace::api::rest::MAX_BODY_BYTES,
+            };
+            let imported =
+                import(&text, &opts).map_err(|e| anyhow::anyhow!("{}: {}: {e}", file.display(), e.element()))?;
+            serde_json::to_writer_pretty(&mut out, &imported.robot)?;
+            writeln!(out)?;
+            eprintln!("{}", serde_json::to_string_pretty(&imported.report)?);
         }
         Command::Evaluate {
             job,

@@ -23,13 +23,22 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// Experiment 3 with its Puma written as URDF joints.
+fn experiment3_urdf() -> String {
+    let mut v: serde_json::Value = serde_json::from_str(include_str!("../examples/experiment3.json")).unwrap();
+    let puma = taskplace::domain::robot::Robot::builtin("puma560").unwrap();
+    v["robot"] = serde_json::to_value(puma.to_urdf_form().unwrap()).unwrap();
+    v.to_string()
+}
+
 #[test]
 fn evaluating_a_placement_allocates_nothing() {
     for text in [
-        include_str!("../examples/experiment1.json"),
-        include_str!("../examples/experiment3.json"),
+        include_str!("../examples/experiment1.json").to_string(),
+        include_str!("../examples/experiment3.json").to_string(),
+        experiment3_urdf(),
     ] {
-        let problem = JobSpec::from_json(text).unwrap().problem().unwrap();
+        let problem = JobSpec::from_json(&text).unwrap().problem().unwrap();
         let mut ws = Workspace::new(&problem);
         // Feasible and infeasible placements both.
         let xs = [

@@ -111,3 +111,66 @@ fn bad_jobs_are_refused_with_the_field() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[path = "urdf_cases/mod.rs"]
+mod urdf_cases;
+
+fn temp_file(name: &str, text: &str) -> (tempfile::TempDir, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join(name);
+    std::fs::write(&path, text).unwrap();
+    (dir, path.to_str().unwrap().to_string())
+}
+
+#[test]
+fn robots_import_prints_the_robot_and_reports_what_it_merged() {
+    let (_dir, path) = temp_file("arm3.urdf", urdf_cases::ARM3);
+    let (ok, out, err) = taskplace(&["robots", "import", &path, "--name", "my_arm"]);
+    assert!(ok, "{err}");
+    let robot: taskplace::domain::robot::Robot = serde_json::from_str(&out).unwrap();
+    assert_eq!(robot.name, "my_arm");
+    assert_eq!(robot.dof(), 3);
+    robot.validate().unwrap();
+    let report: serde_json::Value = serde_json::from_str(&err).unwrap();
+    assert_eq!(report["tip"], "tool0");
+    assert_eq!(report["base"], "world");
+    assert!(
+        report["merged_links"]
+            .as_array()
+            .unwrap()
+            .contains(&serde_json::json!(["camera", "upper_arm"])),
+        "{report}"
+    );
+    // A shorter chain: the elbow is held and the forearm merged into the upper arm.
+    let (ok, out, err) = taskplace(&["robots", "import", &path, "--tip", "upper_arm", "--base", "base_link"]);
+    assert!(ok, "{err}");
+    let robot: taskplace::domain::robot::Robot = serde_json::from_str(&out).unwrap();
+    assert_eq!(robot.dof(), 2);
+    assert!(err.contains("elbow_joint"), "{err}");
+}
+
+#[test]
+fn robots_import_refuses_malformed_urdf_naming_the_element() {
+    for c in urdf_cases::malformed() {
+        let (_dir, path) = temp_file("bad.urdf", &c.urdf);
+        let mut args = vec!["robots", "import", path.as_str()];
+        if let Some(t) = c.tip {
+            args.extend(["--tip", t]);
+        }
+        if let Some(b) = c.base {
+            args.extend(["--base", b]);
+        }
+        let (ok, out, err) = taskplace(&args);
+        assert!(!ok, "{}: accepted", c.name);
+        assert!(out.is_empty(), "{}: printed {out}", c.name);
+        assert!(err.contains(&format!(": {}: ", c.element)), "{}: {err}", c.name);
+        assert!(!err.contains("panicked"), "{}: {err}", c.name);
+    }
+    let big = format!(
+        "<robot name=\"big\">{}</robot>",
+        " ".repeat(taskplace::api::rest::MAX_BODY_BYTES)
+    );
+    let (_dir, path) = temp_file("big.urdf", &big);
+    let (ok, _, err) = taskplace(&["robots", "import", &path]);
+    assert!(!ok && err.contains("at most 4194304"), "{err}");
+}

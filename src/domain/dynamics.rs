@@ -1,13 +1,13 @@
 //! Joint torques by the recursive Newton–Euler algorithm (Eq. 3: τ = M(q)q̈ + c(q, q̇) + g(q)).
 //!
-//! Both DH conventions, revolute and prismatic joints, rigid-body or with Corke's actuator model
+//! Both DH conventions and URDF joints, revolute and prismatic joints, rigid-body or with Corke's actuator model
 //! (G²·Jm·q̈ + G²·B·q̇ + |G|·Tc). Stack arrays only: one call allocates nothing.
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use super::kinematics::{Frame, JointTrig, link_transform, link_transform_trig};
-use super::robot::{Chain, Convention, JointType, MAX_JOINTS};
+use super::robot::{Chain, Form, MAX_JOINTS, Motion};
 
 /// What the torque includes (METHOD §6).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
@@ -74,15 +74,15 @@ pub fn rnea(
     let mut a = [Frame::identity(); MAX_JOINTS];
     for i in 0..n {
         let (st, ct) = trig.sin_cos(i);
-        a[i] = link_transform_trig(chain.convention, &chain.links[i], q[i], st, ct);
+        a[i] = link_transform_trig(chain.form, &chain.links[i], q[i], st, ct);
     }
     let mut force = [Vector3::zeros(); MAX_JOINTS];
     let mut moment = [Vector3::zeros(); MAX_JOINTS];
     let mut tau = [0.0; MAX_JOINTS];
     let (mut w, mut wd, mut vd) = (Vector3::zeros(), Vector3::zeros(), -g0);
 
-    match chain.convention {
-        Convention::Standard => {
+    match chain.form {
+        Form::StandardDh => {
             // Corke's rne_dh: quantities of link i in frame i; joint i turns about z_{i−1}; p* is the
             // origin of frame i seen from frame i−1, in frame i.
             let mut pstar = [Vector3::zeros(); MAX_JOINTS];
@@ -92,13 +92,13 @@ pub fn rnea(
                 pstar[i] = rt * a[i].pos;
                 let p = &pstar[i];
                 let (w_new, wd_new, vd_new);
-                match link.joint_type {
-                    JointType::Revolute => {
+                match link.motion {
+                    Motion::Revolute => {
                         w_new = rt * (w + along_z(qd[i]));
                         wd_new = rt * (wd + along_z(qdd[i]) + cross_z(&w, qd[i]));
                         vd_new = wd_new.cross(p) + w_new.cross(&w_new.cross(p)) + rt * vd;
                     }
-                    JointType::Prismatic => {
+                    Motion::Prismatic => {
                         w_new = rt * w;
                         wd_new = rt * wd;
                         vd_new = rt * (along_z(qdd[i]) + vd)
@@ -125,21 +125,22 @@ pub fn rnea(
                 f = fo + force[i];
                 // z_{i−1} expressed in frame i: the last row of the link rotation.
                 let axis = a[i].rot.row(2).transpose();
-                tau[i] = match link.joint_type {
-                    JointType::Revolute => nn.dot(&axis),
-                    JointType::Prismatic => f.dot(&axis),
+                tau[i] = match link.motion {
+                    Motion::Revolute => nn.dot(&axis),
+                    Motion::Prismatic => f.dot(&axis),
                 };
             }
         }
-        Convention::Modified => {
+        // The URDF form has the same structure: joint i moves about z_i of its joint frame.
+        Form::ModifiedDh | Form::Urdf => {
             // Craig's recursion: quantities of link i in frame i; joint i turns about z_i.
             for i in 0..n {
                 let link = &chain.links[i];
                 let rt = a[i].rot.transpose();
                 let p = &a[i].pos;
                 let vd_new = rt * (wd.cross(p) + w.cross(&w.cross(p)) + vd);
-                let (w_new, wd_new, vd_new) = match link.joint_type {
-                    JointType::Revolute => {
+                let (w_new, wd_new, vd_new) = match link.motion {
+                    Motion::Revolute => {
                         let wr = rt * w;
                         (
                             wr + along_z(qd[i]),
@@ -147,7 +148,7 @@ pub fn rnea(
                             vd_new,
                         )
                     }
-                    JointType::Prismatic => {
+                    Motion::Prismatic => {
                         let wr = rt * w;
                         (wr, rt * wd, vd_new + 2.0 * cross_z(&wr, qd[i]) + along_z(qdd[i]))
                     }
@@ -167,9 +168,9 @@ pub fn rnea(
                 };
                 nn = moment[i] + no + link.com.cross(&force[i]) + p_next.cross(&fo);
                 f = fo + force[i];
-                tau[i] = match link.joint_type {
-                    JointType::Revolute => nn.z,
-                    JointType::Prismatic => f.z,
+                tau[i] = match link.motion {
+                    Motion::Revolute => nn.z,
+                    Motion::Prismatic => f.z,
                 };
             }
         }
@@ -201,7 +202,7 @@ pub fn link_frames(chain: &Chain, q: &[f64]) -> Vec<Frame> {
         .iter()
         .enumerate()
         .map(|(i, l)| {
-            t = t.compose(&link_transform(chain.convention, l, q[i]));
+            t = t.compose(&link_transform(chain.form, l, q[i]));
             t
         })
         .collect()
@@ -234,7 +235,7 @@ pub fn mass_matrix(chain: &Chain, q: &[f64]) -> nalgebra::DMatrix<f64> {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::domain::robot::{Actuator, Convention, Joint, JointType, Robot};
+    use crate::domain::robot::{Actuator, Convention, Joint, JointType, Kinematics, Robot};
     use std::f64::consts::PI;
 
     const A1: f64 = 0.7;
@@ -248,17 +249,16 @@ pub(crate) mod tests {
 
     fn joint(a: f64, com: [f64; 3], mass: f64, izz: f64) -> Joint {
         Joint {
-            joint_type: JointType::Revolute,
-            a,
-            alpha: 0.0,
-            d: 0.0,
-            theta: 0.0,
-            limits: [-PI, PI],
+            a: Some(a),
+            alpha: Some(0.0),
+            d: Some(0.0),
+            theta: Some(0.0),
+            limits: Some([-PI, PI]),
             mass,
             com,
             // A thin plate in the xy plane: Izz = Ixx + Iyy.
             inertia: [izz / 2.0, izz / 2.0, izz, 0.0, 0.0, 0.0],
-            actuator: None,
+            ..Joint::empty(JointType::Revolute)
         }
     }
 
@@ -267,7 +267,9 @@ pub(crate) mod tests {
         Robot {
             name: "planar2".into(),
             description: None,
-            convention: Convention::Standard,
+            source: None,
+            kinematics: Kinematics::Dh,
+            convention: Some(Convention::Standard),
             gravity: [0.0, -9.81, 0.0],
             base: None,
             tool: None,
@@ -285,7 +287,9 @@ pub(crate) mod tests {
         Robot {
             name: "planar2m".into(),
             description: None,
-            convention: Convention::Modified,
+            source: None,
+            kinematics: Kinematics::Dh,
+            convention: Some(Convention::Modified),
             gravity: [0.0, -9.81, 0.0],
             base: None,
             tool: Some([A2, 0.0, 0.0]),
@@ -328,7 +332,7 @@ pub(crate) mod tests {
                     assert!(
                         (tau[j] - want[j]).abs() < 1e-12 * (1.0 + want[j].abs()),
                         "{:?} q={q:?}: τ{j} {} vs {}",
-                        chain.convention,
+                        chain.form,
                         tau[j],
                         want[j]
                     );
@@ -417,7 +421,12 @@ pub(crate) mod tests {
             let (mut q, mut qd, mut qdd) = ([0.0; MAX_JOINTS], [0.0; MAX_JOINTS], [0.0; MAX_JOINTS]);
             for j in 0..n {
                 let (amp, w, ph) = (0.3 + 0.05 * j as f64, 1.0 + 0.4 * j as f64, 0.2 * j as f64);
-                let mid = 0.5 * (chain.links[j].lower + chain.links[j].upper);
+                let (lo, hi) = (chain.links[j].lower, chain.links[j].upper);
+                let mid = if lo.is_finite() && hi.is_finite() {
+                    0.5 * (lo + hi)
+                } else {
+                    0.0
+                };
                 q[j] = mid + amp * (w * t + ph).sin();
                 qd[j] = amp * w * (w * t + ph).cos();
                 qdd[j] = -amp * w * w * (w * t + ph).sin();
@@ -450,19 +459,18 @@ pub(crate) mod tests {
         power_equals_rate_of_energy(&planar_two_link_modified().validate().unwrap());
         // A modified-DH arm with a prismatic joint and products of inertia, in a tilted base.
         let mut r = planar_two_link_modified();
-        r.joints[1].alpha = -PI / 2.0;
+        r.joints[1].alpha = Some(-PI / 2.0);
         r.joints[1].inertia = [0.05, 0.04, 0.06, 0.01, -0.005, 0.002];
         r.joints.push(Joint {
-            joint_type: JointType::Prismatic,
-            a: 0.1,
-            alpha: PI / 2.0,
-            d: 0.2,
-            theta: 0.3,
-            limits: [0.0, 0.5],
+            a: Some(0.1),
+            alpha: Some(PI / 2.0),
+            d: Some(0.2),
+            theta: Some(0.3),
+            limits: Some([0.0, 0.5]),
             mass: 1.5,
             com: [0.01, 0.02, -0.1],
             inertia: [0.02, 0.02, 0.01, 0.0, 0.001, 0.0],
-            actuator: None,
+            ..Joint::empty(JointType::Prismatic)
         });
         r.home.push(0.1);
         let s = 0.5f64.sqrt();
@@ -473,6 +481,10 @@ pub(crate) mod tests {
             [0.0, 0.0, 0.0, 1.0],
         ]);
         power_equals_rate_of_energy(&r.validate().unwrap());
+        // URDF joints: tilted frames and axes, a prismatic joint, inertias in turned inertial frames.
+        let tilted = crate::domain::robot::urdf_tests::tilted_arm().validate().unwrap();
+        power_equals_rate_of_energy(&tilted);
+        mass_matrix_is_symmetric_positive_definite(&tilted, &[0.4, -1.1, 0.12, 2.3]);
     }
 
     #[test]

@@ -6,7 +6,7 @@
 use nalgebra::{Matrix3, Matrix6, Vector3};
 use serde::{Deserialize, Serialize};
 
-use super::robot::{Chain, Convention, JointType, Link, MAX_JOINTS};
+use super::robot::{Chain, Form, Link, MAX_JOINTS, Motion};
 
 /// Rigid transform as rotation and translation (cheaper to compose than a 4×4 matrix).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -23,21 +23,19 @@ impl Frame {
         }
     }
 
-    /// self · A_i, exploiting that A_i is two elementary rotations and two translations: about 30
-    /// multiplications instead of a general 3×3 product's 45.
+    /// self · A_i, exploiting that A_i is two elementary rotations and two translations (DH: about 30
+    /// multiplications instead of a general 3×3 product's 45) or a constant transform and one rotation
+    /// about z (URDF).
     #[inline]
-    pub fn then_link(&self, convention: Convention, link: &Link, q: f64, st: f64, ct: f64) -> Frame {
-        let d = match link.joint_type {
-            JointType::Revolute => link.d,
-            JointType::Prismatic => link.d + q,
-        };
+    pub fn then_link(&self, form: Form, link: &Link, q: f64, st: f64, ct: f64) -> Frame {
+        let d = link.d_at(q);
         let (sa, ca) = (link.sin_alpha, link.cos_alpha);
-        let r0 = self.rot.column(0).into_owned();
-        let r1 = self.rot.column(1).into_owned();
-        let r2 = self.rot.column(2).into_owned();
-        match convention {
+        match form {
             // R·Rz(θ)·Rx(α); origin += R·(a cos θ, a sin θ, d)
-            Convention::Standard => {
+            Form::StandardDh => {
+                let r0 = self.rot.column(0).into_owned();
+                let r1 = self.rot.column(1).into_owned();
+                let r2 = self.rot.column(2).into_owned();
                 let c0 = r0 * ct + r1 * st;
                 let c1 = r1 * ct - r0 * st;
                 let n1 = c1 * ca + r2 * sa;
@@ -48,7 +46,10 @@ impl Frame {
                 }
             }
             // R·Rx(α)·Rz(θ); origin += R·(a, −d sin α, d cos α)
-            Convention::Modified => {
+            Form::ModifiedDh => {
+                let r0 = self.rot.column(0).into_owned();
+                let r1 = self.rot.column(1).into_owned();
+                let r2 = self.rot.column(2).into_owned();
                 let c1 = r1 * ca + r2 * sa;
                 let c2 = r2 * ca - r1 * sa;
                 let n0 = r0 * ct + c1 * st;
@@ -58,6 +59,20 @@ impl Frame {
                     pos: self.pos + r0 * link.a + c2 * d,
                 }
             }
+            // (R·C)·Rz(θ); origin += (R·C)·(0, 0, d)
+            Form::Urdf => self.compose(&link.fixed).then_z(d, st, ct),
+        }
+    }
+
+    /// self · Rz(θ) · Tz(d).
+    #[inline(always)]
+    fn then_z(&self, d: f64, st: f64, ct: f64) -> Frame {
+        let r0 = self.rot.column(0).into_owned();
+        let r1 = self.rot.column(1).into_owned();
+        let r2 = self.rot.column(2).into_owned();
+        Frame {
+            rot: Matrix3::from_columns(&[r0 * ct + r1 * st, r1 * ct - r0 * st, r2]),
+            pos: self.pos + r2 * d,
         }
     }
 
@@ -101,11 +116,7 @@ impl JointTrig {
     pub fn update(&mut self, chain: &Chain, q: &[f64]) {
         for (i, link) in chain.links.iter().enumerate() {
             if self.q[i].to_bits() != q[i].to_bits() {
-                let theta = match link.joint_type {
-                    JointType::Revolute => q[i] + link.theta,
-                    JointType::Prismatic => link.theta,
-                };
-                (self.sin[i], self.cos[i]) = theta.sin_cos();
+                (self.sin[i], self.cos[i]) = link.theta_at(q[i]).sin_cos();
                 self.q[i] = q[i];
             }
         }
@@ -120,34 +131,29 @@ impl JointTrig {
 /// The link transform A_i of joint i at joint value `q` (rotation from frame i−1 to frame i, and the
 /// origin of frame i in frame i−1).
 #[inline]
-pub fn link_transform(convention: Convention, link: &Link, q: f64) -> Frame {
-    let theta = match link.joint_type {
-        JointType::Revolute => q + link.theta,
-        JointType::Prismatic => link.theta,
-    };
-    let (st, ct) = theta.sin_cos();
-    link_transform_trig(convention, link, q, st, ct)
+pub fn link_transform(form: Form, link: &Link, q: f64) -> Frame {
+    let (st, ct) = link.theta_at(q).sin_cos();
+    link_transform_trig(form, link, q, st, ct)
 }
 
 /// [`link_transform`] with sin θ and cos θ given.
 #[inline]
-pub fn link_transform_trig(convention: Convention, link: &Link, q: f64, st: f64, ct: f64) -> Frame {
-    let d = match link.joint_type {
-        JointType::Revolute => link.d,
-        JointType::Prismatic => link.d + q,
-    };
+pub fn link_transform_trig(form: Form, link: &Link, q: f64, st: f64, ct: f64) -> Frame {
+    let d = link.d_at(q);
     let (sa, ca) = (link.sin_alpha, link.cos_alpha);
-    match convention {
+    match form {
         // Rz(θ)·Tz(d)·Tx(a)·Rx(α)
-        Convention::Standard => Frame {
+        Form::StandardDh => Frame {
             rot: Matrix3::new(ct, -st * ca, st * sa, st, ct * ca, -ct * sa, 0.0, sa, ca),
             pos: Vector3::new(link.a * ct, link.a * st, d),
         },
         // Rx(α)·Tx(a)·Rz(θ)·Tz(d)
-        Convention::Modified => Frame {
+        Form::ModifiedDh => Frame {
             rot: Matrix3::new(ct, -st, 0.0, ca * st, ca * ct, -sa, sa * st, sa * ct, ca),
             pos: Vector3::new(link.a, -sa * d, ca * d),
         },
+        // C·Rz(θ)·Tz(d)
+        Form::Urdf => link.fixed.then_z(d, st, ct),
     }
 }
 
@@ -196,21 +202,21 @@ pub fn forward_into(chain: &Chain, q: &[f64], trig: &mut JointTrig, pose: &mut P
     let mut t = chain.base_frame;
     for (i, link) in chain.links.iter().enumerate() {
         let (st, ct) = trig.sin_cos(i);
-        match chain.convention {
-            Convention::Standard => {
-                pose.axis[i] = t.rot.column(2).into_owned();
-                pose.origin[i] = t.pos;
-                t = t.then_link(chain.convention, link, q[i], st, ct);
-            }
-            Convention::Modified => {
-                t = t.then_link(chain.convention, link, q[i], st, ct);
-                pose.axis[i] = t.rot.column(2).into_owned();
-                pose.origin[i] = t.pos;
-            }
+        if chain.form.joint_after_transform() {
+            t = t.then_link(chain.form, link, q[i], st, ct);
+            pose.axis[i] = t.rot.column(2).into_owned();
+            pose.origin[i] = t.pos;
+        } else {
+            pose.axis[i] = t.rot.column(2).into_owned();
+            pose.origin[i] = t.pos;
+            t = t.then_link(chain.form, link, q[i], st, ct);
         }
     }
     pose.tool = t.pos + t.rot * chain.tool;
-    pose.end_rot = t.rot;
+    pose.end_rot = match &chain.end_post {
+        Some(r) => t.rot * r,
+        None => t.rot,
+    };
 }
 
 /// The tool point alone.
@@ -250,12 +256,12 @@ impl Jacobian {
         self.n = chain.dof();
         for (i, link) in chain.links.iter().enumerate() {
             let z = pose.axis[i];
-            match link.joint_type {
-                JointType::Revolute => {
+            match link.motion {
+                Motion::Revolute => {
                     self.linear[i] = z.cross(&(pose.tool - pose.origin[i]));
                     self.angular[i] = z;
                 }
-                JointType::Prismatic => {
+                Motion::Prismatic => {
                     self.linear[i] = z;
                     self.angular[i] = Vector3::zeros();
                 }
@@ -378,17 +384,21 @@ mod tests {
         ]);
         m.tool = Some([0.05, 0.01, 0.02]);
         fd_check(&m.validate().unwrap(), &[0.4, -1.3]);
+        // URDF joints: tilted frames and axes, a prismatic and a continuous joint, a tool offset.
+        let tilted = crate::domain::robot::urdf_tests::tilted_arm().validate().unwrap();
+        fd_check(&tilted, &[0.4, -1.1, 0.12, 2.3]);
     }
 
     #[test]
     fn structured_link_product_equals_the_general_one() {
         let mut r = crate::domain::dynamics::tests::planar_two_link_modified();
-        r.joints[1].alpha = 0.7;
-        r.joints[1].d = 0.2;
+        r.joints[1].alpha = Some(0.7);
+        r.joints[1].d = Some(0.2);
         for chain in [
             puma(),
             r.validate().unwrap(),
             Robot::builtin("scara").unwrap().validate().unwrap(),
+            crate::domain::robot::urdf_tests::tilted_arm().validate().unwrap(),
         ] {
             let t = Frame {
                 rot: *nalgebra::Rotation3::from_euler_angles(0.3, -0.2, 1.1).matrix(),
@@ -396,13 +406,9 @@ mod tests {
             };
             for (i, l) in chain.links.iter().enumerate() {
                 let q = 0.4 + i as f64 * 0.1;
-                let theta = if l.joint_type == JointType::Revolute {
-                    q + l.theta
-                } else {
-                    l.theta
-                };
-                let fast = t.then_link(chain.convention, l, q, theta.sin(), theta.cos());
-                let slow = t.compose(&link_transform(chain.convention, l, q));
+                let theta = l.theta_at(q);
+                let fast = t.then_link(chain.form, l, q, theta.sin(), theta.cos());
+                let slow = t.compose(&link_transform(chain.form, l, q));
                 assert!((fast.rot - slow.rot).abs().max() < 1e-15 && (fast.pos - slow.pos).norm() < 1e-15);
             }
         }

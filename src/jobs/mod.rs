@@ -379,18 +379,41 @@ impl JobService {
         if let Some(x) = &placement {
             check_placement("placement", x)?;
         }
+        self.on_pool("evaluation", move || {
+            evaluate_report(&spec, placement).map_err(ServiceError::Invalid)
+        })
+        .await
+    }
+
+    /// Import a URDF document (`urdf`) as a robot, on the worker pool (parsing a large file is CPU work).
+    pub async fn import_robot(
+        &self,
+        urdf: String,
+        opts: crate::domain::robot::import::ImportOptions,
+    ) -> Result<crate::domain::robot::import::Imported, ServiceError> {
+        self.on_pool("URDF import", move || {
+            crate::domain::robot::import::import(&urdf, &opts).map_err(ServiceError::from)
+        })
+        .await
+    }
+
+    /// Run `f` on the rayon pool and wait for it; a panic becomes an internal error naming `what`.
+    async fn on_pool<T: Send + 'static>(
+        &self,
+        what: &'static str,
+        f: impl FnOnce() -> Result<T, ServiceError> + Send + 'static,
+    ) -> Result<T, ServiceError> {
         let (tx, rx) = oneshot::channel();
         self.inner.pool.spawn(move || {
-            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| evaluate_report(&spec, placement)));
-            let _ = tx.send(r);
+            let _ = tx.send(std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
         });
         match rx.await {
-            Ok(Ok(r)) => r.map_err(ServiceError::Invalid),
+            Ok(Ok(r)) => r,
             Ok(Err(p)) => Err(ServiceError::Internal(format!(
-                "evaluation panicked: {}",
+                "{what} panicked: {}",
                 run::panic_message(&p)
             ))),
-            Err(_) => Err(ServiceError::Internal("the worker pool dropped the evaluation".into())),
+            Err(_) => Err(ServiceError::Internal(format!("the worker pool dropped the {what}"))),
         }
     }
 

@@ -657,7 +657,7 @@ fn grpc_cases() -> Vec<GrpcCase> {
         submit_bad(
             "inline robot with 13 joints",
             "robot.joints",
-            inline_robot(|r| r.joints = vec![r.joints[3]; 13]),
+            inline_robot(|r| r.joints = vec![r.joints[3].clone(); 13]),
         ),
         submit_bad(
             "inline robot NaN DH a",

@@ -8,6 +8,7 @@ mod bad_input;
 mod common;
 mod crash;
 mod grpc;
+mod import;
 mod limits;
 mod logs;
 mod openapi;

@@ -8,7 +8,8 @@ use crate::domain::SpecError;
 use crate::domain::dynamics::DynamicsModel;
 use crate::domain::kinematics::ManipulabilityKind;
 use crate::domain::report::{EvaluateReport, ReferenceReport};
-use crate::domain::robot::{Convention, JointType, Robot};
+use crate::domain::robot::import::Imported;
+use crate::domain::robot::{Convention, JointType, Kinematics, Robot};
 use crate::domain::solve::{IterationEvent, KOptimum, Phase, SolveResult};
 use crate::domain::spec::{JobSpec, RobotRef};
 use crate::domain::spline::TaskSpline;
@@ -50,6 +51,17 @@ fn robot_json(r: &pb::Robot) -> Result<Value, SpecError> {
     if let Some(d) = &r.description {
         m.insert("description".into(), json!(d));
     }
+    if let Some(s) = &r.source {
+        m.insert("source".into(), json!(s));
+    }
+    let urdf = match pb::Kinematics::try_from(r.kinematics) {
+        Ok(pb::Kinematics::Unspecified | pb::Kinematics::Dh) => false,
+        Ok(pb::Kinematics::Urdf) => {
+            m.insert("kinematics".into(), json!("urdf"));
+            true
+        }
+        Err(_) => return Err(unknown_enum("robot.kinematics", r.kinematics)),
+    };
     match pb::Convention::try_from(r.convention) {
         Ok(pb::Convention::Standard) => {
             m.insert("convention".into(), json!("standard"));
@@ -57,6 +69,7 @@ fn robot_json(r: &pb::Robot) -> Result<Value, SpecError> {
         Ok(pb::Convention::Modified) => {
             m.insert("convention".into(), json!("modified"));
         }
+        Ok(pb::Convention::Unspecified) if urdf => {}
         Ok(pb::Convention::Unspecified) => return Err(SpecError::new("robot.convention", "required")),
         Err(_) => return Err(unknown_enum("robot.convention", r.convention)),
     }
@@ -83,20 +96,43 @@ fn robot_json(r: &pb::Robot) -> Result<Value, SpecError> {
         let mut jm = Map::new();
         let ty = match pb::JointType::try_from(j.r#type) {
             Ok(pb::JointType::Revolute) => "revolute",
+            Ok(pb::JointType::Continuous) => "continuous",
             Ok(pb::JointType::Prismatic) => "prismatic",
             Ok(pb::JointType::Unspecified) => return Err(SpecError::new(f("type"), "required")),
             Err(_) => return Err(unknown_enum(&f("type"), j.r#type)),
         };
         jm.insert("type".into(), json!(ty));
-        jm.insert("a".into(), num(j.a));
-        jm.insert("alpha".into(), num(j.alpha));
-        jm.insert("d".into(), num(j.d));
-        jm.insert("theta".into(), num(j.theta));
-        let limits = j
-            .limits
-            .as_ref()
-            .ok_or_else(|| SpecError::new(f("limits"), "required"))?;
-        jm.insert("limits".into(), range(limits));
+        if urdf {
+            if !j.name.is_empty() {
+                jm.insert("name".into(), json!(j.name));
+            }
+            if let Some(o) = &j.origin {
+                let zero = pb::Vec3::default();
+                jm.insert(
+                    "origin".into(),
+                    json!({"xyz": vec3(o.xyz.as_ref().unwrap_or(&zero)), "rpy": vec3(o.rpy.as_ref().unwrap_or(&zero))}),
+                );
+            }
+            if let Some(a) = &j.axis {
+                jm.insert("axis".into(), vec3(a));
+            }
+            if let Some(rpy) = &j.inertia_rpy {
+                jm.insert("inertia_rpy".into(), vec3(rpy));
+            }
+        } else {
+            jm.insert("a".into(), num(j.a));
+            jm.insert("alpha".into(), num(j.alpha));
+            jm.insert("d".into(), num(j.d));
+            jm.insert("theta".into(), num(j.theta));
+        }
+        if let Some(limits) = &j.limits {
+            jm.insert("limits".into(), range(limits));
+        }
+        for (name, v) in [("velocity", j.velocity), ("effort", j.effort)] {
+            if let Some(v) = v {
+                jm.insert(name.into(), num(v));
+            }
+        }
         jm.insert("mass".into(), num(j.mass));
         jm.insert("com".into(), j.com.as_ref().map_or(json!([0.0, 0.0, 0.0]), vec3));
         let inertia = j
@@ -281,9 +317,15 @@ pub fn pb_robot(r: &Robot) -> pb::Robot {
     pb::Robot {
         name: r.name.clone(),
         description: r.description.clone(),
+        source: r.source.clone(),
+        kinematics: match r.kinematics {
+            Kinematics::Dh => pb::Kinematics::Dh,
+            Kinematics::Urdf => pb::Kinematics::Urdf,
+        } as i32,
         convention: match r.convention {
-            Convention::Standard => pb::Convention::Standard,
-            Convention::Modified => pb::Convention::Modified,
+            None => pb::Convention::Unspecified,
+            Some(Convention::Standard) => pb::Convention::Standard,
+            Some(Convention::Modified) => pb::Convention::Modified,
         } as i32,
         gravity: Some(pb_vec3(r.gravity)),
         base: r
@@ -298,13 +340,14 @@ pub fn pb_robot(r: &Robot) -> pb::Robot {
             .map(|j| pb::Joint {
                 r#type: match j.joint_type {
                     JointType::Revolute => pb::JointType::Revolute,
+                    JointType::Continuous => pb::JointType::Continuous,
                     JointType::Prismatic => pb::JointType::Prismatic,
                 } as i32,
-                a: j.a,
-                alpha: j.alpha,
-                d: j.d,
-                theta: j.theta,
-                limits: Some(pb_range(j.limits)),
+                a: j.a.unwrap_or(0.0),
+                alpha: j.alpha.unwrap_or(0.0),
+                d: j.d.unwrap_or(0.0),
+                theta: j.theta.unwrap_or(0.0),
+                limits: j.limits.map(pb_range),
                 mass: j.mass,
                 com: Some(pb_vec3(j.com)),
                 inertia: Some(pb::Inertia {
@@ -322,6 +365,15 @@ pub fn pb_robot(r: &Robot) -> pb::Robot {
                     tc_positive: a.tc[0],
                     tc_negative: a.tc[1],
                 }),
+                name: j.name.clone().unwrap_or_default(),
+                origin: j.origin.map(|o| pb::Origin {
+                    xyz: Some(pb_vec3(o.xyz)),
+                    rpy: Some(pb_vec3(o.rpy)),
+                }),
+                axis: j.axis.map(pb_vec3),
+                velocity: j.velocity,
+                effort: j.effort,
+                inertia_rpy: j.inertia_rpy.map(pb_vec3),
             })
             .collect(),
         enforce_triangle_inequality: Some(r.enforce_triangle_inequality),
@@ -598,5 +650,29 @@ pub fn pb_event(e: &StoredEvent) -> pb::JobEvent {
         sequence: e.seq,
         time: timestamp(&e.created_at),
         event,
+    }
+}
+
+pub fn pb_imported(i: &Imported) -> pb::ImportRobotResponse {
+    let r = &i.report;
+    pb::ImportRobotResponse {
+        robot: Some(pb_robot(&i.robot)),
+        report: Some(pb::ImportReport {
+            base: r.base.clone(),
+            tip: r.tip.clone(),
+            joints: r.joints.clone(),
+            merged_links: r
+                .merged_links
+                .iter()
+                .map(|[link, into]| pb::MergedLink {
+                    link: link.clone(),
+                    into: into.clone(),
+                })
+                .collect(),
+            held_joints: r.held_joints.clone(),
+            massless_links: r.massless_links.clone(),
+            ignored_links: r.ignored_links.clone(),
+            notes: r.notes.clone(),
+        }),
     }
 }

@@ -11,6 +11,7 @@ use tonic::{Request, Response, Status};
 
 use crate::api::auth::Auth;
 use crate::domain::robot::Robot;
+use crate::domain::robot::import::ImportOptions;
 use crate::error::ServiceError;
 use crate::jobs::{Caller, IdempotencyKey, JobService};
 
@@ -32,7 +33,7 @@ pub fn status_of(e: ServiceError) -> Status {
     };
     let mut status = match &e {
         ServiceError::Malformed { .. }
-        | ServiceError::UnsupportedMediaType(_)
+        | ServiceError::UnsupportedMediaType { .. }
         | ServiceError::Invalid(_)
         | ServiceError::LimitExceeded { .. }
         | ServiceError::MethodNotAllowed => Status::invalid_argument(message),
@@ -67,6 +68,8 @@ fn invalid(e: crate::domain::SpecError) -> Status {
 
 pub struct TaskplaceService {
     jobs: JobService,
+    /// Largest message, and so largest URDF document.
+    max_message_bytes: usize,
 }
 
 /// Checks the `authorization` metadata of every call, as REST checks its header.
@@ -89,7 +92,11 @@ impl TaskplaceService {
         max_message_bytes: usize,
     ) -> tonic::service::interceptor::InterceptedService<TaskplaceServer<TaskplaceService>, KeyCheck> {
         tonic::service::interceptor::InterceptedService::new(
-            TaskplaceServer::new(TaskplaceService { jobs }).max_decoding_message_size(max_message_bytes),
+            TaskplaceServer::new(TaskplaceService {
+                jobs,
+                max_message_bytes,
+            })
+            .max_decoding_message_size(max_message_bytes),
             KeyCheck(auth),
         )
     }
@@ -115,6 +122,8 @@ impl Taskplace for TaskplaceService {
                     name: r.name.clone(),
                     description: r.description.clone().unwrap_or_default(),
                     joints: r.dof() as u32,
+                    reach: r.reach(),
+                    source: r.source.clone().unwrap_or_default(),
                 })
                 .collect(),
         }))
@@ -124,6 +133,22 @@ impl Taskplace for TaskplaceService {
         let name = req.into_inner().name;
         let r = Robot::builtin(&name).map_err(|_| status_of(ServiceError::not_found("robot", name)))?;
         Ok(Response::new(convert::pb_robot(&r)))
+    }
+
+    async fn import_robot(
+        &self,
+        req: Request<pb::ImportRobotRequest>,
+    ) -> Result<Response<pb::ImportRobotResponse>, Status> {
+        let req = req.into_inner();
+        let given = |s: String| (!s.is_empty()).then_some(s);
+        let opts = ImportOptions {
+            tip: given(req.tip),
+            base: given(req.base),
+            name: given(req.name),
+            max_bytes: self.max_message_bytes,
+        };
+        let imported = self.jobs.import_robot(req.urdf, opts).await.map_err(status_of)?;
+        Ok(Response::new(convert::pb_imported(&imported)))
     }
 
     async fn evaluate(&self, req: Request<pb::EvaluateRequest>) -> Result<Response<pb::EvaluateResponse>, Status> {

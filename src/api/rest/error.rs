@@ -29,7 +29,7 @@ pub struct ErrorDetail {
 pub fn status_of(e: &ServiceError) -> StatusCode {
     match e {
         ServiceError::Malformed { .. } => StatusCode::BAD_REQUEST,
-        ServiceError::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+        ServiceError::UnsupportedMediaType { .. } => StatusCode::UNSUPPORTED_MEDIA_TYPE,
         ServiceError::TooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
         ServiceError::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
         ServiceError::Invalid(_) | ServiceError::LimitExceeded { .. } => StatusCode::UNPROCESSABLE_ENTITY,

@@ -24,6 +24,7 @@ use utoipa_axum::routes;
 use crate::api::auth::Auth;
 use crate::domain::report::EvaluateReport;
 use crate::domain::robot::Robot;
+use crate::domain::robot::import::{ImportOptions, Imported};
 use crate::domain::spec::JobSpec;
 use crate::domain::task::Placement;
 use crate::error::{ServiceError, parse_json};
@@ -139,6 +140,7 @@ pub fn router(state: AppState) -> (axum::Router, utoipa::openapi::OpenApi) {
         .routes(routes!(metrics))
         .routes(routes!(list_robots))
         .routes(routes!(get_robot))
+        .routes(routes!(import_robot))
         .routes(routes!(evaluate))
         .routes(routes!(submit_job, list_jobs))
         .routes(routes!(get_job, cancel_job))
@@ -212,7 +214,10 @@ fn require_json(headers: &HeaderMap) -> Result<(), ServiceError> {
     if essence == "application/json" || essence.ends_with("+json") {
         Ok(())
     } else {
-        Err(ServiceError::UnsupportedMediaType(essence.to_string()))
+        Err(ServiceError::UnsupportedMediaType {
+            got: essence.to_string(),
+            expected: "`application/json`",
+        })
     }
 }
 
@@ -270,6 +275,73 @@ async fn get_robot(name: Result<Path<String>, PathRejection>) -> Result<Json<Rob
     Robot::builtin(&name)
         .map(Json)
         .map_err(|_| ServiceError::not_found("robot", name))
+}
+
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+struct ImportParams {
+    /// The tip link; default the one leaf reached through the most movable joints.
+    tip: Option<String>,
+    /// The base link; default the root link.
+    base: Option<String>,
+    /// The robot's name; default the URDF's.
+    name: Option<String>,
+}
+
+/// The body must be sent as XML.
+fn require_xml(headers: &HeaderMap) -> Result<(), ServiceError> {
+    let ct = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    let essence = ct.split(';').next().unwrap_or("").trim().to_string();
+    if essence == "application/xml" || essence == "text/xml" || essence.ends_with("+xml") {
+        Ok(())
+    } else {
+        Err(ServiceError::UnsupportedMediaType {
+            got: essence,
+            expected: "`application/xml` or `text/xml`",
+        })
+    }
+}
+
+/// Import a URDF document (expanded: no xacro) as a robot model, which a job can carry inline as its
+/// `robot`. Fixed joints and off-chain subtrees are merged into the links they hang from; the report
+/// says what was merged, held and left out.
+#[utoipa::path(post, path = "/v1/robots/import", tag = "robots", params(ImportParams),
+    request_body(content = String, content_type = "application/xml",
+        example = json!("<robot name=\"arm\"><link name=\"base\"/><link name=\"l1\"><inertial><mass value=\"1\"/>\
+<inertia ixx=\"0.01\" iyy=\"0.01\" izz=\"0.01\" ixy=\"0\" ixz=\"0\" iyz=\"0\"/></inertial></link>\
+<joint name=\"j1\" type=\"continuous\"><parent link=\"base\"/><child link=\"l1\"/><axis xyz=\"0 0 1\"/></joint></robot>")),
+    responses(
+        (status = 200, body = Imported),
+        (status = 400, description = "The body is not UTF-8, or a malformed query string", body = ErrorBody),
+        (status = 401, description = "No valid API key", body = ErrorBody),
+        (status = 413, body = ErrorBody),
+        (status = 415, description = "Not sent as application/xml or text/xml", body = ErrorBody),
+        (status = 422, description = "Not a URDF that can be imported, naming the element", body = ErrorBody)
+    ))]
+async fn import_robot(
+    State(s): State<AppState>,
+    p: Result<Query<ImportParams>, QueryRejection>,
+    headers: HeaderMap,
+    body: Result<Bytes, axum::extract::rejection::BytesRejection>,
+) -> Result<Json<Imported>, ServiceError> {
+    let p = query(p)?;
+    require_xml(&headers)?;
+    let body = body_bytes(&s, body)?;
+    let text = String::from_utf8(body.to_vec()).map_err(|e| ServiceError::Malformed {
+        field: None,
+        message: format!("the body is not UTF-8: {e}"),
+    })?;
+    let opts = ImportOptions {
+        tip: p.tip,
+        base: p.base,
+        name: p.name,
+        max_bytes: s.max_body_bytes,
+    };
+    Ok(Json(s.jobs.import_robot(text, opts).await?))
 }
 
 #[derive(Debug, Deserialize, utoipa::IntoParams)]

@@ -99,6 +99,11 @@ pub struct RobotSummary {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub description: Option<String>,
     pub joints: usize,
+    /// The sum of the link lengths from the base to the tool point (m): an upper bound on the reach.
+    pub reach: f64,
+    /// Where the model's data come from, and their licence.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
 }
 
 impl From<&Robot> for RobotSummary {
@@ -107,6 +112,8 @@ impl From<&Robot> for RobotSummary {
             name: r.name.clone(),
             description: r.description.clone(),
             joints: r.dof(),
+            reach: r.reach(),
+            source: r.source.clone(),
         }
     }
 }

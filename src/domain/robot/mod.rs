@@ -1,7 +1,17 @@
-//! The robot model (METHOD §1): a serial chain described by Denavit–Hartenberg parameters, as data.
+//! The robot model (METHOD §1): a serial chain, as data. The chain is given either as Denavit–Hartenberg
+//! rows (`dh.rs`) or as URDF-style joints (`"kinematics": "urdf"`, `urdf.rs`); `import.rs` builds the
+//! latter from a URDF file, and `catalogue/` holds the built-in robots as JSON documents.
 //!
 //! The JSON document defined here is both what `taskplace robots show` prints and what a job may give
-//! inline. [`Robot::validate`] turns it into a [`Chain`], the immutable form the numeric core works on.
+//! inline. [`Robot::validate`] compiles either form into a [`Chain`], the one immutable form the numeric
+//! core works on: per joint a constant part and a motion about (or along) the z axis of a joint frame.
+
+mod dh;
+pub mod import;
+mod urdf;
+
+#[cfg(test)]
+pub(crate) use urdf::tests as urdf_tests;
 
 use std::f64::consts::PI;
 
@@ -13,6 +23,23 @@ use super::kinematics::Frame;
 
 /// Most joints a chain may have: fixed-size scratch arrays in the hot path are sized by it.
 pub const MAX_JOINTS: usize = 12;
+
+/// How the document describes its chain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Kinematics {
+    /// Denavit–Hartenberg rows (`a`, `alpha`, `d`, `theta`) in the robot's `convention`.
+    #[default]
+    Dh,
+    /// URDF joints: `origin` (xyz, rpy) in the parent link's frame and a unit `axis` in the joint frame.
+    Urdf,
+}
+
+impl Kinematics {
+    fn is_dh(&self) -> bool {
+        *self == Kinematics::Dh
+    }
+}
 
 /// Which Denavit–Hartenberg convention the rows use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -29,6 +56,8 @@ pub enum Convention {
 #[serde(rename_all = "lowercase")]
 pub enum JointType {
     Revolute,
+    /// A revolute joint without position limits.
+    Continuous,
     Prismatic,
 }
 
@@ -46,26 +75,90 @@ pub struct Actuator {
     pub tc: [f64; 2],
 }
 
+/// A URDF `<origin>`: translation, then roll-pitch-yaw (R = Rz(yaw)·Ry(pitch)·Rx(roll), fixed axes).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Origin {
+    #[serde(default)]
+    pub xyz: [f64; 3],
+    #[serde(default)]
+    pub rpy: [f64; 3],
+}
+
+/// One joint and the link it moves. DH rows use `a`, `alpha`, `d`, `theta`; URDF joints use `name`,
+/// `origin` and `axis`. Both give `limits` (except continuous joints), the child link's `mass`, `com` and
+/// `inertia`, and optionally an `actuator`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Joint {
+    /// The URDF joint's name (URDF form; optional).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
     #[serde(rename = "type")]
     pub joint_type: JointType,
-    pub a: f64,
-    pub alpha: f64,
-    pub d: f64,
-    /// Joint offset for a revolute joint; the fixed angle for a prismatic one.
-    #[serde(default)]
-    pub theta: f64,
-    /// [lower, upper] in rad (revolute) or m (prismatic).
-    pub limits: [f64; 2],
+    /// DH link length (m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub a: Option<f64>,
+    /// DH link twist (rad).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alpha: Option<f64>,
+    /// DH link offset (m); the offset of a prismatic joint's value.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub d: Option<f64>,
+    /// DH joint offset for a revolute joint; the fixed angle for a prismatic one (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub theta: Option<f64>,
+    /// URDF form: the joint frame in the parent link's frame (default: identity).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub origin: Option<Origin>,
+    /// URDF form: the unit axis of rotation or translation, in the joint frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub axis: Option<[f64; 3]>,
+    /// [lower, upper] in rad (revolute) or m (prismatic); absent for a continuous joint.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limits: Option<[f64; 2]>,
+    /// Velocity limit (rad/s or m/s), kept from the URDF for later checks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity: Option<f64>,
+    /// Effort limit (N·m or N), kept from the URDF for later checks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub effort: Option<f64>,
     pub mass: f64,
     /// Centre of mass in the link frame (m).
     pub com: [f64; 3],
-    /// Inertia about the centre of mass in the link frame: [Ixx, Iyy, Izz, Ixy, Iyz, Ixz] (kg·m²).
+    /// Inertia about the centre of mass: [Ixx, Iyy, Izz, Ixy, Iyz, Ixz] (kg·m²), in the link frame, or in
+    /// the frame turned by `inertia_rpy` from it.
     pub inertia: [f64; 6],
+    /// URDF form: orientation of the frame `inertia` is given in, relative to the link frame (a URDF
+    /// `<inertial><origin rpy>`; default: the link frame itself).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inertia_rpy: Option<[f64; 3]>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub actuator: Option<Actuator>,
+}
+
+impl Joint {
+    /// A joint of this type with no geometry, limits, mass or inertia: the start of a struct literal.
+    pub fn empty(joint_type: JointType) -> Joint {
+        Joint {
+            name: None,
+            joint_type,
+            a: None,
+            alpha: None,
+            d: None,
+            theta: None,
+            origin: None,
+            axis: None,
+            limits: None,
+            velocity: None,
+            effort: None,
+            mass: 0.0,
+            com: [0.0; 3],
+            inertia: [0.0; 6],
+            inertia_rpy: None,
+            actuator: None,
+        }
+    }
 }
 
 /// A robot as a JSON document.
@@ -75,11 +168,19 @@ pub struct Robot {
     pub name: String,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub description: Option<String>,
-    pub convention: Convention,
+    /// Where the model's data come from, and their licence.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
+    /// `dh` (the default) or `urdf`.
+    #[serde(default, skip_serializing_if = "Kinematics::is_dh")]
+    pub kinematics: Kinematics,
+    /// The DH convention; required for DH rows, absent for URDF joints.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub convention: Option<Convention>,
     /// Gravitational acceleration in the world frame, the frame the task is given in (m/s²).
     #[serde(default = "default_gravity")]
     pub gravity: [f64; 3],
-    /// Pose of the chain's frame 0 in the world frame, row-major 4×4 homogeneous matrix.
+    /// Pose of the chain's frame 0 (the URDF root link) in the world frame, row-major 4×4 matrix.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub base: Option<[[f64; 4]; 4]>,
     /// Tool point in the last link frame (m).
@@ -107,20 +208,52 @@ fn default_gravity() -> [f64; 3] {
     [0.0, 0.0, -9.81]
 }
 
+/// How a joint moves along the z axis of its joint frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Motion {
+    Revolute,
+    Prismatic,
+}
+
+/// How the chain's link transforms are composed (the hot loops branch on it once per link).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Form {
+    /// Standard DH: joint i turns about z_{i−1}; A_i = Rz(θ)·Tz(d)·Tx(a)·Rx(α).
+    StandardDh,
+    /// Modified DH: joint i turns about z_i; A_i = Rx(α)·Tx(a)·Rz(θ)·Tz(d).
+    ModifiedDh,
+    /// URDF joints: joint i turns about z_i of its joint frame; A_i = C_i·Rz(θ)·Tz(d) with C_i constant.
+    Urdf,
+}
+
+impl Form {
+    /// Whether joint i moves about the z axis of frame i (after its transform) rather than of frame i−1.
+    #[inline]
+    pub fn joint_after_transform(self) -> bool {
+        !matches!(self, Form::StandardDh)
+    }
+}
+
 /// One link of a validated chain, with the constants the hot path needs precomputed.
 #[derive(Debug, Clone)]
 pub struct Link {
-    pub joint_type: JointType,
+    pub motion: Motion,
+    /// DH row constants. In the URDF form all four are zero, so that θ = q (revolute) and d = q
+    /// (prismatic) are given by the same rule as for DH rows ([`Link::theta_at`], [`Link::d_at`]).
     pub a: f64,
     pub alpha: f64,
     pub d: f64,
     pub theta: f64,
     pub sin_alpha: f64,
     pub cos_alpha: f64,
+    /// URDF form: C_i, the constant transform from joint frame i−1 to joint frame i (identity for DH).
+    pub fixed: Frame,
     pub lower: f64,
     pub upper: f64,
     pub mass: f64,
+    /// Centre of mass in frame i.
     pub com: Vector3<f64>,
+    /// Inertia about the centre of mass, in frame i's orientation.
     pub inertia: Matrix3<f64>,
     pub actuator: Option<Actuator>,
 }
@@ -129,13 +262,17 @@ pub struct Link {
 #[derive(Debug, Clone)]
 pub struct Chain {
     pub name: String,
-    pub convention: Convention,
+    pub form: Form,
     pub gravity: Vector3<f64>,
     pub base: Option<Isometry3<f64>>,
     /// `base` as a rotation matrix and translation (identity without one), converted once here rather
     /// than at every forward-kinematics call.
     pub base_frame: Frame,
+    /// Tool point in frame n.
     pub tool: Vector3<f64>,
+    /// URDF form: the last link's frame is frame n turned by this (frame n's z is the last joint's
+    /// axis, which need not be the link's); `None` where they coincide.
+    pub end_post: Option<Matrix3<f64>>,
     pub home: Vec<f64>,
     pub links: Vec<Link>,
 }
@@ -144,13 +281,31 @@ impl Chain {
     pub fn dof(&self) -> usize {
         self.links.len()
     }
+
+    /// The sum of the link lengths from frame 0 to the tool point, prismatic strokes at their longest:
+    /// an upper bound on the tool point's distance from the base, for listings.
+    pub fn reach(&self) -> f64 {
+        let stroke = |l: &Link, offset: f64| match l.motion {
+            Motion::Revolute => offset.abs(),
+            Motion::Prismatic => (offset + l.lower).abs().max((offset + l.upper).abs()),
+        };
+        let links: f64 = self
+            .links
+            .iter()
+            .map(|l| match self.form {
+                Form::StandardDh | Form::ModifiedDh => l.a.hypot(stroke(l, l.d)),
+                Form::Urdf => l.fixed.pos.norm() + stroke(l, 0.0),
+            })
+            .sum();
+        links + self.tool.norm()
+    }
 }
 
 /// Names of the built-in robots, in listing order.
 pub const BUILTIN_NAMES: [&str; 2] = ["puma560", "scara"];
 
-const PUMA560_JSON: &str = include_str!("robots/puma560.json");
-const SCARA_JSON: &str = include_str!("robots/scara.json");
+const PUMA560_JSON: &str = include_str!("catalogue/puma560.json");
+const SCARA_JSON: &str = include_str!("catalogue/scara.json");
 
 impl Robot {
     /// A built-in robot by name.
@@ -173,6 +328,16 @@ impl Robot {
 
     pub fn dof(&self) -> usize {
         self.joints.len()
+    }
+
+    /// [`Chain::reach`] of a valid model (0 for an invalid one, which no listing holds).
+    pub fn reach(&self) -> f64 {
+        self.validate().map_or(0.0, |c| c.reach())
+    }
+
+    /// The same robot with its DH rows written as URDF joints (same joint values, same motion).
+    pub fn to_urdf_form(&self) -> Result<Robot, SpecError> {
+        urdf::from_dh(self)
     }
 
     /// Check every field and build the chain. Errors name the field relative to the robot document.
@@ -202,10 +367,37 @@ impl Robot {
         }
         finite_all("home", &self.home)?;
 
-        let mut links = Vec::with_capacity(n);
-        for (i, j) in self.joints.iter().enumerate() {
-            let link =
-                validate_joint(j, self.enforce_triangle_inequality).map_err(|e| e.within(&format!("joints[{i}]")))?;
+        let triangle = self.enforce_triangle_inequality;
+        let (form, links, end_post) = match self.kinematics {
+            Kinematics::Dh => {
+                let form = match self.convention {
+                    Some(Convention::Standard) => Form::StandardDh,
+                    Some(Convention::Modified) => Form::ModifiedDh,
+                    None => {
+                        return Err(SpecError::new(
+                            "convention",
+                            "required for DH rows: \"standard\" or \"modified\"",
+                        ));
+                    }
+                };
+                let mut links = Vec::with_capacity(n);
+                for (i, j) in self.joints.iter().enumerate() {
+                    links.push(dh::link(j, triangle).map_err(|e| e.within(&format!("joints[{i}]")))?);
+                }
+                (form, links, None)
+            }
+            Kinematics::Urdf => {
+                if self.convention.is_some() {
+                    return Err(SpecError::new(
+                        "convention",
+                        "is for DH rows only; this robot has \"kinematics\": \"urdf\"",
+                    ));
+                }
+                let (links, end_post) = urdf::compile(&self.joints, triangle)?;
+                (Form::Urdf, links, end_post)
+            }
+        };
+        for (i, link) in links.iter().enumerate() {
             if self.home[i] < link.lower || self.home[i] > link.upper {
                 return Err(SpecError::new(
                     format!("home[{i}]"),
@@ -215,7 +407,6 @@ impl Robot {
                     ),
                 ));
             }
-            links.push(link);
         }
         let base_frame = match &base {
             Some(b) => Frame {
@@ -224,13 +415,16 @@ impl Robot {
             },
             None => Frame::identity(),
         };
+        let tool = Vector3::from(tool);
         Ok(Chain {
             name: self.name.clone(),
-            convention: self.convention,
+            form,
             gravity: Vector3::from(self.gravity),
             base,
             base_frame,
-            tool: Vector3::from(tool),
+            // The tool is given in the last link's frame; frame n is that frame turned by end_postᵀ.
+            tool: end_post.map_or(tool, |r: Matrix3<f64>| r * tool),
+            end_post,
             home: self.home.clone(),
             links,
         })
@@ -283,48 +477,68 @@ fn validate_base(m: &[[f64; 4]; 4]) -> Result<Isometry3<f64>, SpecError> {
     ))
 }
 
-fn validate_joint(j: &Joint, triangle: bool) -> Result<Link, SpecError> {
-    finite("a", j.a)?;
-    finite("alpha", j.alpha)?;
-    finite("d", j.d)?;
-    finite("theta", j.theta)?;
-    finite_all("limits", &j.limits)?;
+/// The symmetric inertia tensor of [Ixx, Iyy, Izz, Ixy, Iyz, Ixz].
+pub fn inertia_matrix(i: &[f64; 6]) -> Matrix3<f64> {
+    let [ixx, iyy, izz, ixy, iyz, ixz] = *i;
+    Matrix3::new(ixx, ixy, ixz, ixy, iyy, iyz, ixz, iyz, izz)
+}
+
+/// [Ixx, Iyy, Izz, Ixy, Iyz, Ixz] of a symmetric tensor (its upper triangle).
+pub fn inertia_entries(m: &Matrix3<f64>) -> [f64; 6] {
+    [m[(0, 0)], m[(1, 1)], m[(2, 2)], m[(0, 1)], m[(1, 2)], m[(0, 2)]]
+}
+
+/// What both forms check of a joint: its limits (none for a continuous joint), velocity and effort
+/// limits, mass, centre of mass, inertia and actuator. Returns the motion and the position limits.
+fn validate_common(j: &Joint, triangle: bool) -> Result<(Motion, f64, f64), SpecError> {
+    let motion = match j.joint_type {
+        JointType::Revolute | JointType::Continuous => Motion::Revolute,
+        JointType::Prismatic => Motion::Prismatic,
+    };
+    let (lo, hi) = match (j.joint_type, j.limits) {
+        (JointType::Continuous, Some(_)) => {
+            return Err(SpecError::new("limits", "a continuous joint has no position limits"));
+        }
+        (JointType::Continuous, None) => (f64::NEG_INFINITY, f64::INFINITY),
+        (_, None) => {
+            return Err(SpecError::new(
+                "limits",
+                "required for a revolute or prismatic joint: [lower, upper]",
+            ));
+        }
+        (ty, Some(limits)) => {
+            finite_all("limits", &limits)?;
+            let [lo, hi] = limits;
+            if lo > hi {
+                return Err(SpecError::new(
+                    "limits",
+                    format!("lower bound {lo} exceeds upper bound {hi}"),
+                ));
+            }
+            if ty == JointType::Revolute && (lo < -4.0 * PI || hi > 4.0 * PI) {
+                return Err(SpecError::new(
+                    "limits",
+                    format!("revolute limits must lie within ±4π rad (got [{lo}, {hi}])"),
+                ));
+            }
+            (lo, hi)
+        }
+    };
+    for (name, v) in [("velocity", j.velocity), ("effort", j.effort)] {
+        if let Some(v) = v {
+            finite(name, v)?;
+            if v < 0.0 {
+                return Err(SpecError::new(name, format!("{v} is negative")));
+            }
+        }
+    }
     finite("mass", j.mass)?;
     finite_all("com", &j.com)?;
     finite_all("inertia", &j.inertia)?;
-    let [lo, hi] = j.limits;
-    if lo > hi {
-        return Err(SpecError::new(
-            "limits",
-            format!("lower bound {lo} exceeds upper bound {hi}"),
-        ));
-    }
-    if j.joint_type == JointType::Revolute && (lo < -4.0 * PI || hi > 4.0 * PI) {
-        return Err(SpecError::new(
-            "limits",
-            format!("revolute limits must lie within ±4π rad (got [{lo}, {hi}])"),
-        ));
-    }
     if j.mass < 0.0 {
         return Err(SpecError::new("mass", format!("{} is negative", j.mass)));
     }
-    let [ixx, iyy, izz, ixy, iyz, ixz] = j.inertia;
-    let inertia = Matrix3::new(ixx, ixy, ixz, ixy, iyy, iyz, ixz, iyz, izz);
-    let eig = inertia.symmetric_eigenvalues();
-    let scale = eig.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
-    if eig.iter().any(|&v| v < -1e-9 * scale) {
-        return Err(SpecError::new("inertia", "not positive semi-definite"));
-    }
-    // A rigid body's principal moments satisfy the triangle inequality I1 ≤ I2 + I3. A massless link
-    // may still carry inertia: the lumped rotor inertia of its joint (the Puma's link 1: Iyy = 0.35 only).
-    let (a, b, c) = (eig[0].max(0.0), eig[1].max(0.0), eig[2].max(0.0));
-    let tol = 1e-9 * scale;
-    if triangle && j.mass > 0.0 && (a > b + c + tol || b > a + c + tol || c > a + b + tol) {
-        return Err(SpecError::new(
-            "inertia",
-            format!("principal moments ({a:.6e}, {b:.6e}, {c:.6e}) violate the triangle inequality"),
-        ));
-    }
+    check_inertia(&inertia_matrix(&j.inertia), j.mass, triangle).map_err(|m| SpecError::new("inertia", m))?;
     if let Some(act) = &j.actuator {
         let f = |name: &str, v: f64| finite(&format!("actuator.{name}"), v);
         f("jm", act.jm)?;
@@ -344,22 +558,34 @@ fn validate_joint(j: &Joint, triangle: bool) -> Result<Link, SpecError> {
             ));
         }
     }
-    let (sin_alpha, cos_alpha) = j.alpha.sin_cos();
-    Ok(Link {
-        joint_type: j.joint_type,
-        a: j.a,
-        alpha: j.alpha,
-        d: j.d,
-        theta: j.theta,
-        sin_alpha,
-        cos_alpha,
-        lower: lo,
-        upper: hi,
-        mass: j.mass,
-        com: Vector3::from(j.com),
-        inertia,
-        actuator: j.actuator.clone(),
-    })
+    Ok((motion, lo, hi))
+}
+
+/// An inertia tensor must be positive semi-definite; a rigid body's principal moments also satisfy the
+/// triangle inequality I1 ≤ I2 + I3 (checked when `triangle`). A massless link may still carry inertia:
+/// the lumped rotor inertia of its joint (the Puma's link 1: Iyy = 0.35 only).
+pub(crate) fn check_inertia(inertia: &Matrix3<f64>, mass: f64, triangle: bool) -> Result<(), String> {
+    let eig = inertia.symmetric_eigenvalues();
+    let scale = eig.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
+    if eig.iter().any(|&v| v < -1e-9 * scale) {
+        return Err("not positive semi-definite".into());
+    }
+    let (a, b, c) = (eig[0].max(0.0), eig[1].max(0.0), eig[2].max(0.0));
+    let tol = 1e-9 * scale;
+    if triangle && mass > 0.0 && (a > b + c + tol || b > a + c + tol || c > a + b + tol) {
+        return Err(format!(
+            "principal moments ({a:.6e}, {b:.6e}, {c:.6e}) violate the triangle inequality"
+        ));
+    }
+    Ok(())
+}
+
+/// Refuse a field that the other form uses.
+fn absent<T>(field: &str, v: &Option<T>, why: &str) -> Result<(), SpecError> {
+    match v {
+        Some(_) => Err(SpecError::new(field, why.to_string())),
+        None => Ok(()),
+    }
 }
 
 #[cfg(test)]
@@ -384,7 +610,7 @@ mod tests {
     #[test]
     fn errors_name_the_field() {
         let mut r = puma();
-        r.joints[0].limits = [1.2, 0.5];
+        r.joints[0].limits = Some([1.2, 0.5]);
         let e = r.validate().unwrap_err();
         assert_eq!(e.field, "joints[0].limits");
         assert!(e.message.contains("lower bound 1.2 exceeds upper bound 0.5"), "{e}");

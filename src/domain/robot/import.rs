@@ -1,0 +1,1049 @@
+//! URDF file → robot document in the URDF form (`"kinematics": "urdf"`).
+//!
+//! `urdf-rs` parses the XML; the chain is built here. From the base link (default: the root) to the tip
+//! link (default: the one leaf reached through the most movable joints), each movable joint becomes a joint of
+//! the robot. Everything rigidly attached to a moving link — links behind fixed joints, and every subtree
+//! off the chain with its movable joints held at zero — is merged into that link: masses add, the centre
+//! of mass is their mean, and inertias are moved to it by the parallel-axis theorem and turned into the
+//! link's frame. That is Pinocchio's reduced model with the off-chain joints locked at their neutral
+//! (zero) position. Links fixed to the base do not move and are left out. The [`ImportReport`] says what
+//! was merged, held and left out.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use nalgebra::{Matrix3, Rotation3, Vector3};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::urdf::rpy_matrix;
+use super::{Joint, JointType, Kinematics, MAX_JOINTS, Origin, Robot, check_inertia, inertia_entries};
+
+/// Why a URDF document cannot be imported. Each names the element at fault ([`UrdfError::element`]).
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum UrdfError {
+    #[error("the URDF is {size} bytes; at most {limit} are accepted")]
+    TooLarge { size: usize, limit: usize },
+    #[error("the file uses xacro macros; run `xacro` first to expand it into plain URDF")]
+    Xacro,
+    #[error("not an XML document")]
+    NotXml,
+    #[error("no <robot> element")]
+    NoRobot,
+    #[error("not a valid URDF document: {0}")]
+    Parse(String),
+    #[error("link `{0}` is defined twice")]
+    DuplicateLink(String),
+    #[error("joint `{0}` is defined twice")]
+    DuplicateJoint(String),
+    #[error("joint `{joint}` refers to link `{link}`, which is not defined")]
+    UndefinedLink { joint: String, link: String },
+    #[error("joint `{joint}` mimics joint `{mimicked}`, which is not defined")]
+    UndefinedJoint { joint: String, mimicked: String },
+    #[error("link `{link}` is the child of two joints (`{first}` and `{second}`)")]
+    TwoParents {
+        link: String,
+        first: String,
+        second: String,
+    },
+    #[error("the links {0:?} have no parent joint: a URDF has one root")]
+    TwoRoots(Vec<String>),
+    #[error("the joints form a cycle through link `{0}`")]
+    Cycle(String),
+    #[error("the base link `{0}` is not defined")]
+    UnknownBase(String),
+    #[error("the tip link `{0}` is not defined")]
+    UnknownTip(String),
+    #[error("the tip link `{tip}` is not below the base link `{base}`")]
+    TipNotBelowBase { tip: String, base: String },
+    #[error("no leaf below `{0}` is reached through a movable joint")]
+    NoTip(String),
+    #[error("several leaves are reached through the most movable joints: {0:?}; choose one with tip")]
+    SeveralTips(Vec<String>),
+    #[error(
+        "joint `{joint}` on the chain is {kind}: only revolute, continuous, prismatic and fixed joints are supported"
+    )]
+    UnsupportedJoint { joint: String, kind: &'static str },
+    #[error("joint `{0}` on the chain mimics another joint: a mimic joint cannot be a joint of the chain")]
+    MimicOnChain(String),
+    #[error("the chain from `{base}` to `{tip}` has {count} movable joints; at most {MAX_JOINTS} are supported")]
+    TooManyJoints { base: String, tip: String, count: usize },
+    #[error("the chain from `{base}` to `{tip}` has no movable joint")]
+    NoMovableJoint { base: String, tip: String },
+    #[error("{element}: {value} is not a finite number")]
+    NonFinite { element: String, value: f64 },
+    #[error("link `{link}` has a negative mass ({mass})")]
+    NegativeMass { link: String, mass: f64 },
+    #[error("link `{0}`: the inertia tensor is not positive semi-definite")]
+    InertiaNotPsd(String),
+    #[error("joint `{0}`: the axis has zero length")]
+    ZeroAxis(String),
+    #[error("joint `{joint}`: lower limit {lower} exceeds upper limit {upper}")]
+    BadLimits { joint: String, lower: f64, upper: f64 },
+}
+
+impl UrdfError {
+    /// The element at fault: `robot`, `tip`, `base`, `link[NAME]`, `joint[NAME]`, or a part of one.
+    pub fn element(&self) -> String {
+        use UrdfError::*;
+        match self {
+            TooLarge { .. } | Xacro | NotXml | NoRobot | Parse(_) | TwoRoots(_) => "robot".into(),
+            DuplicateLink(l) | Cycle(l) | InertiaNotPsd(l) => format!("link[{l}]"),
+            NegativeMass { link, .. } => format!("link[{link}].inertial.mass"),
+            TwoParents { link, .. } => format!("link[{link}]"),
+            DuplicateJoint(j) | MimicOnChain(j) | ZeroAxis(j) => format!("joint[{j}]"),
+            UndefinedLink { joint, .. } => format!("joint[{joint}]"),
+            UndefinedJoint { joint, .. } => format!("joint[{joint}].mimic"),
+            UnsupportedJoint { joint, .. } => format!("joint[{joint}].type"),
+            BadLimits { joint, .. } => format!("joint[{joint}].limit"),
+            UnknownBase(_) => "base".into(),
+            UnknownTip(_) | TipNotBelowBase { .. } | NoTip(_) | SeveralTips(_) | TooManyJoints { .. } => "tip".into(),
+            NoMovableJoint { .. } => "tip".into(),
+            NonFinite { element, .. } => element.clone(),
+        }
+    }
+}
+
+/// What the import did, for the user to check.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ImportReport {
+    pub base: String,
+    pub tip: String,
+    /// The movable joints of the chain, base to tip.
+    pub joints: Vec<String>,
+    /// Links merged into a moving link: `[merged, into]`.
+    pub merged_links: Vec<[String; 2]>,
+    /// Movable joints off the chain, held at zero.
+    pub held_joints: Vec<String>,
+    /// Links without mass.
+    pub massless_links: Vec<String>,
+    /// Links fixed to the base (they do not move) or not below it: not part of the model.
+    pub ignored_links: Vec<String>,
+    /// Remarks, e.g. that a merged inertia breaks the triangle inequality and the check was switched off.
+    pub notes: Vec<String>,
+}
+
+/// Where the chain starts and ends, and the name of the robot.
+#[derive(Debug, Clone, Default)]
+pub struct ImportOptions {
+    pub base: Option<String>,
+    pub tip: Option<String>,
+    pub name: Option<String>,
+    /// Largest document accepted (bytes).
+    pub max_bytes: usize,
+}
+
+/// A robot and what its import did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Imported {
+    pub robot: Robot,
+    pub report: ImportReport,
+}
+
+// --------------------------------------------------------------------------------- the parsed model
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Kind {
+    Revolute,
+    Continuous,
+    Prismatic,
+    Fixed,
+    Other(&'static str),
+}
+
+impl Kind {
+    fn movable(self) -> bool {
+        matches!(self, Kind::Revolute | Kind::Continuous | Kind::Prismatic)
+    }
+}
+
+/// A rigid transform.
+#[derive(Debug, Clone, Copy)]
+struct Pose {
+    rot: Matrix3<f64>,
+    pos: Vector3<f64>,
+}
+
+impl Pose {
+    fn identity() -> Self {
+        Pose {
+            rot: Matrix3::identity(),
+            pos: Vector3::zeros(),
+        }
+    }
+
+    fn of(xyz: [f64; 3], rpy: [f64; 3]) -> Self {
+        Pose {
+            rot: rpy_matrix(&rpy),
+            pos: Vector3::from(xyz),
+        }
+    }
+
+    fn then(&self, o: &Pose) -> Pose {
+        Pose {
+            rot: self.rot * o.rot,
+            pos: self.pos + self.rot * o.pos,
+        }
+    }
+}
+
+/// A link's inertial: mass, centre of mass and inertia about it, in some frame.
+#[derive(Debug, Clone, Copy)]
+struct Body {
+    mass: f64,
+    com: Vector3<f64>,
+    inertia: Matrix3<f64>,
+}
+
+impl Body {
+    fn zero() -> Self {
+        Body {
+            mass: 0.0,
+            com: Vector3::zeros(),
+            inertia: Matrix3::zeros(),
+        }
+    }
+
+    /// This body seen from a frame in which its own frame has pose `p`.
+    fn moved(&self, p: &Pose) -> Body {
+        Body {
+            mass: self.mass,
+            com: p.pos + p.rot * self.com,
+            inertia: p.rot * self.inertia * p.rot.transpose(),
+        }
+    }
+
+    /// The composite of two bodies in the same frame: masses add, the centre of mass is the weighted
+    /// mean, and each inertia moves to it by the parallel-axis theorem I + m(|d|²·1 − d·dᵀ).
+    fn plus(&self, o: &Body) -> Body {
+        let mass = self.mass + o.mass;
+        let com = if mass > 0.0 {
+            (self.com * self.mass + o.com * o.mass) / mass
+        } else {
+            Vector3::zeros()
+        };
+        let shift = |b: &Body| {
+            let d = b.com - com;
+            b.inertia + (Matrix3::identity() * d.norm_squared() - d * d.transpose()) * b.mass
+        };
+        Body {
+            mass,
+            com,
+            inertia: shift(self) + shift(o),
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+struct ULink {
+    name: String,
+    body: Body,
+}
+
+#[derive(Debug, Clone)]
+struct UJoint {
+    name: String,
+    kind: Kind,
+    parent: String,
+    child: String,
+    origin: Pose,
+    axis: Vector3<f64>,
+    lower: f64,
+    upper: f64,
+    velocity: f64,
+    effort: f64,
+    mimic: Option<String>,
+}
+
+fn finite(element: String, values: &[f64]) -> Result<(), UrdfError> {
+    match values.iter().find(|v| !v.is_finite()) {
+        Some(&value) => Err(UrdfError::NonFinite { element, value }),
+        None => Ok(()),
+    }
+}
+
+/// Read the document with `urdf-rs` into the plain model above, checking every number.
+fn parse(text: &str, max_bytes: usize) -> Result<(String, Vec<ULink>, Vec<UJoint>), UrdfError> {
+    if text.len() > max_bytes {
+        return Err(UrdfError::TooLarge {
+            size: text.len(),
+            limit: max_bytes,
+        });
+    }
+    if text.contains("xmlns:xacro") || text.contains("<xacro:") {
+        return Err(UrdfError::Xacro);
+    }
+    let trimmed = text.trim_start_matches('\u{feff}').trim_start();
+    if !trimmed.starts_with('<') {
+        return Err(UrdfError::NotXml);
+    }
+    if !text.contains("<robot") {
+        return Err(UrdfError::NoRobot);
+    }
+    let doc = urdf_rs::read_from_string(text).map_err(|e| UrdfError::Parse(e.to_string()))?;
+    let mut links = Vec::with_capacity(doc.links.len());
+    for l in &doc.links {
+        let el = |part: &str| format!("link[{}].inertial.{part}", l.name);
+        let i = &l.inertial;
+        let xyz: [f64; 3] = *i.origin.xyz;
+        let rpy: [f64; 3] = *i.origin.rpy;
+        finite(el("origin.xyz"), &xyz)?;
+        finite(el("origin.rpy"), &rpy)?;
+        finite(el("mass"), &[i.mass.value])?;
+        let t = &i.inertia;
+        finite(el("inertia"), &[t.ixx, t.iyy, t.izz, t.ixy, t.iyz, t.ixz])?;
+        if i.mass.value < 0.0 {
+            return Err(UrdfError::NegativeMass {
+                link: l.name.clone(),
+                mass: i.mass.value,
+            });
+        }
+        let tensor = Matrix3::new(t.ixx, t.ixy, t.ixz, t.ixy, t.iyy, t.iyz, t.ixz, t.iyz, t.izz);
+        if check_inertia(&tensor, i.mass.value, false).is_err() {
+            return Err(UrdfError::InertiaNotPsd(l.name.clone()));
+        }
+        // The inertial frame's pose in the link frame: the tensor is given in its orientation.
+        let body = Body {
+            mass: i.mass.value,
+            com: Vector3::zeros(),
+            inertia: tensor,
+        }
+        .moved(&Pose::of(xyz, rpy));
+        links.push(ULink {
+            name: l.name.clone(),
+            body,
+        });
+    }
+    let mut joints = Vec::with_capacity(doc.joints.len());
+    for j in &doc.joints {
+        let el = |part: &str| format!("joint[{}].{part}", j.name);
+        let xyz: [f64; 3] = *j.origin.xyz;
+        let rpy: [f64; 3] = *j.origin.rpy;
+        let axis: [f64; 3] = *j.axis.xyz;
+        finite(el("origin.xyz"), &xyz)?;
+        finite(el("origin.rpy"), &rpy)?;
+        finite(el("axis"), &axis)?;
+        let lim = &j.limit;
+        finite(el("limit"), &[lim.lower, lim.upper, lim.velocity, lim.effort])?;
+        let kind = match j.joint_type {
+            urdf_rs::JointType::Revolute => Kind::Revolute,
+            urdf_rs::JointType::Continuous => Kind::Continuous,
+            urdf_rs::JointType::Prismatic => Kind::Prismatic,
+            urdf_rs::JointType::Fixed => Kind::Fixed,
+            urdf_rs::JointType::Floating => Kind::Other("floating"),
+            urdf_rs::JointType::Planar => Kind::Other("planar"),
+            urdf_rs::JointType::Spherical => Kind::Other("spherical"),
+        };
+        let axis = Vector3::from(axis);
+        if kind.movable() && axis.norm() < 1e-12 {
+            return Err(UrdfError::ZeroAxis(j.name.clone()));
+        }
+        if matches!(kind, Kind::Revolute | Kind::Prismatic) && lim.lower > lim.upper {
+            return Err(UrdfError::BadLimits {
+                joint: j.name.clone(),
+                lower: lim.lower,
+                upper: lim.upper,
+            });
+        }
+        joints.push(UJoint {
+            name: j.name.clone(),
+            kind,
+            parent: j.parent.link.clone(),
+            child: j.child.link.clone(),
+            origin: Pose::of(xyz, rpy),
+            axis: if kind.movable() { axis.normalize() } else { axis },
+            lower: lim.lower,
+            upper: lim.upper,
+            velocity: lim.velocity,
+            effort: lim.effort,
+            mimic: j.mimic.as_ref().map(|m| m.joint.clone()),
+        });
+    }
+    Ok((doc.name.clone(), links, joints))
+}
+
+// --------------------------------------------------------------------------------- the tree
+
+struct Tree {
+    links: BTreeMap<String, ULink>,
+    joints: Vec<UJoint>,
+    /// Joint index by child link.
+    parent_joint: BTreeMap<String, usize>,
+    /// Joint indices by parent link, in document order.
+    children: BTreeMap<String, Vec<usize>>,
+    root: String,
+}
+
+impl Tree {
+    fn new(links: Vec<ULink>, joints: Vec<UJoint>) -> Result<Tree, UrdfError> {
+        let mut by_name = BTreeMap::new();
+        let mut order = Vec::new();
+        for l in links {
+            order.push(l.name.clone());
+            if by_name.insert(l.name.clone(), l.clone()).is_some() {
+                return Err(UrdfError::DuplicateLink(l.name));
+            }
+        }
+        let mut names = BTreeSet::new();
+        let mut parent_joint = BTreeMap::new();
+        let mut children: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+        for (i, j) in joints.iter().enumerate() {
+            if !names.insert(j.name.clone()) {
+                return Err(UrdfError::DuplicateJoint(j.name.clone()));
+            }
+            for l in [&j.parent, &j.child] {
+                if !by_name.contains_key(l) {
+                    return Err(UrdfError::UndefinedLink {
+                        joint: j.name.clone(),
+                        link: l.clone(),
+                    });
+                }
+            }
+            if let Some(&first) = parent_joint.get(&j.child) {
+                let first: &UJoint = &joints[first];
+                return Err(UrdfError::TwoParents {
+                    link: j.child.clone(),
+                    first: first.name.clone(),
+                    second: j.name.clone(),
+                });
+            }
+            parent_joint.insert(j.child.clone(), i);
+            children.entry(j.parent.clone()).or_default().push(i);
+        }
+        for j in &joints {
+            if let Some(m) = &j.mimic {
+                if !names.contains(m) {
+                    return Err(UrdfError::UndefinedJoint {
+                        joint: j.name.clone(),
+                        mimicked: m.clone(),
+                    });
+                }
+            }
+        }
+        let roots: Vec<String> = order
+            .iter()
+            .filter(|l| !parent_joint.contains_key(*l))
+            .cloned()
+            .collect();
+        let root = match roots.as_slice() {
+            [r] => r.clone(),
+            [] => {
+                return Err(UrdfError::Cycle(order.first().cloned().unwrap_or_default()));
+            }
+            _ => return Err(UrdfError::TwoRoots(roots)),
+        };
+        let tree = Tree {
+            links: by_name,
+            joints,
+            parent_joint,
+            children,
+            root,
+        };
+        // With one parent per link and one root, a link the root does not reach lies on a cycle.
+        let reached = tree.subtree(&tree.root);
+        if let Some(l) = order.iter().find(|l| !reached.contains(*l)) {
+            return Err(UrdfError::Cycle(l.clone()));
+        }
+        Ok(tree)
+    }
+
+    /// Every link below `from`, `from` included.
+    fn subtree(&self, from: &str) -> BTreeSet<String> {
+        let mut seen = BTreeSet::new();
+        let mut stack = vec![from.to_string()];
+        while let Some(l) = stack.pop() {
+            if seen.insert(l.clone()) {
+                for &j in self.children.get(&l).into_iter().flatten() {
+                    stack.push(self.joints[j].child.clone());
+                }
+            }
+        }
+        seen
+    }
+
+    /// The joints from `base` down to `tip`, or `None` if `tip` is not below `base`.
+    fn path(&self, base: &str, tip: &str) -> Option<Vec<usize>> {
+        let mut path = Vec::new();
+        let mut l = tip.to_string();
+        while l != base {
+            let &j = self.parent_joint.get(&l)?;
+            path.push(j);
+            l = self.joints[j].parent.clone();
+        }
+        path.reverse();
+        Some(path)
+    }
+
+    /// The leaves below `base` reached through the most movable joints (none if no leaf is reached
+    /// through any): the default tip is the end of the longest moving chain, not a camera or flange
+    /// fixed to a link part-way.
+    fn deepest_leaves(&self, base: &str) -> Vec<String> {
+        let (mut leaves, mut most) = (Vec::new(), 1);
+        let mut stack = vec![(base.to_string(), 0usize)];
+        while let Some((l, moved)) = stack.pop() {
+            let kids = self.children.get(&l).map(Vec::as_slice).unwrap_or(&[]);
+            if kids.is_empty() && moved >= most {
+                if moved > most {
+                    leaves.clear();
+                    most = moved;
+                }
+                leaves.push(l);
+            }
+            for &j in kids.iter().rev() {
+                let jj = &self.joints[j];
+                stack.push((jj.child.clone(), moved + usize::from(jj.kind.movable())));
+            }
+        }
+        leaves
+    }
+}
+
+/// Import a URDF document.
+pub fn import(text: &str, opts: &ImportOptions) -> Result<Imported, UrdfError> {
+    let (urdf_name, links, joints) = parse(text, opts.max_bytes)?;
+    let tree = Tree::new(links, joints)?;
+    let base = match &opts.base {
+        Some(b) if !tree.links.contains_key(b) => return Err(UrdfError::UnknownBase(b.clone())),
+        Some(b) => b.clone(),
+        None => tree.root.clone(),
+    };
+    let tip = match &opts.tip {
+        Some(t) if !tree.links.contains_key(t) => return Err(UrdfError::UnknownTip(t.clone())),
+        Some(t) => t.clone(),
+        None => {
+            let leaves = tree.deepest_leaves(&base);
+            match leaves.as_slice() {
+                [t] => t.clone(),
+                [] => return Err(UrdfError::NoTip(base)),
+                _ => return Err(UrdfError::SeveralTips(leaves)),
+            }
+        }
+    };
+    let path = tree.path(&base, &tip).ok_or_else(|| UrdfError::TipNotBelowBase {
+        tip: tip.clone(),
+        base: base.clone(),
+    })?;
+    for &j in &path {
+        let jj = &tree.joints[j];
+        if let Kind::Other(kind) = jj.kind {
+            return Err(UrdfError::UnsupportedJoint {
+                joint: jj.name.clone(),
+                kind,
+            });
+        }
+        if jj.kind.movable() && jj.mimic.is_some() {
+            return Err(UrdfError::MimicOnChain(jj.name.clone()));
+        }
+    }
+    let movable: Vec<usize> = path
+        .iter()
+        .copied()
+        .filter(|&j| tree.joints[j].kind.movable())
+        .collect();
+    if movable.is_empty() {
+        return Err(UrdfError::NoMovableJoint { base, tip });
+    }
+    if movable.len() > MAX_JOINTS {
+        return Err(UrdfError::TooManyJoints {
+            base,
+            tip,
+            count: movable.len(),
+        });
+    }
+
+    let mut report = ImportReport {
+        base: base.clone(),
+        tip: tip.clone(),
+        joints: movable.iter().map(|&j| tree.joints[j].name.clone()).collect(),
+        ..Default::default()
+    };
+
+    // Which moving link (index into `movable`) each link belongs to, and its pose in that link's frame.
+    // Links before the first movable joint are fixed to the base.
+    let mut owner: BTreeMap<String, (Option<usize>, Pose)> = BTreeMap::new();
+    let mut stack = vec![(base.clone(), None::<usize>, Pose::identity())];
+    while let Some((l, own, pose)) = stack.pop() {
+        owner.insert(l.clone(), (own, pose));
+        for &j in tree.children.get(&l).into_iter().flatten() {
+            let jj = &tree.joints[j];
+            // A movable joint of the chain starts a new moving link; any other joint is held.
+            let next = match movable.iter().position(|&m| m == j) {
+                Some(k) => (Some(k), Pose::identity()),
+                // Off the chain (or beyond the tip): held at zero, where its transform is its origin.
+                None => {
+                    if jj.kind != Kind::Fixed {
+                        report.held_joints.push(jj.name.clone());
+                    }
+                    (own, pose.then(&jj.origin))
+                }
+            };
+            stack.push((jj.child.clone(), next.0, next.1));
+        }
+    }
+    report.held_joints.sort();
+    for l in tree.links.keys() {
+        if !owner.contains_key(l) {
+            report.ignored_links.push(l.clone());
+        }
+    }
+
+    // Composite bodies of the moving links, in their frames.
+    let mut bodies = vec![Body::zero(); movable.len()];
+    for (name, (own, pose)) in &owner {
+        let link = &tree.links[name];
+        match own {
+            None => report.ignored_links.push(name.clone()),
+            Some(k) => {
+                if link.body.mass == 0.0 {
+                    report.massless_links.push(name.clone());
+                }
+                bodies[*k] = bodies[*k].plus(&link.body.moved(pose));
+                let into = &tree.joints[movable[*k]].child;
+                if name != into {
+                    report.merged_links.push([name.clone(), into.clone()]);
+                }
+            }
+        }
+    }
+    report.ignored_links.sort();
+
+    let mut robot_joints = Vec::with_capacity(movable.len());
+    let mut triangle = true;
+    for (k, &j) in movable.iter().enumerate() {
+        let jj = &tree.joints[j];
+        // The joint frame in the previous moving link's frame (in the base's for the first).
+        let (_, parent_pose) = owner[&jj.parent];
+        let origin = parent_pose.then(&jj.origin);
+        let (roll, pitch, yaw) = Rotation3::from_matrix_unchecked(origin.rot).euler_angles();
+        let body = bodies[k];
+        if check_inertia(&body.inertia, body.mass, true).is_err() {
+            triangle = false;
+            report.notes.push(format!(
+                "the merged inertia of `{}` violates the triangle inequality; enforce_triangle_inequality is off",
+                jj.child
+            ));
+        }
+        let joint_type = match jj.kind {
+            Kind::Continuous => JointType::Continuous,
+            Kind::Prismatic => JointType::Prismatic,
+            _ => JointType::Revolute,
+        };
+        robot_joints.push(Joint {
+            name: Some(jj.name.clone()),
+            origin: Some(Origin {
+                xyz: origin.pos.into(),
+                rpy: [roll, pitch, yaw],
+            }),
+            axis: Some(jj.axis.into()),
+            limits: (jj.kind != Kind::Continuous).then_some([jj.lower, jj.upper]),
+            velocity: Some(jj.velocity),
+            effort: Some(jj.effort),
+            mass: body.mass,
+            com: body.com.into(),
+            inertia: inertia_entries(&body.inertia),
+            ..Joint::empty(joint_type)
+        });
+    }
+    let (_, tip_pose) = owner[&tip];
+    let home = robot_joints
+        .iter()
+        .map(|j| match j.limits {
+            Some([lo, hi]) => 0.0f64.clamp(lo, hi),
+            None => 0.0,
+        })
+        .collect();
+    let name = opts
+        .name
+        .clone()
+        .or_else(|| (!urdf_name.trim().is_empty()).then(|| urdf_name.clone()))
+        .unwrap_or_else(|| "imported".into());
+    let robot = Robot {
+        name,
+        description: Some(format!(
+            "Imported from the URDF robot `{urdf_name}`, chain from `{base}` to `{tip}`; the tool point is the origin of `{tip}`."
+        )),
+        source: None,
+        kinematics: Kinematics::Urdf,
+        convention: None,
+        gravity: [0.0, 0.0, -9.81],
+        base: None,
+        tool: (tip_pose.pos != Vector3::zeros()).then(|| tip_pose.pos.into()),
+        home,
+        joints: robot_joints,
+        enforce_triangle_inequality: triangle,
+    };
+    Ok(Imported { robot, report })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::dynamics::{DynamicsModel, inverse_dynamics};
+    use crate::domain::kinematics::forward;
+    use crate::domain::robot::urdf_tests::tilted_arm;
+    use proptest::prelude::*;
+
+    const MAX: usize = 1 << 22;
+
+    fn opts() -> ImportOptions {
+        ImportOptions {
+            max_bytes: MAX,
+            ..Default::default()
+        }
+    }
+
+    fn v3(v: [f64; 3]) -> String {
+        format!("{:e} {:e} {:e}", v[0], v[1], v[2])
+    }
+
+    /// A URDF-form robot written as a URDF document: links `link0` (the root) … `linkN`, and a fixed
+    /// `tool` link at the tool point.
+    pub(crate) fn urdf_xml(r: &Robot) -> String {
+        let mut s = format!(
+            "<?xml version=\"1.0\"?>\n<robot name=\"{}\">\n  <link name=\"link0\"/>\n",
+            r.name
+        );
+        for (i, j) in r.joints.iter().enumerate() {
+            let [ixx, iyy, izz, ixy, iyz, ixz] = j.inertia;
+            s += &format!(
+                "  <link name=\"link{}\"><inertial><origin xyz=\"{}\" rpy=\"{}\"/><mass value=\"{:e}\"/>\
+                 <inertia ixx=\"{ixx:e}\" iyy=\"{iyy:e}\" izz=\"{izz:e}\" ixy=\"{ixy:e}\" iyz=\"{iyz:e}\" ixz=\"{ixz:e}\"/>\
+                 </inertial><visual><geometry><box size=\"0.1 0.1 0.1\"/></geometry></visual></link>\n",
+                i + 1,
+                v3(j.com),
+                v3(j.inertia_rpy.unwrap_or([0.0; 3])),
+                j.mass
+            );
+            let ty = match j.joint_type {
+                JointType::Revolute => "revolute",
+                JointType::Continuous => "continuous",
+                JointType::Prismatic => "prismatic",
+            };
+            let o = j.origin.unwrap_or_default();
+            let limit = match j.limits {
+                Some([lo, hi]) => format!("<limit lower=\"{lo:e}\" upper=\"{hi:e}\" effort=\"10\" velocity=\"2\"/>"),
+                None => String::new(),
+            };
+            s += &format!(
+                "  <joint name=\"j{}\" type=\"{ty}\"><parent link=\"link{i}\"/><child link=\"link{}\"/>\
+                 <origin xyz=\"{}\" rpy=\"{}\"/><axis xyz=\"{}\"/>{limit}</joint>\n",
+                i + 1,
+                i + 1,
+                v3(o.xyz),
+                v3(o.rpy),
+                v3(j.axis.unwrap())
+            );
+        }
+        let n = r.joints.len();
+        s += &format!(
+            "  <link name=\"tool\"/>\n  <joint name=\"tool_joint\" type=\"fixed\"><parent link=\"link{n}\"/>\
+             <child link=\"tool\"/><origin xyz=\"{}\"/></joint>\n</robot>\n",
+            v3(r.tool.unwrap_or([0.0; 3]))
+        );
+        s
+    }
+
+    fn same_dynamics(a: &Robot, b: &Robot, q: &[f64], tol: f64) {
+        let (ca, cb) = (a.validate().unwrap(), b.validate().unwrap());
+        let n = ca.dof();
+        assert_eq!(n, cb.dof());
+        let qd: Vec<f64> = (0..n).map(|i| 0.3 - 0.2 * i as f64).collect();
+        let qdd: Vec<f64> = (0..n).map(|i| -0.5 + 0.4 * i as f64).collect();
+        let (pa, pb) = (forward(&ca, q), forward(&cb, q));
+        assert!((pa.tool - pb.tool).norm() < tol, "tool {} vs {}", pa.tool, pb.tool);
+        assert!((pa.end_rot - pb.end_rot).abs().max() < tol, "end orientation");
+        let ta = inverse_dynamics(&ca, q, &qd, &qdd, DynamicsModel::Rigid);
+        let tb = inverse_dynamics(&cb, q, &qd, &qdd, DynamicsModel::Rigid);
+        for j in 0..n {
+            assert!(
+                (ta[j] - tb[j]).abs() < tol * (1.0 + ta[j].abs()),
+                "τ{j}: {} vs {}",
+                ta[j],
+                tb[j]
+            );
+        }
+    }
+
+    #[test]
+    fn a_written_urdf_imports_as_the_same_robot() {
+        let mut r = tilted_arm();
+        r.base = None;
+        let xml = urdf_xml(&r);
+        let imp = import(&xml, &opts()).unwrap();
+        assert_eq!(imp.report.tip, "tool");
+        assert_eq!(imp.report.joints, ["j1", "j2", "j3", "j4"]);
+        assert_eq!(imp.report.merged_links, [["tool".to_string(), "link4".to_string()]]);
+        assert_eq!(imp.report.ignored_links, ["link0"]);
+        assert_eq!(imp.robot.joints[3].joint_type, JointType::Continuous);
+        same_dynamics(&r, &imp.robot, &[0.4, -1.1, 0.12, 2.3], 1e-12);
+    }
+
+    /// A link on a fixed joint, and a subtree off the chain behind a movable joint: merging them must
+    /// give the torques of the same tree in which those joints are joints of the chain, held at rest at
+    /// zero (computed by Newton–Euler over the longer chain, not by the merge).
+    #[test]
+    fn merged_links_weigh_what_the_locked_joints_carry() {
+        let xml = r#"<robot name="branchy">
+          <link name="base"/>
+          <link name="a"><inertial><origin xyz="0.1 0 0.2" rpy="0.3 0 0"/><mass value="2"/>
+            <inertia ixx="0.02" iyy="0.03" izz="0.025" ixy="0.001" ixz="0" iyz="0.002"/></inertial></link>
+          <link name="a_plate"><inertial><origin xyz="0 0.05 0" rpy="0 0.4 0.2"/><mass value="0.7"/>
+            <inertia ixx="0.004" iyy="0.005" izz="0.006" ixy="0" ixz="0.0005" iyz="0"/></inertial></link>
+          <link name="b"><inertial><origin xyz="0.2 0 0"/><mass value="1.5"/>
+            <inertia ixx="0.01" iyy="0.02" izz="0.02" ixy="0" ixz="0" iyz="0"/></inertial></link>
+          <link name="finger"><inertial><origin xyz="0 0 0.03" rpy="0.1 0.2 0.3"/><mass value="0.2"/>
+            <inertia ixx="0.0003" iyy="0.0004" izz="0.0002" ixy="0" ixz="0" iyz="0"/></inertial></link>
+          <link name="tip"/>
+          <joint name="j1" type="revolute"><parent link="base"/><child link="a"/>
+            <origin xyz="0 0 0.3" rpy="0 0.1 0"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+          <joint name="plate" type="fixed"><parent link="a"/><child link="a_plate"/><origin xyz="0.05 0.02 0.1" rpy="0.5 -0.3 1.0"/></joint>
+          <joint name="j2" type="revolute"><parent link="a_plate"/><child link="b"/>
+            <origin xyz="0.3 0 0.05" rpy="1.5707963 0 0"/><axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+          <joint name="finger_joint" type="prismatic"><parent link="b"/><child link="finger"/>
+            <origin xyz="0.25 0.01 0" rpy="0 0 0.7"/><axis xyz="0 0.6 0.8"/><limit lower="-0.01" upper="0.04" effort="1" velocity="1"/></joint>
+          <joint name="tip_joint" type="fixed"><parent link="b"/><child link="tip"/><origin xyz="0.4 0 0"/></joint>
+        </robot>"#;
+        let merged = import(
+            xml,
+            &ImportOptions {
+                tip: Some("tip".into()),
+                ..opts()
+            },
+        )
+        .unwrap();
+        assert_eq!(merged.report.held_joints, ["finger_joint"]);
+        assert!(merged.report.merged_links.contains(&["a_plate".into(), "a".into()]));
+        assert!(merged.report.merged_links.contains(&["finger".into(), "b".into()]));
+        assert_eq!(merged.robot.dof(), 2);
+        let full = import(&xml.replace("type=\"fixed\"><parent link=\"a\"", "type=\"revolute\"><parent link=\"a\"")
+            .replace("<origin xyz=\"0.05 0.02 0.1\" rpy=\"0.5 -0.3 1.0\"/></joint>",
+                     "<origin xyz=\"0.05 0.02 0.1\" rpy=\"0.5 -0.3 1.0\"/><axis xyz=\"1 0 0\"/><limit lower=\"-1\" upper=\"1\" effort=\"1\" velocity=\"1\"/></joint>"),
+            &ImportOptions { tip: Some("finger".into()), ..opts() }).unwrap();
+        assert_eq!(full.report.joints, ["j1", "plate", "j2", "finger_joint"]);
+        let (cm, cf) = (merged.robot.validate().unwrap(), full.robot.validate().unwrap());
+        for (q, qd, qdd) in [
+            ([0.4, -0.9], [0.7, -1.2], [1.5, 0.3]),
+            ([-2.0, 1.1], [-0.2, 0.5], [-0.8, 2.0]),
+        ] {
+            let tm = inverse_dynamics(&cm, &q, &qd, &qdd, DynamicsModel::Rigid);
+            let (qf, qdf, qddf) = (
+                [q[0], 0.0, q[1], 0.0],
+                [qd[0], 0.0, qd[1], 0.0],
+                [qdd[0], 0.0, qdd[1], 0.0],
+            );
+            let tf = inverse_dynamics(&cf, &qf, &qdf, &qddf, DynamicsModel::Rigid);
+            assert!(
+                (tm[0] - tf[0]).abs() < 1e-12 * (1.0 + tf[0].abs()),
+                "τ1 {} vs {}",
+                tm[0],
+                tf[0]
+            );
+            assert!(
+                (tm[1] - tf[2]).abs() < 1e-12 * (1.0 + tf[2].abs()),
+                "τ2 {} vs {}",
+                tm[1],
+                tf[2]
+            );
+        }
+    }
+
+    fn err(xml: &str, o: ImportOptions) -> UrdfError {
+        import(xml, &o).unwrap_err()
+    }
+
+    const TWO: &str = r#"<robot name="two"><link name="base"/><link name="l1"/><link name="l2"/>
+      <joint name="j1" type="continuous"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/></joint>
+      <joint name="j2" type="continuous"><parent link="l1"/><child link="l2"/><axis xyz="0 1 0"/></joint></robot>"#;
+
+    #[test]
+    fn malformed_documents_are_refused_naming_the_element() {
+        let o = opts;
+        assert_eq!(err("{\"robot\": 1}", o()), UrdfError::NotXml);
+        assert_eq!(err("<plan/>", o()), UrdfError::NoRobot);
+        assert!(matches!(err("<robot name=\"x\"><link name=", o()), UrdfError::Parse(_)));
+        assert_eq!(
+            err(
+                "<robot xmlns:xacro=\"http://www.ros.org/wiki/xacro\"><xacro:include filename=\"a\"/></robot>",
+                o()
+            ),
+            UrdfError::Xacro
+        );
+        assert_eq!(
+            err(TWO, ImportOptions { max_bytes: 100, ..o() }),
+            UrdfError::TooLarge {
+                size: TWO.len(),
+                limit: 100
+            }
+        );
+        let e = err(&TWO.replace("<child link=\"l2\"/>", "<child link=\"l3\"/>"), o());
+        assert_eq!(e.element(), "joint[j2]");
+        assert!(e.to_string().contains("`l3`"), "{e}");
+        let e = err(
+            &TWO.replace("<link name=\"l2\"/>", "<link name=\"l2\"/><link name=\"stray\"/>"),
+            o(),
+        );
+        assert!(
+            matches!(e, UrdfError::TwoRoots(ref r) if r == &["base", "stray"]),
+            "{e}"
+        );
+        let cyc = TWO.replace("<link name=\"base\"/>", "<link name=\"base\"/><link name=\"c1\"/><link name=\"c2\"/>")
+            .replace("</robot>", "<joint name=\"x1\" type=\"fixed\"><parent link=\"c1\"/><child link=\"c2\"/></joint>\
+                                  <joint name=\"x2\" type=\"fixed\"><parent link=\"c2\"/><child link=\"c1\"/></joint></robot>");
+        assert!(matches!(err(&cyc, o()), UrdfError::Cycle(_)));
+        assert_eq!(
+            err(
+                TWO,
+                ImportOptions {
+                    tip: Some("l9".into()),
+                    ..o()
+                }
+            )
+            .element(),
+            "tip"
+        );
+        assert_eq!(
+            err(
+                TWO,
+                ImportOptions {
+                    base: Some("l9".into()),
+                    ..o()
+                }
+            )
+            .element(),
+            "base"
+        );
+        assert!(matches!(
+            err(
+                TWO,
+                ImportOptions {
+                    base: Some("l2".into()),
+                    tip: Some("l1".into()),
+                    ..o()
+                }
+            ),
+            UrdfError::TipNotBelowBase { .. }
+        ));
+        let e = err(
+            &TWO.replace(
+                "type=\"continuous\"><parent link=\"l1\"",
+                "type=\"floating\"><parent link=\"l1\"",
+            ),
+            o(),
+        );
+        assert_eq!(e.element(), "joint[j2].type");
+        assert!(e.to_string().contains("floating"), "{e}");
+        let e = err(
+            &TWO.replace(
+                "type=\"continuous\"><parent link=\"l1\"",
+                "type=\"planar\"><parent link=\"l1\"",
+            ),
+            o(),
+        );
+        assert!(
+            matches!(e, UrdfError::NoTip(_) | UrdfError::UnsupportedJoint { .. }),
+            "{e}"
+        );
+        let e = err(
+            &TWO.replace("<axis xyz=\"0 1 0\"/>", "<axis xyz=\"0 1 0\"/><mimic joint=\"j1\"/>"),
+            o(),
+        );
+        assert_eq!(e, UrdfError::MimicOnChain("j2".into()));
+        let e = err(
+            &TWO.replace("<axis xyz=\"0 1 0\"/>", "<axis xyz=\"0 1 0\"/><mimic joint=\"j7\"/>"),
+            o(),
+        );
+        assert_eq!(e.element(), "joint[j2].mimic");
+        let e = err(&TWO.replace("<axis xyz=\"0 1 0\"/>", "<axis xyz=\"0 NaN 0\"/>"), o());
+        assert_eq!(e.element(), "joint[j2].axis");
+        let heavy = |mass: &str, ixx: &str| {
+            TWO.replace(
+                "<link name=\"l1\"/>",
+                &format!("<link name=\"l1\"><inertial><mass value=\"{mass}\"/><inertia ixx=\"{ixx}\" iyy=\"1\" izz=\"1\" ixy=\"0\" ixz=\"0\" iyz=\"0\"/></inertial></link>"),
+            )
+        };
+        assert_eq!(err(&heavy("-1", "1"), o()).element(), "link[l1].inertial.mass");
+        assert_eq!(err(&heavy("1", "-3"), o()), UrdfError::InertiaNotPsd("l1".into()));
+        assert_eq!(err(&heavy("inf", "1"), o()).element(), "link[l1].inertial.mass");
+        let mut long = String::from("<robot name=\"long\"><link name=\"l0\"/>");
+        for i in 1..=13 {
+            long += &format!(
+                "<link name=\"l{i}\"/><joint name=\"j{i}\" type=\"continuous\"><parent link=\"l{}\"/><child link=\"l{i}\"/></joint>",
+                i - 1
+            );
+        }
+        long += "</robot>";
+        assert!(matches!(err(&long, o()), UrdfError::TooManyJoints { count: 13, .. }));
+        let forked = TWO.replace("</robot>", "<link name=\"l3\"/><joint name=\"j3\" type=\"continuous\"><parent link=\"l1\"/><child link=\"l3\"/></joint></robot>");
+        assert_eq!(
+            err(&forked, o()),
+            UrdfError::SeveralTips(vec!["l2".into(), "l3".into()])
+        );
+        // The tip chooses one; the other branch is held.
+        let imp = import(
+            &forked,
+            &ImportOptions {
+                tip: Some("l3".into()),
+                ..o()
+            },
+        )
+        .unwrap();
+        assert_eq!(imp.report.held_joints, ["j2"]);
+        assert_eq!(imp.report.massless_links.len(), 3);
+    }
+
+    fn arb_joint() -> impl Strategy<Value = Joint> {
+        let v = |r: f64| prop::array::uniform3(-r..r);
+        (
+            0..3u8,
+            v(0.5),
+            v(3.0),
+            v(1.0),
+            0.0..3.0f64,
+            v(0.1),
+            (0.01..0.1f64, 0.01..0.1f64, 0.01..0.1f64),
+            v(3.0),
+        )
+            .prop_filter("axis of some length", |(_, _, _, a, ..)| Vector3::from(*a).norm() > 0.1)
+            .prop_map(|(ty, xyz, rpy, axis, mass, com, (a, b, c), irpy)| {
+                let joint_type = [JointType::Revolute, JointType::Continuous, JointType::Prismatic][ty as usize];
+                Joint {
+                    origin: Some(Origin { xyz, rpy }),
+                    axis: Some(Vector3::from(axis).normalize().into()),
+                    limits: (joint_type != JointType::Continuous).then_some([-1.0, 1.0]),
+                    mass,
+                    com,
+                    // Principal moments of a box (the triangle inequality holds), turned by irpy.
+                    inertia: [b + c, a + c, a + b, 0.0, 0.0, 0.0],
+                    inertia_rpy: Some(irpy),
+                    ..Joint::empty(joint_type)
+                }
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+        /// Random valid chains: URDF → import → JSON → model gives the original's forward kinematics.
+        #[test]
+        fn random_chains_round_trip(joints in prop::collection::vec(arb_joint(), 1..=MAX_JOINTS),
+                                    tool in prop::array::uniform3(-0.2..0.2f64),
+                                    qs in prop::collection::vec(-1.0..1.0f64, MAX_JOINTS)) {
+            let n = joints.len();
+            let r = Robot {
+                home: vec![0.0; n],
+                joints,
+                tool: Some(tool),
+                base: None,
+                ..tilted_arm()
+            };
+            let chain = r.validate().unwrap();
+            let imported = import(&urdf_xml(&r), &opts()).unwrap().robot;
+            let text = serde_json::to_string(&imported).unwrap();
+            let back: Robot = crate::domain::error::from_json_str(&text).unwrap();
+            let c2 = back.validate().unwrap();
+            let q = &qs[..n];
+            let (p1, p2) = (forward(&chain, q), forward(&c2, q));
+            // Written with {:e} (shortest round-trip digits), so only the rpy → matrix → rpy trip rounds.
+            prop_assert!((p1.tool - p2.tool).norm() < 1e-12, "{} vs {}", p1.tool, p2.tool);
+            prop_assert!((p1.end_rot - p2.end_rot).abs().max() < 1e-12);
+        }
+    }
+}
