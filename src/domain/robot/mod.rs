@@ -302,10 +302,13 @@ impl Chain {
 }
 
 /// Names of the built-in robots, in listing order.
-pub const BUILTIN_NAMES: [&str; 2] = ["puma560", "scara"];
+pub const BUILTIN_NAMES: [&str; 4] = ["puma560", "scara", "ur5e", "ur10e"];
 
 const PUMA560_JSON: &str = include_str!("catalogue/puma560.json");
 const SCARA_JSON: &str = include_str!("catalogue/scara.json");
+/// Written by scripts/catalogue/ur_e.py from Universal Robots' description package.
+const UR5E_JSON: &str = include_str!("catalogue/ur5e.json");
+const UR10E_JSON: &str = include_str!("catalogue/ur10e.json");
 
 impl Robot {
     /// A built-in robot by name.
@@ -313,6 +316,8 @@ impl Robot {
         let text = match name {
             "puma560" => PUMA560_JSON,
             "scara" => SCARA_JSON,
+            "ur5e" => UR5E_JSON,
+            "ur10e" => UR10E_JSON,
             other => return Err(DomainError::UnknownRobot(other.to_string())),
         };
         Ok(from_json_str(text).expect("built-in robot documents are valid JSON models"))
@@ -690,6 +695,98 @@ mod tests {
         v["joints"][0]["masss"] = serde_json::json!(1.0);
         let e = super::super::error::from_json_value::<Robot>(v).unwrap_err();
         assert!(e.message.contains("masss"), "{e}");
+    }
+
+    /// Universal Robots' published DH parameters (d1, a2, a3, d4, d5, d6) of the e-Series, from their
+    /// article "DH parameters for calculations of kinematics and dynamics".
+    fn ur_dh(d1: f64, a2: f64, a3: f64, d4: f64, d5: f64, d6: f64) -> Robot {
+        let row = |a: f64, alpha: f64, d: f64| Joint {
+            a: Some(a),
+            alpha: Some(alpha),
+            d: Some(d),
+            limits: Some([-2.0 * PI, 2.0 * PI]),
+            ..Joint::empty(JointType::Revolute)
+        };
+        let h = PI / 2.0;
+        Robot {
+            name: "ur_dh".into(),
+            description: None,
+            source: None,
+            kinematics: Kinematics::Dh,
+            convention: Some(Convention::Standard),
+            gravity: default_gravity(),
+            base: None,
+            tool: None,
+            home: vec![0.0; 6],
+            joints: vec![
+                row(0.0, h, d1),
+                row(a2, 0.0, 0.0),
+                row(a3, 0.0, 0.0),
+                row(0.0, h, d4),
+                row(0.0, -h, d5),
+                row(0.0, 0.0, d6),
+            ],
+            enforce_triangle_inequality: true,
+        }
+    }
+
+    /// The catalogue's URDF-form UR arms (from the description package's kinematics file) put the tool
+    /// where UR's published DH table does: the same joint values, the base turned by π about z (the
+    /// URDF's base_link faces the other way than DH frame 0).
+    #[test]
+    fn ur_arms_agree_with_the_published_dh_tables() {
+        use crate::domain::kinematics::forward;
+        let cases = [
+            ("ur5e", ur_dh(0.1625, -0.425, -0.3922, 0.1333, 0.0997, 0.0996)),
+            ("ur10e", ur_dh(0.1807, -0.6127, -0.57155, 0.17415, 0.11985, 0.11655)),
+        ];
+        for (name, dh) in cases {
+            let (urdf, dh) = (
+                Robot::builtin(name).unwrap().validate().unwrap(),
+                dh.validate().unwrap(),
+            );
+            for k in 0..20 {
+                let q: Vec<f64> = (0..6).map(|j| ((k * 7 + j * 3) as f64 * 0.77).sin() * 3.0).collect();
+                let (a, b) = (forward(&urdf, &q).tool, forward(&dh, &q).tool);
+                let b = Vector3::new(-b.x, -b.y, b.z);
+                assert!((a - b).norm() < 1e-8, "{name} q={q:?}: {a} vs {b}");
+            }
+        }
+    }
+
+    /// The built-in UR arms are what the importer makes of the committed URDFs (same torques to 1e-9).
+    #[test]
+    fn ur_arms_are_their_urdfs_imported() {
+        use crate::domain::dynamics::{DynamicsModel, inverse_dynamics};
+        for (name, urdf) in [
+            ("ur5e", include_str!("../../../scripts/catalogue/ur5e.urdf")),
+            ("ur10e", include_str!("../../../scripts/catalogue/ur10e.urdf")),
+        ] {
+            let opts = import::ImportOptions {
+                tip: Some("tool0".into()),
+                max_bytes: 1 << 20,
+                ..Default::default()
+            };
+            let imported = import::import(urdf, &opts).unwrap().robot.validate().unwrap();
+            let builtin = Robot::builtin(name).unwrap().validate().unwrap();
+            let (q, qd, qdd) = (
+                [0.3, -1.2, 1.4, -0.7, -1.5, 0.4],
+                [0.5, -0.3, 0.8, 1.0, -0.6, 0.2],
+                [1.0, 0.5, -2.0, 0.3, 0.7, -1.1],
+            );
+            let (a, b) = (
+                inverse_dynamics(&imported, &q, &qd, &qdd, DynamicsModel::Rigid),
+                inverse_dynamics(&builtin, &q, &qd, &qdd, DynamicsModel::Rigid),
+            );
+            for j in 0..6 {
+                assert!(
+                    (a[j] - b[j]).abs() < 1e-9 * (1.0 + a[j].abs()),
+                    "{name} τ{j}: {} vs {}",
+                    a[j],
+                    b[j]
+                );
+            }
+        }
     }
 
     #[test]
