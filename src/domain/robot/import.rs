@@ -963,15 +963,7 @@ mod tests {
         assert_eq!(err(&heavy("-1", "1"), o()).element(), "link[l1].inertial.mass");
         assert_eq!(err(&heavy("1", "-3"), o()), UrdfError::InertiaNotPsd("l1".into()));
         assert_eq!(err(&heavy("inf", "1"), o()).element(), "link[l1].inertial.mass");
-        let mut long = String::from("<robot name=\"long\"><link name=\"l0\"/>");
-        for i in 1..=13 {
-            long += &format!(
-                "<link name=\"l{i}\"/><joint name=\"j{i}\" type=\"continuous\"><parent link=\"l{}\"/><child link=\"l{i}\"/></joint>",
-                i - 1
-            );
-        }
-        long += "</robot>";
-        assert!(matches!(err(&long, o()), UrdfError::TooManyJoints { count: 13, .. }));
+        // More than 12 movable joints: tests/urdf_cases (CLI, REST, gRPC).
         let forked = TWO.replace("</robot>", "<link name=\"l3\"/><joint name=\"j3\" type=\"continuous\"><parent link=\"l1\"/><child link=\"l3\"/></joint></robot>");
         assert_eq!(
             err(&forked, o()),
