@@ -1012,6 +1012,28 @@ mod tests {
     }
 
     proptest! {
+        #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+        /// Arbitrary text, and a valid document with a stretch cut out or overwritten, give an error or a
+        /// robot, never a panic (the service runs the import for any body it is sent).
+        #[test]
+        fn arbitrary_documents_never_panic(text in "\\PC{0,200}", at in 0.0..1.0f64,
+                                           len in 0usize..40, junk in "[<>/=\" a-z0-9.-]{0,12}") {
+            let _ = import(&text, &opts());
+            let _ = import(&format!("<robot name=\"x\">{text}</robot>"), &opts());
+            let base = urdf_xml(&tilted_arm());
+            let mut i = (at * base.len() as f64) as usize;
+            while !base.is_char_boundary(i) {
+                i -= 1;
+            }
+            let mut j = (i + len).min(base.len());
+            while !base.is_char_boundary(j) {
+                j -= 1;
+            }
+            let _ = import(&format!("{}{}{}", &base[..i], junk, &base[j..]), &opts());
+        }
+    }
+
+    proptest! {
         #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
         /// Random valid chains: URDF → import → JSON → model gives the original's forward kinematics.
         #[test]
