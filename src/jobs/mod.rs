@@ -429,6 +429,20 @@ impl JobService {
             .map_err(ServiceError::Invalid)
     }
 
+    /// Import a URDF document (`urdf`) as a robot, on the interactive lane of `evaluate` (parsing a large
+    /// file is CPU work, and a planner waits for the answer).
+    pub async fn import_robot(
+        &self,
+        urdf: String,
+        opts: crate::domain::robot::import::ImportOptions,
+    ) -> Result<crate::domain::robot::import::Imported, ServiceError> {
+        self.inner
+            .evaluate_lane
+            .run(move || crate::domain::robot::import::import(&urdf, &opts))
+            .await?
+            .map_err(ServiceError::from)
+    }
+
     /// Is the store reachable?
     pub async fn ready(&self) -> Result<(), ServiceError> {
         Ok(self.inner.store.ping().await?)

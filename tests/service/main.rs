@@ -9,6 +9,7 @@ mod common;
 mod crash;
 mod fairness;
 mod grpc;
+mod import;
 mod limits;
 mod logs;
 mod openapi;
