@@ -40,7 +40,8 @@ export async function api(method, path, body, extraHeaders = {}) {
     if (key) headers.Authorization = `Bearer ${key}`;
     const init = { method, headers };
     if (body !== undefined) {
-      headers["Content-Type"] = "application/json";
+      // JSON unless the caller names another type (a URDF import sends XML).
+      headers["Content-Type"] = extraHeaders["Content-Type"] || "application/json";
       init.body = typeof body === "string" ? body : JSON.stringify(body);
     }
     const resp = await fetch(path, init);

@@ -1,20 +1,36 @@
-// Robots: the built-in ones with their joints and limits, and a robot pasted as JSON (used inline by a
-// new study; the server checks it when the study is evaluated or submitted).
+// Robots: the built-in ones with their joints and limits, and a robot pasted as JSON or imported from a
+// URDF file (used inline by a new study; the server checks it when the study is evaluated or submitted).
 
 import { api } from "../api.js";
 import { h, num } from "../dom.js";
 
 export const CUSTOM_ROBOT = "taskplace.customRobot";
 
+const deg = (v) => `${num((v * 180) / Math.PI, 4)}°`;
+const vec = (v) => (Array.isArray(v) ? `(${v.map((x) => num(x, 3)).join(", ")})` : "–");
+
+function limitsText(j) {
+  if (!Array.isArray(j.limits)) return j.type === "continuous" ? "continuous" : "–";
+  return j.type === "prismatic" ? `${num(j.limits[0])} to ${num(j.limits[1])} m` : `${deg(j.limits[0])} to ${deg(j.limits[1])}`;
+}
+
+/** The joints of a robot: DH rows (a, α, d, θ) or URDF joints (origin, axis), with limits and masses. */
 export function jointsTable(robot) {
-  const deg = (v) => `${num((v * 180) / Math.PI, 4)}°`;
+  const urdf = robot.kinematics === "urdf";
+  const head = urdf
+    ? ["joint", "type", "origin xyz (m)", "origin rpy (rad)", "axis", "limits", "mass (kg)"]
+    : ["joint", "type", "a (m)", "α (rad)", "d (m)", "θ", "limits", "mass (kg)"];
+  const cells = (j) =>
+    urdf
+      ? [h("td", {}, vec(j.origin && j.origin.xyz)), h("td", {}, vec(j.origin && j.origin.rpy)), h("td", {}, vec(j.axis))]
+      : [h("td", { class: "num" }, num(j.a)), h("td", { class: "num" }, num(j.alpha)), h("td", { class: "num" }, num(j.d)), h("td", { class: "num" }, num(j.theta))];
   return h(
     "div",
     { class: "table-wrap" },
     h(
       "table",
       { class: "joints" },
-      h("thead", {}, h("tr", {}, ["joint", "type", "a (m)", "α (rad)", "d (m)", "θ", "limits", "mass (kg)"].map((c) => h("th", {}, c)))),
+      h("thead", {}, h("tr", {}, head.map((c) => h("th", {}, c)))),
       h(
         "tbody",
         {},
@@ -22,19 +38,10 @@ export function jointsTable(robot) {
           h(
             "tr",
             {},
-            h("td", {}, String(i + 1)),
+            h("td", {}, j.name || String(i + 1)),
             h("td", {}, j.type),
-            h("td", { class: "num" }, num(j.a)),
-            h("td", { class: "num" }, num(j.alpha)),
-            h("td", { class: "num" }, num(j.d)),
-            h("td", { class: "num" }, num(j.theta)),
-            h(
-              "td",
-              {},
-              j.type === "prismatic"
-                ? `${num(j.limits[0])} to ${num(j.limits[1])} m`
-                : `${deg(j.limits[0])} to ${deg(j.limits[1])}`,
-            ),
+            ...cells(j),
+            h("td", {}, limitsText(j)),
             h("td", { class: "num" }, num(j.mass)),
           ),
         ),
@@ -60,6 +67,24 @@ export async function robotsPage() {
   const pasted = h("div", { id: "pasted-robot" });
   const text = h("textarea", { rows: 8, id: "robot-json", placeholder: '{"name": "my-arm", "convention": "standard", "home": [...], "joints": [...]}' });
   const error = h("div", { class: "error", id: "robot-json-error" });
+  const report = h("pre", { id: "robot-import-report", class: "muted" });
+  // A URDF file goes through the server's importer (POST /v1/robots/import); its robot JSON then stands
+  // in the text box like a pasted one.
+  const urdfFile = h("input", { type: "file", id: "robot-urdf", accept: ".urdf,.xml,application/xml,text/xml" });
+  urdfFile.addEventListener("change", async () => {
+    const file = urdfFile.files && urdfFile.files[0];
+    if (!file) return;
+    error.textContent = "";
+    report.textContent = "";
+    try {
+      const r = (await api("POST", "/v1/robots/import", await file.text(), { "Content-Type": "application/xml" })).data;
+      text.value = JSON.stringify(r.robot, null, 2);
+      report.textContent = `Imported ${file.name}: ${JSON.stringify(r.report, null, 1)}`;
+      show();
+    } catch (e) {
+      error.textContent = e.field ? `${e.field}: ${e.message}` : e.message;
+    }
+  });
   const saved = sessionStorage.getItem(CUSTOM_ROBOT);
   if (saved) text.value = saved;
   const show = () => {
@@ -93,8 +118,10 @@ export async function robotsPage() {
         "div",
         { class: "card" },
         h("h2", {}, "A robot of your own"),
-        h("p", { class: "muted" }, "Paste a robot model as JSON (the shape of GET /v1/robots/{name}); a new study can then use it inline."),
+        h("p", { class: "muted" }, "Paste a robot model as JSON (the shape of GET /v1/robots/{name}), or import a URDF file (expanded: run xacro first); a new study can then use it inline."),
+        h("div", { class: "field" }, h("label", { for: "robot-urdf" }, "URDF file "), urdfFile),
         h("div", { class: "field" }, text, error),
+        report,
         h("div", { class: "actions" }, h("button", { type: "button", id: "robot-json-show", onclick: show }, "Show its joints")),
         pasted,
       ),

@@ -306,6 +306,21 @@ test("a pasted robot, pasted CSV and an uploaded JSON job each make the document
   await page.waitForSelector('#pasted-robot [data-robot="my-scara"]');
   assert.equal(await page.locator('#pasted-robot [data-robot="my-scara"] tbody tr').count(), scara.joints.length);
   await shot(page, "robot-pasted");
+  // Built-in URDF-form robots show their joints' origins and axes.
+  assert.equal(await page.locator('[data-robot="ur5e"] tbody tr').count(), 6);
+  assert.match(await page.textContent('[data-robot="ur5e"] thead'), /axis/);
+  // A URDF file goes through the server's importer and then stands in the box like a pasted robot.
+  const imported = (await api(open.base, "GET", "/v1/robots/ur5e")).data;
+  await page.setInputFiles("#robot-urdf", join(ROOT, "scripts/catalogue/ur5e.urdf"));
+  await page.locator("#robot-import-report").filter({ hasText: "Imported ur5e.urdf" }).waitFor();
+  await page.waitForSelector('#pasted-robot [data-robot="ur5e"]');
+  const got = JSON.parse(await page.inputValue("#robot-json"));
+  assert.deepEqual(got.joints.map((j) => j.name), imported.joints.map((j) => j.name));
+  await shot(page, "robot-imported");
+  // Back to the pasted SCARA for the study below.
+  await page.fill("#robot-json", JSON.stringify({ ...scara, name: "my-scara" }));
+  await page.click("#robot-json-show");
+  await page.waitForSelector('#pasted-robot [data-robot="my-scara"]');
   await page.click("#pasted-robot a");
   await page.waitForSelector("#study");
   assert.equal(await page.inputValue("#robot"), "__custom");

@@ -139,7 +139,10 @@ pub async fn clean_log(base: &str, id: &str, k_total: usize) -> Vec<Sse> {
     for e in evs.iter().filter(|e| e.event == "iteration") {
         let (k, step) = (e.data["k_index"].as_u64().unwrap(), e.data["step"].as_u64().unwrap());
         let before = last_step.insert(k, step);
-        assert!(before.is_none_or(|s| step > s), "an iteration recorded twice or out of order: {e:?}");
+        assert!(
+            before.is_none_or(|s| step > s),
+            "an iteration recorded twice or out of order: {e:?}"
+        );
     }
     evs
 }
