@@ -8,8 +8,8 @@ use proptest::prelude::*;
 use serde_json::{Value, json};
 
 use taskplace::api::grpc::{convert, pb};
-use taskplace::domain::objective::Workspace;
-use taskplace::domain::report::evaluate_report;
+use taskplace::domain::objective::{Evaluation, Workspace};
+use taskplace::domain::report::{EvaluateReport, evaluate_report};
 use taskplace::domain::solve::{NoObserver, solve};
 use taskplace::domain::spec::JobSpec;
 use taskplace::domain::task::Placement;
@@ -152,6 +152,85 @@ fn job() -> impl Strategy<Value = Value> {
         )
 }
 
+/// The tool point of a DH robot document (no base, no tool offset: as the generator makes them) at joint
+/// values `q`, by the textbook products of 4×4 matrices, independent of `domain::kinematics`. `None` where
+/// the numbers overflow.
+fn dh_tool_point(robot: &Value, q: &[f64]) -> Option<[f64; 3]> {
+    use nalgebra::{Matrix4, Vector3};
+    if robot.get("base").is_some() || robot.get("tool").is_some() {
+        return None;
+    }
+    let modified = robot["convention"] == "modified";
+    let rot_z = |t: f64| Matrix4::new_rotation(Vector3::new(0.0, 0.0, t));
+    let rot_x = |t: f64| Matrix4::new_rotation(Vector3::new(t, 0.0, 0.0));
+    let tr = |x: f64, z: f64| Matrix4::new_translation(&Vector3::new(x, 0.0, z));
+    let mut t = Matrix4::<f64>::identity();
+    for (j, qj) in robot["joints"].as_array()?.iter().zip(q) {
+        let (a, alpha, d, theta) = (
+            j["a"].as_f64()?,
+            j["alpha"].as_f64()?,
+            j["d"].as_f64()?,
+            j["theta"].as_f64()?,
+        );
+        let (theta, d) = if j["type"] == "prismatic" {
+            (theta, d + qj)
+        } else {
+            (theta + qj, d)
+        };
+        t *= if modified {
+            tr(a, 0.0) * rot_x(alpha) * rot_z(theta) * tr(0.0, d)
+        } else {
+            rot_z(theta) * tr(0.0, d) * tr(a, 0.0) * rot_x(alpha)
+        };
+    }
+    let p = [t[(0, 3)], t[(1, 3)], t[(2, 3)]];
+    p.iter().all(|v| v.is_finite() && v.abs() < 1e6).then_some(p)
+}
+
+/// The report of a placement agrees with its evaluation (`e`), and every sample's miss with forward
+/// kinematics written here from the DH table (inline DH robots only).
+fn check_report(
+    report: &EvaluateReport,
+    e: &Evaluation,
+    robot: &Value,
+    report_epsilon: f64,
+) -> Result<(), TestCaseError> {
+    prop_assert_eq!(report.s_e.to_bits(), e.s_e.to_bits());
+    prop_assert_eq!(report.feasible, e.feasible);
+    if robot.is_object() && robot["kinematics"] != "urdf" {
+        let (mut misses, mut all_checked) = (0.0, true);
+        for smp in &report.samples {
+            let Some(tool) = dh_tool_point(robot, &smp.q).filter(|_| smp.target.iter().all(|v| v.abs() < 1e6)) else {
+                all_checked = false;
+                continue;
+            };
+            FK_CHECKED.fetch_add(1, Ordering::Relaxed);
+            let miss = (0..3).map(|d| (tool[d] - smp.target[d]).powi(2)).sum::<f64>().sqrt();
+            let scale = 1.0 + tool.iter().chain(&smp.target).map(|v| v.abs()).fold(0.0, f64::max);
+            prop_assert!(
+                (miss - smp.ik_error).abs() <= 1e-9 * scale,
+                "sample at t = {}: FK misses by {} but IK reports {}",
+                smp.t,
+                miss,
+                smp.ik_error
+            );
+            if miss >= report_epsilon {
+                misses += miss;
+            }
+        }
+        prop_assert!(
+            !all_checked || (misses - e.s_e).abs() <= 1e-9 * (1.0 + e.s_e.abs()),
+            "s_E {} but the FK misses sum to {}",
+            e.s_e,
+            misses
+        );
+    }
+    Ok(())
+}
+
+/// Samples whose miss was checked against the independent forward kinematics.
+static FK_CHECKED: AtomicUsize = AtomicUsize::new(0);
+
 static SOLVED: AtomicUsize = AtomicUsize::new(0);
 
 static EVALUATED: AtomicUsize = AtomicUsize::new(0);
@@ -161,6 +240,13 @@ proptest! {
 
     #[test]
     fn arbitrary_jobs_never_panic(doc in job(), x in prop::array::uniform4(-1.0f64..1.0)) {
+        // The robot as a DH document: inline, or a built-in's data file.
+        let doc_robot = match doc["robot"].as_str() {
+            Some("puma560") => serde_json::from_str(include_str!("../src/domain/robot/catalogue/puma560.json")).unwrap(),
+            Some("scara") => serde_json::from_str(include_str!("../src/domain/robot/catalogue/scara.json")).unwrap(),
+            _ => doc["robot"].clone(),
+        };
+        let report_epsilon = doc["epsilon"].as_f64().unwrap_or(f64::NAN);
         let Ok(spec) = serde_json::from_value::<JobSpec>(doc) else { return Ok(()) };
         match spec.problem() {
             Err(e) => prop_assert!(!e.message.is_empty()),
@@ -169,8 +255,13 @@ proptest! {
                 let mut ws = Workspace::new(&problem);
                 let e = problem.evaluate(&Placement::from(x), &mut ws);
                 prop_assert!(!e.s_e.is_nan());
-                prop_assert_eq!(e.feasible, e.s_e == 0.0);
-                let _ = evaluate_report(&spec, Some(Placement::from(x)));
+                // The report computes the same placement through the detailed path.
+                match evaluate_report(&spec, Some(Placement::from(x))) {
+                    Ok(report) => check_report(&report, &e, &doc_robot, report_epsilon)?,
+                    // Only the search box (checked by the report, not by the problem) may still refuse it.
+                    Err(err) => prop_assert!(err.field.starts_with("bounds") || err.field.starts_with("initial"),
+                        "a problem that builds must evaluate: {:?}", err),
+                }
             }
         }
         // The whole job: validation, the server's limits, and the optimiser itself.
@@ -236,6 +327,10 @@ fn the_generator_reaches_the_engine() {
         "only {} jobs reached the engine",
         EVALUATED.load(Ordering::Relaxed)
     );
+    let fk = FK_CHECKED.load(Ordering::Relaxed);
+    eprintln!("{fk} samples checked against independent forward kinematics");
+    // Most generated tasks lie far out of any reach (6 to 76 samples checked in 6 runs): at least one.
+    assert!(fk >= 1, "no sample checked against forward kinematics");
     assert!(
         SOLVED.load(Ordering::Relaxed) >= 10,
         "only {} jobs reached the optimiser",

@@ -116,6 +116,20 @@ pub struct SampleDetail {
     pub ik_error: f64,
 }
 
+/// A sample's contribution to s_E (Eq. 7): its miss distance when it is ε or more, else 0. A NaN
+/// distance (IK that did not produce a number) is a miss too, of infinite size: `NaN >= ε` is false, and
+/// it must never pass for "within ε".
+#[inline]
+pub fn miss(error: f64, epsilon: f64) -> f64 {
+    if error < epsilon {
+        0.0
+    } else if error.is_nan() {
+        f64::INFINITY
+    } else {
+        error
+    }
+}
+
 impl PlacementProblem {
     /// Evaluate a placement: allocation-free after the workspace is built, deterministic, and safe to call
     /// from many threads at once (each with its own workspace).
@@ -173,9 +187,7 @@ impl PlacementProblem {
         let mut s_e = 0.0;
         let mut f1 = f64::INFINITY;
         for i in 0..s {
-            if ws.ik_error[i] >= self.epsilon {
-                s_e += ws.ik_error[i];
-            }
+            s_e += miss(ws.ik_error[i], self.epsilon);
             f1 = f1.min(ws.manip[i]);
         }
         for j in 0..n {
@@ -224,6 +236,16 @@ impl PlacementProblem {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn a_nan_ik_error_is_a_miss() {
+        assert_eq!(miss(0.0009, 0.001), 0.0);
+        assert_eq!(miss(0.001, 0.001), 0.001);
+        assert_eq!(miss(0.5, 0.001), 0.5);
+        assert_eq!(miss(f64::NAN, 0.001), f64::INFINITY);
+        assert_eq!(miss(f64::INFINITY, 0.001), f64::INFINITY);
+    }
+
     use super::*;
     use crate::domain::spec::JobSpec;
     use rayon::prelude::*;
