@@ -91,6 +91,15 @@ export async function jobPage(id) {
   let bestSoFar = null;
   let redraw = 0;
   const kDone = new Set(); // k indices whose k_done event came (the stream replays from the start)
+  // What the events say of the progress, counted as the job document counts it: the events that end a
+  // cycle (by event id, so a replayed event counts once) and, per k, the largest evaluation count reported.
+  const cycleEnds = new Set();
+  const evaluations = new Map();
+  const countEvent = (eventId, data) => {
+    if (data.cycle_end) cycleEnds.add(eventId);
+    evaluations.set(data.k_index, Math.max(evaluations.get(data.k_index) || 0, data.evaluations || 0));
+  };
+  const evaluationsSeen = () => [...evaluations.values()].reduce((a, b) => a + b, 0);
 
   const showProgress = () => {
     const p = job.progress;
@@ -98,9 +107,9 @@ export async function jobPage(id) {
       h("dt", {}, "k values done"),
       h("dd", { id: "k-done" }, `${Math.max(p.k_done, kDone.size)} of ${p.k_total}`),
       h("dt", {}, "cycles"),
-      h("dd", {}, String(p.cycles)),
+      h("dd", { id: "cycles" }, String(Math.max(p.cycles, cycleEnds.size))),
       h("dt", {}, "evaluations"),
-      h("dd", {}, String(p.evaluations)),
+      h("dd", { id: "evaluations" }, String(Math.max(p.evaluations, evaluationsSeen()))),
       h("dt", {}, "created"),
       h("dd", {}, job.created_at),
       ...(job.attempts > 1 ? [h("dt", {}, "attempts"), h("dd", {}, String(job.attempts))] : []),
@@ -160,14 +169,17 @@ export async function jobPage(id) {
   // which shows the result.
   const stream = followEvents(
     id,
-    (name, _id, data) => {
+    (name, eventId, data) => {
       if (name === "iteration") {
         history.add(data);
         note(data);
+        countEvent(eventId, data);
         schedule();
         showBest();
+        if (data.cycle_end) showProgress();
       } else if (name === "k_done") {
         kDone.add(data.k_index);
+        countEvent(eventId, { ...data, cycle_end: false });
         note(data);
         showProgress();
         showBest();

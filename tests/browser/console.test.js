@@ -193,6 +193,9 @@ test("experiment 1 through the form: evaluate, solve, the chart fills while it r
 
   const job = (await api(open.base, "GET", `/v1/jobs/${id}`)).data;
   assert.equal(job.status, "succeeded");
+  // The counters shown follow the events and end where the server's do.
+  assert.equal(await page.textContent("#cycles"), String(job.progress.cycles));
+  assert.equal(await page.textContent("#evaluations"), String(job.progress.evaluations));
   // The form sent experiment 1.
   assert.deepEqual(job.spec.task.points, EXP1.task.points);
   assert.deepEqual(job.spec.k, EXP1.k);
