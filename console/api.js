@@ -70,7 +70,7 @@ export async function api(method, path, body, extraHeaders = {}) {
 /**
  * Follow a job's events from after `lastId` with an EventSource. The stream is opened with a ticket
  * (the key cannot go into an EventSource, and must never go into a URL); when it breaks — a network
- * failure, the server restarting, the ticket's five minutes over — it is reopened with a new ticket
+ * failure, the server restarting, the ticket's lifetime (five minutes, `--ticket-ttl`) over — it is reopened with a new ticket
  * from the last event received, so nothing is missed and nothing comes twice. Calls `onEvent(name,
  * id, data)` for each event, in order; stops after the terminal status or `close()`.
  */

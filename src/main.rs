@@ -94,6 +94,10 @@ struct ServeArgs {
     /// needs no key and every caller sees every job.
     #[arg(long, env = "TASKPLACE_API_KEYS_FILE")]
     api_keys_file: Option<PathBuf>,
+    /// How long an event-stream ticket (`POST /v1/jobs/{id}/events/ticket`) opens streams; whole
+    /// seconds, at least 1s. An open stream stays open; a browser that reconnects later asks for a new one.
+    #[arg(long, env = "TASKPLACE_TICKET_TTL", default_value = "5m")]
+    ticket_ttl: humantime::Duration,
     /// Origins browsers may call from, comma-separated (`https://planner.example.com`), or `*`.
     #[arg(long, env = "TASKPLACE_CORS_ORIGINS", value_delimiter = ',')]
     cors_origins: Vec<String>,
@@ -171,6 +175,10 @@ fn serve(args: ServeArgs) -> Result<()> {
         jobs.lease_ttl >= std::time::Duration::from_millis(300),
         "--lease-ttl must be at least 300ms (it is renewed every third of it)"
     );
+    anyhow::ensure!(
+        std::time::Duration::from(args.ticket_ttl) >= std::time::Duration::from_secs(1),
+        "--ticket-ttl must be at least 1s (tickets say their expiry in whole seconds)"
+    );
     anyhow::ensure!(args.max_attempts > 0, "--max-attempts must be at least 1");
     jobs.max_attempts = args.max_attempts;
     jobs.replica_id = taskplace::jobs::replica_id(args.replica_id.as_deref());
@@ -198,6 +206,7 @@ fn serve(args: ServeArgs) -> Result<()> {
         },
         jobs,
         api_keys_file: args.api_keys_file,
+        ticket_ttl: args.ticket_ttl.into(),
         cors_origins: args.cors_origins.into_iter().filter(|o| !o.trim().is_empty()).collect(),
         max_body_bytes: args.max_body_bytes,
     };

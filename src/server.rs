@@ -36,6 +36,8 @@ pub struct ServerConfig {
     pub jobs: JobsConfig,
     /// The API keys file; `None` serves without keys (every caller sees every job).
     pub api_keys_file: Option<std::path::PathBuf>,
+    /// How long an event-stream ticket opens streams (whole seconds, at least one).
+    pub ticket_ttl: std::time::Duration,
     /// Origins browsers may call from (`https://planner.example.com`, or `*`); empty: no CORS headers.
     pub cors_origins: Vec<String>,
     /// Largest request body (REST) or message (gRPC), in bytes.
@@ -50,6 +52,7 @@ impl Default for ServerConfig {
             store: StoreOptions::default(),
             jobs: JobsConfig::default(),
             api_keys_file: None,
+            ticket_ttl: crate::api::auth::TICKET_TTL,
             cors_origins: Vec::new(),
             max_body_bytes: rest::MAX_BODY_BYTES,
         }
@@ -162,7 +165,7 @@ impl Server {
         let auth = match &config.api_keys_file {
             None => Auth::Open,
             Some(path) => {
-                let keys = Arc::new(ApiKeys::load(path)?);
+                let keys = Arc::new(ApiKeys::load(path)?.with_ticket_ttl(config.ticket_ttl));
                 tracing::info!(keys = ?keys.keys().names(), file = %path.display(), "API keys loaded");
                 tokio::spawn(keys.clone().watch(token.clone()));
                 Auth::Keys(keys)

@@ -46,6 +46,49 @@ function perKTable(r) {
   );
 }
 
+/**
+ * Place labels beside their points without overlapping one another or another point: each label tries
+ * positions around its point, nearest first, and takes the first free one; a label with no free place is
+ * left out (the point keeps its tooltip). The chosen k's label goes first, so it is always shown.
+ * `items`: [{x, y, text, first}] in pixels; returns [{x, y, anchor}] or null per item.
+ */
+function placeLabels(items, { fontSize = 10, bounds }) {
+  const charW = fontSize * 0.6;
+  const h = fontSize + 2;
+  const boxes = items.map((it) => ({ x0: it.x - 5, x1: it.x + 5, y0: it.y - 5, y1: it.y + 5 }));
+  const hit = (a, b) => a.x0 < b.x1 && b.x0 < a.x1 && a.y0 < b.y1 && b.y0 < a.y1;
+  const order = items.map((_, i) => i).sort((a, b) => (items[b].first ? 1 : 0) - (items[a].first ? 1 : 0));
+  const placed = new Array(items.length).fill(null);
+  for (const i of order) {
+    const { x, y, text } = items[i];
+    const w = text.length * charW;
+    // (dx, dy) of the text's baseline start (left anchor) or end (right anchor), nearest places first.
+    const candidates = [];
+    for (const r of [1, 2, 3]) {
+      for (const [dx, dy, anchor] of [
+        [8, -6, "start"],
+        [8, 12, "start"],
+        [-8, -6, "end"],
+        [-8, 12, "end"],
+        [0, -10, "middle"],
+        [0, 18, "middle"],
+      ]) {
+        candidates.push([dx * (r === 1 ? 1 : 1 + 0.6 * (r - 1)), dy + Math.sign(dy) * (r - 1) * h, anchor]);
+      }
+    }
+    for (const [dx, dy, anchor] of candidates) {
+      const left = anchor === "start" ? x + dx : anchor === "end" ? x + dx - w : x + dx - w / 2;
+      const box = { x0: left, x1: left + w, y0: y + dy - fontSize, y1: y + dy + 2 };
+      if (box.x0 < bounds.x0 || box.x1 > bounds.x1 || box.y0 < bounds.y0 || box.y1 > bounds.y1) continue;
+      if (boxes.some((b) => hit(box, b))) continue;
+      boxes.push(box);
+      placed[i] = { x: x + dx, y: y + dy, anchor };
+      break;
+    }
+  }
+  return placed;
+}
+
 /** f1 against f2 over the k sweep (more manipulability is better, less power too); the chosen k ringed. */
 function paretoChart(r) {
   const f = frame({
@@ -56,12 +99,25 @@ function paretoChart(r) {
     title: "The k sweep: f1 against f2",
   });
   series(f, r.per_k.map((o) => [o.f2, o.f1]), { stroke: "#9aa5b1", dots: false });
-  r.per_k.forEach((o, i) => {
+  const text = (o, chosen) => (chosen ? `k = ${o.k} (chosen: lowest f4)` : `k = ${o.k}`);
+  const items = r.per_k.map((o) => {
     const chosen = o.k_index === r.best.k_index;
-    f.plot.append(svg("circle", { cx: f.x(o.f2), cy: f.y(o.f1), r: chosen ? 7 : 4, fill: chosen ? "none" : colour(i, r.per_k.length), stroke: chosen ? "#b3261e" : "none", "stroke-width": 2.5, "data-k": String(o.k) }));
+    return { x: f.x(o.f2), y: f.y(o.f1), text: text(o, chosen), first: chosen };
+  });
+  const labels = placeLabels(items, { fontSize: 10, bounds: { x0: 0, x1: f.width, y0: 0, y1: f.height } });
+  r.per_k.forEach((o, i) => {
+    const chosen = items[i].first;
+    const dot = svg("circle", { cx: f.x(o.f2), cy: f.y(o.f1), r: chosen ? 7 : 4, fill: chosen ? "none" : colour(i, r.per_k.length), stroke: chosen ? "#b3261e" : "none", "stroke-width": 2.5, "data-k": String(o.k) });
+    // The tooltip names every point, also those whose label found no free place.
+    const tip = svg("title");
+    tip.textContent = `k = ${o.k}: f1 ${num(o.f1)}, f2 ${num(o.f2)}, f4 ${num(o.f4)}`;
+    dot.append(tip);
+    f.plot.append(dot);
     if (chosen) f.plot.append(svg("circle", { cx: f.x(o.f2), cy: f.y(o.f1), r: 3, fill: "#b3261e" }));
-    const t = svg("text", { x: f.x(o.f2) + 8, y: f.y(o.f1) - 6, "font-size": 10, fill: chosen ? "#b3261e" : "#444", "font-family": "sans-serif" });
-    t.textContent = chosen ? `k = ${o.k} (chosen: lowest f4)` : `k = ${o.k}`;
+    const at = labels[i];
+    if (!at) return;
+    const t = svg("text", { x: at.x, y: at.y, "text-anchor": at.anchor, "font-size": 10, fill: chosen ? "#b3261e" : "#444", "font-family": "sans-serif", class: "k-label", "data-k": String(o.k) });
+    t.textContent = items[i].text;
     f.plot.append(t);
   });
   f.root.id = "pareto-chart";
@@ -85,14 +141,19 @@ function historyChart(r) {
   return f.root;
 }
 
-/** The task path before and after placement in one view (axes `a`, `b` of the target points), with the base. */
-function pathChart(before, after, a, b, title, id) {
+/**
+ * The task path before and after placement in one view (axes `a`, `b` of the target points), with the
+ * robot base: the origin of the robot's frame 0, which is the world origin unless the robot model gives a
+ * `base` pose (the targets are world points).
+ */
+function pathChart(before, after, base, a, b, title, id) {
   const names = ["x", "y", "z"];
   const pts = (rep) => rep.samples.map((s) => [s.target[a], s.target[b]]);
   const [p0, p1] = [pts(before), pts(after)];
+  const [ba, bb] = [base[a], base[b]];
   const f = frame({
-    xs: [0, ...p0.map((p) => p[0]), ...p1.map((p) => p[0])],
-    ys: [0, ...p0.map((p) => p[1]), ...p1.map((p) => p[1])],
+    xs: [ba, ...p0.map((p) => p[0]), ...p1.map((p) => p[0])],
+    ys: [bb, ...p0.map((p) => p[1]), ...p1.map((p) => p[1])],
     xLabel: `${names[a]} (m)`,
     yLabel: `${names[b]} (m)`,
     title,
@@ -101,14 +162,20 @@ function pathChart(before, after, a, b, title, id) {
   });
   series(f, p0, { stroke: "#8a96a3", dash: "5 4", label: "before" });
   series(f, p1, { stroke: "#1f5f8b", label: "after" });
-  // The robot base at the world origin (the frame the task is given in).
-  f.plot.append(svg("rect", { x: f.x(0) - 6, y: f.y(0) - 6, width: 12, height: 12, fill: "#333" }));
-  const t = svg("text", { x: f.x(0) + 9, y: f.y(0) + 4, "font-size": 11, "font-family": "sans-serif", fill: "#333" });
+  f.plot.append(svg("rect", { x: f.x(ba) - 6, y: f.y(bb) - 6, width: 12, height: 12, fill: "#333", class: "robot-base", "data-at": `${ba},${bb}` }));
+  const t = svg("text", { x: f.x(ba) + 9, y: f.y(bb) + 4, "font-size": 11, "font-family": "sans-serif", fill: "#333" });
   t.textContent = "robot base";
   f.plot.append(t);
   legend(f, [["before", "#8a96a3"], ["after", "#1f5f8b"]]);
   f.root.id = id;
   return f.root;
+}
+
+/** Where the robot's frame 0 is in the world: the translation of its `base` pose (row-major 4×4). */
+async function robotBase(spec) {
+  const robot = typeof spec.robot === "string" ? (await api("GET", `/v1/robots/${encodeURIComponent(spec.robot)}`)).data : spec.robot;
+  const m = robot && robot.base;
+  return m ? [m[0][3], m[1][3], m[2][3]] : [0, 0, 0];
 }
 
 /** `raw`: the job's JSON as the server sent it, offered for download byte for byte. */
@@ -117,15 +184,16 @@ export async function resultView(job, raw) {
   const b = r.best;
   // The placed path: the server evaluates the job at its initial placement and at the optimum, and
   // reports every sample's placed target point.
-  const [before, after] = await Promise.all([
+  const [before, after, base] = await Promise.all([
     api("POST", "/v1/evaluate", job.spec),
     api("POST", `/v1/evaluate?placement=${b.placement.join(",")}`, job.spec),
+    robotBase(job.spec),
   ]);
   const charts = [
     ["history", historyChart(r)],
     ["pareto", paretoChart(r)],
-    ["path-top", pathChart(before.data, after.data, 0, 1, "Task path, top view (x–y)", "path-top")],
-    ["path-side", pathChart(before.data, after.data, 0, 2, "Task path, side view (x–z)", "path-side")],
+    ["path-top", pathChart(before.data, after.data, base, 0, 1, "Task path, top view (x–y)", "path-top")],
+    ["path-side", pathChart(before.data, after.data, base, 0, 2, "Task path, side view (x–z)", "path-side")],
   ];
   const pose = b.base_pose;
   return h(

@@ -26,7 +26,8 @@ use crate::jobs::metrics as m;
 
 /// Shortest accepted key: 128 bits of entropy as hex or base64 need at least this many characters.
 pub const MIN_KEY_LEN: usize = 16;
-/// How long an event-stream ticket opens streams.
+/// How long an event-stream ticket opens streams by default (`--ticket-ttl`): long enough for a page to
+/// open its stream, short enough that a copied URL soon opens nothing.
 pub const TICKET_TTL: Duration = Duration::from_secs(300);
 
 #[derive(Debug, Error, PartialEq)]
@@ -148,6 +149,8 @@ fn unix_now() -> u64 {
 pub struct ApiKeys {
     path: PathBuf,
     current: RwLock<(Arc<KeySet>, [u8; 32])>,
+    /// How long a ticket opens streams (whole seconds, as tickets say their expiry).
+    ticket_ttl: Duration,
 }
 
 impl ApiKeys {
@@ -156,7 +159,14 @@ impl ApiKeys {
         Ok(ApiKeys {
             path: path.to_path_buf(),
             current: RwLock::new((Arc::new(set), fingerprint)),
+            ticket_ttl: TICKET_TTL,
         })
+    }
+
+    /// Tickets that open streams for `ttl` (at least a second) instead of [`TICKET_TTL`].
+    pub fn with_ticket_ttl(mut self, ttl: Duration) -> Self {
+        self.ticket_ttl = ttl.max(Duration::from_secs(1));
+        self
     }
 
     fn read(path: &Path) -> Result<(KeySet, [u8; 32]), KeysFileError> {
@@ -183,13 +193,13 @@ impl ApiKeys {
         self.current.read().expect("keys lock").0.clone()
     }
 
-    /// A ticket that opens the event stream of one job for [`TICKET_TTL`], as the key's owner, signed
+    /// A ticket that opens the event stream of one job for the ticket lifetime, as the key's owner, signed
     /// with the secret of the key that asked: it works exactly as long as that key is in the file.
     /// `None` if the key was removed meanwhile.
     pub fn ticket(&self, key: &KeyId, job_id: &str) -> Option<(String, u64)> {
         let keys = self.keys();
         let e = keys.entries.iter().find(|e| e.digest == key.0)?;
-        let expires = unix_now() + TICKET_TTL.as_secs();
+        let expires = unix_now() + self.ticket_ttl.as_secs();
         let mac = KeySet::ticket_mac(&e.ticket_secret, job_id, &e.name, expires)
             .finalize()
             .into_bytes();
@@ -385,8 +395,27 @@ mod tests {
         let path = dir.path().join("keys");
         std::fs::write(&path, FILE).unwrap();
         let keys = ApiKeys::load(&path).unwrap();
-        let (t, _) = keys.ticket(&key_id(&keys, "0123456789abcdef0123"), "job-1").unwrap();
+        let (t, expires) = keys.ticket(&key_id(&keys, "0123456789abcdef0123"), "job-1").unwrap();
+        let now = unix_now();
+        assert!(
+            (now + 299..=now + 300).contains(&expires),
+            "five minutes by default: {expires} at {now}"
+        );
         assert_eq!(keys.verify_ticket(&t, "job-1").as_deref(), Some("planner-a"));
+        // `--ticket-ttl` sets the lifetime, in whole seconds and at least one.
+        let short = ApiKeys::load(&path)
+            .unwrap()
+            .with_ticket_ttl(Duration::from_millis(2500));
+        let (_, e2) = short.ticket(&key_id(&short, "0123456789abcdef0123"), "job-1").unwrap();
+        assert!((now + 1..=now + 3).contains(&e2), "{e2} at {now}");
+        let shortest = ApiKeys::load(&path).unwrap().with_ticket_ttl(Duration::ZERO);
+        let (_, e3) = shortest
+            .ticket(&key_id(&shortest, "0123456789abcdef0123"), "job-1")
+            .unwrap();
+        assert!(
+            e3 > now.saturating_sub(1),
+            "a zero lifetime is raised to a second: {e3} at {now}"
+        );
         assert_eq!(keys.verify_ticket(&t, "job-2"), None);
         // Tampering with the owner or the expiry breaks the MAC.
         let forged = t.replacen("planner-a", "mes-1", 1);

@@ -107,6 +107,31 @@ async function api(base, method, path, body, key) {
   return { status: r.status, data: await r.json() };
 }
 
+/**
+ * The Pareto chart's k labels overlap neither one another nor a point, the chosen k's label is shown,
+ * and every point has a tooltip naming its k.
+ */
+async function labelsDoNotOverlap(page, bestK) {
+  const { labels, dots } = await page.evaluate(() => {
+    const box = (e) => {
+      const b = e.getBBox();
+      return { x0: b.x, x1: b.x + b.width, y0: b.y, y1: b.y + b.height, k: e.dataset.k, text: e.textContent };
+    };
+    const chart = document.querySelector("#pareto-chart");
+    return {
+      labels: [...chart.querySelectorAll("text.k-label")].map(box),
+      dots: [...chart.querySelectorAll("circle[data-k]")].map((c) => ({ ...box(c), tip: c.querySelector("title")?.textContent })),
+    };
+  });
+  const hit = (a, b) => a.x0 < b.x1 && b.x0 < a.x1 && a.y0 < b.y1 && b.y0 < a.y1;
+  assert.ok(labels.some((l) => l.k === String(bestK) && l.text.includes("chosen")), "the chosen k's label is shown");
+  for (let i = 0; i < labels.length; i++) {
+    for (let j = i + 1; j < labels.length; j++) assert.ok(!hit(labels[i], labels[j]), `labels ${labels[i].text} and ${labels[j].text} overlap`);
+    for (const d of dots) assert.ok(!hit(labels[i], d), `label ${labels[i].text} covers the point of k = ${d.k}`);
+  }
+  for (const d of dots) assert.match(d.tip || "", new RegExp(`^k = ${d.k.replace(".", "\\.")}: f1 `), `tooltip of k = ${d.k}`);
+}
+
 /** Every event of a finished job, from its stream (which ends after the terminal status). */
 async function allEvents(base, id, key) {
   const headers = key ? { authorization: `Bearer ${key}` } : {};
@@ -209,6 +234,9 @@ test("experiment 1 through the form: evaluate, solve, the chart fills while it r
   assert.equal(Number(await page.getAttribute("#live-chart", "data-points")), its.length);
   for (const sel of ["#pareto-chart", "#history-chart", "#path-top", "#path-side"]) await page.waitForSelector(sel);
   await shot(page, "result");
+  await labelsDoNotOverlap(page, bestK);
+  // Without a `base` in the robot model, the base is drawn at the world origin.
+  assert.equal(await page.getAttribute("#path-top .robot-base", "data-at"), "0,0");
 
   // The job with its result downloads as the server sent it.
   const [dl] = await Promise.all([page.waitForEvent("download"), page.click("#download-json")]);
@@ -426,6 +454,111 @@ test("cancel stops a running job", async () => {
   await shot(page, "job-cancelled");
   b.check();
   await b.close();
+});
+
+test("the jobs list pages through the API's cursor, newest first, each job once", async () => {
+  const server = await startServer({ flags: ["--workers", "1", "--max-running", "1"] });
+  try {
+    // 23 jobs: a page of 20, then 3. One k and one cycle each, so that they soon finish; the list's order
+    // (newest first) does not depend on their state.
+    const small = { ...EXP1, k: [0.5], optimizer: { max_cycles: 1 } };
+    const ids = [];
+    for (let i = 0; i < 23; i++) {
+      const r = await api(server.base, "POST", "/v1/jobs", { ...small, optimizer: { ...small.optimizer, seed: i } });
+      assert.equal(r.status, 202, JSON.stringify(r.data));
+      ids.push(r.data.id);
+    }
+    const b = await browser(server.base);
+    const { page } = b;
+    const shown = () => page.$$eval("#jobs-rows tr[data-job]", (rs) => rs.map((r) => r.dataset.job));
+    await page.goto(`${server.base}/console/#/jobs`);
+    await page.waitForFunction(() => document.querySelectorAll("#jobs-rows tr[data-job]").length === 20);
+    const first = await shown();
+    assert.deepEqual(first, ids.slice(3).reverse(), "the first page: the 20 newest, newest first");
+    assert.equal(await page.isDisabled("#prev-page"), true);
+    assert.equal(await page.isDisabled("#next-page"), false);
+    await page.click("#next-page");
+    await page.waitForFunction(() => document.querySelectorAll("#jobs-rows tr[data-job]").length === 3);
+    assert.deepEqual(await shown(), ids.slice(0, 3).reverse(), "the second page: the 3 oldest");
+    assert.equal(await page.isDisabled("#next-page"), true);
+    assert.match(await page.textContent(".pager"), /page 2/);
+    await shot(page, "jobs-page-2");
+    await page.click("#prev-page");
+    await page.waitForFunction(() => document.querySelectorAll("#jobs-rows tr[data-job]").length === 20);
+    assert.deepEqual(await shown(), first, "back to the first page");
+    b.check();
+    await b.close();
+  } finally {
+    await server.stop();
+  }
+});
+
+test("the path views draw the robot base where the robot model's base pose puts it", async () => {
+  // The SCARA moved to (0.25, -0.15, 0) in the world, and experiment 1's task moved with it.
+  const scara = (await api(open.base, "GET", "/v1/robots/scara")).data;
+  const [bx, by] = [0.25, -0.15];
+  const robot = { ...scara, name: "scara-moved", base: [[1, 0, 0, bx], [0, 1, 0, by], [0, 0, 1, 0], [0, 0, 0, 1]] };
+  const points = EXP1.task.points.map(([t, x, y, z]) => [t, x + bx, y + by, z]);
+  const job = { ...EXP1, robot, task: { ...EXP1.task, points }, k: [0.5], optimizer: { max_cycles: 2 } };
+  const { status, data: sub } = await api(open.base, "POST", "/v1/jobs", job);
+  assert.equal(status, 202, JSON.stringify(sub));
+  const b = await browser(open.base);
+  const { page } = b;
+  await page.goto(`${open.base}/console/#/jobs/${sub.id}`);
+  await page.waitForSelector("#path-top .robot-base", { timeout: WAIT });
+  assert.equal(await page.getAttribute("#path-top .robot-base", "data-at"), `${bx},${by}`);
+  assert.equal(await page.getAttribute("#path-side .robot-base", "data-at"), `${bx},0`);
+  await shot(page, "result-moved-base");
+  b.check();
+  await b.close();
+});
+
+test("an expired event-stream ticket is replaced when the stream reconnects, without gap or duplicate", async () => {
+  const key = "console-ticket-" + "0123456789abcdef0123";
+  // Tickets that open streams for one second: the stream the page opened stays open, and after the
+  // restart the browser's own reconnect (with the old ticket) is refused, so the page must ask again.
+  const server = await startServer({ keys: { planner: key }, flags: ["--workers", "1", "--ticket-ttl", "1s"] });
+  try {
+    const exp3 = JSON.parse(readFileSync(join(ROOT, "examples/experiment3.json"), "utf8"));
+    exp3.task.samples = 540;
+    exp3.optimizer = { patience: 1000, max_cycles: 10000, seed: 7 };
+    const { data: sub } = await api(server.base, "POST", "/v1/jobs", exp3, key);
+    const b = await browser(server.base, { allowNetworkErrors: true, expectHttp: [401] });
+    const { page, requests } = b;
+    await page.addInitScript((k) => sessionStorage.setItem("taskplace.apiKey", k), key);
+    const points = () => page.evaluate(() => Number(document.querySelector("#live-chart")?.dataset.points || 0));
+    await page.goto(`${server.base}/console/#/jobs/${sub.id}`);
+    await page.waitForFunction(() => Number(document.querySelector("#live-chart")?.dataset.points || 0) > 3, null, { timeout: WAIT });
+    // Past the ticket's lifetime the open stream still delivers.
+    await new Promise((r) => setTimeout(r, 2500));
+    const live = await points();
+    await page.waitForFunction((n) => Number(document.querySelector("#live-chart")?.dataset.points || 0) > n, live, { timeout: WAIT });
+    const tickets = () => requests.filter((u) => u.endsWith(`/v1/jobs/${sub.id}/events/ticket`)).length;
+    assert.equal(tickets(), 1, "one ticket while the stream stayed open");
+
+    await server.restart();
+    const before = await points();
+    await page.waitForFunction((n) => Number(document.querySelector("#live-chart")?.dataset.points || 0) > n, before, { timeout: WAIT });
+    assert.ok(tickets() >= 2, `a new ticket after the restart (${tickets()} asked)`);
+    const streams = requests.filter((u) => u.includes(`/v1/jobs/${sub.id}/events?ticket=`));
+    assert.ok(new Set(streams.map((u) => new URL(u).searchParams.get("ticket"))).size >= 2, "the stream reopened with the new ticket");
+    assert.ok(streams.some((u) => /[?&]after=\d+/.test(u)), "reopened from the last event it had");
+
+    // Let it finish quickly: cancel with the key, then check what the chart holds.
+    const c = await fetch(`${server.base}/v1/jobs/${sub.id}`, { method: "DELETE", headers: { authorization: `Bearer ${key}` } });
+    assert.ok(c.ok, `cancel: ${c.status}`);
+    await page.waitForFunction(() => document.querySelector("#job-status")?.textContent === "cancelled", null, { timeout: WAIT });
+    const keys = await page.$$eval("#live-chart circle.pt", (cs) => cs.map((c) => c.dataset.key));
+    assert.equal(new Set(keys).size, keys.length, "a point drawn twice");
+    const its = (await allEvents(server.base, sub.id, key)).filter((e) => e.event === "iteration" && e.data.phase !== "feasibility");
+    assert.deepEqual(new Set(keys), new Set(its.map((e) => `${e.data.k_index}:${e.data.step}`)), "every event once, none missing");
+    const leaks = requests.filter((u) => u.includes(key) || decodeURIComponent(u).includes(key));
+    assert.deepEqual(leaks, [], "URLs with the key");
+    b.check();
+    await b.close();
+  } finally {
+    await server.stop();
+  }
 });
 
 test("the pages work at a phone's width (390 px)", async () => {

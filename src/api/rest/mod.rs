@@ -647,7 +647,7 @@ async fn job_events(
     Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
 }
 
-/// A ticket that opens this job's event stream for five minutes without an `Authorization` header:
+/// A ticket that opens this job's event stream for five minutes (`--ticket-ttl`) without an `Authorization` header:
 /// `new EventSource(url)` with the answer's `events_url`. It is bound to the job and to the API key that
 /// asked for it (removing that key revokes it; removing another key of the same name does not), it only
 /// reads, and it is never logged.
