@@ -269,7 +269,9 @@ fn parse(text: &str, max_bytes: usize) -> Result<(String, Vec<ULink>, Vec<UJoint
             limit: max_bytes,
         });
     }
-    if text.contains("xmlns:xacro") || text.contains("<xacro:") {
+    // xacro's own output keeps the `xmlns:xacro` declaration on <robot> (example-robot-data's UR and
+    // Panda files do): only macro elements and unexpanded `${…}` properties mean xacro was not run.
+    if text.contains("<xacro:") || text.contains("${") {
         return Err(UrdfError::Xacro);
     }
     let trimmed = text.trim_start_matches('\u{feff}').trim_start();
@@ -867,6 +869,13 @@ mod tests {
             ),
             UrdfError::Xacro
         );
+        assert_eq!(
+            err("<robot name=\"x\"><link name=\"${prefix}base\"/></robot>", o()),
+            UrdfError::Xacro
+        );
+        // What xacro writes is plain URDF, though it keeps the namespace declaration.
+        let expanded = TWO.replacen("<robot", "<robot xmlns:xacro=\"http://wiki.ros.org/xacro\"", 1);
+        assert!(import(&expanded, &o()).is_ok());
         assert_eq!(
             err(TWO, ImportOptions { max_bytes: 100, ..o() }),
             UrdfError::TooLarge {
