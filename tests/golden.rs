@@ -106,12 +106,13 @@ fn golden_data_cover_the_catalogue_and_example_robot_data() {
     for name in Robot::builtins().iter().map(|r| r.name.clone()) {
         assert!(names.contains(&name.as_str()), "no golden data for the built-in {name}");
     }
-    for name in ["ur5", "ur10", "panda", "so101"] {
+    for name in ["ur5", "ur10", "panda_erd", "so101"] {
         assert!(names.contains(&name), "no golden data for example-robot-data's {name}");
     }
     // The Panda comes with its fingers and the SO-101 with its moving jaw: their import holds them.
     let locked = |n: &str| g.robots.iter().find(|r| r.name == n).unwrap().locked.clone().unwrap();
     assert_eq!(locked("panda").len(), 2);
+    assert_eq!(locked("panda_erd").len(), 2);
     assert_eq!(locked("so101"), ["gripper"]);
 }
 

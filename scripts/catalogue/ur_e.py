@@ -5,7 +5,7 @@ own description package, run by hand:
     scripts/catalogue/ur_e.py DESCRIPTION_REPO TASKPLACE_BIN
 
 DESCRIPTION_REPO is a checkout of UniversalRobots/Universal_Robots_ROS2_Description (BSD-3-Clause; used
-at tag 2.4.5, commit 2221ec0). For each of ur5e and ur10e the script reads config/urXe/
+at tag 2.4.5, commit 2221ec0). For each of ur3e, ur5e, ur10e and ur16e the script reads config/urXe/
 default_kinematics.yaml, physical_parameters.yaml and joint_limits.yaml, writes the expanded URDF that
 urdf/ur_macro.xacro makes of them (links, joints, inertials; no meshes) to scripts/catalogue/urXe.urdf,
 imports it with `taskplace robots import --tip tool0`, and writes the robot JSON with its source.
@@ -56,10 +56,14 @@ def urdf(model, repo):
             f'ixz="{t["ixz"]!r}" iyz="{t["iyz"]!r}"/></inertial></link>')
         o = kin[origin]
         l = lim[f"{joint}_joint"]
+        # A joint without position limits (the UR3e's wrist 3) is continuous, as ur_common.xacro makes it.
+        limited = l.get("has_position_limits", True)
+        bounds = f'lower="{l["min_position"]!r}" upper="{l["max_position"]!r}" ' if limited else ""
         out.append(
-            f'  <joint name="{joint}_joint" type="revolute"><parent link="{parent}"/><child link="{link}_link"/>'
+            f'  <joint name="{joint}_joint" type="{"revolute" if limited else "continuous"}"><parent link="{parent}"/>'
+            f'<child link="{link}_link"/>'
             f'<origin xyz="{o["x"]!r} {o["y"]!r} {o["z"]!r}" rpy="{o["roll"]!r} {o["pitch"]!r} {o["yaw"]!r}"/>'
-            f'<axis xyz="0 0 1"/><limit lower="{l["min_position"]!r}" upper="{l["max_position"]!r}" '
+            f'<axis xyz="0 0 1"/><limit {bounds}'
             f'effort="{l["max_effort"]!r}" velocity="{l["max_velocity"]!r}"/></joint>')
         parent = f"{link}_link"
     out += ['  <link name="flange"/>', '  <link name="tool0"/>',
@@ -74,7 +78,7 @@ def main():
     repo, binary = pathlib.Path(sys.argv[1]), sys.argv[2]
     here = pathlib.Path(__file__).resolve().parent
     catalogue = here.parent.parent / "src" / "domain" / "robot" / "catalogue"
-    for model in ["ur5e", "ur10e"]:
+    for model in ["ur3e", "ur5e", "ur10e", "ur16e"]:
         path = here / f"{model}.urdf"
         path.write_text(urdf(model, repo))
         robot = json.loads(subprocess.run([binary, "robots", "import", str(path), "--tip", "tool0", "--name", model],

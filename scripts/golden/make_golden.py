@@ -42,18 +42,22 @@ OUT_DIR = ROOT / "tests" / "golden"
 STATES = 4
 SEED = 20100921
 
-# example-robot-data URDFs: (name, path under robots/, tip link, licence of the description).
+# example-robot-data URDFs: (name, path under robots/, tip link, licence of the description). `panda_erd`
+# is the file the built-in `panda` was imported from, here through the importer at the test's run.
 ERD = [
     ("ur5", "ur_description/urdf/ur5_robot.urdf", "tool0", "BSD (ros-industrial ur_description)"),
     ("ur10", "ur_description/urdf/ur10_robot.urdf", "tool0", "BSD (ros-industrial ur_description)"),
-    ("panda", "panda_description/urdf/panda.urdf", "panda_hand_tcp", "Apache-2.0 (franka_ros)"),
+    ("panda_erd", "panda_description/urdf/panda.urdf", "panda_hand_tcp", "Apache-2.0 (franka_ros)"),
     ("so101", "so_arm_description/urdf/so101.urdf", "gripper_frame_link", "Apache-2.0 (TheRobotStudio SO-ARM100)"),
     ("z1", "z1_description/urdf/z1.urdf", "gripperStator", "MPL-2.0 (unitree_ros z1_description)"),
 ]
 # URDF-form built-ins: (catalogue name, the URDF they were imported from, tip link).
 URDF_BUILTINS = [
+    ("ur3e", "scripts/catalogue/ur3e.urdf", "tool0"),
     ("ur5e", "scripts/catalogue/ur5e.urdf", "tool0"),
     ("ur10e", "scripts/catalogue/ur10e.urdf", "tool0"),
+    ("ur16e", "scripts/catalogue/ur16e.urdf", "tool0"),
+    ("panda", "scripts/catalogue/panda.urdf", "panda_hand_tcp"),
 ]
 
 
@@ -171,10 +175,10 @@ def main():
     erd = dist.locate_file("cmeel.prefix/share/example-robot-data/robots")
     (OUT_DIR / "urdf").mkdir(parents=True, exist_ok=True)
     for name, rel, tip, licence in ERD:
-        copy = OUT_DIR / "urdf" / f"{name}.urdf"
+        copy = OUT_DIR / "urdf" / pathlib.Path(rel).name
         shutil.copyfile(erd / rel, copy)
         model, locked = urdf_model(copy, tip)
-        robots.append({"name": name, "urdf": f"tests/golden/urdf/{name}.urdf",
+        robots.append({"name": name, "urdf": f"tests/golden/urdf/{copy.name}",
                        "built_from": f"example-robot-data 6.0.0 robots/{rel}, {licence}", "tip": tip,
                        "locked": locked, "joints": list(model.names[1:]), "states": states(model, rng)})
     doc = {"generator": "scripts/golden/make_golden.py", "pinocchio": pin.__version__,

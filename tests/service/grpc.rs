@@ -43,7 +43,7 @@ async fn robots_evaluate_and_errors() {
     let robots = c.list_robots(pb::ListRobotsRequest {}).await.unwrap().into_inner();
     assert_eq!(
         robots.robots.iter().map(|r| r.name.as_str()).collect::<Vec<_>>(),
-        ["puma560", "scara", "ur5e", "ur10e"]
+        ["puma560", "scara", "ur3e", "ur5e", "ur10e", "ur16e", "panda"]
     );
     let puma = c
         .get_robot(pb::GetRobotRequest { name: "puma560".into() })

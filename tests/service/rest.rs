@@ -52,7 +52,7 @@ async fn robots_and_unknown_paths() {
         .iter()
         .map(|r| r["name"].as_str().unwrap())
         .collect();
-    assert_eq!(names, ["puma560", "scara", "ur5e", "ur10e"]);
+    assert_eq!(names, ["puma560", "scara", "ur3e", "ur5e", "ur10e", "ur16e", "panda"]);
     assert_eq!(v["robots"][0]["joints"], 6);
 
     let r = c.get(format!("{}/v1/robots/puma560", s.base)).send().await.unwrap();

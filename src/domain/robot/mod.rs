@@ -302,13 +302,17 @@ impl Chain {
 }
 
 /// Names of the built-in robots, in listing order.
-pub const BUILTIN_NAMES: [&str; 4] = ["puma560", "scara", "ur5e", "ur10e"];
+pub const BUILTIN_NAMES: [&str; 7] = ["puma560", "scara", "ur3e", "ur5e", "ur10e", "ur16e", "panda"];
 
 const PUMA560_JSON: &str = include_str!("catalogue/puma560.json");
 const SCARA_JSON: &str = include_str!("catalogue/scara.json");
 /// Written by scripts/catalogue/ur_e.py from Universal Robots' description package.
+const UR3E_JSON: &str = include_str!("catalogue/ur3e.json");
 const UR5E_JSON: &str = include_str!("catalogue/ur5e.json");
 const UR10E_JSON: &str = include_str!("catalogue/ur10e.json");
+const UR16E_JSON: &str = include_str!("catalogue/ur16e.json");
+/// Written by scripts/catalogue/panda.py from franka_description's URDF.
+const PANDA_JSON: &str = include_str!("catalogue/panda.json");
 
 impl Robot {
     /// A built-in robot by name.
@@ -316,8 +320,11 @@ impl Robot {
         let text = match name {
             "puma560" => PUMA560_JSON,
             "scara" => SCARA_JSON,
+            "ur3e" => UR3E_JSON,
             "ur5e" => UR5E_JSON,
             "ur10e" => UR10E_JSON,
+            "ur16e" => UR16E_JSON,
+            "panda" => PANDA_JSON,
             other => return Err(DomainError::UnknownRobot(other.to_string())),
         };
         Ok(from_json_str(text).expect("built-in robot documents are valid JSON models"))
@@ -737,8 +744,10 @@ mod tests {
     fn ur_arms_agree_with_the_published_dh_tables() {
         use crate::domain::kinematics::forward;
         let cases = [
+            ("ur3e", ur_dh(0.15185, -0.24355, -0.2132, 0.13105, 0.08535, 0.0921)),
             ("ur5e", ur_dh(0.1625, -0.425, -0.3922, 0.1333, 0.0997, 0.0996)),
             ("ur10e", ur_dh(0.1807, -0.6127, -0.57155, 0.17415, 0.11985, 0.11655)),
+            ("ur16e", ur_dh(0.1807, -0.4784, -0.36, 0.17415, 0.11985, 0.11655)),
         ];
         for (name, dh) in cases {
             let (urdf, dh) = (
@@ -754,31 +763,39 @@ mod tests {
         }
     }
 
-    /// The built-in UR arms are what the importer makes of the committed URDFs (same torques to 1e-9).
+    /// The URDF-form built-ins are what the importer makes of the committed URDFs (same torques to 1e-9).
     #[test]
     fn ur_arms_are_their_urdfs_imported() {
         use crate::domain::dynamics::{DynamicsModel, inverse_dynamics};
-        for (name, urdf) in [
-            ("ur5e", include_str!("../../../scripts/catalogue/ur5e.urdf")),
-            ("ur10e", include_str!("../../../scripts/catalogue/ur10e.urdf")),
+        for (name, urdf, tip) in [
+            ("ur3e", include_str!("../../../scripts/catalogue/ur3e.urdf"), "tool0"),
+            ("ur5e", include_str!("../../../scripts/catalogue/ur5e.urdf"), "tool0"),
+            ("ur10e", include_str!("../../../scripts/catalogue/ur10e.urdf"), "tool0"),
+            ("ur16e", include_str!("../../../scripts/catalogue/ur16e.urdf"), "tool0"),
+            (
+                "panda",
+                include_str!("../../../scripts/catalogue/panda.urdf"),
+                "panda_hand_tcp",
+            ),
         ] {
             let opts = import::ImportOptions {
-                tip: Some("tool0".into()),
+                tip: Some(tip.into()),
                 max_bytes: 1 << 20,
                 ..Default::default()
             };
             let imported = import::import(urdf, &opts).unwrap().robot.validate().unwrap();
             let builtin = Robot::builtin(name).unwrap().validate().unwrap();
+            let n = builtin.dof();
             let (q, qd, qdd) = (
-                [0.3, -1.2, 1.4, -0.7, -1.5, 0.4],
-                [0.5, -0.3, 0.8, 1.0, -0.6, 0.2],
-                [1.0, 0.5, -2.0, 0.3, 0.7, -1.1],
+                &[0.3, -1.2, 1.4, -0.7, -1.5, 0.4, 0.9][..n],
+                &[0.5, -0.3, 0.8, 1.0, -0.6, 0.2, -0.4][..n],
+                &[1.0, 0.5, -2.0, 0.3, 0.7, -1.1, 0.6][..n],
             );
             let (a, b) = (
-                inverse_dynamics(&imported, &q, &qd, &qdd, DynamicsModel::Rigid),
-                inverse_dynamics(&builtin, &q, &qd, &qdd, DynamicsModel::Rigid),
+                inverse_dynamics(&imported, q, qd, qdd, DynamicsModel::Rigid),
+                inverse_dynamics(&builtin, q, qd, qdd, DynamicsModel::Rigid),
             );
-            for j in 0..6 {
+            for j in 0..n {
                 assert!(
                     (a[j] - b[j]).abs() < 1e-9 * (1.0 + a[j].abs()),
                     "{name} τ{j}: {} vs {}",
