@@ -1,18 +1,28 @@
-//! The hot path allocates nothing once its workspace exists: counted with a global allocator.
+//! The hot path allocates nothing once its workspace exists: counted with a global allocator, per
+//! thread (an evaluation runs on its caller's thread; the test harness's own threads allocate at times
+//! of their own, which a process-wide count picked up now and then).
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use taskplace::domain::objective::Workspace;
 use taskplace::domain::spec::JobSpec;
 use taskplace::domain::task::Placement;
 
 struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    // Const-initialised and without a destructor: touching it from the allocator allocates nothing.
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -33,10 +43,17 @@ fn experiment3_urdf() -> String {
 
 #[test]
 fn evaluating_a_placement_allocates_nothing() {
+    // The counter sees this thread's allocations.
+    let b = allocations();
+    let v = std::hint::black_box(vec![1u8; 16]);
+    assert_eq!(allocations() - b, 1);
+    drop(v);
     for text in [
         include_str!("../examples/experiment1.json").to_string(),
         include_str!("../examples/experiment3.json").to_string(),
         experiment3_urdf(),
+        // A 7-joint arm: the IK's null-space term toward home.
+        include_str!("../examples/panda-pick-line.json").to_string(),
     ] {
         let problem = JobSpec::from_json(&text).unwrap().problem().unwrap();
         let mut ws = Workspace::new(&problem);
@@ -45,12 +62,12 @@ fn evaluating_a_placement_allocates_nothing() {
             Placement::from([0.2, 0.05, -0.1, 0.1]),
             Placement::from([0.0, 0.5, 0.5, 0.5]),
         ];
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let before = allocations();
         let mut sum = 0.0;
         for x in &xs {
             sum += problem.evaluate(x, &mut ws).f2;
         }
-        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        let after = allocations();
         assert!(sum.is_finite());
         assert_eq!(after - before, 0, "evaluate allocated {} times", after - before);
     }

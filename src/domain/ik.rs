@@ -4,6 +4,18 @@
 //! Joints that do not move the tool point have zero columns and keep their start values, so a 6-joint
 //! arm solving for 3 coordinates stays on the branch it starts on. The iteration count is bounded and the
 //! output is always finite, so an unreachable target costs a bounded time and gives its residual error.
+//!
+//! Redundant arms (7 joints or more, [`Chain::null_space_gain`] > 0; a departure from METHOD §4, which
+//! has only the minimum-norm steps) add a secondary term toward `home` in the null space of Jv, the
+//! classic damped-least-squares form Δq = d + Jvᵀ(Jv·Jvᵀ + λ²I)⁻¹(e − Jv·d) with d = k·(home − q): to
+//! first order d moves the arm along its self-motion manifold without moving the tool point, and the
+//! iteration still stops only at the same tolerance. The fraction k = min(1, g·|e|) follows the distance
+//! still to go, so over one solve the arm relaxes toward `home` by about g·|Δp| of the way for a tool
+//! displacement |Δp| (a jump from far away: all the way), whatever the sample spacing: the joint path is
+//! a continuous function of the Cartesian path (its steps shrink with the spacing), closes on a closed
+//! path instead of drifting, and keeps away from the limits; near convergence k → 0, which leaves the
+//! Gauss–Newton convergence as it was. Arms with fewer joints (the Puma, the SCARA, the URs, even though
+//! position-only IK is redundant for them too) skip it and give the same bits as before.
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -106,6 +118,7 @@ pub fn solve_position(
     let mut lambda = 1e-6;
     let mut iterations = 0;
     let mut trial = [0.0; MAX_JOINTS];
+    let mut toward_home = [0.0; MAX_JOINTS];
     let mut trial_is_current = true;
     let mut stalled = 0;
     while err > opts.tolerance && iterations < opts.max_iterations {
@@ -115,9 +128,24 @@ pub fn solve_position(
             lambda = (lambda * 10.0).min(LAMBDA_MAX);
             continue;
         };
-        let y = chol.solve(&e);
-        for i in 0..n {
-            trial[i] = q[i] + jac.linear[i].dot(&y);
+        if chain.null_space_gain > 0.0 {
+            // Δq = d + Jvᵀ(Jv·Jvᵀ + λ²I)⁻¹(e − Jv·d): the step toward the target plus d = k·(home − q)
+            // less its component that would move the tool point.
+            let k = (chain.null_space_gain * err).min(1.0);
+            let mut jd = Vector3::zeros();
+            for i in 0..n {
+                toward_home[i] = k * (chain.home[i] - q[i]);
+                jd += jac.linear[i] * toward_home[i];
+            }
+            let y = chol.solve(&(e - jd));
+            for i in 0..n {
+                trial[i] = q[i] + toward_home[i] + jac.linear[i].dot(&y);
+            }
+        } else {
+            let y = chol.solve(&e);
+            for i in 0..n {
+                trial[i] = q[i] + jac.linear[i].dot(&y);
+            }
         }
         clamp_to_limits(chain, &mut trial[..n]);
         let other = 1 - cur;

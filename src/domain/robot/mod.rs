@@ -275,7 +275,23 @@ pub struct Chain {
     pub end_post: Option<Matrix3<f64>>,
     pub home: Vec<f64>,
     pub links: Vec<Link>,
+    /// Gain g (1/m) of the position IK's step toward `home` in the null space of Jv (`ik.rs`):
+    /// [`NULL_SPACE_GAIN`] for chains of at least [`REDUNDANT_DOF`] joints, 0 (no such step: the paper's
+    /// minimum-norm iteration alone) for the others.
+    pub null_space_gain: f64,
 }
+
+/// Chains with this many joints or more get the IK's null-space step toward `home`: 7-axis arms, whose
+/// free self-motion would otherwise drift along a path. Six-joint arms are redundant for position-only
+/// IK as well but keep the paper's plain iteration, so their results stay what they were.
+pub const REDUNDANT_DOF: usize = 7;
+
+/// Fraction of the way to `home` (in the null space) taken per metre of path (1/m): the arm's free
+/// motion relaxes toward `home` over 1/g = 0.1 m of tool path, about a tenth of a 7-axis arm's reach
+/// (the Panda's is 0.855 m). Slow enough that the null-space motion stays below the task's own
+/// (the Panda's pick line: a few rad/m either way), fast enough to settle within a typical path, so a
+/// repeated closed path repeats in joint space (tuned on the Panda's pick line, tests/redundant_ik.rs).
+pub const NULL_SPACE_GAIN: f64 = 10.0;
 
 impl Chain {
     pub fn dof(&self) -> usize {
@@ -438,6 +454,7 @@ impl Robot {
             tool: end_post.map_or(tool, |r: Matrix3<f64>| r * tool),
             end_post,
             home: self.home.clone(),
+            null_space_gain: if n >= REDUNDANT_DOF { NULL_SPACE_GAIN } else { 0.0 },
             links,
         })
     }
