@@ -12,9 +12,9 @@
 //! iteration still stops only at the same tolerance. The fraction k = min(1, g·|e|) follows the distance
 //! still to go, so over one solve the arm relaxes toward `home` by about g·|Δp| of the way for a tool
 //! displacement |Δp| (a jump from far away: all the way), whatever the sample spacing: the joint path is
-//! a continuous function of the Cartesian path (its steps shrink with the spacing), closes on a closed
-//! path instead of drifting, and keeps away from the limits; near convergence k → 0, which leaves the
-//! Gauss–Newton convergence as it was. Arms with fewer joints (the Puma, the SCARA, the URs, even though
+//! a continuous function of the Cartesian path (its steps shrink with the spacing), and a closed path
+//! driven again repeats in joint space instead of drifting lap after lap; near convergence k → 0, which
+//! leaves the Gauss–Newton convergence as it was. Arms with fewer joints (the Puma, the SCARA, the URs, even though
 //! position-only IK is redundant for them too) skip it and give the same bits as before.
 
 use nalgebra::{Matrix3, Vector3};
