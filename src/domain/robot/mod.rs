@@ -275,7 +275,23 @@ pub struct Chain {
     pub end_post: Option<Matrix3<f64>>,
     pub home: Vec<f64>,
     pub links: Vec<Link>,
+    /// Gain g (1/m) of the position IK's step toward `home` in the null space of Jv (`ik.rs`):
+    /// [`NULL_SPACE_GAIN`] for chains of at least [`REDUNDANT_DOF`] joints, 0 (no such step: the paper's
+    /// minimum-norm iteration alone) for the others.
+    pub null_space_gain: f64,
 }
+
+/// Chains with this many joints or more get the IK's null-space step toward `home`: 7-axis arms, whose
+/// free self-motion would otherwise drift along a path. Six-joint arms are redundant for position-only
+/// IK as well but keep the paper's plain iteration, so their results stay what they were.
+pub const REDUNDANT_DOF: usize = 7;
+
+/// Fraction of the way to `home` (in the null space) taken per metre of path (1/m): the arm's free
+/// motion relaxes toward `home` over 1/g = 0.1 m of tool path, about a tenth of a 7-axis arm's reach
+/// (the Panda's is 0.855 m). Slow enough that the null-space motion stays below the task's own
+/// (the Panda's pick line: a few rad/m either way), fast enough to settle within a typical path, so a
+/// repeated closed path repeats in joint space (tuned on the Panda's pick line, tests/redundant_ik.rs).
+pub const NULL_SPACE_GAIN: f64 = 10.0;
 
 impl Chain {
     pub fn dof(&self) -> usize {
@@ -302,13 +318,17 @@ impl Chain {
 }
 
 /// Names of the built-in robots, in listing order.
-pub const BUILTIN_NAMES: [&str; 4] = ["puma560", "scara", "ur5e", "ur10e"];
+pub const BUILTIN_NAMES: [&str; 7] = ["puma560", "scara", "ur3e", "ur5e", "ur10e", "ur16e", "panda"];
 
 const PUMA560_JSON: &str = include_str!("catalogue/puma560.json");
 const SCARA_JSON: &str = include_str!("catalogue/scara.json");
 /// Written by scripts/catalogue/ur_e.py from Universal Robots' description package.
+const UR3E_JSON: &str = include_str!("catalogue/ur3e.json");
 const UR5E_JSON: &str = include_str!("catalogue/ur5e.json");
 const UR10E_JSON: &str = include_str!("catalogue/ur10e.json");
+const UR16E_JSON: &str = include_str!("catalogue/ur16e.json");
+/// Written by scripts/catalogue/panda.py from franka_description's URDF.
+const PANDA_JSON: &str = include_str!("catalogue/panda.json");
 
 impl Robot {
     /// A built-in robot by name.
@@ -316,8 +336,11 @@ impl Robot {
         let text = match name {
             "puma560" => PUMA560_JSON,
             "scara" => SCARA_JSON,
+            "ur3e" => UR3E_JSON,
             "ur5e" => UR5E_JSON,
             "ur10e" => UR10E_JSON,
+            "ur16e" => UR16E_JSON,
+            "panda" => PANDA_JSON,
             other => return Err(DomainError::UnknownRobot(other.to_string())),
         };
         Ok(from_json_str(text).expect("built-in robot documents are valid JSON models"))
@@ -431,6 +454,7 @@ impl Robot {
             tool: end_post.map_or(tool, |r: Matrix3<f64>| r * tool),
             end_post,
             home: self.home.clone(),
+            null_space_gain: if n >= REDUNDANT_DOF { NULL_SPACE_GAIN } else { 0.0 },
             links,
         })
     }
@@ -737,8 +761,10 @@ mod tests {
     fn ur_arms_agree_with_the_published_dh_tables() {
         use crate::domain::kinematics::forward;
         let cases = [
+            ("ur3e", ur_dh(0.15185, -0.24355, -0.2132, 0.13105, 0.08535, 0.0921)),
             ("ur5e", ur_dh(0.1625, -0.425, -0.3922, 0.1333, 0.0997, 0.0996)),
             ("ur10e", ur_dh(0.1807, -0.6127, -0.57155, 0.17415, 0.11985, 0.11655)),
+            ("ur16e", ur_dh(0.1807, -0.4784, -0.36, 0.17415, 0.11985, 0.11655)),
         ];
         for (name, dh) in cases {
             let (urdf, dh) = (
@@ -754,31 +780,39 @@ mod tests {
         }
     }
 
-    /// The built-in UR arms are what the importer makes of the committed URDFs (same torques to 1e-9).
+    /// The URDF-form built-ins are what the importer makes of the committed URDFs (same torques to 1e-9).
     #[test]
     fn ur_arms_are_their_urdfs_imported() {
         use crate::domain::dynamics::{DynamicsModel, inverse_dynamics};
-        for (name, urdf) in [
-            ("ur5e", include_str!("../../../scripts/catalogue/ur5e.urdf")),
-            ("ur10e", include_str!("../../../scripts/catalogue/ur10e.urdf")),
+        for (name, urdf, tip) in [
+            ("ur3e", include_str!("../../../scripts/catalogue/ur3e.urdf"), "tool0"),
+            ("ur5e", include_str!("../../../scripts/catalogue/ur5e.urdf"), "tool0"),
+            ("ur10e", include_str!("../../../scripts/catalogue/ur10e.urdf"), "tool0"),
+            ("ur16e", include_str!("../../../scripts/catalogue/ur16e.urdf"), "tool0"),
+            (
+                "panda",
+                include_str!("../../../scripts/catalogue/panda.urdf"),
+                "panda_hand_tcp",
+            ),
         ] {
             let opts = import::ImportOptions {
-                tip: Some("tool0".into()),
+                tip: Some(tip.into()),
                 max_bytes: 1 << 20,
                 ..Default::default()
             };
             let imported = import::import(urdf, &opts).unwrap().robot.validate().unwrap();
             let builtin = Robot::builtin(name).unwrap().validate().unwrap();
+            let n = builtin.dof();
             let (q, qd, qdd) = (
-                [0.3, -1.2, 1.4, -0.7, -1.5, 0.4],
-                [0.5, -0.3, 0.8, 1.0, -0.6, 0.2],
-                [1.0, 0.5, -2.0, 0.3, 0.7, -1.1],
+                &[0.3, -1.2, 1.4, -0.7, -1.5, 0.4, 0.9][..n],
+                &[0.5, -0.3, 0.8, 1.0, -0.6, 0.2, -0.4][..n],
+                &[1.0, 0.5, -2.0, 0.3, 0.7, -1.1, 0.6][..n],
             );
             let (a, b) = (
-                inverse_dynamics(&imported, &q, &qd, &qdd, DynamicsModel::Rigid),
-                inverse_dynamics(&builtin, &q, &qd, &qdd, DynamicsModel::Rigid),
+                inverse_dynamics(&imported, q, qd, qdd, DynamicsModel::Rigid),
+                inverse_dynamics(&builtin, q, qd, qdd, DynamicsModel::Rigid),
             );
-            for j in 0..6 {
+            for j in 0..n {
                 assert!(
                     (a[j] - b[j]).abs() < 1e-9 * (1.0 + a[j].abs()),
                     "{name} τ{j}: {} vs {}",
