@@ -82,6 +82,15 @@ fn chain_benches(c: &mut Criterion, label: &str, robot: &Robot) {
     c.bench_function(&format!("{label}/experiment3_evaluate_placement_n54"), |b| {
         b.iter(|| problem.evaluate(black_box(&x), &mut ws))
     });
+    // An infeasible placement (the far samples out of reach): the whole path, or up to its first miss.
+    let out = Placement::from([0.0, 0.5, 0.5, 0.5]);
+    assert!(!problem.evaluate(&out, &mut ws).feasible);
+    c.bench_function(&format!("{label}/experiment3_evaluate_infeasible_n54"), |b| {
+        b.iter(|| problem.evaluate(black_box(&out), &mut ws).s_e)
+    });
+    c.bench_function(&format!("{label}/experiment3_until_miss_infeasible_n54"), |b| {
+        b.iter(|| problem.evaluate_until_miss(black_box(&out), &mut ws).is_ok())
+    });
 }
 
 criterion_group!(benches, core);

@@ -49,6 +49,8 @@ fn evaluating_a_placement_allocates_nothing() {
         let mut sum = 0.0;
         for x in &xs {
             sum += problem.evaluate(x, &mut ws).f2;
+            // The optimiser's form, stopped at the first miss.
+            sum += problem.evaluate_until_miss(x, &mut ws).map_or(0.0, |e| e.f2);
         }
         let after = ALLOCATIONS.load(Ordering::SeqCst);
         assert!(sum.is_finite());

@@ -90,6 +90,21 @@ fn evaluate_scans_placements_in_input_order() {
     ]);
     let single: serde_json::Value = serde_json::from_str(&single).unwrap();
     assert_eq!(single["f2"], lines[1]["f2"]);
+    // An infeasible line stops at its first missed sample: that sample and its miss, a lower bound of the
+    // whole s_E that a single evaluation gives; no objectives for a path the robot does not follow.
+    let (_, far, _) = taskplace(&["evaluate", "examples/experiment1.json", "--placement", "0,0.5,0.5,0.5"]);
+    let far: serde_json::Value = serde_json::from_str(&far).unwrap();
+    let errors: Vec<f64> = far["samples"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["ik_error"].as_f64().unwrap())
+        .collect();
+    let first = errors.iter().position(|e| !(*e < 0.001)).unwrap();
+    assert_eq!(lines[2]["first_miss"], first);
+    assert_eq!(lines[2]["s_e_at_least"].as_f64().unwrap(), errors[first]);
+    assert!(errors[first] <= far["s_e"].as_f64().unwrap());
+    assert!(lines[2].get("f2").is_none() && lines[2].get("s_e").is_none());
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -192,14 +192,15 @@ fn check(index: usize) {
             let k = o.k;
             let value: Vec<f64> = lines
                 .iter()
-                .map(|l| {
-                    let e = Evaluation {
-                        f1: l.f1,
-                        f2: l.f2,
-                        s_e: l.s_e,
-                        feasible: l.feasible,
-                    };
-                    if l.feasible { e.f3(k, &reference) } else { f64::INFINITY }
+                .map(|l| match (l.f1, l.f2) {
+                    (Some(f1), Some(f2)) if l.feasible => Evaluation {
+                        f1,
+                        f2,
+                        s_e: 0.0,
+                        feasible: true,
+                    }
+                    .f3(k, &reference),
+                    _ => f64::INFINITY,
                 })
                 .collect();
             // The grid's local minima: no neighbour (of the 80 in 4-D) lower; ties go to the lower index.

@@ -116,6 +116,15 @@ pub struct SampleDetail {
     pub ik_error: f64,
 }
 
+/// The first sample of a path that misses its target (see [`PlacementProblem::evaluate_until_miss`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Miss {
+    /// Index of the sample.
+    pub sample: usize,
+    /// Its contribution to s_E (> 0): a lower bound of the whole path's s_E.
+    pub error: f64,
+}
+
 /// A sample's contribution to s_E (Eq. 7): its miss distance when it is ε or more, else 0. A NaN
 /// distance (IK that did not produce a number) is a miss too, of infinite size: `NaN >= ε` is false, and
 /// it must never pass for "within ε".
@@ -134,13 +143,25 @@ impl PlacementProblem {
     /// Evaluate a placement: allocation-free after the workspace is built, deterministic, and safe to call
     /// from many threads at once (each with its own workspace).
     pub fn evaluate(&self, x: &Placement, ws: &mut Workspace) -> Evaluation {
-        self.solve_path(x, ws);
+        self.solve_path(x, ws, false);
         self.objectives(ws, |_, _, _| {})
+    }
+
+    /// Evaluate a placement, stopping at the first sample that misses its target by ε or more: the
+    /// placement is then infeasible whatever the rest of the path does (Eq. 8), which is all a search with
+    /// an infinite penalty needs to know. A feasible placement gives exactly [`Self::evaluate`]'s
+    /// evaluation, bit for bit; an infeasible one only its first [`Miss`], so that it costs the IK up to
+    /// that sample rather than the whole path and the torques.
+    pub fn evaluate_until_miss(&self, x: &Placement, ws: &mut Workspace) -> Result<Evaluation, Miss> {
+        if let Some(m) = self.solve_path(x, ws, true) {
+            return Err(m);
+        }
+        Ok(self.objectives(ws, |_, _, _| {}))
     }
 
     /// Evaluate a placement and return every sample's state.
     pub fn evaluate_detailed(&self, x: &Placement, ws: &mut Workspace) -> (Evaluation, Vec<SampleDetail>) {
-        self.solve_path(x, ws);
+        self.solve_path(x, ws, false);
         let mut taus = vec![[0.0; MAX_JOINTS]; ws.samples];
         let eval = self.objectives(ws, |i, tau, _| taus[i] = *tau);
         let (n, s) = (ws.n, ws.samples);
@@ -160,8 +181,9 @@ impl PlacementProblem {
         (eval, details)
     }
 
-    /// IK at every placed sample, warm-started along the path (METHOD §4).
-    fn solve_path(&self, x: &Placement, ws: &mut Workspace) {
+    /// IK at every placed sample, warm-started along the path (METHOD §4); with `stop_at_miss`, only up to
+    /// the first sample that misses (returned), leaving the later samples' buffers stale.
+    fn solve_path(&self, x: &Placement, ws: &mut Workspace, stop_at_miss: bool) -> Option<Miss> {
         let (n, s) = (ws.n, ws.samples);
         let rot = x.rotation();
         let mut q = self.q0;
@@ -177,7 +199,14 @@ impl PlacementProblem {
             }
             ws.manip[i] = manipulability(&scratch.jacobian, self.manipulability);
             ws.ik_error[i] = sol.error;
+            if stop_at_miss {
+                let error = miss(sol.error, self.epsilon);
+                if error > 0.0 {
+                    return Some(Miss { sample: i, error });
+                }
+            }
         }
+        None
     }
 
     /// Joint splines (Eqs. 11–12), torques (Eq. 3) and the objectives from a solved path.
@@ -328,6 +357,41 @@ mod tests {
         }
         let min_w = samples.iter().map(|s| s.manipulability).fold(f64::INFINITY, f64::min);
         assert_eq!(min_w, e.f1);
+    }
+
+    #[test]
+    fn stopping_at_the_first_miss_decides_feasibility_as_the_full_path_does() {
+        let p = experiment(EXP3, 54, TaskSpline::NotAKnot);
+        let mut ws = Workspace::new(&p);
+        let (mut feasible, mut infeasible) = (0, 0);
+        for i in 0..81 {
+            let f = |d: usize| ((i / 3usize.pow(d as u32)) % 3) as f64 - 1.0;
+            let x = Placement::from([0.9 * f(0), 0.45 * f(1), 0.45 * f(2), 0.45 * f(3)]);
+            let (full, samples) = p.evaluate_detailed(&x, &mut ws);
+            match p.evaluate_until_miss(&x, &mut ws) {
+                Ok(e) => {
+                    feasible += 1;
+                    assert!(full.feasible, "{x:?}");
+                    assert_eq!(
+                        [e.f1, e.f2, e.s_e].map(f64::to_bits),
+                        [full.f1, full.f2, full.s_e].map(f64::to_bits)
+                    );
+                }
+                Err(m) => {
+                    infeasible += 1;
+                    assert!(!full.feasible, "{x:?}");
+                    // The first sample of the full path beyond ε, and its error, which bounds s_E below.
+                    let first = samples.iter().position(|s| !(s.ik_error < p.epsilon)).unwrap();
+                    assert_eq!(m.sample, first);
+                    assert_eq!(m.error, samples[first].ik_error);
+                    assert!(m.error > 0.0 && m.error <= full.s_e);
+                }
+            }
+        }
+        assert!(
+            feasible > 5 && infeasible > 5,
+            "{feasible} feasible, {infeasible} infeasible"
+        );
     }
 
     #[test]

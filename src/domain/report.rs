@@ -40,14 +40,27 @@ pub struct EvaluateReport {
     pub samples: Vec<SampleDetail>,
 }
 
-/// One line of a placement scan.
+/// One line of a placement scan. A scan is for finding where the task can be placed: an infeasible
+/// placement's evaluation stops at its first missed sample, so its line says where the path first
+/// misses and a lower bound of s_E instead of the whole sum, and has no f1, f2 (the objectives of a path
+/// the robot does not follow). `evaluate --placement` gives one placement's whole s_E and every sample.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ScanLine {
     pub placement: Placement,
-    pub f1: f64,
-    pub f2: f64,
-    pub s_e: f64,
     pub feasible: bool,
+    /// f1, f2 and s_E (= 0) of a feasible placement.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub f1: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub f2: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_e: Option<f64>,
+    /// An infeasible placement: the index of the first sample that misses by ε or more…
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_miss: Option<usize>,
+    /// …and that sample's miss distance (m), a lower bound of the whole path's s_E.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_e_at_least: Option<f64>,
 }
 
 /// Evaluate `placement` (default: the job's initial placement). When a placement other than the initial
@@ -99,21 +112,32 @@ pub fn check_placement(field: &str, x: &Placement) -> Result<(), SpecError> {
     Ok(())
 }
 
-/// Evaluate many placements in parallel on the current rayon pool; results keep the input order.
+/// Evaluate many placements in parallel on the current rayon pool (each [`ScanLine`]); results keep the
+/// input order.
 pub fn scan(problem: &PlacementProblem, placements: &[Placement]) -> Vec<ScanLine> {
     placements
         .par_iter()
         .map_init(
             || Workspace::new(problem),
-            |ws, x| {
-                let Evaluation { f1, f2, s_e, feasible } = problem.evaluate(x, ws);
-                ScanLine {
+            |ws, x| match problem.evaluate_until_miss(x, ws) {
+                Ok(Evaluation { f1, f2, s_e, feasible }) => ScanLine {
                     placement: *x,
-                    f1,
-                    f2,
-                    s_e,
                     feasible,
-                }
+                    f1: Some(f1),
+                    f2: Some(f2),
+                    s_e: Some(s_e),
+                    first_miss: None,
+                    s_e_at_least: None,
+                },
+                Err(m) => ScanLine {
+                    placement: *x,
+                    feasible: false,
+                    f1: None,
+                    f2: None,
+                    s_e: None,
+                    first_miss: Some(m.sample),
+                    s_e_at_least: Some(m.error),
+                },
             },
         )
         .collect()
