@@ -15,10 +15,12 @@ use serde::{Deserialize, Serialize};
 
 use super::dynamics::DynamicsModel;
 use super::error::DomainError;
+use super::kinematics::forward;
 use super::objective::{PlacementProblem, Reference, Workspace};
 use super::optimizer::{
     Bounds, OptimizeError, Sample, SearchEvent, SearchPhase, Termination, feasibility_search, tunneling,
 };
+use super::robot::{Chain, Motion};
 use super::spec::{JobSpec, OptimizerSettings, ValidJob};
 use super::spline::TaskSpline;
 use super::task::{BasePose, Placement};
@@ -122,6 +124,22 @@ pub struct KOptimum {
     pub history: Vec<CycleRecord>,
     /// The equivalent robot-base pose for a task that cannot move.
     pub base_pose: BasePose,
+    /// Where the robot is symmetric about its base axis, the family of placements equivalent to this one
+    /// (and, where β's box and joint 1's range are both the full circle, β was held at the reference's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotations: Option<RotationFamily>,
+}
+
+/// The placements equivalent to an optimum by the rotation symmetry (issue 12): for a robot whose joint 1
+/// turns about the base z axis through the origin, with gravity along it, turning the task by γ about
+/// that axis, δ with it, only turns joint 1 by γ; f1 and f2 stay the same while joint 1 stays within
+/// its limits. For a planner, that freedom is useful.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct RotationFamily {
+    /// Every γ in [gamma[0], gamma[1]] (rad; 0 is the optimum itself) gives an equivalent placement
+    /// (β + γ, Rz(γ)·δ): joint 1 then runs from its lower to its upper limit at most. Turned δ may
+    /// leave the δ box.
+    pub gamma: [f64; 2],
 }
 
 /// Why a k's tunneling search stopped (METHOD §7).
@@ -203,10 +221,32 @@ pub fn prepare(spec: &JobSpec, observer: &dyn Observer) -> Result<Prepared, Doma
     } = spec.validate()?;
     let bounds = Bounds::new(bounds.lower(), bounds.upper());
     let reference = reference(&problem, initial, bounds, &settings, observer, ks[0])?;
+    // The rotation symmetry (issue 12): every orbit (β + γ, Rz(γ)·δ) of a full-circle β box has a member
+    // at the reference's β, so the k searches may hold β there and search δ alone: the optima are then
+    // points, not curves along which a search wanders, and each gradient costs three evaluations, not
+    // four. Only where joint 1 has no limits (a continuous joint), though: within limits an orbit's member
+    // at a fixed β may need joint 1 beyond them while other members do not (measured: experiment 2's
+    // optimum for k = 1 lies at β = −3.07 and is infeasible at β = 0; held at 0, k = 1 ends 3.9 % worse),
+    // and the Puma's and the SCARA's joint 1 turn ±160°. Their 4-D search stays; the family is reported
+    // all the same.
+    let symmetric = rotation_symmetric(&problem.chain);
+    let joint1 = &problem.chain.links[0];
+    let full_circle = bounds.upper[0] - bounds.lower[0] >= 2.0 * std::f64::consts::PI - 1e-9;
+    let unlimited = joint1.lower == f64::NEG_INFINITY && joint1.upper == f64::INFINITY;
+    let fixed_beta = (symmetric && full_circle && unlimited).then_some(reference.placement.beta);
+    let bounds = match fixed_beta {
+        Some(beta) => {
+            let (mut lower, mut upper) = (bounds.lower, bounds.upper);
+            (lower[0], upper[0]) = (beta, beta);
+            Bounds::new(lower, upper)
+        }
+        None => bounds,
+    };
     Ok(Prepared {
         problem,
         ks,
         bounds,
+        symmetric,
         settings,
         reference,
         best_f4: AtomicU64::new(f64::INFINITY.to_bits()),
@@ -221,12 +261,33 @@ pub fn prepare(spec: &JobSpec, observer: &dyn Observer) -> Result<Prepared, Doma
 pub struct Prepared {
     problem: PlacementProblem,
     ks: Vec<f64>,
+    /// The k searches' box: the job's, β held at the reference's where the rotation symmetry allows it
+    /// (see [`prepare`]).
     bounds: Bounds<4>,
+    /// The robot is symmetric about its base axis ([`rotation_symmetric`]): the optima report their family.
+    symmetric: bool,
     settings: OptimizerSettings,
     reference: ReferenceResult,
     /// Lowest f4 reported so far by any k of this job in this process: only for the `best_f4` of the
     /// progress events, never for a result.
     best_f4: AtomicU64,
+}
+
+/// Whether turning the task about the base z axis (with δ) only turns joint 1 (issue 12): joint 1
+/// revolute about the vertical axis through the base origin, gravity along that axis. Then every
+/// sample's joint solution is the unturned one with q1 shifted, and the manipulability (Eq. 2) and the
+/// torques (Eq. 3) do not change. Read from the model, in either of its forms (DH rows, URDF joints).
+pub fn rotation_symmetric(chain: &Chain) -> bool {
+    const TOL: f64 = 1e-12;
+    let Some(first) = chain.links.first() else {
+        return false;
+    };
+    if first.motion != Motion::Revolute {
+        return false;
+    }
+    let pose = forward(chain, &chain.home);
+    let (axis, origin, g) = (pose.axis[0], pose.origin[0], chain.gravity);
+    axis.x.abs() < TOL && axis.y.abs() < TOL && origin.x.abs() < TOL && origin.y.abs() < TOL && g.x == 0.0 && g.y == 0.0
 }
 
 impl Prepared {
@@ -251,6 +312,7 @@ impl Prepared {
                 f2: self.reference.f2,
             },
             bounds: self.bounds,
+            symmetric: self.symmetric,
             settings: &self.settings,
             observer,
             best_f4: &self.best_f4,
@@ -388,6 +450,7 @@ struct KRun<'a> {
     reference: &'a ReferenceResult,
     r: Reference,
     bounds: Bounds<4>,
+    symmetric: bool,
     settings: &'a OptimizerSettings,
     observer: &'a dyn Observer,
     best_f4: &'a AtomicU64,
@@ -400,8 +463,26 @@ impl KRun<'_> {
         // f4 of the best feasible point so far, kept beside the optimiser's own record of that point
         // (same rule: feasible, strictly lower f3) so that each cycle's event can carry it.
         let best = Cell::new((f64::INFINITY, f64::NAN));
+        // With the default infinite penalty the search only asks of an infeasible point that it is
+        // infeasible (its value and the size of its violation are never used), so its evaluation stops at
+        // the first missed sample. The search starts from the reference, which is feasible, so it never
+        // runs the violation-minimising phase that would need the whole s_E.
+        let stop_at_miss = self.settings.options.penalty == f64::INFINITY;
         let mut obj = |x: &[f64; 4]| {
-            let e = self.problem.evaluate(&Placement::from(*x), &mut ws);
+            let x = Placement::from(*x);
+            let e = if stop_at_miss {
+                match self.problem.evaluate_until_miss(&x, &mut ws) {
+                    Ok(e) => e,
+                    Err(m) => {
+                        return Sample {
+                            value: f64::INFINITY,
+                            violation: m.error,
+                        };
+                    }
+                }
+            } else {
+                self.problem.evaluate(&x, &mut ws)
+            };
             let f3 = e.f3(k, &r);
             if e.feasible && f3.is_finite() && f3 < best.get().0 {
                 best.set((f3, e.f4(&r)));
@@ -456,6 +537,18 @@ impl KRun<'_> {
         .map_err(|e| optimize_error(e, &format!("k = {k}")))?;
         let placement = Placement::from(result.x);
         let e = self.problem.evaluate(&placement, &mut ws);
+        let rotations = self.symmetric.then(|| {
+            // Joint 1 along the optimum's path: the turns that keep it within its limits.
+            let (_, samples) = self.problem.evaluate_detailed(&placement, &mut ws);
+            let (lo, hi) = samples.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| {
+                (lo.min(s.q[0]), hi.max(s.q[0]))
+            });
+            let joint1 = &self.problem.chain.links[0];
+            let pi = std::f64::consts::PI;
+            RotationFamily {
+                gamma: [(joint1.lower - lo).clamp(-pi, 0.0), (joint1.upper - hi).clamp(0.0, pi)],
+            }
+        });
         Ok(KOptimum {
             k_index,
             k,
@@ -470,6 +563,7 @@ impl KRun<'_> {
             stopped: result.termination.into(),
             history,
             base_pose: placement.base_pose(),
+            rotations,
         })
     }
 }
@@ -514,6 +608,110 @@ mod tests {
             let n = self.polls.fetch_add(1, Ordering::Relaxed);
             self.cancel_after.is_some_and(|c| n >= c)
         }
+    }
+
+    #[test]
+    fn the_rotation_symmetry_is_read_from_the_model() {
+        use crate::domain::robot::Robot;
+        for name in ["puma560", "scara", "ur5e", "ur10e"] {
+            let robot = Robot::builtin(name).unwrap();
+            assert!(rotation_symmetric(&robot.validate().unwrap()), "{name}");
+            if let Ok(urdf) = robot.to_urdf_form() {
+                assert!(rotation_symmetric(&urdf.validate().unwrap()), "{name} (URDF)");
+            }
+        }
+        let puma = Robot::builtin("puma560").unwrap().validate().unwrap();
+        // Joint 1's axis moved off the base origin, or tilted; gravity not along the axis.
+        let mut off = puma.clone();
+        off.base_frame.pos.x = 0.1;
+        let mut tilted = puma.clone();
+        tilted.base_frame.rot = nalgebra::Rotation3::from_euler_angles(0.1, 0.0, 0.0).into_inner();
+        let mut leaning = puma.clone();
+        leaning.gravity = nalgebra::Vector3::new(0.5, 0.0, -9.8);
+        for c in [off, tilted, leaning] {
+            assert!(!rotation_symmetric(&c));
+        }
+    }
+
+    #[test]
+    fn a_turned_placement_of_the_family_is_equivalent() {
+        // The claim behind the fixed β, checked by evaluation: (β + γ, Rz(γ)·δ), IK started from q0 turned
+        // by γ too, gives the same f1 and f2, with joint 1 turned by γ.
+        let spec = JobSpec::from_json(include_str!("../../examples/experiment3.json")).unwrap();
+        let problem = spec.problem().unwrap();
+        let x = Placement::from([0.0, 0.125, 0.209, 0.396]);
+        let (e, samples) = problem.evaluate_detailed(&x, &mut Workspace::new(&problem));
+        assert!(e.feasible);
+        for gamma in [-1.0, -0.3, 0.2, 1.1] {
+            let mut turned = problem.clone();
+            turned.q0[0] += gamma;
+            let rz = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), gamma);
+            let y = Placement {
+                beta: x.beta + gamma,
+                delta: rz * x.delta,
+            };
+            let (f, turned_samples) = turned.evaluate_detailed(&y, &mut Workspace::new(&turned));
+            assert!(f.feasible);
+            assert!(
+                (f.f1 - e.f1).abs() < 1e-9 * e.f1,
+                "γ = {gamma}: f1 {} vs {}",
+                f.f1,
+                e.f1
+            );
+            assert!(
+                (f.f2 - e.f2).abs() < 1e-6 * e.f2,
+                "γ = {gamma}: f2 {} vs {}",
+                f.f2,
+                e.f2
+            );
+            for (a, b) in samples.iter().zip(&turned_samples) {
+                assert!((b.q[0] - a.q[0] - gamma).abs() < 1e-8);
+            }
+        }
+    }
+
+    #[test]
+    fn a_symmetric_robot_reports_the_family_and_keeps_beta_where_joint_1_turns_a_full_circle() {
+        // The SCARA's joint 1 turns ±160°: the 4-D search, and each optimum's family.
+        let spec = job(|_| {});
+        let r = solve(&spec, &NoObserver).unwrap();
+        assert!(r.per_k.iter().any(|o| o.placement.beta != r.reference.placement.beta));
+        let problem = spec.problem().unwrap();
+        let joint1 = &problem.chain.links[0];
+        for o in &r.per_k {
+            let fam = o.rotations.expect("the SCARA is symmetric about its base axis");
+            assert!(fam.gamma[0] <= 0.0 && fam.gamma[1] >= 0.0);
+            // At either end of the family joint 1 touches a limit somewhere along the path.
+            let (_, samples) = problem.evaluate_detailed(&o.placement, &mut Workspace::new(&problem));
+            let lo = samples.iter().map(|s| s.q[0]).fold(f64::INFINITY, f64::min);
+            let hi = samples.iter().map(|s| s.q[0]).fold(f64::NEG_INFINITY, f64::max);
+            assert!((lo + fam.gamma[0] - joint1.lower).abs() < 1e-12 || fam.gamma[0] == -std::f64::consts::PI);
+            assert!((hi + fam.gamma[1] - joint1.upper).abs() < 1e-12 || fam.gamma[1] == std::f64::consts::PI);
+        }
+        // With joint 1 continuous (no limits), β is held at the reference's and δ alone is searched; each
+        // optimum's family is then every turn.
+        let pi = std::f64::consts::PI;
+        let full = |v: &mut serde_json::Value| {
+            let mut scara = serde_json::to_value(crate::domain::robot::Robot::builtin("scara").unwrap()).unwrap();
+            scara["joints"][0]["type"] = serde_json::json!("continuous");
+            scara["joints"][0].as_object_mut().unwrap().remove("limits");
+            v["robot"] = scara;
+        };
+        let r = solve(&job(full), &NoObserver).unwrap();
+        for o in &r.per_k {
+            assert_eq!(o.placement.beta, r.reference.placement.beta);
+            assert_eq!(o.rotations.unwrap().gamma, [-pi, pi]);
+        }
+        // …but not with a β box short of the full circle.
+        let r = solve(
+            &job(|v| {
+                full(v);
+                v["bounds"] = serde_json::json!({"beta": [-1.0, 1.0]});
+            }),
+            &NoObserver,
+        )
+        .unwrap();
+        assert!(r.per_k.iter().any(|o| o.placement.beta != 0.0));
     }
 
     #[test]

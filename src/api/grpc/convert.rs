@@ -463,6 +463,10 @@ pub fn pb_k_optimum(k: &KOptimum) -> pb::KOptimum {
             })
             .collect(),
         base_pose: Some(pb_base_pose(&k.base_pose)),
+        rotations: k.rotations.map(|r| pb::RotationFamily {
+            gamma_lower: r.gamma[0],
+            gamma_upper: r.gamma[1],
+        }),
         stopped: match k.stopped {
             StopReason::Patience => pb::StopReason::Patience,
             StopReason::NoTunnelPoint => pb::StopReason::NoTunnelPoint,
