@@ -100,7 +100,7 @@ fn evaluate_scans_placements_in_input_order() {
         .iter()
         .map(|s| s["ik_error"].as_f64().unwrap())
         .collect();
-    let first = errors.iter().position(|e| !(*e < 0.001)).unwrap();
+    let first = errors.iter().position(|e| *e >= 0.001 || e.is_nan()).unwrap();
     assert_eq!(lines[2]["first_miss"], first);
     assert_eq!(lines[2]["s_e_at_least"].as_f64().unwrap(), errors[first]);
     assert!(errors[first] <= far["s_e"].as_f64().unwrap());

@@ -381,7 +381,10 @@ mod tests {
                     infeasible += 1;
                     assert!(!full.feasible, "{x:?}");
                     // The first sample of the full path beyond ε, and its error, which bounds s_E below.
-                    let first = samples.iter().position(|s| !(s.ik_error < p.epsilon)).unwrap();
+                    let first = samples
+                        .iter()
+                        .position(|s| s.ik_error >= p.epsilon || s.ik_error.is_nan())
+                        .unwrap();
                     assert_eq!(m.sample, first);
                     assert_eq!(m.error, samples[first].ik_error);
                     assert!(m.error > 0.0 && m.error <= full.s_e);

@@ -65,6 +65,9 @@ pub struct IterationEvent {
 /// Progress of a job, in the order it happens.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(tag = "type", rename_all = "snake_case")]
+// KDone carries a whole optimum (with its rotation family), once per k; boxing it would change every
+// consumer of the events for a few bytes per iteration event.
+#[allow(clippy::large_enum_variant)]
 pub enum Progress {
     Iteration(IterationEvent),
     /// A k finished with its optimum.
@@ -125,7 +128,7 @@ pub struct KOptimum {
     /// The equivalent robot-base pose for a task that cannot move.
     pub base_pose: BasePose,
     /// Where the robot is symmetric about its base axis, the family of placements equivalent to this one
-    /// (and, where β's box and joint 1's range are both the full circle, β was held at the reference's).
+    /// (and, where β's box is the full circle and joint 1 has no limits, β was held at the reference's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rotations: Option<RotationFamily>,
 }
