@@ -7,10 +7,11 @@
 //!
 //! Tolerance 1e-9 everywhere (positions in m, rotation entries, Jacobian entries in m/rad or 1,
 //! torques relative: |Δτ| ≤ 1e-9·(1 + |τ|)). The data are printed with 17 significant digits, so the
-//! differences left are the two libraries' rounding: about 1e-15 of the tolerance used, except for the
-//! UR5, UR10 and SO-101 files, whose fixed joints turn by pitch ±π/2 (printed as 1.5708 or 1.57079632679):
-//! the importer writes a merged fixed transform as `rpy`, and extracting roll and yaw at gimbal lock costs
-//! up to 1.3e-11 (still 1 % of the tolerance). A wrong frame, axis, inertia rotation or merged mass shows
+//! differences left are the two libraries' rounding: at most a few 1e-6 of the tolerance used, on every
+//! robot, including the UR5, UR10 and SO-101 files, whose fixed joints turn by pitch ±π/2 (printed as
+//! 1.5708 or 1.57079632679): the importer writes a merged fixed transform as `rpy`, and the textbook
+//! extraction of roll and yaw there cost up to 1.3e-11 before `urdf::matrix_rpy` took yaw out of the
+//! matrix first. A wrong frame, axis, inertia rotation or merged mass shows
 //! at 1e-3 or more. `-- --nocapture` prints the share of the tolerance each robot used.
 
 use nalgebra::Vector3;

@@ -615,7 +615,7 @@ pub fn import(text: &str, opts: &ImportOptions) -> Result<Imported, UrdfError> {
         // The joint frame in the previous moving link's frame (in the base's for the first).
         let (_, parent_pose) = owner[&jj.parent];
         let origin = parent_pose.then(&jj.origin);
-        let (roll, pitch, yaw) = Rotation3::from_matrix_unchecked(origin.rot).euler_angles();
+        let [roll, pitch, yaw] = super::urdf::matrix_rpy(&origin.rot);
         let body = bodies[k];
         if check_inertia(&body.inertia, body.mass, true).is_err() {
             triangle = false;
@@ -1039,6 +1039,38 @@ mod tests {
                 j -= 1;
             }
             let _ = import(&format!("{}{}{}", &base[..i], junk, &base[j..]), &opts());
+        }
+    }
+
+    /// The case the property below once shrank to: a joint origin pitched 4.6e-6 short of π/2, where the
+    /// textbook matrix → rpy extraction rebuilt the rotation only to 1e-11 (`urdf::matrix_rpy`).
+    #[test]
+    fn an_origin_next_to_the_gimbal_lock_round_trips() {
+        let joint = Joint {
+            origin: Some(Origin {
+                xyz: [0.0, 0.0, 0.0],
+                rpy: [0.0, 1.5707917641342812, 0.0],
+            }),
+            axis: Some([0.0, 0.0, -1.0]),
+            limits: Some([-1.0, 1.0]),
+            mass: 0.0,
+            com: [0.0; 3],
+            inertia: [0.02, 0.02, 0.02, 0.0, 0.0, 0.0],
+            inertia_rpy: Some([0.0; 3]),
+            ..Joint::empty(JointType::Revolute)
+        };
+        let r = Robot {
+            home: vec![0.0],
+            joints: vec![joint],
+            tool: Some([0.0; 3]),
+            base: None,
+            ..tilted_arm()
+        };
+        let chain = r.validate().unwrap();
+        let back = import(&urdf_xml(&r), &opts()).unwrap().robot.validate().unwrap();
+        for q in [0.0, 0.7, -1.0] {
+            let (p1, p2) = (forward(&chain, &[q]), forward(&back, &[q]));
+            assert!((p1.end_rot - p2.end_rot).abs().max() < 1e-15, "q = {q}");
         }
     }
 

@@ -28,6 +28,25 @@ pub fn rpy_matrix(rpy: &[f64; 3]) -> Matrix3<f64> {
     *Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]).matrix()
 }
 
+/// The URDF `rpy` triple of a rotation matrix, the inverse of [`rpy_matrix`], computed so that the triple
+/// gives the matrix back to rounding even near pitch = ±π/2. The textbook extraction (nalgebra's
+/// `euler_angles`) takes roll and yaw each from entries of size cos(pitch), so near the gimbal lock both
+/// carry errors of ε/cos(pitch) that do not cancel, and the rebuilt matrix is off by as much (1e-11 for a
+/// pitch 5e-6 from π/2, found by the import round-trip property test). Here yaw comes first, from the
+/// same entries, and is then taken out of the matrix: roll and pitch follow from entries of size one of
+/// Rz(−yaw)·R = Ry(pitch)·Rx(roll), so whatever error yaw has, roll absorbs it.
+pub fn matrix_rpy(m: &Matrix3<f64>) -> [f64; 3] {
+    let yaw = m[(1, 0)].atan2(m[(0, 0)]);
+    let (s, c) = yaw.sin_cos();
+    // Rows of Rz(−yaw)·m that are needed: row 0 (entry 0), row 1 (entries 1 and 2), row 2 (entry 0).
+    let r00 = c * m[(0, 0)] + s * m[(1, 0)];
+    let r11 = -s * m[(0, 1)] + c * m[(1, 1)];
+    let r12 = -s * m[(0, 2)] + c * m[(1, 2)];
+    let pitch = (-m[(2, 0)]).atan2(r00);
+    let roll = (-r12).atan2(r11);
+    [roll, pitch, yaw]
+}
+
 /// A rotation taking z to the unit vector u: exactly I for u = z and diag(1, −1, −1) for u = −z, so the
 /// usual axes add no rounding.
 pub fn z_to(u: &Vector3<f64>) -> Matrix3<f64> {
@@ -166,7 +185,7 @@ pub(super) fn from_dh(robot: &Robot) -> Result<Robot, SpecError> {
         let rz = *Rotation3::from_axis_angle(&Vector3::z_axis(), theta).matrix();
         let rot = pre.0 * rz;
         let pos = pre.1 + pre.0 * Vector3::new(0.0, 0.0, d);
-        let (roll, pitch, yaw) = Rotation3::from_matrix_unchecked(rot).euler_angles();
+        let [roll, pitch, yaw] = matrix_rpy(&rot);
         let com = post.0 * Vector3::from(j.com) + post.1;
         let inertia = post.0 * inertia_matrix(&j.inertia) * post.0.transpose();
         joints.push(Joint {
@@ -217,6 +236,37 @@ pub(crate) mod tests {
 
     fn close(a: f64, b: f64, rel: f64) -> bool {
         (a - b).abs() <= rel * (1.0 + a.abs().max(b.abs()))
+    }
+
+    #[test]
+    fn rpy_of_a_matrix_gives_the_matrix_back_even_at_the_gimbal_lock() {
+        // Pitches at and next to ±π/2 (where nalgebra's `euler_angles` rebuilds the matrix only to
+        // ε/cos(pitch)), and ordinary ones; each with several rolls and yaws.
+        let mut worst_ours: f64 = 0.0;
+        let mut worst_textbook: f64 = 0.0;
+        for pitch in [
+            0.0,
+            0.4,
+            -1.2,
+            PI / 2.0,
+            -PI / 2.0,
+            PI / 2.0 - 4.6e-6,
+            -PI / 2.0 + 1e-9,
+            PI / 2.0 - 1e-3,
+        ] {
+            for (roll, yaw) in [(0.0, 0.0), (0.3, -2.0), (-3.0, 1.1), (PI, 0.5), (1.9, 3.1)] {
+                let m = rpy_matrix(&[roll, pitch, yaw]);
+                let back = rpy_matrix(&matrix_rpy(&m));
+                worst_ours = worst_ours.max((back - m).abs().max());
+                let (r, p, y) = Rotation3::from_matrix_unchecked(m).euler_angles();
+                worst_textbook = worst_textbook.max((rpy_matrix(&[r, p, y]) - m).abs().max());
+                let [_, p2, _] = matrix_rpy(&m);
+                assert!(p2.abs() <= PI / 2.0 + 1e-15, "pitch {p2} outside [−π/2, π/2]");
+            }
+        }
+        assert!(worst_ours < 2e-15, "rebuilt to {worst_ours:e}");
+        // The property this replaces the textbook extraction for: it loses digits there.
+        assert!(worst_textbook > 1e-12, "textbook {worst_textbook:e}");
     }
 
     /// A URDF-form arm exercising every part of the form: tilted joint frames, axes off the
