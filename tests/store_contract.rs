@@ -11,8 +11,10 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use serde_json::json;
-use taskplace::jobs::model::{EventKind, JobProgress, JobStatus, NewEvent, Outcome, StatusChange, StoredEvent};
-use taskplace::store::{CancelOutcome, Inserted, JobFilter, Lease, NewJob, QueueCaps, Store};
+use taskplace::jobs::model::{EventKind, JobFailure, JobProgress, JobStatus, NewEvent, Outcome, StatusChange, StoredEvent};
+use taskplace::store::{
+    CancelOutcome, Inserted, JobFilter, Lease, NewJob, QueueCaps, Store, StoreError, UnitOutcome,
+};
 
 /// A bound on any single wait, so that a bug fails instead of hanging.
 const GUARD: Duration = Duration::from_secs(60);
@@ -90,6 +92,9 @@ contract!(
     expired_leases_are_requeued_then_abandoned,
     cancellation,
     events_page_in_order,
+    a_retried_batch_is_recorded_once,
+    k_values_are_claimed_leased_and_ended_like_jobs,
+    expired_k_values_are_requeued_then_abandon_their_job,
 );
 
 fn new_job(id: &str, owner: &str, key: Option<&str>) -> NewJob {
@@ -294,7 +299,8 @@ async fn claims_are_fifo_and_exclusive(b: &Backend) {
         Lease {
             job_id: "old".into(),
             replica: "r0".into(),
-            attempt: 1
+            attempt: 1,
+            unit: None,
         }
     );
     assert_eq!((c.event.seq, c.event.status()), (2, Some(JobStatus::Running)));
@@ -332,7 +338,7 @@ async fn writes_are_fenced_by_the_lease(b: &Backend) {
     insert(s, "f").await;
     let lease = s.claim_next("r1", TTL).await.unwrap().unwrap().lease;
     let stored = s
-        .append_events(&lease, &[iteration(0), iteration(1)], &progress(0))
+        .append_events(&lease, "b1", &[iteration(0), iteration(1)], &progress(0))
         .await
         .unwrap()
         .expect("the holder records");
@@ -350,7 +356,7 @@ async fn writes_are_fenced_by_the_lease(b: &Backend) {
         },
     ] {
         assert!(
-            s.append_events(&stale, &[iteration(9)], &progress(3))
+            s.append_events(&stale, "b2", &[iteration(9)], &progress(3))
                 .await
                 .unwrap()
                 .is_none()
@@ -371,7 +377,7 @@ async fn writes_are_fenced_by_the_lease(b: &Backend) {
     assert_eq!(end.status(), Some(JobStatus::Succeeded));
     // Finished: the lease holds nothing any more.
     assert!(
-        s.append_events(&lease, &[iteration(2)], &progress(3))
+        s.append_events(&lease, "b3", &[iteration(2)], &progress(3))
             .await
             .unwrap()
             .is_none()
@@ -402,7 +408,7 @@ async fn expired_leases_are_requeued_then_abandoned(b: &Backend) {
     s.claim_next("alive", TTL).await.unwrap().unwrap();
     insert(s, "x").await;
     let first = s.claim_next("dies", short).await.unwrap().unwrap().lease;
-    s.append_events(&first, &[iteration(0)], &progress(0))
+    s.append_events(&first, "b4", &[iteration(0)], &progress(0))
         .await
         .unwrap()
         .unwrap();
@@ -419,7 +425,7 @@ async fn expired_leases_are_requeued_then_abandoned(b: &Backend) {
         "{reaped:?}"
     );
     assert!(
-        s.append_events(&first, &[iteration(1)], &progress(1))
+        s.append_events(&first, "b5", &[iteration(1)], &progress(1))
             .await
             .unwrap()
             .is_none()
@@ -487,7 +493,7 @@ async fn events_page_in_order(b: &Backend) {
     let lease = s.claim_next("r", TTL).await.unwrap().unwrap().lease;
     for batch in 0..5u64 {
         let evs: Vec<NewEvent> = (0..250).map(|i| iteration(batch * 250 + i)).collect();
-        s.append_events(&lease, &evs, &progress(0)).await.unwrap().unwrap();
+        s.append_events(&lease, &format!("page{batch}"), &evs, &progress(0)).await.unwrap().unwrap();
     }
     let mut after = 0;
     let mut all = Vec::new();
@@ -504,6 +510,175 @@ async fn events_page_in_order(b: &Backend) {
     assert_gap_free(&all);
     assert_eq!(all[2].data["cycle"], 0);
     assert_eq!(all[1251].data["cycle"], 1249);
+}
+
+/// A commit whose answer was lost (the connection died after the commit) is retried with the same batch
+/// id, possibly through another replica's connections: the store returns what it recorded the first time
+/// and records nothing twice. A batch id reused for other events is refused.
+async fn a_retried_batch_is_recorded_once(b: &Backend) {
+    let s = &*b.store;
+    insert(s, "r").await;
+    let lease = s.claim_next("r1", TTL).await.unwrap().unwrap().lease;
+    let first = s
+        .append_events(&lease, "one", &[iteration(0), iteration(1)], &progress(0))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(first.iter().map(|e| e.seq).collect::<Vec<_>>(), [3, 4]);
+    for store in [b.store.clone(), b.open().await] {
+        let again = store
+            .append_events(&lease, "one", &[iteration(0), iteration(1)], &progress(1))
+            .await
+            .unwrap()
+            .expect("the holder still holds the lease");
+        assert_eq!(again, first);
+    }
+    let next = s
+        .append_events(&lease, "two", &[iteration(2)], &progress(1))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(next[0].seq, 5);
+    // The same id with other events: a caller's bug, never silently merged.
+    for other in [vec![iteration(0)], vec![iteration(0), iteration(9)]] {
+        match s.append_events(&lease, "one", &other, &progress(1)).await {
+            Err(StoreError::Corrupt(m)) => assert!(m.contains("`one`"), "{m}"),
+            r => panic!("{r:?}"),
+        }
+    }
+    let evs = all_events(s, "r").await;
+    assert_gap_free(&evs);
+    let cycles: Vec<_> = evs.iter().filter(|e| e.kind == EventKind::Iteration).map(|e| e.data["cycle"].clone()).collect();
+    assert_eq!(cycles, [json!(0), json!(1), json!(2)]);
+    // The retry's progress is the one kept.
+    assert_eq!(s.get_job("r").await.unwrap().unwrap().progress.k_done, 1);
+}
+
+async fn claim_k(store: &dyn Store, replica: &str, ttl: Duration, per_job: u32) -> Option<Lease> {
+    store
+        .claim_unit(replica, ttl, per_job)
+        .await
+        .unwrap()
+        .map(|c| c.lease)
+}
+
+/// The k values of a running job, opened by its holder, are claimed one by one by any replica (at most
+/// `per_job` of one job per replica, never one twice), their writes fenced by their own lease, their
+/// outcomes kept in k order; they end with their job.
+async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
+    let s = &*b.store;
+    let other = b.open().await;
+    insert(s, "u").await;
+    let job = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
+    assert!(claim_k(s, "r1", TTL, 5).await.is_none(), "none open yet");
+    assert!(s.open_units(&job, 3).await.unwrap());
+    assert!(s.open_units(&job, 3).await.unwrap(), "opening again changes nothing");
+    let k0 = claim_k(s, "r1", TTL, 1).await.unwrap();
+    assert_eq!((k0.unit, k0.attempt, k0.replica.as_str()), (Some(0), 1, "r1"));
+    assert!(claim_k(s, "r1", TTL, 1).await.is_none(), "r1 holds its share of the job");
+    let k1 = claim_k(&*other, "r2", TTL, 5).await.unwrap();
+    let k2 = claim_k(&*other, "r2", TTL, 5).await.unwrap();
+    assert_eq!((k1.unit, k2.unit), (Some(1), Some(2)));
+    assert!(claim_k(&*other, "r3", TTL, 5).await.is_none(), "every k is taken");
+
+    // A k's events: recorded under its lease (the job's progress is its holder's to write).
+    let ev = s
+        .append_events(&k0, "k0", &[iteration(0)], &progress(3))
+        .await
+        .unwrap()
+        .expect("the k's holder records");
+    assert_eq!(ev[0].seq, 3);
+    assert_eq!(s.get_job("u").await.unwrap().unwrap().progress.k_done, 0);
+    assert!(s.renew(&k0, TTL).await.unwrap());
+    let stale = Lease {
+        attempt: 2,
+        ..k0.clone()
+    };
+    assert!(s.append_events(&stale, "x", &[iteration(9)], &progress(0)).await.unwrap().is_none());
+    assert!(!s.renew(&stale, TTL).await.unwrap());
+    let done = UnitOutcome::Done(json!({"k_index": 0, "f4": 0.1 + 0.2, "tiny": 1e-300}));
+    assert!(!s.finish_unit(&stale, &done).await.unwrap());
+    // A k's lease cannot end, requeue or open its job.
+    assert!(s.finish(&k0, &Outcome::Cancelled).await.unwrap().is_none());
+    assert!(s.requeue(&k0, &StatusChange::new(JobStatus::Queued)).await.unwrap().is_none());
+    assert!(!s.open_units(&k0, 3).await.unwrap());
+
+    assert!(s.finish_unit(&k0, &done).await.unwrap());
+    assert!(!s.finish_unit(&k0, &done).await.unwrap(), "ended once");
+    assert!(s.append_events(&k0, "k0b", &[iteration(1)], &progress(0)).await.unwrap().is_none());
+    // Given back, a k runs again (its next attempt), and the old lease is fenced off.
+    assert!(other.release_unit(&k1).await.unwrap());
+    assert!(!other.release_unit(&k1).await.unwrap());
+    let k1b = claim_k(s, "r3", TTL, 5).await.unwrap();
+    assert_eq!((k1b.unit, k1b.attempt), (Some(1), 2));
+    assert!(other.append_events(&k1, "k1", &[iteration(1)], &progress(0)).await.unwrap().is_none());
+    let failed = UnitOutcome::Failed(JobFailure::new("infeasible", "no feasible placement at k index 1"));
+    assert!(s.finish_unit(&k1b, &failed).await.unwrap());
+    assert_eq!(
+        other.unit_outcomes("u").await.unwrap(),
+        [Some(done.clone()), Some(failed.clone()), None]
+    );
+    assert!(other.finish_unit(&k2, &done).await.unwrap());
+    assert_eq!(s.unit_outcomes("u").await.unwrap(), [Some(done.clone()), Some(failed), Some(done)]);
+    assert!(s.unit_outcomes("nope").await.unwrap().is_empty());
+
+    // A job that ends takes its k values' leases with it; its queued k values are claimed no more.
+    insert(s, "w").await;
+    let job_w = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
+    assert!(s.open_units(&job_w, 2).await.unwrap());
+    let w0 = claim_k(s, "r1", TTL, 5).await.unwrap();
+    assert_eq!(w0.job_id, "w");
+    assert!(s.finish(&job_w, &Outcome::Cancelled).await.unwrap().is_some());
+    assert!(s.append_events(&w0, "w0", &[iteration(0)], &progress(0)).await.unwrap().is_none());
+    assert!(!s.finish_unit(&w0, &UnitOutcome::Done(json!({}))).await.unwrap());
+    assert!(claim_k(s, "r1", TTL, 5).await.is_none());
+    let evs = all_events(s, "w").await;
+    assert_gap_free(&evs);
+    assert_eq!(evs.last().unwrap().status(), Some(JobStatus::Cancelled));
+    // Nor those of a job whose cancellation was requested.
+    insert(s, "c").await;
+    let job_c = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
+    assert!(s.open_units(&job_c, 2).await.unwrap());
+    assert!(matches!(s.cancel("c").await.unwrap(), CancelOutcome::Requested(_)));
+    assert!(claim_k(s, "r1", TTL, 5).await.is_none());
+}
+
+/// A k whose lease lapsed is queued again by any replica's reaper (its job is still running, with no
+/// event), the old holder's writes are refused; after `max_attempts` runs of that k the job fails
+/// `abandoned`, naming the k.
+async fn expired_k_values_are_requeued_then_abandon_their_job(b: &Backend) {
+    let s = &*b.store;
+    let short = Duration::from_millis(50);
+    insert(s, "v").await;
+    let job = s.claim_next("holder", TTL).await.unwrap().unwrap().lease;
+    assert!(s.open_units(&job, 2).await.unwrap());
+    let live = claim_k(s, "alive", TTL, 1).await.unwrap();
+    let first = claim_k(s, "dies", short, 1).await.unwrap();
+    assert_eq!((live.unit, first.unit), (Some(0), Some(1)));
+    tokio::time::sleep(short * 4).await;
+    let reaped = b.open().await.reap_expired(2).await.unwrap();
+    assert!(reaped.is_empty(), "a k's requeueing records no event: {reaped:?}");
+    assert_eq!(s.get_job("v").await.unwrap().unwrap().status, JobStatus::Running);
+    assert!(s.append_events(&first, "v1", &[iteration(0)], &progress(0)).await.unwrap().is_none());
+    assert!(s.append_events(&live, "v0", &[iteration(0)], &progress(0)).await.unwrap().is_some());
+    let second = claim_k(s, "dies-again", short, 1).await.unwrap();
+    assert_eq!((second.unit, second.attempt), (Some(1), 2));
+    tokio::time::sleep(short * 4).await;
+    let reaped = s.reap_expired(2).await.unwrap();
+    assert_eq!(reaped.len(), 1, "{reaped:?}");
+    assert_eq!((reaped[0].job_id.as_str(), reaped[0].status()), ("v", Some(JobStatus::Failed)));
+    let job = s.get_job("v").await.unwrap().unwrap();
+    let error = job.error.clone().unwrap();
+    assert_eq!(error.code, "abandoned");
+    assert!(error.message.contains("k index 1") && error.message.contains("`dies-again`"), "{}", error.message);
+    // The job has ended: the live k's writes are refused too, and its holder's.
+    assert!(s.append_events(&live, "v0b", &[iteration(1)], &progress(0)).await.unwrap().is_none());
+    assert!(s.finish(&job_lease(&job), &Outcome::Cancelled).await.unwrap().is_none());
+    assert_gap_free(&all_events(s, "v").await);
+}
+
+fn job_lease(job: &taskplace::jobs::model::JobRecord) -> Lease {
+    Lease::job(&job.id, "holder", job.attempts)
 }
 
 /// Postgres: replicas starting at once on a fresh database migrate it once (sqlx's migrator takes a
@@ -539,7 +714,8 @@ async fn postgres_replicas_starting_at_once_migrate_safely() {
         .fetch_one(&mut c)
         .await
         .unwrap();
-    assert_eq!(applied, 1);
+    let files = std::fs::read_dir("migrations/postgres").unwrap().count();
+    assert_eq!(applied as usize, files);
 }
 
 /// Postgres: an append on one replica notifies the others with the job and its last sequence number.
@@ -553,7 +729,7 @@ async fn postgres_notifies_other_replicas_of_recorded_events() {
     insert(&*b.store, "n").await;
     let lease = b.store.claim_next("r", TTL).await.unwrap().unwrap().lease;
     b.store
-        .append_events(&lease, &[iteration(0), iteration(1)], &progress(0))
+        .append_events(&lease, "b7", &[iteration(0), iteration(1)], &progress(0))
         .await
         .unwrap()
         .unwrap();

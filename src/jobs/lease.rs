@@ -48,8 +48,8 @@ impl Drop for Held {
 fn mark_lost(lease: &Lease, lost: &AtomicBool) {
     if !lost.swap(true, Ordering::Relaxed) {
         ::metrics::counter!(m::LEASES_LOST).increment(1);
-        tracing::warn!(job = %lease.job_id, attempt = lease.attempt,
-            "lost the lease of a running job (it expired and was taken back); stopping this run");
+        tracing::warn!(job = %lease.job_id, k_index = ?lease.unit, attempt = lease.attempt,
+            "lost the lease of a running job or k value (it expired and was taken back, or the job ended); stopping this run");
     }
 }
 
@@ -60,7 +60,11 @@ fn renew_period(ttl: Duration) -> Duration {
 
 /// Hold a claimed job's lease: renew it until the returned handle is dropped or released.
 pub(super) fn hold(inner: &Arc<Inner>, lease: Lease) -> Held {
-    tracing::info!(job = %lease.job_id, replica = %lease.replica, attempt = lease.attempt, "claimed a job");
+    match lease.unit {
+        None => tracing::info!(job = %lease.job_id, replica = %lease.replica, attempt = lease.attempt, "claimed a job"),
+        Some(k) => tracing::info!(job = %lease.job_id, k_index = k, replica = %lease.replica, attempt = lease.attempt,
+            "claimed a k value"),
+    }
     let held = Held {
         lease,
         lost: Arc::new(AtomicBool::new(false)),

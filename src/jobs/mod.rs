@@ -5,7 +5,9 @@
 //! - `submit` validates, then persists the job (`queued`) before returning; a full queue is
 //!   [`ServiceError::QueueFull`].
 //! - A dispatcher task claims the oldest queued job from the store whenever fewer than `max_running` run,
-//!   and runs it on the scheduler's rayon pool, which gives every running job its share of the workers;
+//!   and, while its pool has room, the k values of any replica's running jobs ([`units`]): a job's
+//!   holder computes its reference, opens its k values to every replica, and ends it once each k has
+//!   ended. Units run on the scheduler's rayon pool, which gives every job its share of the workers;
 //!   the tokio runtime never computes. Progress comes back through a
 //!   channel, is recorded in batches, then fanned out live ([`hub`]).
 //! - Cancellation sets a per-job flag that the solver polls (`Observer::cancelled`); the store keeps the
@@ -24,6 +26,7 @@ pub mod metrics;
 pub mod model;
 mod run;
 pub mod scheduler;
+mod units;
 
 use std::collections::HashMap;
 use std::sync::atomic::AtomicBool;
@@ -203,6 +206,8 @@ struct Inner {
     hub: hub::Hub,
     /// Cancel flags of the jobs this process is running.
     live: Mutex<HashMap<String, Arc<AtomicBool>>>,
+    /// The references of the jobs whose units run here.
+    preps: units::Preps,
     shutdown: CancellationToken,
     tasks: TaskTracker,
 }
@@ -225,6 +230,7 @@ impl JobService {
             wake: Notify::new(),
             hub: hub::Hub::default(),
             live: Mutex::new(HashMap::new()),
+            preps: units::Preps::default(),
             shutdown,
             tasks: TaskTracker::new(),
         });

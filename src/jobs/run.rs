@@ -16,50 +16,67 @@ use super::model::{
     BestPlacement, BestSoFar, EventKind, JobFailure, JobProgress, JobRecord, JobStatus, NewEvent, Outcome,
     StatusChange, StoredEvent,
 };
-use super::scheduler::SolveOutput;
 use crate::domain::DomainError;
 use crate::domain::error::from_json_value;
 use crate::domain::solve::{KOptimum, Observer, Progress};
 use crate::domain::spec::JobSpec;
 use crate::store::Claimed;
 
-/// Claim queued jobs while fewer than `max_running` run.
+/// Claim queued jobs while fewer than `max_running` run, and k values of open jobs (any replica's)
+/// while this replica's pool has room: at most `workers` of one job (a share of its slots, so that one
+/// job's k values spread over the replicas) and `workers × max_running` in all (the pool's threads).
 pub(super) async fn dispatch(inner: Arc<Inner>) {
-    let slots = Arc::new(Semaphore::new(inner.config.max_running.max(1)));
+    let workers = inner.config.workers.max(1);
+    let max_running = inner.config.max_running.max(1);
+    let jobs = Arc::new(Semaphore::new(max_running));
+    let units = Arc::new(Semaphore::new(workers * max_running));
+    let (replica, ttl) = (&inner.config.replica_id, inner.config.lease_ttl);
     loop {
-        let permit = tokio::select! {
-            p = slots.clone().acquire_owned() => p.expect("semaphore never closed"),
-            _ = inner.shutdown.cancelled() => return,
-        };
-        let claimed = loop {
-            if inner.shutdown.is_cancelled() {
-                return;
-            }
-            match inner
-                .store
-                .claim_next(&inner.config.replica_id, inner.config.lease_ttl)
-                .await
-            {
-                Ok(Some(c)) => break c,
+        if inner.shutdown.is_cancelled() {
+            return;
+        }
+        let mut claimed = false;
+        if let Ok(permit) = jobs.clone().try_acquire_owned() {
+            match inner.store.claim_next(replica, ttl).await {
+                Ok(Some(c)) => {
+                    claimed = true;
+                    inner.tasks.spawn(run_job(inner.clone(), c, permit));
+                }
                 Ok(None) => {}
                 Err(e) => tracing::warn!(error = %e, "cannot claim a job"),
             }
-            // Woken by a submission; the timeout also picks up jobs queued by another replica.
-            tokio::select! {
-                _ = inner.wake.notified() => {}
-                _ = tokio::time::sleep(Duration::from_secs(1)) => {}
-                _ = inner.shutdown.cancelled() => return,
+        }
+        if let Ok(permit) = units.clone().try_acquire_owned() {
+            match inner.store.claim_unit(replica, ttl, workers as u32).await {
+                Ok(Some(u)) => {
+                    claimed = true;
+                    inner.tasks.spawn(super::units::run_unit(inner.clone(), u, permit));
+                }
+                Ok(None) => {}
+                Err(e) => tracing::warn!(error = %e, "cannot claim a k value"),
             }
-        };
-        let i = inner.clone();
-        inner.tasks.spawn(run_job(i, claimed, permit));
+        }
+        if claimed {
+            continue;
+        }
+        // Woken by a submission, a job's k values opening or a run ending here; the timeout picks up
+        // jobs and k values of other replicas.
+        tokio::select! {
+            _ = inner.wake.notified() => {}
+            _ = tokio::time::sleep(CLAIM_POLL) => {}
+            _ = inner.shutdown.cancelled() => return,
+        }
     }
 }
 
+/// How often an idle replica looks for work that another replica queued or opened: the delay before a
+/// replica joins another's job.
+const CLAIM_POLL: Duration = Duration::from_millis(250);
+
 /// Tracks a job's progress from its events (including those of an earlier, interrupted attempt).
 #[derive(Default)]
-struct ProgressTracker {
-    progress: JobProgress,
+pub(super) struct ProgressTracker {
+    pub(super) progress: JobProgress,
     evaluations: std::collections::BTreeMap<usize, u64>,
     /// The last iteration event recorded of each k, by its number in the k's search (`step`): a rerun
     /// reports the same numbers for the same search, so anything up to it is recorded already (or was
@@ -72,8 +89,19 @@ struct ProgressTracker {
 }
 
 impl ProgressTracker {
+    /// A tracker of a job of `k_total` k values with nothing seen yet.
+    pub(super) fn new(k_total: u32) -> ProgressTracker {
+        ProgressTracker {
+            progress: JobProgress {
+                k_total,
+                ..Default::default()
+            },
+            ..Default::default()
+        }
+    }
+
     /// Account for an event; false if an earlier attempt already recorded it.
-    fn ingest(&mut self, p: &Progress) -> bool {
+    pub(super) fn ingest(&mut self, p: &Progress) -> bool {
         match p {
             Progress::Iteration(e) => {
                 if self.last_step.get(&e.k_index).is_some_and(|&s| e.step <= s) {
@@ -130,14 +158,14 @@ impl ProgressTracker {
         }
     }
 
-    fn best_so_far(&self) -> BestSoFar {
+    pub(super) fn best_so_far(&self) -> BestSoFar {
         BestSoFar {
             per_k: self.per_k.values().cloned().collect(),
             best: self.best.clone(),
         }
     }
 
-    fn replay(&mut self, ev: &StoredEvent) {
+    pub(super) fn replay(&mut self, ev: &StoredEvent) {
         let p = match ev.kind {
             EventKind::Iteration => serde_json::from_value(ev.data.clone()).ok().map(Progress::Iteration),
             EventKind::KDone => serde_json::from_value(ev.data.clone()).ok().map(Progress::KDone),
@@ -150,7 +178,7 @@ impl ProgressTracker {
 }
 
 /// What the solver sees: progress goes to a channel, cancellation is a flag or the shutdown.
-struct JobObserver {
+pub(super) struct JobObserver {
     tx: mpsc::Sender<Progress>,
     cancel: Arc<AtomicBool>,
     held: Arc<Held>,
@@ -169,6 +197,24 @@ const NONE_YET: u64 = u64::MAX;
 const STEP_EVENT_INTERVAL: Duration = Duration::from_millis(50);
 
 impl JobObserver {
+    pub(super) fn new(
+        tx: mpsc::Sender<Progress>,
+        cancel: Arc<AtomicBool>,
+        held: Arc<Held>,
+        timed_out: Arc<AtomicBool>,
+        shutdown: CancellationToken,
+    ) -> JobObserver {
+        JobObserver {
+            tx,
+            cancel,
+            held,
+            timed_out,
+            shutdown,
+            last_iteration: AtomicU64::new(NONE_YET),
+            started: Instant::now(),
+        }
+    }
+
     /// Whether an event goes on: every cycle end, k_done and feasibility event; a step only if none went
     /// for `STEP_EVENT_INTERVAL`. The wall clock decides only which steps are shown, never the result.
     fn passes(&self, event: &Progress) -> bool {
@@ -214,7 +260,7 @@ pub(super) fn panic_message(p: &Box<dyn std::any::Any + Send>) -> String {
         .unwrap_or_else(|| "unknown panic".into())
 }
 
-fn failure(e: &DomainError) -> JobFailure {
+pub(super) fn failure(e: &DomainError) -> JobFailure {
     let (code, field) = match e {
         DomainError::Spec(s) => ("invalid_input", Some(s.field.clone()).filter(|f| !f.is_empty())),
         DomainError::UnknownRobot(_) => ("unknown_robot", Some("robot".to_string())),
@@ -228,7 +274,7 @@ fn failure(e: &DomainError) -> JobFailure {
     }
 }
 
-fn internal(message: String) -> JobFailure {
+pub(super) fn internal(message: String) -> JobFailure {
     JobFailure::new("internal", message)
 }
 
@@ -302,7 +348,27 @@ async fn run_job(inner: Arc<Inner>, claimed: Claimed, _slot: OwnedSemaphorePermi
     inner.wake.notify_one();
 }
 
-/// Run the solver and record its events; `None` when it was stopped by the shutdown.
+/// Replay the events an earlier attempt recorded into `tracker`, so that they are not recorded twice.
+pub(super) async fn replay_log(inner: &Inner, id: &str, tracker: &mut ProgressTracker) {
+    let mut after = 0;
+    loop {
+        match inner.store.events_after(id, after, 1000).await {
+            Ok(b) if b.is_empty() => break,
+            Ok(b) => {
+                after = b.last().map_or(after, |e| e.seq);
+                b.iter().for_each(|e| tracker.replay(e));
+            }
+            Err(e) => {
+                tracing::warn!(job = %id, error = %e, "cannot read earlier events");
+                break;
+            }
+        }
+    }
+}
+
+/// Run the job as its holder: its reference on this replica, then its k values as units that any
+/// replica claims ([`super::units`]; this one too), then its end once every k has ended. `None` when
+/// it was stopped by the shutdown.
 async fn solve_and_record(
     inner: &Arc<Inner>,
     rec: &JobRecord,
@@ -321,54 +387,91 @@ async fn solve_and_record(
             k_total: rec.progress.k_total,
             ..Default::default()
         };
-        let mut after = 0;
-        loop {
-            match inner.store.events_after(id, after, 1000).await {
-                Ok(b) if b.is_empty() => break,
-                Ok(b) => {
-                    after = b.last().map_or(after, |e| e.seq);
-                    b.iter().for_each(|e| tracker.replay(e));
-                }
-                Err(e) => {
-                    tracing::warn!(job = %id, error = %e, "cannot read earlier events");
-                    break;
-                }
-            }
-        }
+        replay_log(inner, id, &mut tracker).await;
     }
-
-    let (tx, mut rx) = mpsc::channel::<Progress>(1024);
-    let (done_tx, done_rx) = oneshot::channel::<SolveOutput>();
-    let timed_out = Arc::new(AtomicBool::new(false));
-    let observer = JobObserver {
-        tx,
-        cancel: cancel.clone(),
-        held: held.clone(),
-        timed_out: timed_out.clone(),
-        shutdown: inner.shutdown.clone(),
-        last_iteration: AtomicU64::new(NONE_YET),
-        started: Instant::now(),
-    };
     let timeout = inner.config.limits.job_timeout;
-    // One timer for the whole run (never with --job-timeout off).
+    // One deadline for the whole run (none with --job-timeout off).
+    let deadline = timeout.map(|t| tokio::time::Instant::now() + t);
+    let timed_out = Arc::new(AtomicBool::new(false));
+    let prep = inner.preps.get(id, spec);
+
+    // The reference (METHOD §6), with this replica's share of the workers; its search's steps are
+    // recorded as a single process records them.
+    let (tx, mut rx) = mpsc::channel::<Progress>(1024);
+    let (done_tx, done_rx) = oneshot::channel();
+    let observer = JobObserver::new(tx, cancel.clone(), held.clone(), timed_out.clone(), inner.shutdown.clone());
+    let p = prep.clone();
+    inner.scheduler.run(
+        id,
+        Arc::new(observer),
+        move |obs| p.prepared(obs).map(|p| p.k_count()),
+        move |r| {
+            let _ = done_tx.send(r);
+        },
+    );
+    record_run(inner, held, &mut tracker, &mut rx, cancel, &timed_out, deadline).await;
+    let k_count = match done_rx.await {
+        Ok(Ok(Ok(n))) => n,
+        Ok(Ok(Err(e))) => return stopped_or_failed(inner, &e, cancel, &timed_out, timeout, &tracker),
+        Ok(Err(p)) => return Some(Outcome::Failed(internal(format!("the solver panicked: {}", panic_message(&p))))),
+        Err(_) => return Some(Outcome::Failed(internal("the worker pool dropped the job".into()))),
+    };
+    super::units::await_units(inner, held, &prep, k_count, cancel, &timed_out, deadline, timeout).await
+}
+
+/// What a run that stopped with `e` ends with: cancelled, timed out, failed, or `None` (the shutdown
+/// stopped it: it runs again).
+pub(super) fn stopped_or_failed(
+    inner: &Inner,
+    e: &DomainError,
+    cancel: &AtomicBool,
+    timed_out: &AtomicBool,
+    timeout: Option<Duration>,
+    tracker: &ProgressTracker,
+) -> Option<Outcome> {
+    let user_cancelled = cancel.load(Ordering::Relaxed);
+    Some(match e {
+        DomainError::Cancelled if timed_out.load(Ordering::Relaxed) && !user_cancelled => timeout_failure(timeout, tracker),
+        DomainError::Cancelled if user_cancelled => Outcome::Cancelled,
+        DomainError::Cancelled if inner.shutdown.is_cancelled() => return None,
+        e => Outcome::Failed(failure(e)),
+    })
+}
+
+pub(super) fn timeout_failure(timeout: Option<Duration>, tracker: &ProgressTracker) -> Outcome {
+    let secs = timeout.map_or(0.0, |t| t.as_secs_f64());
+    Outcome::Failed(JobFailure {
+        best_so_far: Some(tracker.best_so_far()),
+        ..JobFailure::new(
+            "timeout",
+            format!(
+                "the job ran longer than this server's limit of {secs} s (--job-timeout); best_so_far has what it had found"
+            ),
+        )
+    })
+}
+
+/// Record what a unit of work reports until it has ended (its observer dropped the channel), polling
+/// for a cancellation requested through another replica and marking the run timed out at `deadline`.
+pub(super) async fn record_run(
+    inner: &Arc<Inner>,
+    held: &Held,
+    tracker: &mut ProgressTracker,
+    rx: &mut mpsc::Receiver<Progress>,
+    cancel: &AtomicBool,
+    timed_out: &AtomicBool,
+    deadline: Option<tokio::time::Instant>,
+) {
+    let id = &held.lease.job_id;
     let limit = async move {
-        match timeout {
-            Some(t) => tokio::time::sleep(t).await,
+        match deadline {
+            Some(d) => tokio::time::sleep_until(d).await,
             None => std::future::pending().await,
         }
     };
     tokio::pin!(limit);
-    // The job's fair share of the workers; the observer is dropped once every unit has ended, which
-    // ends the loop below.
-    inner.scheduler.solve(spec, Arc::new(observer), move |r| {
-        let _ = done_tx.send(r);
-    });
-
     let mut buf = Vec::with_capacity(256);
-    // Events not yet recorded because the store failed; retried with the next batch. Bounded: past the
-    // bound, iteration events are dropped (k_done ones are kept: the result does not depend on them, but
-    // a client following the job does).
-    let mut pending: Vec<NewEvent> = Vec::new();
+    let mut pending = Pending::default();
     let mut poll = tokio::time::interval(Duration::from_millis(500));
     loop {
         tokio::select! {
@@ -376,7 +479,7 @@ async fn solve_and_record(
                 if n == 0 {
                     break;
                 }
-                pending.extend(
+                pending.push(
                     buf.drain(..)
                         .filter(|p| tracker.ingest(p))
                         .map(|p| match p {
@@ -390,7 +493,7 @@ async fn solve_and_record(
                 record(inner, held, &mut pending, &tracker.progress).await;
             }
             _ = &mut limit, if !timed_out.load(Ordering::Relaxed) => {
-                tracing::warn!(job = %id, timeout = ?timeout, "the job reached its wall-clock limit");
+                tracing::warn!(job = %id, "the job reached its wall-clock limit (--job-timeout)");
                 timed_out.store(true, Ordering::Relaxed);
             }
             _ = poll.tick() => {
@@ -404,9 +507,9 @@ async fn solve_and_record(
             }
         }
     }
-    // What the solver sent last must be recorded before the terminal status.
+    // What the solver sent last must be recorded before what follows (a k's end, the job's end).
     let mut backoff = Duration::from_millis(200);
-    while !pending.is_empty() && !inner.shutdown.is_cancelled() {
+    while !pending.is_empty() && !inner.shutdown.is_cancelled() && !held.is_lost() {
         record(inner, held, &mut pending, &tracker.progress).await;
         if !pending.is_empty() {
             tokio::select! {
@@ -416,61 +519,75 @@ async fn solve_and_record(
             backoff = (backoff * 2).min(Duration::from_secs(5));
         }
     }
+}
 
-    let user_cancelled = cancel.load(Ordering::Relaxed);
-    Some(match done_rx.await {
-        Ok(Ok(Ok(result))) => Outcome::Succeeded(to_json(&result)),
-        Ok(Ok(Err(DomainError::Cancelled))) if timed_out.load(Ordering::Relaxed) && !user_cancelled => {
-            let secs = timeout.map_or(0.0, |t| t.as_secs_f64());
-            Outcome::Failed(JobFailure {
-                best_so_far: Some(tracker.best_so_far()),
-                ..JobFailure::new(
-                    "timeout",
-                    format!(
-                        "the job ran longer than this server's limit of {secs} s (--job-timeout); best_so_far has what it had found"
-                    ),
-                )
-            })
+/// Events not yet known to be recorded. They go to the store in batches whose id and content are fixed
+/// from their first attempt on, one batch in flight at a time: when a commit succeeded but its answer was
+/// lost, the retry names the same batch and the store returns what it recorded instead of recording it
+/// twice (issue 11). Events that come meanwhile wait in `next`, bounded: past the bound, its oldest
+/// iteration events are dropped (k_done ones are kept: the result does not depend on them, but a client
+/// following the job does). A batch in flight is never edited, since it may be recorded already.
+#[derive(Default)]
+struct Pending {
+    in_flight: Option<(String, Vec<NewEvent>)>,
+    next: Vec<NewEvent>,
+}
+
+impl Pending {
+    fn is_empty(&self) -> bool {
+        self.in_flight.is_none() && self.next.is_empty()
+    }
+
+    fn len(&self) -> usize {
+        self.in_flight.as_ref().map_or(0, |(_, b)| b.len()) + self.next.len()
+    }
+
+    fn push(&mut self, events: impl IntoIterator<Item = NewEvent>) {
+        self.next.extend(events);
+        if self.next.len() > MAX_PENDING_EVENTS {
+            let before = self.next.len();
+            let mut excess = before - MAX_PENDING_EVENTS;
+            self.next.retain(|ev| {
+                if excess > 0 && ev.kind == EventKind::Iteration {
+                    excess -= 1;
+                    false
+                } else {
+                    true
+                }
+            });
+            tracing::warn!(dropped = before - self.next.len(), "dropped unrecorded iteration events");
         }
-        Ok(Ok(Err(DomainError::Cancelled))) if user_cancelled => Outcome::Cancelled,
-        Ok(Ok(Err(DomainError::Cancelled))) if inner.shutdown.is_cancelled() => return None,
-        Ok(Ok(Err(e))) => Outcome::Failed(failure(&e)),
-        Ok(Err(p)) => Outcome::Failed(internal(format!("the solver panicked: {}", panic_message(&p)))),
-        Err(_) => Outcome::Failed(internal("the worker pool dropped the job".into())),
-    })
+    }
+
+    /// The batch to send: the one in flight, else the waiting events as a new batch.
+    fn batch(&mut self) -> Option<&(String, Vec<NewEvent>)> {
+        if self.in_flight.is_none() && !self.next.is_empty() {
+            let id = uuid::Uuid::new_v4().simple().to_string();
+            self.in_flight = Some((id, std::mem::take(&mut self.next)));
+        }
+        self.in_flight.as_ref()
+    }
 }
 
 /// Record the pending events (with the progress they lead to); on failure keep them for the next try.
 /// Refused (the lease was lost): they are dropped, and the run stops.
-async fn record(inner: &Arc<Inner>, held: &Held, pending: &mut Vec<NewEvent>, progress: &JobProgress) {
-    if pending.is_empty() {
-        return;
-    }
+async fn record(inner: &Arc<Inner>, held: &Held, pending: &mut Pending, progress: &JobProgress) {
     let id = &held.lease.job_id;
-    match inner.store.append_events(&held.lease, pending, progress).await {
-        Ok(Some(stored)) => {
-            pending.clear();
-            stored.iter().for_each(|e| inner.hub.publish(e));
-        }
-        Ok(None) => {
-            pending.clear();
-            held.mark_lost();
-        }
-        Err(e) => {
-            ::metrics::counter!(m::STORE_ERRORS, "op" => "append_events").increment(1);
-            tracing::warn!(job = %id, error = %e, pending = pending.len(), "cannot record progress; will retry");
-            if pending.len() > MAX_PENDING_EVENTS {
-                let before = pending.len();
-                let mut excess = before - MAX_PENDING_EVENTS;
-                pending.retain(|ev| {
-                    if excess > 0 && ev.kind == EventKind::Iteration {
-                        excess -= 1;
-                        false
-                    } else {
-                        true
-                    }
-                });
-                tracing::warn!(job = %id, dropped = before - pending.len(), "dropped unrecorded iteration events");
+    while let Some((batch, events)) = pending.batch() {
+        match inner.store.append_events(&held.lease, batch, events, progress).await {
+            Ok(Some(stored)) => {
+                pending.in_flight = None;
+                stored.iter().for_each(|e| inner.hub.publish(e));
+            }
+            Ok(None) => {
+                *pending = Pending::default();
+                held.mark_lost();
+                return;
+            }
+            Err(e) => {
+                ::metrics::counter!(m::STORE_ERRORS, "op" => "append_events").increment(1);
+                tracing::warn!(job = %id, error = %e, pending = pending.len(), "cannot record progress; will retry");
+                return;
             }
         }
     }
@@ -479,6 +596,6 @@ async fn record(inner: &Arc<Inner>, held: &Held, pending: &mut Vec<NewEvent>, pr
 /// Most events kept in memory while the store cannot record them.
 const MAX_PENDING_EVENTS: usize = 20_000;
 
-fn to_json<T: serde::Serialize>(v: &T) -> serde_json::Value {
+pub(super) fn to_json<T: serde::Serialize>(v: &T) -> serde_json::Value {
     serde_json::to_value(v).unwrap_or_else(|e| serde_json::json!({ "error": e.to_string() }))
 }

@@ -1,36 +1,32 @@
 //! The compute pool, shared fairly between running jobs, and the separate lane of `evaluate`.
 //!
-//! A job is a chain of units of work: [`solve::prepare`] (validation, reference placement), then one
-//! [`Prepared::run_k`] per k, then [`Prepared::finish`] in whichever unit ends last. The pool has
-//! `workers` *slots*: a unit computes only while it holds one. A free slot goes to the job holding the
-//! fewest (the one served longest ago on a tie), so each of n running jobs gets ⌈workers / n⌉ or
-//! ⌊workers / n⌋ of them, re-balanced as jobs start and end; a job with fewer units than its share leaves
-//! the rest to the others.
+//! A job is a set of units of work ([`Scheduler::run`]): [`prepare`](crate::domain::solve::prepare)
+//! (validation, reference placement), one [`run_k`](crate::domain::solve::Prepared::run_k) per k
+//! (claimed from the store, by this replica or another: [`super::units`]), then
+//! [`finish`](crate::domain::solve::Prepared::finish). The units of one job on this replica share a
+//! *lane*. The pool has `workers` *slots*: a unit computes only while it holds one. A free slot goes to
+//! the lane holding the fewest (the one served longest ago on a tie), so each of n running jobs gets
+//! ⌈workers / n⌉ or ⌊workers / n⌋ of them, re-balanced as jobs start and end; a job with fewer units than
+//! its share leaves the rest to the others.
 //!
 //! A new job must not wait for the k values already running, which may take seconds each. So a unit
 //! also gives its slot back in the middle of its k: when a job holds two slots more than another job
 //! that waits, the first of its units to reach a checkpoint (polled between objective evaluations,
 //! [`Observer::cancelled`]) hands its slot over and waits, its thread parked, until a slot is free for
-//! it again. A parked unit costs a thread but no CPU, so the pool has `workers × max_running` threads
-//! of which at most `workers` compute.
+//! it again. A parked unit costs a thread but no CPU.
 //!
 //! Nothing computed depends on this: a k's result depends only on the job and the k's index, so the
 //! result is the same bit for bit whatever share a job gets or when it is paused.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 
-use crate::domain::DomainError;
-use crate::domain::solve::{self, KOptimum, Observer, Prepared, Progress, SolveResult};
-use crate::domain::spec::JobSpec;
+use crate::domain::solve::{Observer, Progress};
 use crate::error::ServiceError;
-
-/// What a solve ends with: a panic of one of its units, or the solver's answer.
-pub type SolveOutput = std::thread::Result<Result<SolveResult, DomainError>>;
 
 /// The observer a job gives the scheduler: it lives as long as the job's units.
 pub type JobObserverArc = Arc<dyn Observer + Send + Sync>;
@@ -61,6 +57,8 @@ struct State {
     clock: u64,
     /// Slots handed over in the middle of a unit (for the tests).
     handovers: u64,
+    /// The lane of each job that runs units through [`Scheduler::run`].
+    keys: HashMap<String, u64>,
 }
 
 type Unit = Box<dyn FnOnce(&Slot) + Send>;
@@ -78,6 +76,8 @@ struct Lane {
     pending: VecDeque<Unit>,
     /// `clock` when the lane last got a slot.
     served: u64,
+    /// The job's id, for a lane of [`Scheduler::run`].
+    key: Option<String>,
 }
 
 impl Lane {
@@ -134,17 +134,6 @@ impl Slot {
         }
         sh.update_rebalance(&st);
     }
-
-    /// Queue more units of this unit's job (they get slots like any other).
-    fn push(&self, units: impl IntoIterator<Item = Unit>) {
-        let mut st = self.shared.lock();
-        st.lanes
-            .get_mut(&self.lane)
-            .expect("a running unit's lane exists")
-            .pending
-            .extend(units);
-        self.shared.fill(&mut st);
-    }
 }
 
 /// Gives the slot back when the unit ends, however it ends.
@@ -156,8 +145,10 @@ impl Drop for Release<'_> {
         let mut st = sh.lock();
         let lane = st.lanes.get_mut(&self.0.lane).expect("a running unit's lane exists");
         lane.held -= 1;
-        if lane.is_empty() {
-            st.lanes.remove(&self.0.lane);
+        if lane.is_empty()
+            && let Some(key) = st.lanes.remove(&self.0.lane).and_then(|l| l.key)
+        {
+            st.keys.remove(&key);
         }
         st.busy -= 1;
         sh.fill(&mut st);
@@ -226,8 +217,10 @@ impl Scheduler {
     pub fn new(workers: usize, max_running: usize) -> Result<Scheduler, ServiceError> {
         let workers = workers.max(1);
         let pool = rayon::ThreadPoolBuilder::new()
-            // Each running job may have up to `workers` units on threads (computing or parked).
-            .num_threads(workers * max_running.max(1))
+            // Each running job may have up to `workers` units on threads (computing or parked): the
+            // dispatcher claims at most `workers × max_running` k values; plus one reference or end
+            // per job this replica holds, so that no unit granted a slot waits for a thread.
+            .num_threads((workers + 1) * max_running.max(1))
             .thread_name(|i| format!("taskplace-worker-{i}"))
             .build()
             .map_err(|e| ServiceError::Internal(format!("worker pool: {e}")))?;
@@ -241,139 +234,67 @@ impl Scheduler {
             }),
         })
     }
+}
 
-    /// Solve a job with its fair share of the pool; `done` gets the outcome once every unit has ended
-    /// (after which the scheduler holds nothing of the job, its observer included).
-    pub fn solve(&self, spec: JobSpec, observer: JobObserverArc, done: impl FnOnce(SolveOutput) + Send + 'static) {
-        let job = Arc::new(JobRun {
-            spec,
-            observer,
-            aborted: AtomicBool::new(false),
-            done: Mutex::new(Some(Box::new(done))),
+impl Scheduler {
+    /// Run one unit of work of the job `job` (its reference, one of its k values, or its end) with the
+    /// job's fair share of the pool: the units of one job on this replica share one lane, however they
+    /// were claimed. `work` gets an observer that forwards to `observer` and also hands the slot over at
+    /// its checkpoints; `done` gets what `work` returned (or its panic), after `observer` is dropped.
+    pub fn run<T: Send + 'static>(
+        &self,
+        job: &str,
+        observer: JobObserverArc,
+        work: impl FnOnce(&dyn Observer) -> T + Send + 'static,
+        done: impl FnOnce(std::thread::Result<T>) + Send + 'static,
+    ) {
+        let unit: Unit = Box::new(move |slot: &Slot| {
+            let r = {
+                let obs = SlotObserver {
+                    observer: &*observer,
+                    slot,
+                };
+                catch_unwind(AssertUnwindSafe(|| work(&obs)))
+            };
+            drop(observer);
+            done(r);
         });
         let mut st = self.shared.lock();
-        let id = st.next_lane;
-        st.next_lane += 1;
-        let mut lane = Lane::default();
-        lane.pending.push_back(Box::new(move |slot: &Slot| job.prepare(slot)));
-        st.lanes.insert(id, lane);
+        let id = match st.keys.get(job) {
+            Some(&id) => id,
+            None => {
+                let id = st.next_lane;
+                st.next_lane += 1;
+                st.keys.insert(job.to_string(), id);
+                st.lanes.insert(
+                    id,
+                    Lane {
+                        key: Some(job.to_string()),
+                        ..Lane::default()
+                    },
+                );
+                id
+            }
+        };
+        st.lanes.get_mut(&id).expect("just found or made").pending.push_back(unit);
         self.shared.fill(&mut st);
     }
 }
 
-/// Where a job's outcome goes.
-type Done = Box<dyn FnOnce(SolveOutput) + Send>;
-
-/// One job's run, shared by its units.
-struct JobRun {
-    spec: JobSpec,
-    observer: JobObserverArc,
-    /// Set when a unit panicked: the others stop at their next checkpoint.
-    aborted: AtomicBool,
-    done: Mutex<Option<Done>>,
-}
-
-/// The observer of one unit: the job's, plus the slot's checkpoint and the job's abort.
-struct UnitObserver<'a> {
-    job: &'a JobRun,
+/// The observer of a unit of [`Scheduler::run`]: its job's, plus the slot's checkpoint.
+struct SlotObserver<'a> {
+    observer: &'a (dyn Observer + Send + Sync),
     slot: &'a Slot,
 }
 
-impl Observer for UnitObserver<'_> {
+impl Observer for SlotObserver<'_> {
     fn on_progress(&self, event: &Progress) {
-        self.job.observer.on_progress(event);
+        self.observer.on_progress(event);
     }
 
     fn cancelled(&self) -> bool {
         self.slot.checkpoint();
-        self.job.stopped()
-    }
-}
-
-/// The k phase of a job: its reference, and each k's outcome as it comes.
-struct KPhase {
-    job: Arc<JobRun>,
-    prepared: Prepared,
-    per_k: Vec<Mutex<Option<Result<KOptimum, DomainError>>>>,
-    remaining: AtomicUsize,
-    panic: Mutex<Option<Box<dyn std::any::Any + Send>>>,
-}
-
-impl JobRun {
-    fn stopped(&self) -> bool {
-        self.aborted.load(Ordering::Relaxed) || self.observer.cancelled()
-    }
-
-    fn end(&self, out: SolveOutput) {
-        let done = self.done.lock().unwrap_or_else(|p| p.into_inner()).take();
-        if let Some(done) = done {
-            done(out);
-        }
-    }
-
-    /// The first unit: validation and the reference; then one unit per k.
-    fn prepare(self: Arc<Self>, slot: &Slot) {
-        let obs = UnitObserver { job: &self, slot };
-        let prepared = match catch_unwind(AssertUnwindSafe(|| solve::prepare(&self.spec, &obs))) {
-            Ok(Ok(p)) => p,
-            Ok(Err(e)) => return self.end(Ok(Err(e))),
-            Err(p) => return self.end(Err(p)),
-        };
-        let n = prepared.k_count();
-        let phase = Arc::new(KPhase {
-            job: self.clone(),
-            prepared,
-            per_k: (0..n).map(|_| Mutex::new(None)).collect(),
-            remaining: AtomicUsize::new(n),
-            panic: Mutex::new(None),
-        });
-        slot.push((0..n).map(|k_index| {
-            let phase = phase.clone();
-            Box::new(move |slot: &Slot| phase.run_k(k_index, slot)) as Unit
-        }));
-    }
-}
-
-impl KPhase {
-    fn run_k(&self, k_index: usize, slot: &Slot) {
-        let job = &self.job;
-        let outcome = if job.stopped() {
-            // Cancelled, timed out or aborted before this k started: nothing to compute.
-            Err(DomainError::Cancelled)
-        } else {
-            let obs = UnitObserver { job, slot };
-            match catch_unwind(AssertUnwindSafe(|| self.prepared.run_k(k_index, &obs))) {
-                Ok(r) => r,
-                Err(p) => {
-                    job.aborted.store(true, Ordering::Relaxed);
-                    self.panic.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(p);
-                    Err(DomainError::Cancelled)
-                }
-            }
-        };
-        *self.per_k[k_index].lock().unwrap_or_else(|p| p.into_inner()) = Some(outcome);
-        if self.remaining.fetch_sub(1, Ordering::AcqRel) == 1 {
-            job.end(self.outcome());
-        }
-    }
-
-    /// Once every k has ended: a panic if one panicked, else the first error in k order (as
-    /// [`solve::solve`] reports it), else the result.
-    fn outcome(&self) -> SolveOutput {
-        if let Some(p) = self.panic.lock().unwrap_or_else(|p| p.into_inner()).take() {
-            return Err(p);
-        }
-        let per_k: Result<Vec<KOptimum>, DomainError> = self
-            .per_k
-            .iter()
-            .map(|r| {
-                r.lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .take()
-                    .expect("every k has ended")
-            })
-            .collect();
-        catch_unwind(AssertUnwindSafe(|| per_k.and_then(|v| self.prepared.finish(v))))
+        self.observer.cancelled()
     }
 }
 
@@ -438,8 +359,10 @@ mod tests {
     use std::time::{Duration, Instant};
 
     use super::*;
+    use crate::domain::DomainError;
     use crate::domain::error::from_json_value;
-    use crate::domain::solve::NoObserver;
+    use crate::domain::solve::{self, KOptimum, NoObserver, SolveResult};
+    use crate::domain::spec::JobSpec;
 
     fn exp1(k: serde_json::Value, optimizer: serde_json::Value) -> JobSpec {
         let mut v: serde_json::Value = serde_json::from_str(include_str!("../../examples/experiment1.json")).unwrap();
@@ -472,9 +395,53 @@ mod tests {
         }
     }
 
-    fn start(s: &Scheduler, spec: JobSpec, obs: Arc<Watch>) -> mpsc::Receiver<SolveOutput> {
+    type SolveOutput = std::thread::Result<Result<SolveResult, DomainError>>;
+
+    /// Run `work` as a unit of `job` on the pool; the receiver gets its outcome.
+    fn on<T: Send + 'static>(
+        s: &Scheduler,
+        job: &str,
+        obs: &JobObserverArc,
+        work: impl FnOnce(&dyn Observer) -> T + Send + 'static,
+    ) -> mpsc::Receiver<std::thread::Result<T>> {
         let (tx, rx) = mpsc::channel();
-        s.solve(spec, obs, move |r| tx.send(r).unwrap());
+        s.run(job, obs.clone(), work, move |r| {
+            let _ = tx.send(r);
+        });
+        rx
+    }
+
+    /// A job as the service runs it on one replica: its reference, then every k, then its end, each a
+    /// unit of the job's lane; the first failure in k order, as `solve` reports it.
+    fn solve_units(s: &Scheduler, job: &str, spec: JobSpec, obs: JobObserverArc) -> SolveOutput {
+        let prepared = match on(s, job, &obs, move |o| solve::prepare(&spec, o)).recv().unwrap()? {
+            Ok(p) => Arc::new(p),
+            Err(e) => return Ok(Err(e)),
+        };
+        let ks: Vec<_> = (0..prepared.k_count())
+            .map(|k| {
+                let p = prepared.clone();
+                on(s, job, &obs, move |o| p.run_k(k, o))
+            })
+            .collect();
+        let per_k: Vec<std::thread::Result<Result<KOptimum, DomainError>>> =
+            ks.into_iter().map(|rx| rx.recv().unwrap()).collect();
+        let mut optima = Vec::new();
+        for r in per_k {
+            match r? {
+                Ok(k) => optima.push(k),
+                Err(e) => return Ok(Err(e)),
+            }
+        }
+        on(s, job, &obs, move |_| prepared.finish(optima)).recv().unwrap()
+    }
+
+    fn start(s: &Arc<Scheduler>, job: &'static str, spec: JobSpec, obs: Arc<Watch>) -> mpsc::Receiver<SolveOutput> {
+        let (tx, rx) = mpsc::channel();
+        let s = s.clone();
+        std::thread::spawn(move || {
+            let _ = tx.send(solve_units(&s, job, spec, obs));
+        });
         rx
     }
 
@@ -486,18 +453,18 @@ mod tests {
     fn a_job_sharing_the_pool_gets_the_result_it_gets_alone() {
         let spec = exp1(serde_json::json!([0.2, 0.9, 0.5]), serde_json::json!({"seed": 3}));
         let alone = solve::solve(&spec, &NoObserver).unwrap();
-        let s = Scheduler::new(2, 2).unwrap();
+        let s = Arc::new(Scheduler::new(2, 2).unwrap());
         // A long job takes the pool first; ours shares it, paused and resumed at the scheduler's will.
         let big = exp1(
             serde_json::json!([0.0, 0.1, 0.3, 0.6, 0.8, 1.0]),
             serde_json::json!({"max_cycles": 10000, "patience": 1000, "seed": 1}),
         );
         let big_watch = Watch::new();
-        let big_rx = start(&s, big, big_watch.clone());
+        let big_rx = start(&s, "big", big, big_watch.clone());
         while big_watch.first_cycle.lock().unwrap().is_none() {
             std::thread::sleep(Duration::from_millis(5));
         }
-        let shared = json(start(&s, spec, Watch::new()).recv().unwrap());
+        let shared = json(start(&s, "small", spec, Watch::new()).recv().unwrap());
         assert_eq!(shared, serde_json::to_string(&alone).unwrap());
         // The long job's units did hand their slots over in the middle of their k values.
         assert!(s.shared.lock().handovers > 0);
@@ -524,11 +491,11 @@ mod tests {
     }
 
     #[test]
-    fn errors_are_those_of_solve_and_panics_are_reported() {
-        let s = Scheduler::new(2, 1).unwrap();
+    fn errors_are_those_of_solve_and_panics_are_reported_as_units_end() {
+        let s = Arc::new(Scheduler::new(2, 1).unwrap());
         let bad = exp1(serde_json::json!([0.5]), serde_json::json!({"patience": 0}));
         let want = solve::solve(&bad, &NoObserver).unwrap_err();
-        assert_eq!(start(&s, bad, Watch::new()).recv().unwrap().unwrap(), Err(want));
+        assert_eq!(start(&s, "bad", bad, Watch::new()).recv().unwrap().unwrap(), Err(want));
 
         struct Panics;
         impl Observer for Panics {
@@ -540,10 +507,8 @@ mod tests {
                 }
             }
         }
-        let (tx, rx) = mpsc::channel();
         let spec = exp1(serde_json::json!([0.2, 0.5, 0.9]), serde_json::json!({"seed": 3}));
-        s.solve(spec, Arc::new(Panics), move |r| tx.send(r).unwrap());
-        let p = rx.recv().unwrap().unwrap_err();
+        let p = solve_units(&s, "panics", spec, Arc::new(Panics)).unwrap_err();
         assert_eq!(super::super::run::panic_message(&p), "observer bug at k 1");
         wait_idle(&s);
     }

@@ -18,7 +18,7 @@ use async_trait::async_trait;
 use thiserror::Error;
 
 use crate::jobs::model::{
-    JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StatusCounts, StoredEvent,
+    JobFailure, JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StatusCounts, StoredEvent,
 };
 
 /// The store could not do what was asked.
@@ -123,11 +123,43 @@ pub enum CancelOutcome {
 /// The right to write a running job's log: the replica that claimed it, for its `attempt`-th run. A
 /// later claim (after the lease expired) has a higher attempt, so an old holder's writes are refused
 /// even when the same replica claims the job again.
+///
+/// A lease of one k value of a running job (`unit`, see [`Store::claim_unit`]) fences that k's writes
+/// the same way, with the k's own attempt.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Lease {
     pub job_id: String,
     pub replica: String,
     pub attempt: u32,
+    /// The k index it holds, for a lease of one k value; `None` for the whole job.
+    pub unit: Option<u32>,
+}
+
+impl Lease {
+    /// A lease of the whole job.
+    pub fn job(job_id: &str, replica: &str, attempt: u32) -> Lease {
+        Lease {
+            job_id: job_id.to_string(),
+            replica: replica.to_string(),
+            attempt,
+            unit: None,
+        }
+    }
+}
+
+/// A claimed k value: its job (queued or running) and the lease of the k.
+#[derive(Debug, Clone)]
+pub struct ClaimedUnit {
+    pub job: JobRecord,
+    pub lease: Lease,
+}
+
+/// How one k value of a job ended: its optimum (the `KOptimum` document), or the failure that ends the
+/// job (the job reports the first in k order, as a single process does).
+#[derive(Debug, Clone, PartialEq)]
+pub enum UnitOutcome {
+    Done(serde_json::Value),
+    Failed(JobFailure),
 }
 
 /// A claimed job: its record (now `running`), its `running` status event, and the lease.
@@ -168,10 +200,18 @@ pub trait Store: Send + Sync + 'static {
     async fn renew(&self, lease: &Lease, ttl: Duration) -> Result<bool, StoreError>;
 
     /// Append events to a running job's log (sequence numbers follow on) and store its progress, in one
-    /// transaction. `None` (nothing written) if the lease is no longer held.
+    /// transaction. `None` (nothing written) if the lease is no longer held. With the lease of a k value
+    /// the progress is not written (the job's holder writes it, for every k) and the k's lease fences
+    /// the write, also while the job waits for a new holder (queued again after its holder died).
+    ///
+    /// `batch` is the caller's id of these events, unique within the job: when a batch of that id is
+    /// recorded already (the commit succeeded but its answer was lost, and the caller retries), nothing is
+    /// appended and the recorded events are returned, after checking that they are the same events
+    /// ([`StoreError::Corrupt`] if not: a caller reused an id).
     async fn append_events(
         &self,
         lease: &Lease,
+        batch: &str,
         events: &[NewEvent],
         progress: &JobProgress,
     ) -> Result<Option<Vec<StoredEvent>>, StoreError>;
@@ -179,6 +219,25 @@ pub trait Store: Send + Sync + 'static {
     /// Record the end of a running job with its terminal `status` event. `None` if the lease is no longer
     /// held (or the job not running).
     async fn finish(&self, lease: &Lease, outcome: &Outcome) -> Result<Option<StoredEvent>, StoreError>;
+
+    /// Open the k values `0..k_total` of the job `lease` holds to claims by any replica
+    /// ([`Store::claim_unit`]). Idempotent: a later holder of the job (after its first one died) opens
+    /// none again, and keeps the k values that ended. False if the lease is no longer held.
+    async fn open_units(&self, lease: &Lease, k_total: u32) -> Result<bool, StoreError>;
+
+    /// Take the first queued k value of the oldest open job (running, or queued again until a new holder
+    /// takes it; not one whose cancellation was requested) of which `replica` holds fewer than `per_job`
+    /// k values, with a lease of `ttl` (attempt + 1 for that k). Two replicas never claim the same k.
+    async fn claim_unit(&self, replica: &str, ttl: Duration, per_job: u32) -> Result<Option<ClaimedUnit>, StoreError>;
+
+    /// Record how a claimed k value ended. False if its lease is no longer held (nothing written).
+    async fn finish_unit(&self, lease: &Lease, outcome: &UnitOutcome) -> Result<bool, StoreError>;
+
+    /// Give a claimed k value back to the queue (its holder stops). False if the lease was not held.
+    async fn release_unit(&self, lease: &Lease) -> Result<bool, StoreError>;
+
+    /// How each k value of a job ended so far, in k order (`None`: not yet); empty if none is open.
+    async fn unit_outcomes(&self, job_id: &str) -> Result<Vec<Option<UnitOutcome>>, StoreError>;
 
     /// Cancel a job: a queued one at once, a running one by request.
     async fn cancel(&self, job_id: &str) -> Result<CancelOutcome, StoreError>;
@@ -192,6 +251,8 @@ pub trait Store: Send + Sync + 'static {
 
     /// Take back the running jobs whose lease has expired (their replica died, stalled or lost the
     /// database): each is queued again, or ended as [`expired_lease`] says, with its `status` event.
+    /// Likewise the k values: queued again, or, after `max_attempts` runs of one k, their job ends
+    /// `abandoned` ([`expired_unit`]); a k's requeueing has no event (the job's status is unchanged).
     async fn reap_expired(&self, max_attempts: u32) -> Result<Vec<StoredEvent>, StoreError>;
 
     /// Events of a job with sequence number greater than `after`, in order, at most `limit`.
@@ -239,6 +300,44 @@ pub fn expired_lease(attempts: u32, cancel_requested: bool, max_attempts: u32, r
     }
 }
 
+/// The end of a job one of whose k values lost its lease on its `attempts`-th run (held by `replica`), if
+/// that was its last allowed run; `None`: the k is queued again.
+pub fn expired_unit(k_index: u32, attempts: u32, max_attempts: u32, replica: Option<&str>) -> Option<Outcome> {
+    let who = replica.map_or_else(|| "its replica".to_string(), |r| format!("replica `{r}`"));
+    (attempts >= max_attempts).then(|| {
+        Outcome::Failed(JobFailure::new(
+            "abandoned",
+            format!(
+                "k index {k_index} abandoned after {attempts} attempts (--max-attempts {max_attempts}): each replica \
+                 that ran it stopped renewing its lease, the last one {who}"
+            ),
+        ))
+    })
+}
+
+/// How a k value's outcome is stored: its `result` and `error` columns.
+pub(crate) fn unit_columns(outcome: &UnitOutcome) -> (Option<String>, Option<String>) {
+    match outcome {
+        UnitOutcome::Done(v) => (Some(v.to_string()), None),
+        UnitOutcome::Failed(f) => (None, Some(serde_json::to_string(f).expect("failure serialises"))),
+    }
+}
+
+/// A k value's outcome from its `status`, `result` and `error` columns.
+pub(crate) fn unit_outcome(
+    status: &str,
+    result: Option<String>,
+    error: Option<String>,
+) -> Result<Option<UnitOutcome>, StoreError> {
+    let corrupt = |e: serde_json::Error| StoreError::Corrupt(format!("k value outcome: {e}"));
+    Ok(match (status, result, error) {
+        ("done", Some(r), None) => Some(UnitOutcome::Done(serde_json::from_str(&r).map_err(corrupt)?)),
+        ("done", None, Some(e)) => Some(UnitOutcome::Failed(serde_json::from_str(&e).map_err(corrupt)?)),
+        ("done", ..) => return Err(StoreError::Corrupt("a k value done with neither result nor error".into())),
+        _ => None,
+    })
+}
+
 /// How an outcome is stored: its status, `result` and `error` columns, and its terminal status change.
 pub(crate) struct EndColumns {
     pub status: JobStatus,
@@ -266,6 +365,31 @@ impl EndColumns {
                 error,
             },
         }
+    }
+}
+
+/// The answer to a retried batch: the events recorded under its id, if it was recorded, checked against
+/// the events of the retry (same number, kinds and documents, in order).
+pub(crate) fn recorded_batch(
+    batch: &str,
+    recorded: Vec<StoredEvent>,
+    events: &[NewEvent],
+) -> Result<Option<Vec<StoredEvent>>, StoreError> {
+    if recorded.is_empty() {
+        return Ok(None);
+    }
+    let same = recorded.len() == events.len()
+        && recorded.iter().zip(events).all(|(r, e)| r.kind == e.kind && r.data == e.data);
+    if same {
+        Ok(Some(recorded))
+    } else {
+        Err(StoreError::Corrupt(format!(
+            "event batch `{batch}` of job `{}` was recorded with other events ({} recorded, {} given): a batch id \
+             must not be reused",
+            recorded[0].job_id,
+            recorded.len(),
+            events.len()
+        )))
     }
 }
 

@@ -23,8 +23,8 @@ use tokio::sync::broadcast;
 
 use super::rows::{self, corrupt};
 use super::{
-    CancelOutcome, Claimed, EndColumns, Expired, Inserted, JobFilter, Lease, NewJob, QueueCaps, Recorded, Store,
-    StoreError, StoreOptions, expired_lease,
+    CancelOutcome, Claimed, ClaimedUnit, EndColumns, Expired, Inserted, JobFilter, Lease, NewJob, QueueCaps, Recorded, Store,
+    StoreError, StoreOptions, UnitOutcome, expired_lease,
 };
 use crate::jobs::model::{
     JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StatusCounts, StoredEvent, now_rfc3339,
@@ -126,11 +126,33 @@ async fn fetch_job(conn: &mut sqlx::PgConnection, id: &str, for_update: bool) ->
         .transpose()
 }
 
-/// Append events inside a transaction that holds the job's row lock, numbering them after the job's
-/// last one (one statement for the whole batch), and notify the listeners at commit.
+/// The events recorded under `batch`, checked against `events` (see [`Store::append_events`]); `None`
+/// if that batch was never recorded.
+async fn recorded(
+    tx: &mut Transaction<'_, Postgres>,
+    job_id: &str,
+    batch: &str,
+    events: &[NewEvent],
+) -> Result<Option<Vec<StoredEvent>>, StoreError> {
+    let rows = sqlx::query(
+        "SELECT job_id, seq, kind, data, created_at FROM events WHERE job_id = $1 AND batch = $2 ORDER BY seq",
+    )
+    .bind(job_id)
+    .bind(batch)
+    .fetch_all(&mut **tx)
+    .await
+    .map_err(unavailable)?;
+    let recorded = rows.iter().map(rows::event).collect::<Result<Vec<_>, _>>()?;
+    super::recorded_batch(batch, recorded, events)
+}
+
+/// Append events (under the caller's `batch` id, if any) inside a transaction that holds the job's row
+/// lock, numbering them after the job's last one (one statement for the whole batch), and notify the
+/// listeners at commit.
 async fn append(
     tx: &mut Transaction<'_, Postgres>,
     job_id: &str,
+    batch: Option<&str>,
     events: &[NewEvent],
 ) -> Result<Vec<StoredEvent>, StoreError> {
     if events.is_empty() {
@@ -145,14 +167,15 @@ async fn append(
     let kinds: Vec<&str> = events.iter().map(|e| e.kind.as_str()).collect();
     let data: Vec<String> = events.iter().map(|e| e.data.to_string()).collect();
     sqlx::query(
-        "INSERT INTO events (job_id, seq, kind, data, created_at) \
-         SELECT $1, $2 + t.n, t.kind, t.data, $5 FROM UNNEST($3::text[], $4::text[]) WITH ORDINALITY AS t(kind, data, n)",
+        "INSERT INTO events (job_id, seq, kind, data, created_at, batch) \
+         SELECT $1, $2 + t.n, t.kind, t.data, $5, $6 FROM UNNEST($3::text[], $4::text[]) WITH ORDINALITY AS t(kind, data, n)",
     )
     .bind(job_id)
     .bind(last)
     .bind(&kinds)
     .bind(&data)
     .bind(&now)
+    .bind(batch)
     .execute(&mut **tx)
     .await
     .map_err(unavailable)?;
@@ -190,6 +213,33 @@ async fn holds(tx: &mut Transaction<'_, Postgres>, lease: &Lease) -> Result<bool
     Ok(row.is_some())
 }
 
+/// Does `lease`, of one k value, still hold it, and is its job still open (not ended)? Locks the job's
+/// row (the lock every writer of its log takes first), then the k's.
+async fn holds_unit(tx: &mut Transaction<'_, Postgres>, lease: &Lease, k_index: u32) -> Result<bool, StoreError> {
+    let open: Option<String> = sqlx::query_scalar(
+        "SELECT status FROM jobs WHERE id = $1 AND status IN ('queued', 'running') FOR UPDATE",
+    )
+    .bind(&lease.job_id)
+    .fetch_optional(&mut **tx)
+    .await
+    .map_err(unavailable)?;
+    if open.is_none() {
+        return Ok(false);
+    }
+    let row: Option<i64> = sqlx::query_scalar(
+        "SELECT 1::int8 FROM job_units WHERE job_id = $1 AND k_index = $2 AND status = 'running' \
+         AND lease_owner = $3 AND attempts = $4 FOR UPDATE",
+    )
+    .bind(&lease.job_id)
+    .bind(k_index as i64)
+    .bind(&lease.replica)
+    .bind(lease.attempt as i64)
+    .fetch_optional(&mut **tx)
+    .await
+    .map_err(unavailable)?;
+    Ok(row.is_some())
+}
+
 /// End a job whose row `tx` has locked, with its terminal status event.
 async fn end_job(
     tx: &mut Transaction<'_, Postgres>,
@@ -209,7 +259,7 @@ async fn end_job(
     .execute(&mut **tx)
     .await
     .map_err(unavailable)?;
-    let ev = append(tx, job_id, &[NewEvent::status(&end.change)]).await?;
+    let ev = append(tx, job_id, None, &[NewEvent::status(&end.change)]).await?;
     Ok(ev.into_iter().next().expect("one event"))
 }
 
@@ -227,12 +277,67 @@ async fn requeue_job(
     .execute(&mut **tx)
     .await
     .map_err(unavailable)?;
-    let ev = append(tx, job_id, &[NewEvent::status(change)]).await?;
+    let ev = append(tx, job_id, None, &[NewEvent::status(change)]).await?;
     Ok(ev.into_iter().next().expect("one event"))
 }
 
 fn millis(ttl: Duration) -> f64 {
     ttl.as_secs_f64() * 1e3
+}
+
+impl PostgresStore {
+    /// The k values whose lease expired: each in a transaction of its own that locks its job's row
+    /// first (the order every writer of the job's log locks in), then the k's, skipping a k that another
+    /// replica is reaping or that was renewed meanwhile.
+    async fn reap_expired_units(&self, max_attempts: u32) -> Result<Vec<StoredEvent>, StoreError> {
+        let expired: Vec<(String, i64)> = sqlx::query_as(
+            "SELECT job_id, k_index FROM job_units WHERE status = 'running' AND lease_expires_at < now() \
+             ORDER BY job_id, k_index",
+        )
+        .fetch_all(&self.pool)
+        .await
+        .map_err(unavailable)?;
+        let mut out = Vec::new();
+        for (job_id, k) in expired {
+            let mut tx = self.pool.begin().await.map_err(unavailable)?;
+            let job: Option<(String, bool)> =
+                sqlx::query_as("SELECT status, cancel_requested FROM jobs WHERE id = $1 FOR UPDATE")
+                    .bind(&job_id)
+                    .fetch_optional(&mut *tx)
+                    .await
+                    .map_err(unavailable)?;
+            let unit: Option<(i64, Option<String>)> = sqlx::query_as(
+                "SELECT attempts, lease_owner FROM job_units WHERE job_id = $1 AND k_index = $2 \
+                 AND status = 'running' AND lease_expires_at < now() FOR UPDATE SKIP LOCKED",
+            )
+            .bind(&job_id)
+            .bind(k)
+            .fetch_optional(&mut *tx)
+            .await
+            .map_err(unavailable)?;
+            let (Some((status, cancel)), Some((attempts, owner))) = (job, unit) else {
+                continue;
+            };
+            sqlx::query(
+                "UPDATE job_units SET status = 'queued', lease_owner = NULL, lease_expires_at = NULL \
+                 WHERE job_id = $1 AND k_index = $2",
+            )
+            .bind(&job_id)
+            .bind(k)
+            .execute(&mut *tx)
+            .await
+            .map_err(unavailable)?;
+            let open = status == "queued" || status == "running";
+            if open
+                && !cancel
+                && let Some(end) = super::expired_unit(k as u32, attempts as u32, max_attempts, owner.as_deref())
+            {
+                out.push(end_job(&mut tx, &job_id, &end).await?);
+            }
+            tx.commit().await.map_err(unavailable)?;
+        }
+        Ok(out)
+    }
 }
 
 #[async_trait]
@@ -293,6 +398,7 @@ impl Store for PostgresStore {
         let ev = append(
             &mut tx,
             &job.id,
+            None,
             &[NewEvent::status(&StatusChange::new(JobStatus::Queued))],
         )
         .await?;
@@ -343,22 +449,35 @@ impl Store for PostgresStore {
         let ev = append(
             &mut tx,
             &job.id,
+            None,
             &[NewEvent::status(&super::running_change(job.attempts))],
         )
         .await?;
         tx.commit().await.map_err(unavailable)?;
         Ok(Some(Claimed {
-            lease: Lease {
-                job_id: job.id.clone(),
-                replica: replica.to_string(),
-                attempt: job.attempts,
-            },
+            lease: Lease::job(&job.id, replica, job.attempts),
             job,
             event: ev.into_iter().next().expect("one event"),
         }))
     }
 
     async fn renew(&self, lease: &Lease, ttl: Duration) -> Result<bool, StoreError> {
+        if let Some(k) = lease.unit {
+            let n = sqlx::query(
+                "UPDATE job_units SET lease_expires_at = now() + $5 * interval '1 millisecond' WHERE job_id = $1 \
+                 AND k_index = $2 AND status = 'running' AND lease_owner = $3 AND attempts = $4",
+            )
+            .bind(&lease.job_id)
+            .bind(k as i64)
+            .bind(&lease.replica)
+            .bind(lease.attempt as i64)
+            .bind(millis(ttl))
+            .execute(&self.pool)
+            .await
+            .map_err(unavailable)?
+            .rows_affected();
+            return Ok(n == 1);
+        }
         let sql = format!("UPDATE jobs SET lease_expires_at = now() + $4 * interval '1 millisecond' WHERE {HELD}");
         let n = sqlx::query(sqlx::AssertSqlSafe(sql))
             .bind(&lease.job_id)
@@ -375,10 +494,22 @@ impl Store for PostgresStore {
     async fn append_events(
         &self,
         lease: &Lease,
+        batch: &str,
         events: &[NewEvent],
         progress: &JobProgress,
     ) -> Result<Option<Vec<StoredEvent>>, StoreError> {
         let mut tx = self.pool.begin().await.map_err(unavailable)?;
+        if let Some(k) = lease.unit {
+            if !holds_unit(&mut tx, lease, k).await? {
+                return Ok(None);
+            }
+            let out = match recorded(&mut tx, &lease.job_id, batch, events).await? {
+                Some(out) => out,
+                None => append(&mut tx, &lease.job_id, Some(batch), events).await?,
+            };
+            tx.commit().await.map_err(unavailable)?;
+            return Ok(Some(out));
+        }
         let sql = format!("UPDATE jobs SET progress = $4 WHERE {HELD}");
         let n = sqlx::query(sqlx::AssertSqlSafe(sql))
             .bind(&lease.job_id)
@@ -392,19 +523,130 @@ impl Store for PostgresStore {
         if n == 0 {
             return Ok(None);
         }
-        let out = append(&mut tx, &lease.job_id, events).await?;
+        let out = match recorded(&mut tx, &lease.job_id, batch, events).await? {
+            Some(out) => out,
+            None => append(&mut tx, &lease.job_id, Some(batch), events).await?,
+        };
         tx.commit().await.map_err(unavailable)?;
         Ok(Some(out))
     }
 
     async fn finish(&self, lease: &Lease, outcome: &Outcome) -> Result<Option<StoredEvent>, StoreError> {
         let mut tx = self.pool.begin().await.map_err(unavailable)?;
-        if !holds(&mut tx, lease).await? {
+        if lease.unit.is_some() || !holds(&mut tx, lease).await? {
             return Ok(None);
         }
         let ev = end_job(&mut tx, &lease.job_id, outcome).await?;
         tx.commit().await.map_err(unavailable)?;
         Ok(Some(ev))
+    }
+
+    async fn open_units(&self, lease: &Lease, k_total: u32) -> Result<bool, StoreError> {
+        let mut tx = self.pool.begin().await.map_err(unavailable)?;
+        if lease.unit.is_some() || !holds(&mut tx, lease).await? {
+            return Ok(false);
+        }
+        sqlx::query(
+            "INSERT INTO job_units (job_id, k_index, status) SELECT $1, k, 'queued' FROM generate_series(0, $2 - 1) AS k \
+             ON CONFLICT DO NOTHING",
+        )
+        .bind(&lease.job_id)
+        .bind(k_total as i64)
+        .execute(&mut *tx)
+        .await
+        .map_err(unavailable)?;
+        tx.commit().await.map_err(unavailable)?;
+        Ok(true)
+    }
+
+    async fn claim_unit(&self, replica: &str, ttl: Duration, per_job: u32) -> Result<Option<ClaimedUnit>, StoreError> {
+        let mut tx = self.pool.begin().await.map_err(unavailable)?;
+        // SKIP LOCKED: a k another replica is claiming (or whose holder is writing) is left to it.
+        let row: Option<(String, i64, i64)> = sqlx::query_as(
+            "UPDATE job_units SET status = 'running', attempts = attempts + 1, lease_owner = $1, \
+             lease_expires_at = now() + $2 * interval '1 millisecond' \
+             WHERE (job_id, k_index) = (SELECT u.job_id, u.k_index FROM job_units u JOIN jobs j ON j.id = u.job_id \
+               WHERE u.status = 'queued' AND j.status IN ('queued', 'running') AND NOT j.cancel_requested \
+               AND (SELECT COUNT(*) FROM job_units h WHERE h.job_id = u.job_id AND h.status = 'running' \
+                    AND h.lease_owner = $1) < $3 \
+               ORDER BY j.seq, u.k_index LIMIT 1 FOR UPDATE OF u SKIP LOCKED) \
+             RETURNING job_id, k_index, attempts",
+        )
+        .bind(replica)
+        .bind(millis(ttl))
+        .bind(per_job as i64)
+        .fetch_optional(&mut *tx)
+        .await
+        .map_err(unavailable)?;
+        let Some((job_id, k, attempts)) = row else {
+            return Ok(None);
+        };
+        let job = fetch_job(&mut tx, &job_id, false)
+            .await?
+            .ok_or_else(|| corrupt("job", "vanished after a claim of its k"))?;
+        tx.commit().await.map_err(unavailable)?;
+        Ok(Some(ClaimedUnit {
+            job,
+            lease: Lease {
+                unit: Some(k as u32),
+                ..Lease::job(&job_id, replica, attempts as u32)
+            },
+        }))
+    }
+
+    async fn finish_unit(&self, lease: &Lease, outcome: &UnitOutcome) -> Result<bool, StoreError> {
+        let Some(k) = lease.unit else {
+            return Ok(false);
+        };
+        let mut tx = self.pool.begin().await.map_err(unavailable)?;
+        if !holds_unit(&mut tx, lease, k).await? {
+            return Ok(false);
+        }
+        let (result, error) = super::unit_columns(outcome);
+        sqlx::query(
+            "UPDATE job_units SET status = 'done', result = $3, error = $4, lease_owner = NULL, \
+             lease_expires_at = NULL WHERE job_id = $1 AND k_index = $2",
+        )
+        .bind(&lease.job_id)
+        .bind(k as i64)
+        .bind(result)
+        .bind(error)
+        .execute(&mut *tx)
+        .await
+        .map_err(unavailable)?;
+        tx.commit().await.map_err(unavailable)?;
+        Ok(true)
+    }
+
+    async fn release_unit(&self, lease: &Lease) -> Result<bool, StoreError> {
+        let Some(k) = lease.unit else {
+            return Ok(false);
+        };
+        let n = sqlx::query(
+            "UPDATE job_units SET status = 'queued', lease_owner = NULL, lease_expires_at = NULL WHERE job_id = $1 \
+             AND k_index = $2 AND status = 'running' AND lease_owner = $3 AND attempts = $4",
+        )
+        .bind(&lease.job_id)
+        .bind(k as i64)
+        .bind(&lease.replica)
+        .bind(lease.attempt as i64)
+        .execute(&self.pool)
+        .await
+        .map_err(unavailable)?
+        .rows_affected();
+        Ok(n == 1)
+    }
+
+    async fn unit_outcomes(&self, job_id: &str) -> Result<Vec<Option<UnitOutcome>>, StoreError> {
+        let rows: Vec<(String, Option<String>, Option<String>)> =
+            sqlx::query_as("SELECT status, result, error FROM job_units WHERE job_id = $1 ORDER BY k_index")
+                .bind(job_id)
+                .fetch_all(&self.pool)
+                .await
+                .map_err(unavailable)?;
+        rows.into_iter()
+            .map(|(s, r, e)| super::unit_outcome(&s, r, e))
+            .collect()
     }
 
     async fn cancel(&self, job_id: &str) -> Result<CancelOutcome, StoreError> {
@@ -423,7 +665,7 @@ impl Store for PostgresStore {
                 .await
                 .map_err(unavailable)?;
                 let change = StatusChange::new(JobStatus::Cancelled).with_reason("cancelled before it started");
-                let ev = append(&mut tx, job_id, &[NewEvent::status(&change)]).await?;
+                let ev = append(&mut tx, job_id, None, &[NewEvent::status(&change)]).await?;
                 let rec = fetch_job(&mut tx, job_id, false)
                     .await?
                     .ok_or_else(|| corrupt("job", "vanished"))?;
@@ -457,7 +699,7 @@ impl Store for PostgresStore {
 
     async fn requeue(&self, lease: &Lease, change: &StatusChange) -> Result<Option<StoredEvent>, StoreError> {
         let mut tx = self.pool.begin().await.map_err(unavailable)?;
-        if !holds(&mut tx, lease).await? {
+        if lease.unit.is_some() || !holds(&mut tx, lease).await? {
             return Ok(None);
         }
         let ev = requeue_job(&mut tx, &lease.job_id, change).await?;
@@ -485,6 +727,7 @@ impl Store for PostgresStore {
             );
         }
         tx.commit().await.map_err(unavailable)?;
+        out.extend(self.reap_expired_units(max_attempts).await?);
         Ok(out)
     }
 

@@ -18,8 +18,8 @@ use sqlx::{Sqlite, Transaction};
 
 use super::rows::{self, corrupt};
 use super::{
-    CancelOutcome, Claimed, EndColumns, Expired, Inserted, JobFilter, Lease, NewJob, QueueCaps, Store, StoreError,
-    StoreOptions, expired_lease,
+    CancelOutcome, Claimed, ClaimedUnit, EndColumns, Expired, Inserted, JobFilter, Lease, NewJob, QueueCaps, Store, StoreError,
+    StoreOptions, UnitOutcome, expired_lease,
 };
 use crate::jobs::model::{
     JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StatusCounts, StoredEvent, now_rfc3339,
@@ -204,10 +204,32 @@ async fn fetch_job(conn: &mut sqlx::SqliteConnection, id: &str) -> Result<Option
         .transpose()
 }
 
-/// Append events inside a transaction, numbering them after the job's last one.
+/// The events recorded under `batch`, checked against `events` (see [`Store::append_events`]); `None`
+/// if that batch was never recorded.
+async fn recorded(
+    tx: &mut Transaction<'_, Sqlite>,
+    job_id: &str,
+    batch: &str,
+    events: &[NewEvent],
+) -> Result<Option<Vec<StoredEvent>>, StoreError> {
+    let rows = sqlx::query(
+        "SELECT job_id, seq, kind, data, created_at FROM events WHERE job_id = ? AND batch = ? ORDER BY seq",
+    )
+    .bind(job_id)
+    .bind(batch)
+    .fetch_all(&mut **tx)
+    .await
+    .map_err(unavailable)?;
+    let recorded = rows.iter().map(rows::event).collect::<Result<Vec<_>, _>>()?;
+    super::recorded_batch(batch, recorded, events)
+}
+
+/// Append events inside a transaction, numbering them after the job's last one, under the caller's
+/// `batch` id if any.
 async fn append(
     tx: &mut Transaction<'_, Sqlite>,
     job_id: &str,
+    batch: Option<&str>,
     events: &[NewEvent],
 ) -> Result<Vec<StoredEvent>, StoreError> {
     let last: i64 = sqlx::query_scalar("SELECT COALESCE(MAX(seq), 0) FROM events WHERE job_id = ?")
@@ -219,12 +241,13 @@ async fn append(
     let mut out = Vec::with_capacity(events.len());
     for (i, e) in events.iter().enumerate() {
         let seq = last + 1 + i as i64;
-        sqlx::query("INSERT INTO events (job_id, seq, kind, data, created_at) VALUES (?, ?, ?, ?, ?)")
+        sqlx::query("INSERT INTO events (job_id, seq, kind, data, created_at, batch) VALUES (?, ?, ?, ?, ?, ?)")
             .bind(job_id)
             .bind(seq)
             .bind(e.kind.as_str())
             .bind(e.data.to_string())
             .bind(&now)
+            .bind(batch)
             .execute(&mut **tx)
             .await
             .map_err(unavailable)?;
@@ -262,6 +285,28 @@ async fn holds(tx: &mut Transaction<'_, Sqlite>, lease: &Lease) -> Result<bool, 
     Ok(n == 1)
 }
 
+/// The rows a lease of one k value may write: its k, still running, claimed by this replica for this
+/// attempt.
+const UNIT_HELD: &str =
+    "job_id = ? AND k_index = ? AND status = 'running' AND lease_owner = ? AND attempts = ?";
+
+/// Does `lease`, of one k value, still hold it, and is its job still open (not ended)?
+async fn holds_unit(tx: &mut Transaction<'_, Sqlite>, lease: &Lease, k_index: u32) -> Result<bool, StoreError> {
+    let sql = format!(
+        "SELECT COUNT(*) FROM job_units WHERE {UNIT_HELD} \
+         AND EXISTS (SELECT 1 FROM jobs WHERE id = job_units.job_id AND status IN ('queued', 'running'))"
+    );
+    let n: i64 = sqlx::query_scalar(sqlx::AssertSqlSafe(sql))
+        .bind(&lease.job_id)
+        .bind(k_index as i64)
+        .bind(&lease.replica)
+        .bind(lease.attempt as i64)
+        .fetch_one(&mut **tx)
+        .await
+        .map_err(unavailable)?;
+    Ok(n == 1)
+}
+
 /// End a job in `tx` with its terminal status event (`finish`, or the reaper ending one).
 async fn end_job(tx: &mut Transaction<'_, Sqlite>, job_id: &str, outcome: &Outcome) -> Result<StoredEvent, StoreError> {
     let end = EndColumns::of(outcome);
@@ -277,7 +322,7 @@ async fn end_job(tx: &mut Transaction<'_, Sqlite>, job_id: &str, outcome: &Outco
     .execute(&mut **tx)
     .await
     .map_err(unavailable)?;
-    let ev = append(tx, job_id, &[NewEvent::status(&end.change)]).await?;
+    let ev = append(tx, job_id, None, &[NewEvent::status(&end.change)]).await?;
     Ok(ev.into_iter().next().expect("one event"))
 }
 
@@ -295,7 +340,7 @@ async fn requeue_job(
     .execute(&mut **tx)
     .await
     .map_err(unavailable)?;
-    let ev = append(tx, job_id, &[NewEvent::status(change)]).await?;
+    let ev = append(tx, job_id, None, &[NewEvent::status(change)]).await?;
     Ok(ev.into_iter().next().expect("one event"))
 }
 
@@ -353,6 +398,7 @@ impl Store for SqliteStore {
         let ev = append(
             &mut tx,
             &job.id,
+            None,
             &[NewEvent::status(&StatusChange::new(JobStatus::Queued))],
         )
         .await?;
@@ -403,20 +449,30 @@ impl Store for SqliteStore {
         let job = fetch_job(&mut tx, &id)
             .await?
             .ok_or_else(|| corrupt("job", "vanished after claim"))?;
-        let ev = append(&mut tx, &id, &[NewEvent::status(&super::running_change(job.attempts))]).await?;
+        let ev = append(&mut tx, &id, None, &[NewEvent::status(&super::running_change(job.attempts))]).await?;
         tx.commit().await.map_err(unavailable)?;
         Ok(Some(Claimed {
-            lease: Lease {
-                job_id: id,
-                replica: replica.to_string(),
-                attempt: job.attempts,
-            },
+            lease: Lease::job(&id, replica, job.attempts),
             job,
             event: ev.into_iter().next().expect("one event"),
         }))
     }
 
     async fn renew(&self, lease: &Lease, ttl: Duration) -> Result<bool, StoreError> {
+        if let Some(k) = lease.unit {
+            let sql = format!("UPDATE job_units SET lease_expires_at = ? WHERE {UNIT_HELD}");
+            let n = sqlx::query(sqlx::AssertSqlSafe(sql))
+                .bind(now_ms() + ttl.as_millis() as i64)
+                .bind(&lease.job_id)
+                .bind(k as i64)
+                .bind(&lease.replica)
+                .bind(lease.attempt as i64)
+                .execute(&self.writer().await?)
+                .await
+                .map_err(unavailable)?
+                .rows_affected();
+            return Ok(n == 1);
+        }
         let mut tx = self.write().await?;
         if !holds(&mut tx, lease).await? {
             return Ok(false);
@@ -434,10 +490,22 @@ impl Store for SqliteStore {
     async fn append_events(
         &self,
         lease: &Lease,
+        batch: &str,
         events: &[NewEvent],
         progress: &JobProgress,
     ) -> Result<Option<Vec<StoredEvent>>, StoreError> {
         let mut tx = self.write().await?;
+        if let Some(k) = lease.unit {
+            if !holds_unit(&mut tx, lease, k).await? {
+                return Ok(None);
+            }
+            let out = match recorded(&mut tx, &lease.job_id, batch, events).await? {
+                Some(out) => out,
+                None => append(&mut tx, &lease.job_id, Some(batch), events).await?,
+            };
+            tx.commit().await.map_err(unavailable)?;
+            return Ok(Some(out));
+        }
         if !holds(&mut tx, lease).await? {
             return Ok(None);
         }
@@ -447,19 +515,128 @@ impl Store for SqliteStore {
             .execute(&mut *tx)
             .await
             .map_err(unavailable)?;
-        let out = append(&mut tx, &lease.job_id, events).await?;
+        let out = match recorded(&mut tx, &lease.job_id, batch, events).await? {
+            Some(out) => out,
+            None => append(&mut tx, &lease.job_id, Some(batch), events).await?,
+        };
         tx.commit().await.map_err(unavailable)?;
         Ok(Some(out))
     }
 
     async fn finish(&self, lease: &Lease, outcome: &Outcome) -> Result<Option<StoredEvent>, StoreError> {
         let mut tx = self.write().await?;
-        if !holds(&mut tx, lease).await? {
+        if lease.unit.is_some() || !holds(&mut tx, lease).await? {
             return Ok(None);
         }
         let ev = end_job(&mut tx, &lease.job_id, outcome).await?;
         tx.commit().await.map_err(unavailable)?;
         Ok(Some(ev))
+    }
+
+    async fn open_units(&self, lease: &Lease, k_total: u32) -> Result<bool, StoreError> {
+        let mut tx = self.write().await?;
+        if lease.unit.is_some() || !holds(&mut tx, lease).await? {
+            return Ok(false);
+        }
+        sqlx::query(
+            "WITH RECURSIVE k(i) AS (SELECT 0 WHERE ?2 > 0 UNION ALL SELECT i + 1 FROM k WHERE i + 1 < ?2) \
+             INSERT OR IGNORE INTO job_units (job_id, k_index, status) SELECT ?1, i, 'queued' FROM k",
+        )
+        .bind(&lease.job_id)
+        .bind(k_total as i64)
+        .execute(&mut *tx)
+        .await
+        .map_err(unavailable)?;
+        tx.commit().await.map_err(unavailable)?;
+        Ok(true)
+    }
+
+    async fn claim_unit(&self, replica: &str, ttl: Duration, per_job: u32) -> Result<Option<ClaimedUnit>, StoreError> {
+        let mut tx = self.write().await?;
+        let row: Option<(String, i64, i64)> = sqlx::query_as(
+            "UPDATE job_units SET status = 'running', attempts = attempts + 1, lease_owner = ?1, lease_expires_at = ?2 \
+             WHERE (job_id, k_index) = (SELECT u.job_id, u.k_index FROM job_units u JOIN jobs j ON j.id = u.job_id \
+               WHERE u.status = 'queued' AND j.status IN ('queued', 'running') AND j.cancel_requested = 0 \
+               AND (SELECT COUNT(*) FROM job_units h WHERE h.job_id = u.job_id AND h.status = 'running' \
+                    AND h.lease_owner = ?1) < ?3 \
+               ORDER BY j.seq, u.k_index LIMIT 1) \
+             RETURNING job_id, k_index, attempts",
+        )
+        .bind(replica)
+        .bind(now_ms() + ttl.as_millis() as i64)
+        .bind(per_job as i64)
+        .fetch_optional(&mut *tx)
+        .await
+        .map_err(unavailable)?;
+        let Some((job_id, k, attempts)) = row else {
+            return Ok(None);
+        };
+        let job = fetch_job(&mut tx, &job_id)
+            .await?
+            .ok_or_else(|| corrupt("job", "vanished after a claim of its k"))?;
+        tx.commit().await.map_err(unavailable)?;
+        Ok(Some(ClaimedUnit {
+            job,
+            lease: Lease {
+                unit: Some(k as u32),
+                ..Lease::job(&job_id, replica, attempts as u32)
+            },
+        }))
+    }
+
+    async fn finish_unit(&self, lease: &Lease, outcome: &UnitOutcome) -> Result<bool, StoreError> {
+        let Some(k) = lease.unit else {
+            return Ok(false);
+        };
+        let mut tx = self.write().await?;
+        if !holds_unit(&mut tx, lease, k).await? {
+            return Ok(false);
+        }
+        let (result, error) = super::unit_columns(outcome);
+        sqlx::query(
+            "UPDATE job_units SET status = 'done', result = ?, error = ?, lease_owner = NULL, \
+             lease_expires_at = NULL WHERE job_id = ? AND k_index = ?",
+        )
+        .bind(result)
+        .bind(error)
+        .bind(&lease.job_id)
+        .bind(k as i64)
+        .execute(&mut *tx)
+        .await
+        .map_err(unavailable)?;
+        tx.commit().await.map_err(unavailable)?;
+        Ok(true)
+    }
+
+    async fn release_unit(&self, lease: &Lease) -> Result<bool, StoreError> {
+        let Some(k) = lease.unit else {
+            return Ok(false);
+        };
+        let sql = format!(
+            "UPDATE job_units SET status = 'queued', lease_owner = NULL, lease_expires_at = NULL WHERE {UNIT_HELD}"
+        );
+        let n = sqlx::query(sqlx::AssertSqlSafe(sql))
+            .bind(&lease.job_id)
+            .bind(k as i64)
+            .bind(&lease.replica)
+            .bind(lease.attempt as i64)
+            .execute(&self.writer().await?)
+            .await
+            .map_err(unavailable)?
+            .rows_affected();
+        Ok(n == 1)
+    }
+
+    async fn unit_outcomes(&self, job_id: &str) -> Result<Vec<Option<UnitOutcome>>, StoreError> {
+        let rows: Vec<(String, Option<String>, Option<String>)> =
+            sqlx::query_as("SELECT status, result, error FROM job_units WHERE job_id = ? ORDER BY k_index")
+                .bind(job_id)
+                .fetch_all(&self.reader().await?)
+                .await
+                .map_err(unavailable)?;
+        rows.into_iter()
+            .map(|(s, r, e)| super::unit_outcome(&s, r, e))
+            .collect()
     }
 
     async fn cancel(&self, job_id: &str) -> Result<CancelOutcome, StoreError> {
@@ -476,7 +653,7 @@ impl Store for SqliteStore {
                     .await
                     .map_err(unavailable)?;
                 let change = StatusChange::new(JobStatus::Cancelled).with_reason("cancelled before it started");
-                let ev = append(&mut tx, job_id, &[NewEvent::status(&change)]).await?;
+                let ev = append(&mut tx, job_id, None, &[NewEvent::status(&change)]).await?;
                 let rec = fetch_job(&mut tx, job_id)
                     .await?
                     .ok_or_else(|| corrupt("job", "vanished"))?;
@@ -510,7 +687,7 @@ impl Store for SqliteStore {
 
     async fn requeue(&self, lease: &Lease, change: &StatusChange) -> Result<Option<StoredEvent>, StoreError> {
         let mut tx = self.write().await?;
-        if !holds(&mut tx, lease).await? {
+        if lease.unit.is_some() || !holds(&mut tx, lease).await? {
             return Ok(None);
         }
         let ev = requeue_job(&mut tx, &lease.job_id, change).await?;
@@ -536,6 +713,37 @@ impl Store for SqliteStore {
                     Expired::End(outcome) => end_job(&mut tx, &id, &outcome).await?,
                 },
             );
+        }
+        // The k values whose lease expired (of jobs still open: a k of an ended job is only tidied).
+        let units: Vec<(String, i64, i64, Option<String>, String, i64)> = sqlx::query_as(
+            "SELECT u.job_id, u.k_index, u.attempts, u.lease_owner, j.status, j.cancel_requested \
+             FROM job_units u JOIN jobs j ON j.id = u.job_id \
+             WHERE u.status = 'running' AND (u.lease_expires_at IS NULL OR u.lease_expires_at < ?) \
+             ORDER BY j.seq, u.k_index",
+        )
+        .bind(now_ms())
+        .fetch_all(&mut *tx)
+        .await
+        .map_err(unavailable)?;
+        let mut ended = std::collections::HashSet::new();
+        for (job_id, k, attempts, owner, status, cancel) in units {
+            sqlx::query(
+                "UPDATE job_units SET status = 'queued', lease_owner = NULL, lease_expires_at = NULL \
+                 WHERE job_id = ? AND k_index = ?",
+            )
+            .bind(&job_id)
+            .bind(k)
+            .execute(&mut *tx)
+            .await
+            .map_err(unavailable)?;
+            let open = (status == "queued" || status == "running") && !ended.contains(&job_id);
+            if open
+                && cancel == 0
+                && let Some(end) = super::expired_unit(k as u32, attempts as u32, max_attempts, owner.as_deref())
+            {
+                out.push(end_job(&mut tx, &job_id, &end).await?);
+                ended.insert(job_id);
+            }
         }
         tx.commit().await.map_err(unavailable)?;
         Ok(out)

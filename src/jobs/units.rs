@@ -1,0 +1,280 @@
+//! One big job across replicas (issue 11): a job's k values are units of work that any replica claims,
+//! leases and ends like a job, so that one job spreads over every replica's workers.
+//!
+//! The job's holder ([`super::run`]) computes the reference f1⁰, f2⁰ (METHOD §6), opens the k values in
+//! the store and waits, following the log for the job's progress, until each has ended; it then ends the
+//! job from the k values' optima (Eq. 15) with [`Prepared::finish`]. A replica that claims a k value
+//! computes the reference again rather than reading it from the store: [`solve::prepare`] is
+//! deterministic and costs one evaluation of the initial placement (a search only when that is
+//! infeasible), once per job and replica, and the domain then needs no constructor from stored values.
+//! A k's result depends only on the job and the k's index, and its optimum goes through the store as
+//! JSON, which keeps every `f64` exactly (serde_json's `float_roundtrip`), so the result is the same bit
+//! for bit as on one process.
+//!
+//! Each k's events are recorded under its own lease, so a replica that lost it cannot write them; a
+//! k whose replica died runs again elsewhere once its lease expired, without recording its events twice.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, Weak};
+use std::time::Duration;
+
+use tokio::sync::{OwnedSemaphorePermit, mpsc, oneshot};
+
+use super::Inner;
+use super::lease::{self, Held};
+use super::metrics as m;
+use super::model::{JobProgress, Outcome};
+use super::run::{self, JobObserver, ProgressTracker};
+use crate::domain::DomainError;
+use crate::domain::error::from_json_value;
+use crate::domain::solve::{self, KOptimum, NoObserver, Observer, Prepared, Progress};
+use crate::domain::spec::JobSpec;
+use crate::store::{ClaimedUnit, UnitOutcome};
+
+/// A job's reference on this replica, computed once for all the units of the job that run here.
+pub(super) struct JobPrep {
+    spec: JobSpec,
+    prepared: Mutex<Option<Arc<Prepared>>>,
+}
+
+impl JobPrep {
+    /// The prepared job, computed on first use with `observer` (a stopped computation is not kept, so the
+    /// next unit computes it again).
+    pub(super) fn prepared(&self, observer: &dyn Observer) -> Result<Arc<Prepared>, DomainError> {
+        // Held while computing: the job's other units here wait for it instead of computing it again.
+        let mut slot = self.prepared.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(p) = &*slot {
+            return Ok(p.clone());
+        }
+        let p = Arc::new(solve::prepare(&self.spec, observer)?);
+        *slot = Some(p.clone());
+        Ok(p)
+    }
+}
+
+/// The prepared jobs of this replica, for as long as a unit of the job holds them.
+#[derive(Default)]
+pub(super) struct Preps(Mutex<HashMap<String, Weak<JobPrep>>>);
+
+impl Preps {
+    pub(super) fn get(&self, job_id: &str, spec: JobSpec) -> Arc<JobPrep> {
+        let mut map = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(p) = map.get(job_id).and_then(Weak::upgrade) {
+            return p;
+        }
+        map.retain(|_, w| w.strong_count() > 0);
+        let p = Arc::new(JobPrep {
+            spec,
+            prepared: Mutex::new(None),
+        });
+        map.insert(job_id.to_string(), Arc::downgrade(&p));
+        p
+    }
+}
+
+/// A unit's view of the reference computation: it may stop it, but the steps of the reference search are
+/// the job holder's to record.
+struct Quiet<'a>(&'a dyn Observer);
+
+impl Observer for Quiet<'_> {
+    fn on_progress(&self, _: &Progress) {}
+    fn cancelled(&self) -> bool {
+        self.0.cancelled()
+    }
+}
+
+/// Run one claimed k value: compute it with this replica's fair share of the workers, record its events
+/// under its lease, then its outcome.
+pub(super) async fn run_unit(inner: Arc<Inner>, claimed: ClaimedUnit, _permit: OwnedSemaphorePermit) {
+    let rec = claimed.job;
+    let k_index = claimed.lease.unit.expect("a k value's lease") as usize;
+    let held = Arc::new(lease::hold(&inner, claimed.lease));
+    let spec = match from_json_value::<JobSpec>(rec.spec.clone()) {
+        Ok(spec) => spec,
+        Err(e) => {
+            let failure = run::failure(&DomainError::Spec(e));
+            return end_unit(&inner, &held, UnitOutcome::Failed(failure)).await;
+        }
+    };
+    let prep = inner.preps.get(&rec.id, spec);
+    let mut tracker = ProgressTracker::default();
+    if held.lease.attempt > 1 {
+        // An earlier run of this k recorded some of its events: do not record them twice.
+        run::replay_log(&inner, &rec.id, &mut tracker).await;
+    }
+    let cancel = Arc::new(AtomicBool::new(rec.cancel_requested));
+    let never = Arc::new(AtomicBool::new(false));
+    let (tx, mut rx) = mpsc::channel::<Progress>(1024);
+    let (done_tx, done_rx) = oneshot::channel();
+    let observer = JobObserver::new(tx, cancel.clone(), held.clone(), never.clone(), inner.shutdown.clone());
+    inner.scheduler.run(
+        &rec.id,
+        Arc::new(observer),
+        move |obs| prep.prepared(&Quiet(obs))?.run_k(k_index, obs),
+        move |r| {
+            let _ = done_tx.send(r);
+        },
+    );
+    // The job's wall-clock limit is its holder's to enforce.
+    run::record_run(&inner, &held, &mut tracker, &mut rx, &cancel, &never, None).await;
+    let outcome = match done_rx.await {
+        Ok(Ok(Ok(opt))) => UnitOutcome::Done(run::to_json(&opt)),
+        Ok(Ok(Err(DomainError::Cancelled))) => {
+            // Stopped (cancelled, shutting down, lease lost): the job's holder ends a cancelled job, and a
+            // k given back runs elsewhere.
+            if !held.is_lost() {
+                match inner.store.release_unit(&held.lease).await {
+                    Ok(_) => held.release(),
+                    Err(e) => tracing::warn!(job = %rec.id, k_index, error = %e, "cannot give a k value back; its lease will expire"),
+                }
+            }
+            inner.wake.notify_one();
+            return;
+        }
+        Ok(Ok(Err(e))) => UnitOutcome::Failed(run::failure(&e)),
+        Ok(Err(p)) => UnitOutcome::Failed(run::internal(format!(
+            "the solver panicked at k index {k_index}: {}",
+            run::panic_message(&p)
+        ))),
+        Err(_) => UnitOutcome::Failed(run::internal("the worker pool dropped a k value".into())),
+    };
+    end_unit(&inner, &held, outcome).await;
+}
+
+/// Record a k value's outcome, retrying while the store is down (the k stays leased meanwhile; if the
+/// lease lapses, the k runs again elsewhere and, being deterministic, ends the same).
+async fn end_unit(inner: &Arc<Inner>, held: &Held, outcome: UnitOutcome) {
+    let mut backoff = Duration::from_millis(200);
+    while !held.is_lost() {
+        match inner.store.finish_unit(&held.lease, &outcome).await {
+            Ok(true) => {
+                held.release();
+                break;
+            }
+            Ok(false) => held.mark_lost(),
+            Err(e) => {
+                ::metrics::counter!(m::STORE_ERRORS, "op" => "finish_unit").increment(1);
+                tracing::warn!(job = %held.lease.job_id, error = %e, retry_in = ?backoff, "cannot record the end of a k value");
+                tokio::select! {
+                    _ = tokio::time::sleep(backoff) => {}
+                    _ = inner.shutdown.cancelled() => return,
+                }
+                backoff = (backoff * 2).min(Duration::from_secs(5));
+            }
+        }
+    }
+    inner.wake.notify_one();
+}
+
+/// How often the job's holder looks at its k values and its log while they run.
+const FOLLOW_PERIOD: Duration = Duration::from_millis(200);
+
+/// The job holder's second half: open the `k_count` k values to claims, follow the log (for the job's
+/// progress, and `best_so_far` on a timeout) until each k has ended, then end the job. `None` when the
+/// shutdown stopped it (or the lease was lost: the caller checks).
+#[allow(clippy::too_many_arguments)]
+pub(super) async fn await_units(
+    inner: &Arc<Inner>,
+    held: &Arc<Held>,
+    prep: &Arc<JobPrep>,
+    k_count: usize,
+    cancel: &AtomicBool,
+    timed_out: &AtomicBool,
+    deadline: Option<tokio::time::Instant>,
+    timeout: Option<Duration>,
+) -> Option<Outcome> {
+    let id = held.lease.job_id.clone();
+    match inner.store.open_units(&held.lease, k_count as u32).await {
+        Ok(true) => inner.wake.notify_one(),
+        Ok(false) => {
+            held.mark_lost();
+            return None;
+        }
+        // The store is away: the lease lapses unless it comes back, and the job then runs again.
+        Err(e) => {
+            tracing::warn!(job = %id, error = %e, "cannot open the k values of a job");
+            return None;
+        }
+    }
+    let mut log = ProgressTracker::new(k_count as u32);
+    let mut after = 0;
+    let mut written = None::<JobProgress>;
+    let outcomes = loop {
+        let limit = async {
+            match deadline {
+                Some(d) => tokio::time::sleep_until(d).await,
+                None => std::future::pending().await,
+            }
+        };
+        tokio::select! {
+            _ = tokio::time::sleep(FOLLOW_PERIOD) => {}
+            _ = limit, if !timed_out.load(Ordering::Relaxed) => timed_out.store(true, Ordering::Relaxed),
+            _ = inner.shutdown.cancelled() => return None,
+        }
+        if held.is_lost() {
+            return None;
+        }
+        if let Ok(true) = inner.store.cancel_requested(&id).await {
+            cancel.store(true, Ordering::Relaxed);
+        }
+        if cancel.load(Ordering::Relaxed) {
+            return Some(Outcome::Cancelled);
+        }
+        // Every replica's events of this job, for its progress.
+        while let Ok(batch) = inner.store.events_after(&id, after, 1000).await {
+            after = batch.last().map_or(after, |e| e.seq);
+            batch.iter().for_each(|e| log.replay(e));
+            if batch.len() < 1000 {
+                break;
+            }
+        }
+        if timed_out.load(Ordering::Relaxed) {
+            tracing::warn!(job = %id, timeout = ?timeout, "the job reached its wall-clock limit");
+            return Some(run::timeout_failure(timeout, &log));
+        }
+        if written.as_ref() != Some(&log.progress) {
+            match inner.store.append_events(&held.lease, "", &[], &log.progress).await {
+                Ok(Some(_)) => written = Some(log.progress.clone()),
+                Ok(None) => {
+                    held.mark_lost();
+                    return None;
+                }
+                Err(e) => tracing::warn!(job = %id, error = %e, "cannot record the progress of a job; will retry"),
+            }
+        }
+        match inner.store.unit_outcomes(&id).await {
+            Ok(o) if o.len() == k_count && o.iter().all(Option::is_some) => break o,
+            Ok(_) => {}
+            Err(e) => tracing::warn!(job = %id, error = %e, "cannot read the k values of a job; will retry"),
+        }
+    };
+    // The first failure in k order, as a single process reports it; else the optimum of each k.
+    let mut per_k = Vec::with_capacity(k_count);
+    for o in outcomes.into_iter().flatten() {
+        match o {
+            UnitOutcome::Failed(f) => return Some(Outcome::Failed(f)),
+            UnitOutcome::Done(v) => match serde_json::from_value::<KOptimum>(v) {
+                Ok(k) => per_k.push(k),
+                Err(e) => return Some(Outcome::Failed(run::internal(format!("a k value's stored optimum: {e}")))),
+            },
+        }
+    }
+    // The end (Eq. 15, and the best placement's trajectory) is CPU work: on the pool, in the job's lane.
+    let (done_tx, done_rx) = oneshot::channel();
+    let prep = prep.clone();
+    inner.scheduler.run(
+        &id,
+        Arc::new(NoObserver),
+        move |obs| prep.prepared(obs).and_then(|p| p.finish(per_k)),
+        move |r| {
+            let _ = done_tx.send(r);
+        },
+    );
+    Some(match done_rx.await {
+        Ok(Ok(Ok(result))) => Outcome::Succeeded(run::to_json(&result)),
+        Ok(Ok(Err(e))) => Outcome::Failed(run::failure(&e)),
+        Ok(Err(p)) => Outcome::Failed(run::internal(format!("the solver panicked: {}", run::panic_message(&p)))),
+        Err(_) => Outcome::Failed(run::internal("the worker pool dropped the job".into())),
+    })
+}
