@@ -11,10 +11,10 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use serde_json::json;
-use taskplace::jobs::model::{EventKind, JobFailure, JobProgress, JobStatus, NewEvent, Outcome, StatusChange, StoredEvent};
-use taskplace::store::{
-    CancelOutcome, Inserted, JobFilter, Lease, NewJob, QueueCaps, Store, StoreError, UnitOutcome,
+use taskplace::jobs::model::{
+    EventKind, JobFailure, JobProgress, JobStatus, NewEvent, Outcome, StatusChange, StoredEvent,
 };
+use taskplace::store::{CancelOutcome, Inserted, JobFilter, Lease, NewJob, QueueCaps, Store, StoreError, UnitOutcome};
 
 /// A bound on any single wait, so that a bug fails instead of hanging.
 const GUARD: Duration = Duration::from_secs(60);
@@ -493,7 +493,10 @@ async fn events_page_in_order(b: &Backend) {
     let lease = s.claim_next("r", TTL).await.unwrap().unwrap().lease;
     for batch in 0..5u64 {
         let evs: Vec<NewEvent> = (0..250).map(|i| iteration(batch * 250 + i)).collect();
-        s.append_events(&lease, &format!("page{batch}"), &evs, &progress(0)).await.unwrap().unwrap();
+        s.append_events(&lease, &format!("page{batch}"), &evs, &progress(0))
+            .await
+            .unwrap()
+            .unwrap();
     }
     let mut after = 0;
     let mut all = Vec::new();
@@ -548,18 +551,18 @@ async fn a_retried_batch_is_recorded_once(b: &Backend) {
     }
     let evs = all_events(s, "r").await;
     assert_gap_free(&evs);
-    let cycles: Vec<_> = evs.iter().filter(|e| e.kind == EventKind::Iteration).map(|e| e.data["cycle"].clone()).collect();
+    let cycles: Vec<_> = evs
+        .iter()
+        .filter(|e| e.kind == EventKind::Iteration)
+        .map(|e| e.data["cycle"].clone())
+        .collect();
     assert_eq!(cycles, [json!(0), json!(1), json!(2)]);
     // The retry's progress is the one kept.
     assert_eq!(s.get_job("r").await.unwrap().unwrap().progress.k_done, 1);
 }
 
 async fn claim_k(store: &dyn Store, replica: &str, ttl: Duration, per_job: u32) -> Option<Lease> {
-    store
-        .claim_unit(replica, ttl, per_job)
-        .await
-        .unwrap()
-        .map(|c| c.lease)
+    store.claim_unit(replica, ttl, per_job).await.unwrap().map(|c| c.lease)
 }
 
 /// The k values of a running job, opened by its holder, are claimed one by one by any replica (at most
@@ -575,7 +578,10 @@ async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
     assert!(s.open_units(&job, 3).await.unwrap(), "opening again changes nothing");
     let k0 = claim_k(s, "r1", TTL, 1).await.unwrap();
     assert_eq!((k0.unit, k0.attempt, k0.replica.as_str()), (Some(0), 1, "r1"));
-    assert!(claim_k(s, "r1", TTL, 1).await.is_none(), "r1 holds its share of the job");
+    assert!(
+        claim_k(s, "r1", TTL, 1).await.is_none(),
+        "r1 holds its share of the job"
+    );
     let k1 = claim_k(&*other, "r2", TTL, 5).await.unwrap();
     let k2 = claim_k(&*other, "r2", TTL, 5).await.unwrap();
     assert_eq!((k1.unit, k2.unit), (Some(1), Some(2)));
@@ -594,24 +600,45 @@ async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
         attempt: 2,
         ..k0.clone()
     };
-    assert!(s.append_events(&stale, "x", &[iteration(9)], &progress(0)).await.unwrap().is_none());
+    assert!(
+        s.append_events(&stale, "x", &[iteration(9)], &progress(0))
+            .await
+            .unwrap()
+            .is_none()
+    );
     assert!(!s.renew(&stale, TTL).await.unwrap());
     let done = UnitOutcome::Done(json!({"k_index": 0, "f4": 0.1 + 0.2, "tiny": 1e-300}));
     assert!(!s.finish_unit(&stale, &done).await.unwrap());
     // A k's lease cannot end, requeue or open its job.
     assert!(s.finish(&k0, &Outcome::Cancelled).await.unwrap().is_none());
-    assert!(s.requeue(&k0, &StatusChange::new(JobStatus::Queued)).await.unwrap().is_none());
+    assert!(
+        s.requeue(&k0, &StatusChange::new(JobStatus::Queued))
+            .await
+            .unwrap()
+            .is_none()
+    );
     assert!(!s.open_units(&k0, 3).await.unwrap());
 
     assert!(s.finish_unit(&k0, &done).await.unwrap());
     assert!(!s.finish_unit(&k0, &done).await.unwrap(), "ended once");
-    assert!(s.append_events(&k0, "k0b", &[iteration(1)], &progress(0)).await.unwrap().is_none());
+    assert!(
+        s.append_events(&k0, "k0b", &[iteration(1)], &progress(0))
+            .await
+            .unwrap()
+            .is_none()
+    );
     // Given back, a k runs again (its next attempt), and the old lease is fenced off.
     assert!(other.release_unit(&k1).await.unwrap());
     assert!(!other.release_unit(&k1).await.unwrap());
     let k1b = claim_k(s, "r3", TTL, 5).await.unwrap();
     assert_eq!((k1b.unit, k1b.attempt), (Some(1), 2));
-    assert!(other.append_events(&k1, "k1", &[iteration(1)], &progress(0)).await.unwrap().is_none());
+    assert!(
+        other
+            .append_events(&k1, "k1", &[iteration(1)], &progress(0))
+            .await
+            .unwrap()
+            .is_none()
+    );
     let failed = UnitOutcome::Failed(JobFailure::new("infeasible", "no feasible placement at k index 1"));
     assert!(s.finish_unit(&k1b, &failed).await.unwrap());
     assert_eq!(
@@ -619,7 +646,10 @@ async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
         [Some(done.clone()), Some(failed.clone()), None]
     );
     assert!(other.finish_unit(&k2, &done).await.unwrap());
-    assert_eq!(s.unit_outcomes("u").await.unwrap(), [Some(done.clone()), Some(failed), Some(done)]);
+    assert_eq!(
+        s.unit_outcomes("u").await.unwrap(),
+        [Some(done.clone()), Some(failed), Some(done)]
+    );
     assert!(s.unit_outcomes("nope").await.unwrap().is_empty());
 
     // A job that ends takes its k values' leases with it; its queued k values are claimed no more.
@@ -629,7 +659,12 @@ async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
     let w0 = claim_k(s, "r1", TTL, 5).await.unwrap();
     assert_eq!(w0.job_id, "w");
     assert!(s.finish(&job_w, &Outcome::Cancelled).await.unwrap().is_some());
-    assert!(s.append_events(&w0, "w0", &[iteration(0)], &progress(0)).await.unwrap().is_none());
+    assert!(
+        s.append_events(&w0, "w0", &[iteration(0)], &progress(0))
+            .await
+            .unwrap()
+            .is_none()
+    );
     assert!(!s.finish_unit(&w0, &UnitOutcome::Done(json!({}))).await.unwrap());
     assert!(claim_k(s, "r1", TTL, 5).await.is_none());
     let evs = all_events(s, "w").await;
@@ -659,20 +694,42 @@ async fn expired_k_values_are_requeued_then_abandon_their_job(b: &Backend) {
     let reaped = b.open().await.reap_expired(2).await.unwrap();
     assert!(reaped.is_empty(), "a k's requeueing records no event: {reaped:?}");
     assert_eq!(s.get_job("v").await.unwrap().unwrap().status, JobStatus::Running);
-    assert!(s.append_events(&first, "v1", &[iteration(0)], &progress(0)).await.unwrap().is_none());
-    assert!(s.append_events(&live, "v0", &[iteration(0)], &progress(0)).await.unwrap().is_some());
+    assert!(
+        s.append_events(&first, "v1", &[iteration(0)], &progress(0))
+            .await
+            .unwrap()
+            .is_none()
+    );
+    assert!(
+        s.append_events(&live, "v0", &[iteration(0)], &progress(0))
+            .await
+            .unwrap()
+            .is_some()
+    );
     let second = claim_k(s, "dies-again", short, 1).await.unwrap();
     assert_eq!((second.unit, second.attempt), (Some(1), 2));
     tokio::time::sleep(short * 4).await;
     let reaped = s.reap_expired(2).await.unwrap();
     assert_eq!(reaped.len(), 1, "{reaped:?}");
-    assert_eq!((reaped[0].job_id.as_str(), reaped[0].status()), ("v", Some(JobStatus::Failed)));
+    assert_eq!(
+        (reaped[0].job_id.as_str(), reaped[0].status()),
+        ("v", Some(JobStatus::Failed))
+    );
     let job = s.get_job("v").await.unwrap().unwrap();
     let error = job.error.clone().unwrap();
     assert_eq!(error.code, "abandoned");
-    assert!(error.message.contains("k index 1") && error.message.contains("`dies-again`"), "{}", error.message);
+    assert!(
+        error.message.contains("k index 1") && error.message.contains("`dies-again`"),
+        "{}",
+        error.message
+    );
     // The job has ended: the live k's writes are refused too, and its holder's.
-    assert!(s.append_events(&live, "v0b", &[iteration(1)], &progress(0)).await.unwrap().is_none());
+    assert!(
+        s.append_events(&live, "v0b", &[iteration(1)], &progress(0))
+            .await
+            .unwrap()
+            .is_none()
+    );
     assert!(s.finish(&job_lease(&job), &Outcome::Cancelled).await.unwrap().is_none());
     assert_gap_free(&all_events(s, "v").await);
 }

@@ -399,7 +399,13 @@ async fn solve_and_record(
     // recorded as a single process records them.
     let (tx, mut rx) = mpsc::channel::<Progress>(1024);
     let (done_tx, done_rx) = oneshot::channel();
-    let observer = JobObserver::new(tx, cancel.clone(), held.clone(), timed_out.clone(), inner.shutdown.clone());
+    let observer = JobObserver::new(
+        tx,
+        cancel.clone(),
+        held.clone(),
+        timed_out.clone(),
+        inner.shutdown.clone(),
+    );
     let p = prep.clone();
     inner.scheduler.run(
         id,
@@ -413,7 +419,12 @@ async fn solve_and_record(
     let k_count = match done_rx.await {
         Ok(Ok(Ok(n))) => n,
         Ok(Ok(Err(e))) => return stopped_or_failed(inner, &e, cancel, &timed_out, timeout, &tracker),
-        Ok(Err(p)) => return Some(Outcome::Failed(internal(format!("the solver panicked: {}", panic_message(&p))))),
+        Ok(Err(p)) => {
+            return Some(Outcome::Failed(internal(format!(
+                "the solver panicked: {}",
+                panic_message(&p)
+            ))));
+        }
         Err(_) => return Some(Outcome::Failed(internal("the worker pool dropped the job".into()))),
     };
     super::units::await_units(inner, held, &prep, k_count, cancel, &timed_out, deadline, timeout).await
@@ -431,7 +442,9 @@ pub(super) fn stopped_or_failed(
 ) -> Option<Outcome> {
     let user_cancelled = cancel.load(Ordering::Relaxed);
     Some(match e {
-        DomainError::Cancelled if timed_out.load(Ordering::Relaxed) && !user_cancelled => timeout_failure(timeout, tracker),
+        DomainError::Cancelled if timed_out.load(Ordering::Relaxed) && !user_cancelled => {
+            timeout_failure(timeout, tracker)
+        }
         DomainError::Cancelled if user_cancelled => Outcome::Cancelled,
         DomainError::Cancelled if inner.shutdown.is_cancelled() => return None,
         e => Outcome::Failed(failure(e)),
@@ -555,7 +568,10 @@ impl Pending {
                     true
                 }
             });
-            tracing::warn!(dropped = before - self.next.len(), "dropped unrecorded iteration events");
+            tracing::warn!(
+                dropped = before - self.next.len(),
+                "dropped unrecorded iteration events"
+            );
         }
     }
 

@@ -276,7 +276,11 @@ impl Scheduler {
                 id
             }
         };
-        st.lanes.get_mut(&id).expect("just found or made").pending.push_back(unit);
+        st.lanes
+            .get_mut(&id)
+            .expect("just found or made")
+            .pending
+            .push_back(unit);
         self.shared.fill(&mut st);
     }
 }

@@ -126,7 +126,9 @@ pub(super) async fn run_unit(inner: Arc<Inner>, claimed: ClaimedUnit, _permit: O
             if !held.is_lost() {
                 match inner.store.release_unit(&held.lease).await {
                     Ok(_) => held.release(),
-                    Err(e) => tracing::warn!(job = %rec.id, k_index, error = %e, "cannot give a k value back; its lease will expire"),
+                    Err(e) => {
+                        tracing::warn!(job = %rec.id, k_index, error = %e, "cannot give a k value back; its lease will expire")
+                    }
                 }
             }
             inner.wake.notify_one();
@@ -221,6 +223,16 @@ pub(super) async fn await_units(
         if cancel.load(Ordering::Relaxed) {
             return Some(Outcome::Cancelled);
         }
+        // Whether every k has ended, asked before reading the log: a k's events are recorded before its
+        // end, so the progress below then counts them all.
+        let ended = match inner.store.unit_outcomes(&id).await {
+            Ok(o) if o.len() == k_count && o.iter().all(Option::is_some) => Some(o),
+            Ok(_) => None,
+            Err(e) => {
+                tracing::warn!(job = %id, error = %e, "cannot read the k values of a job; will retry");
+                None
+            }
+        };
         // Every replica's events of this job, for its progress.
         while let Ok(batch) = inner.store.events_after(&id, after, 1000).await {
             after = batch.last().map_or(after, |e| e.seq);
@@ -228,10 +240,6 @@ pub(super) async fn await_units(
             if batch.len() < 1000 {
                 break;
             }
-        }
-        if timed_out.load(Ordering::Relaxed) {
-            tracing::warn!(job = %id, timeout = ?timeout, "the job reached its wall-clock limit");
-            return Some(run::timeout_failure(timeout, &log));
         }
         if written.as_ref() != Some(&log.progress) {
             match inner.store.append_events(&held.lease, "", &[], &log.progress).await {
@@ -243,10 +251,15 @@ pub(super) async fn await_units(
                 Err(e) => tracing::warn!(job = %id, error = %e, "cannot record the progress of a job; will retry"),
             }
         }
-        match inner.store.unit_outcomes(&id).await {
-            Ok(o) if o.len() == k_count && o.iter().all(Option::is_some) => break o,
-            Ok(_) => {}
-            Err(e) => tracing::warn!(job = %id, error = %e, "cannot read the k values of a job; will retry"),
+        // After the progress is written, so that `best_so_far` and the progress agree.
+        if timed_out.load(Ordering::Relaxed) {
+            tracing::warn!(job = %id, timeout = ?timeout, "the job reached its wall-clock limit");
+            return Some(run::timeout_failure(timeout, &log));
+        }
+        if let Some(o) = ended
+            && written.as_ref() == Some(&log.progress)
+        {
+            break o;
         }
     };
     // The first failure in k order, as a single process reports it; else the optimum of each k.
@@ -256,7 +269,11 @@ pub(super) async fn await_units(
             UnitOutcome::Failed(f) => return Some(Outcome::Failed(f)),
             UnitOutcome::Done(v) => match serde_json::from_value::<KOptimum>(v) {
                 Ok(k) => per_k.push(k),
-                Err(e) => return Some(Outcome::Failed(run::internal(format!("a k value's stored optimum: {e}")))),
+                Err(e) => {
+                    return Some(Outcome::Failed(run::internal(format!(
+                        "a k value's stored optimum: {e}"
+                    ))));
+                }
             },
         }
     }
@@ -274,7 +291,10 @@ pub(super) async fn await_units(
     Some(match done_rx.await {
         Ok(Ok(Ok(result))) => Outcome::Succeeded(run::to_json(&result)),
         Ok(Ok(Err(e))) => Outcome::Failed(run::failure(&e)),
-        Ok(Err(p)) => Outcome::Failed(run::internal(format!("the solver panicked: {}", run::panic_message(&p)))),
+        Ok(Err(p)) => Outcome::Failed(run::internal(format!(
+            "the solver panicked: {}",
+            run::panic_message(&p)
+        ))),
         Err(_) => Outcome::Failed(run::internal("the worker pool dropped the job".into())),
     })
 }

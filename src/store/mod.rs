@@ -333,7 +333,11 @@ pub(crate) fn unit_outcome(
     Ok(match (status, result, error) {
         ("done", Some(r), None) => Some(UnitOutcome::Done(serde_json::from_str(&r).map_err(corrupt)?)),
         ("done", None, Some(e)) => Some(UnitOutcome::Failed(serde_json::from_str(&e).map_err(corrupt)?)),
-        ("done", ..) => return Err(StoreError::Corrupt("a k value done with neither result nor error".into())),
+        ("done", ..) => {
+            return Err(StoreError::Corrupt(
+                "a k value done with neither result nor error".into(),
+            ));
+        }
         _ => None,
     })
 }
@@ -379,7 +383,10 @@ pub(crate) fn recorded_batch(
         return Ok(None);
     }
     let same = recorded.len() == events.len()
-        && recorded.iter().zip(events).all(|(r, e)| r.kind == e.kind && r.data == e.data);
+        && recorded
+            .iter()
+            .zip(events)
+            .all(|(r, e)| r.kind == e.kind && r.data == e.data);
     if same {
         Ok(Some(recorded))
     } else {

@@ -23,8 +23,8 @@ use tokio::sync::broadcast;
 
 use super::rows::{self, corrupt};
 use super::{
-    CancelOutcome, Claimed, ClaimedUnit, EndColumns, Expired, Inserted, JobFilter, Lease, NewJob, QueueCaps, Recorded, Store,
-    StoreError, StoreOptions, UnitOutcome, expired_lease,
+    CancelOutcome, Claimed, ClaimedUnit, EndColumns, Expired, Inserted, JobFilter, Lease, NewJob, QueueCaps, Recorded,
+    Store, StoreError, StoreOptions, UnitOutcome, expired_lease,
 };
 use crate::jobs::model::{
     JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StatusCounts, StoredEvent, now_rfc3339,
@@ -216,13 +216,12 @@ async fn holds(tx: &mut Transaction<'_, Postgres>, lease: &Lease) -> Result<bool
 /// Does `lease`, of one k value, still hold it, and is its job still open (not ended)? Locks the job's
 /// row (the lock every writer of its log takes first), then the k's.
 async fn holds_unit(tx: &mut Transaction<'_, Postgres>, lease: &Lease, k_index: u32) -> Result<bool, StoreError> {
-    let open: Option<String> = sqlx::query_scalar(
-        "SELECT status FROM jobs WHERE id = $1 AND status IN ('queued', 'running') FOR UPDATE",
-    )
-    .bind(&lease.job_id)
-    .fetch_optional(&mut **tx)
-    .await
-    .map_err(unavailable)?;
+    let open: Option<String> =
+        sqlx::query_scalar("SELECT status FROM jobs WHERE id = $1 AND status IN ('queued', 'running') FOR UPDATE")
+            .bind(&lease.job_id)
+            .fetch_optional(&mut **tx)
+            .await
+            .map_err(unavailable)?;
     if open.is_none() {
         return Ok(false);
     }

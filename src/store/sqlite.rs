@@ -18,8 +18,8 @@ use sqlx::{Sqlite, Transaction};
 
 use super::rows::{self, corrupt};
 use super::{
-    CancelOutcome, Claimed, ClaimedUnit, EndColumns, Expired, Inserted, JobFilter, Lease, NewJob, QueueCaps, Store, StoreError,
-    StoreOptions, UnitOutcome, expired_lease,
+    CancelOutcome, Claimed, ClaimedUnit, EndColumns, Expired, Inserted, JobFilter, Lease, NewJob, QueueCaps, Store,
+    StoreError, StoreOptions, UnitOutcome, expired_lease,
 };
 use crate::jobs::model::{
     JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StatusCounts, StoredEvent, now_rfc3339,
@@ -287,8 +287,7 @@ async fn holds(tx: &mut Transaction<'_, Sqlite>, lease: &Lease) -> Result<bool, 
 
 /// The rows a lease of one k value may write: its k, still running, claimed by this replica for this
 /// attempt.
-const UNIT_HELD: &str =
-    "job_id = ? AND k_index = ? AND status = 'running' AND lease_owner = ? AND attempts = ?";
+const UNIT_HELD: &str = "job_id = ? AND k_index = ? AND status = 'running' AND lease_owner = ? AND attempts = ?";
 
 /// Does `lease`, of one k value, still hold it, and is its job still open (not ended)?
 async fn holds_unit(tx: &mut Transaction<'_, Sqlite>, lease: &Lease, k_index: u32) -> Result<bool, StoreError> {
@@ -449,7 +448,13 @@ impl Store for SqliteStore {
         let job = fetch_job(&mut tx, &id)
             .await?
             .ok_or_else(|| corrupt("job", "vanished after claim"))?;
-        let ev = append(&mut tx, &id, None, &[NewEvent::status(&super::running_change(job.attempts))]).await?;
+        let ev = append(
+            &mut tx,
+            &id,
+            None,
+            &[NewEvent::status(&super::running_change(job.attempts))],
+        )
+        .await?;
         tx.commit().await.map_err(unavailable)?;
         Ok(Some(Claimed {
             lease: Lease::job(&id, replica, job.attempts),

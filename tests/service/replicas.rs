@@ -97,7 +97,7 @@ async fn until_k_done(base: &str, id: &str, k: usize) -> Vec<Sse> {
 /// Needs the optimiser. Three replicas, one queue: a subscriber on one replica follows live a job that
 /// another runs, and a cancel sent to the third stops it; then jobs submitted round-robin all succeed
 /// exactly once with the single-process results although the replica running the long one is
-/// `kill -9`ed in the middle of it.
+/// `kill -9`ed in the middle of it (30 jobs, the count).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn three_replicas_serve_one_queue_and_survive_a_kill() {
     let Some(db) = PgDb::create().await else {
@@ -153,7 +153,7 @@ async fn three_replicas_serve_one_queue_and_survive_a_kill() {
     let long = long_job(11, 3);
     let long_id = submit_ok(r.base(0), &long).await;
     let mut jobs = vec![(long_id.clone(), long.clone())];
-    for i in 0..12 {
+    for i in 0..29 {
         let job = small(i % 3);
         jobs.push((submit_ok(r.base((i as usize + 1) % 3), &job).await, job));
     }
@@ -197,7 +197,7 @@ async fn three_replicas_serve_one_queue_and_survive_a_kill() {
     // The queue's metrics are the shared queue's: both survivors count the same.
     for i in (0..3).filter(|&i| i != k) {
         let text = metrics_text(r.base(i)).await;
-        assert!(text.contains("taskplace_jobs{status=\"succeeded\"} 13"), "{text}");
+        assert!(text.contains("taskplace_jobs{status=\"succeeded\"} 30"), "{text}");
         assert!(text.contains("taskplace_queue_depth 0"), "{text}");
     }
 }
@@ -293,6 +293,46 @@ async fn a_replica_reconnects_after_its_connections_are_killed() {
     assert_eq!(streamed, evs, "the subscriber got the whole log");
     let ready = http().get(format!("{}/readyz", r.base(0))).send().await.unwrap();
     assert_eq!(ready.status(), 200);
+}
+
+/// Needs the optimiser. One job of 41 k values on three replicas: each replica computes some of its k
+/// values (its log names those it claimed), each k is claimed and recorded once, and the result is the
+/// single-process one bit for bit.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_big_job_spreads_over_three_replicas() {
+    let Some(db) = PgDb::create().await else {
+        return;
+    };
+    let r = Replicas::start(&db, 3, "10s").await;
+    let job = long_job(41, 11);
+    let want = solve_in_process(&job);
+    let id = submit_ok(r.base(1), &job).await;
+    let done = wait_finished(r.base(2), &id).await;
+    assert_eq!(done["status"], "succeeded", "{done}");
+    assert_eq!(done["attempts"], 1, "{done}");
+    let evs = clean_log(r.base(0), &id, 41).await;
+    let statuses: Vec<&str> = evs.iter().filter_map(status_of).collect();
+    assert_eq!(statuses, ["queued", "running", "succeeded"]);
+    assert_eq!(
+        done["result"],
+        tokio::time::timeout(GUARD, want).await.unwrap().unwrap(),
+        "the single-process result, bit for bit"
+    );
+    let tag = format!("job={id}");
+    let claims: Vec<usize> = (0..3)
+        .map(|i| {
+            r.log(i)
+                .lines()
+                .filter(|l| l.contains("claimed a k value") && l.contains(&tag))
+                .count()
+        })
+        .collect();
+    eprintln!("k values claimed by each replica: {claims:?}");
+    assert!(
+        claims.iter().all(|&n| n > 0),
+        "every replica computed some k: {claims:?}"
+    );
+    assert_eq!(claims.iter().sum::<usize>(), 41, "each k claimed once: {claims:?}");
 }
 
 async fn follow_owned(base: String, id: String) -> Vec<Sse> {
