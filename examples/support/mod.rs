@@ -1,7 +1,11 @@
 //! What the examples that drive a real server share: starting `taskplace serve` as a child on a loopback
-//! port with a temporary store, the small job, and latency percentiles.
+//! port with a temporary store (or a given database), the small job, latency percentiles, and a fresh
+//! Postgres database (the tests' own helper, `tests/support/pg.rs`).
 
 #![allow(dead_code)] // each example uses its part
+
+#[path = "../../tests/support/pg.rs"]
+pub mod pg;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -42,6 +46,12 @@ impl Drop for ServerProcess {
 impl ServerProcess {
     /// Start `bin serve` with `args` on a free loopback port and a temporary store; wait until ready.
     pub async fn start(bin: &Path, args: &[String]) -> Result<ServerProcess> {
+        Self::start_on(bin, None, args).await
+    }
+
+    /// Start `bin serve` with `args` on a free loopback port and the store `database_url` (a temporary
+    /// SQLite file when `None`); wait until ready.
+    pub async fn start_on(bin: &Path, database_url: Option<&str>, args: &[String]) -> Result<ServerProcess> {
         let dir = tempfile::tempdir()?;
         let log_path = dir.path().join("server.log");
         let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
@@ -51,7 +61,10 @@ impl ServerProcess {
             .args(["serve", "--addr", &format!("127.0.0.1:{port}")])
             .args([
                 "--database-url",
-                &format!("sqlite://{}", dir.path().join("db").display()),
+                &database_url.map_or_else(
+                    || format!("sqlite://{}", dir.path().join("db").display()),
+                    str::to_string,
+                ),
             ])
             .args(args)
             .env("TASKPLACE_LOG", "warn")
