@@ -14,9 +14,7 @@ use serde_json::json;
 use taskplace::jobs::model::{
     EventKind, JobFailure, JobProgress, JobStatus, NewEvent, Outcome, StatusChange, StoredEvent,
 };
-use taskplace::store::{
-    CancelOutcome, Inserted, JobFilter, Lease, NewJob, QueueCaps, Store, StoreError, UnitOutcome, WORK_CHANGED,
-};
+use taskplace::store::{CancelOutcome, Inserted, JobFilter, Lease, NewJob, QueueCaps, Store, StoreError, UnitOutcome};
 
 /// A bound on any single wait, so that a bug fails instead of hanging.
 const GUARD: Duration = Duration::from_secs(60);
@@ -777,8 +775,7 @@ async fn postgres_replicas_starting_at_once_migrate_safely() {
     assert_eq!(applied as usize, files);
 }
 
-/// Postgres: an append on one replica notifies the others with the job and its last sequence number; a
-/// change of the job's work (queued, a k value opened, ended or given back) with `WORK_CHANGED`.
+/// Postgres: an append on one replica notifies the others with the job and its last sequence number.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn postgres_notifies_other_replicas_of_recorded_events() {
     let Some(b) = Backend::postgres().await else {
@@ -793,30 +790,21 @@ async fn postgres_notifies_other_replicas_of_recorded_events() {
         .await
         .unwrap()
         .unwrap();
-    assert!(b.store.open_units(&lease, 2).await.unwrap());
-    let k0 = claim_k(&*b.store, "r", TTL, 2).await.unwrap();
-    let k1 = claim_k(&*b.store, "r", TTL, 2).await.unwrap();
-    assert!(b.store.finish_unit(&k0, &UnitOutcome::Done(json!({}))).await.unwrap());
-    assert!(b.store.release_unit(&k1).await.unwrap());
-    let (mut seen, mut work) = (Vec::new(), 0);
+    let mut seen = Vec::new();
     let wait = async {
         loop {
             let n = rx.recv().await.unwrap();
             seen.push((n.job_id.clone(), n.seq));
-            work += (n.seq == WORK_CHANGED) as usize;
-            if work == 4 {
+            if n.seq == 4 {
                 return;
             }
         }
     };
     tokio::time::timeout(GUARD, wait)
         .await
-        .expect("the notifications arrive");
-    // Insert (1, and queued work), claim (2), the batch of two (through 4), then the k values opened, one
-    // ended and one given back, in commit order.
-    let n = |seq: u64| ("n".to_string(), seq);
-    let w = WORK_CHANGED;
-    assert_eq!(seen, [n(1), n(w), n(2), n(4), n(w), n(w), n(w)]);
+        .expect("the notification arrives");
+    // Insert (1), claim (2), then the batch of two (through 4), in commit order.
+    assert_eq!(seen, [("n".to_string(), 1), ("n".into(), 2), ("n".into(), 4)]);
 }
 
 #[tokio::test]

@@ -241,13 +241,7 @@ impl JobService {
                 loop {
                     tokio::select! {
                         r = notified.recv() => match r {
-                            Ok(n) => {
-                                // New work somewhere: look for it now rather than at the next poll.
-                                if n.seq == crate::store::WORK_CHANGED {
-                                    i.wake.notify_one();
-                                }
-                                i.hub.notify(&n.job_id, n.seq)
-                            }
+                            Ok(n) => i.hub.notify(&n.job_id, n.seq),
                             Err(broadcast::error::RecvError::Lagged(_)) => {}
                             Err(broadcast::error::RecvError::Closed) => return,
                         },

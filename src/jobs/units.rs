@@ -19,10 +19,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, Weak};
 use std::time::Duration;
 
-use tokio::sync::{OwnedSemaphorePermit, broadcast, mpsc, oneshot};
+use tokio::sync::{OwnedSemaphorePermit, mpsc, oneshot};
 
 use super::Inner;
-use super::hub::Live;
 use super::lease::{self, Held};
 use super::metrics as m;
 use super::model::{JobProgress, Outcome};
@@ -31,7 +30,7 @@ use crate::domain::DomainError;
 use crate::domain::error::from_json_value;
 use crate::domain::solve::{self, KOptimum, NoObserver, Observer, Prepared, Progress};
 use crate::domain::spec::JobSpec;
-use crate::store::{ClaimedUnit, UnitOutcome, WORK_CHANGED};
+use crate::store::{ClaimedUnit, UnitOutcome};
 
 /// A job's reference on this replica, computed once for all the units of the job that run here.
 pub(super) struct JobPrep {
@@ -167,27 +166,11 @@ async fn end_unit(inner: &Arc<Inner>, held: &Held, outcome: UnitOutcome) {
             }
         }
     }
-    // The job's holder looks at its k values at once, if it is here; elsewhere the store tells it.
-    inner.hub.notify(&held.lease.job_id, WORK_CHANGED);
     inner.wake.notify_one();
 }
 
-/// How often the job's holder looks at its k values and its log while they run, besides when a k of
-/// the job ends (here, or on another replica: [`crate::store::WORK_CHANGED`]); the period also paces the
-/// job's progress. A lost notification costs at most this delay.
+/// How often the job's holder looks at its k values and its log while they run.
 const FOLLOW_PERIOD: Duration = Duration::from_millis(200);
-
-/// Until a change of the job's work is announced ([`crate::store::WORK_CHANGED`]), or for ever when the
-/// job's live channel is closed (the period then paces the holder).
-async fn work_changed(rx: &mut broadcast::Receiver<Live>) {
-    loop {
-        match rx.recv().await {
-            Ok(Live::Recorded(WORK_CHANGED)) | Err(broadcast::error::RecvError::Lagged(_)) => return,
-            Ok(_) => {}
-            Err(broadcast::error::RecvError::Closed) => std::future::pending().await,
-        }
-    }
-}
 
 /// The job holder's second half: open the `k_count` k values to claims, follow the log (for the job's
 /// progress, and `best_so_far` on a timeout) until each k has ended, then end the job. `None` when the
@@ -202,29 +185,6 @@ pub(super) async fn await_units(
     timed_out: &AtomicBool,
     deadline: Option<tokio::time::Instant>,
     timeout: Option<Duration>,
-) -> Option<Outcome> {
-    // Subscribed before the k values open, so that no end of one is missed.
-    let mut rx = inner.hub.subscribe(&held.lease.job_id);
-    let outcome = follow_units(
-        inner, held, prep, k_count, cancel, timed_out, deadline, timeout, &mut rx,
-    )
-    .await;
-    drop(rx);
-    inner.hub.release(&held.lease.job_id);
-    outcome
-}
-
-#[allow(clippy::too_many_arguments)]
-async fn follow_units(
-    inner: &Arc<Inner>,
-    held: &Arc<Held>,
-    prep: &Arc<JobPrep>,
-    k_count: usize,
-    cancel: &AtomicBool,
-    timed_out: &AtomicBool,
-    deadline: Option<tokio::time::Instant>,
-    timeout: Option<Duration>,
-    rx: &mut broadcast::Receiver<Live>,
 ) -> Option<Outcome> {
     let id = held.lease.job_id.clone();
     match inner.store.open_units(&held.lease, k_count as u32).await {
@@ -251,7 +211,6 @@ async fn follow_units(
         };
         tokio::select! {
             _ = tokio::time::sleep(FOLLOW_PERIOD) => {}
-            _ = work_changed(rx) => {}
             _ = limit, if !timed_out.load(Ordering::Relaxed) => timed_out.store(true, Ordering::Relaxed),
             _ = inner.shutdown.cancelled() => return None,
         }

@@ -171,17 +171,12 @@ pub struct Claimed {
 }
 
 /// Events of a job were recorded, up to `seq` (possibly by another replica). Subscribers then read them
-/// from the store: the notification carries no event, so a lost one costs only a delay. `seq`
-/// [`WORK_CHANGED`] says instead that the job's work changed: it was queued, or one of its k values was
-/// opened, ended or given back, so that idle replicas look for work and the job's holder for its end.
+/// from the store: the notification carries no event, so a lost one costs only a delay.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Recorded {
     pub job_id: String,
     pub seq: u64,
 }
-
-/// The `seq` of a [`Recorded`] that names no event (event numbers start at 1) but a change of work.
-pub const WORK_CHANGED: u64 = 0;
 
 #[async_trait]
 pub trait Store: Send + Sync + 'static {

@@ -10,8 +10,7 @@
 //!
 //! Each append also sends `NOTIFY taskplace_events, '<job id> <seq>'` (delivered at commit); every
 //! replica LISTENs and hands the notifications to its subscribers, which then read the events from the
-//! table. A change of work (a job queued, a k value opened, ended or given back) sends `'<job id> 0'`,
-//! which wakes idle replicas' dispatchers and the job's holder. The migrations (`migrations/postgres/`) run under sqlx's session advisory lock, so replicas
+//! table. The migrations (`migrations/postgres/`) run under sqlx's session advisory lock, so replicas
 //! starting at once apply them once.
 
 use std::str::FromStr;
@@ -200,19 +199,6 @@ async fn append(
         .collect())
 }
 
-/// Tell every replica, at commit, that a job's work changed ([`super::WORK_CHANGED`]): it was queued, or a
-/// k value of it was opened, ended or given back. Idle replicas then claim at once instead of at their
-/// next poll, and the job's holder looks at its k values.
-async fn work_changed(tx: &mut Transaction<'_, Postgres>, job_id: &str) -> Result<(), StoreError> {
-    sqlx::query("SELECT pg_notify($1, $2)")
-        .bind(CHANNEL)
-        .bind(format!("{job_id} {}", super::WORK_CHANGED))
-        .execute(&mut **tx)
-        .await
-        .map_err(unavailable)?;
-    Ok(())
-}
-
 /// Does `lease` still hold its job? Locks the job's row until the transaction ends, so the answer holds
 /// for the writes that follow.
 async fn holds(tx: &mut Transaction<'_, Postgres>, lease: &Lease) -> Result<bool, StoreError> {
@@ -291,7 +277,6 @@ async fn requeue_job(
     .await
     .map_err(unavailable)?;
     let ev = append(tx, job_id, None, &[NewEvent::status(change)]).await?;
-    work_changed(tx, job_id).await?;
     Ok(ev.into_iter().next().expect("one event"))
 }
 
@@ -341,7 +326,6 @@ impl PostgresStore {
             .execute(&mut *tx)
             .await
             .map_err(unavailable)?;
-            work_changed(&mut tx, &job_id).await?;
             let open = status == "queued" || status == "running";
             if open
                 && !cancel
@@ -417,7 +401,6 @@ impl Store for PostgresStore {
             &[NewEvent::status(&StatusChange::new(JobStatus::Queued))],
         )
         .await?;
-        work_changed(&mut tx, &job.id).await?;
         tx.commit().await.map_err(unavailable)?;
         Ok(Inserted::New(rec, ev.into_iter().next().expect("one event")))
     }
@@ -571,7 +554,6 @@ impl Store for PostgresStore {
         .execute(&mut *tx)
         .await
         .map_err(unavailable)?;
-        work_changed(&mut tx, &lease.job_id).await?;
         tx.commit().await.map_err(unavailable)?;
         Ok(true)
     }
@@ -631,7 +613,6 @@ impl Store for PostgresStore {
         .execute(&mut *tx)
         .await
         .map_err(unavailable)?;
-        work_changed(&mut tx, &lease.job_id).await?;
         tx.commit().await.map_err(unavailable)?;
         Ok(true)
     }
@@ -640,7 +621,6 @@ impl Store for PostgresStore {
         let Some(k) = lease.unit else {
             return Ok(false);
         };
-        let mut tx = self.pool.begin().await.map_err(unavailable)?;
         let n = sqlx::query(
             "UPDATE job_units SET status = 'queued', lease_owner = NULL, lease_expires_at = NULL WHERE job_id = $1 \
              AND k_index = $2 AND status = 'running' AND lease_owner = $3 AND attempts = $4",
@@ -649,14 +629,10 @@ impl Store for PostgresStore {
         .bind(k as i64)
         .bind(&lease.replica)
         .bind(lease.attempt as i64)
-        .execute(&mut *tx)
+        .execute(&self.pool)
         .await
         .map_err(unavailable)?
         .rows_affected();
-        if n == 1 {
-            work_changed(&mut tx, &lease.job_id).await?;
-        }
-        tx.commit().await.map_err(unavailable)?;
         Ok(n == 1)
     }
 
