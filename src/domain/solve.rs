@@ -565,7 +565,7 @@ impl KRun<'_> {
             evaluations: result.evaluations,
             stopped: result.termination.into(),
             history,
-            base_pose: placement.base_pose(),
+            base_pose: placement.base_pose_from(self.problem.chain.base.as_ref()),
             rotations,
         })
     }

@@ -1,6 +1,6 @@
 //! The task (Eq. 5): the tool-point path to follow, as N timed samples, and its placement (Eq. 6).
 
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::error::SpecError;
@@ -203,11 +203,26 @@ impl Placement {
     }
 
     /// The equivalent move of the robot base for a task that cannot move: the exact inverse transform,
-    /// Rz(−β) and −Rz(−β)·δ (METHOD §3; the paper's (−β, −δ) holds only for β = 0).
+    /// Rz(−β) and −Rz(−β)·δ (METHOD §3; the paper's (−β, −δ) holds only for β = 0), for a robot whose
+    /// frame 0 is the world frame.
     pub fn base_pose(&self) -> BasePose {
+        self.base_pose_from(None)
+    }
+
+    /// The same for a robot whose frame 0 sits at `robot_base` in the world (its model's `base`): the
+    /// robot, turned by −β about the world's vertical axis and moved by −Rz(−β)·δ, gets frame 0 at
+    /// T⁻¹·B, which sees the unmoved task as frame B saw the placed one.
+    pub fn base_pose_from(&self, robot_base: Option<&Isometry3<f64>>) -> BasePose {
         let inv = Rotation3::from_axis_angle(&Vector3::z_axis(), -self.beta);
-        let t = -(inv * self.delta);
-        let r = inv.matrix();
+        let to_origin = -(inv * self.delta);
+        // T⁻¹·B as a rotation matrix and a translation (without a base, T⁻¹ itself, bit for bit).
+        let (r, t) = match robot_base {
+            Some(b) => (
+                inv.matrix() * b.rotation.to_rotation_matrix().matrix(),
+                inv * b.translation.vector + to_origin,
+            ),
+            None => (*inv.matrix(), to_origin),
+        };
         BasePose {
             rotation_z: -self.beta,
             translation: [t.x, t.y, t.z],
@@ -311,5 +326,25 @@ mod tests {
         // The paper's (−β, −δ) is only right without rotation.
         let naive = Rotation3::from_axis_angle(&Vector3::z_axis(), -x.beta) * moved - x.delta;
         assert!((naive - p).norm() > 1e-3);
+    }
+
+    #[test]
+    fn base_pose_of_a_moved_robot_sees_the_task_as_the_placed_one() {
+        // A robot standing at B (turned and lifted): after the base move, the unmoved task is where the
+        // placed task was, seen from the robot's frame 0: B'⁻¹·p = B⁻¹·T·p.
+        let x = Placement::from([0.7, -0.2, 0.35, 0.05]);
+        let b = Isometry3::from_parts(
+            nalgebra::Translation3::new(0.4, -0.1, 0.8),
+            nalgebra::UnitQuaternion::from_euler_angles(0.1, -0.2, 1.3),
+        );
+        let pose = x.base_pose_from(Some(&b));
+        let m = nalgebra::Matrix4::from_fn(|r, c| pose.matrix[r][c]);
+        let p = Vector3::new(0.3, -0.2, 0.1);
+        let seen_after = m.try_inverse().unwrap() * nalgebra::Vector4::new(p.x, p.y, p.z, 1.0);
+        let seen_before = b.inverse() * nalgebra::Point3::from(x.apply(&p));
+        assert!((seen_after.xyz() - seen_before.coords).norm() < 1e-14);
+        assert_eq!(pose.translation, [m[(0, 3)], m[(1, 3)], m[(2, 3)]]);
+        // Without a base it is the plain inverse.
+        assert_eq!(x.base_pose_from(None), x.base_pose());
     }
 }

@@ -459,13 +459,19 @@ mod tests {
         let alone = solve::solve(&spec, &NoObserver).unwrap();
         let s = Arc::new(Scheduler::new(2, 2).unwrap());
         // A long job takes the pool first; ours shares it, paused and resumed at the scheduler's will.
-        let big = exp1(
+        // Long for real: experiment 1's k values end when no tunnel point is found, whatever the budget,
+        // so each of its evaluations is made 20 times dearer (540 samples instead of 27).
+        let mut big = exp1(
             serde_json::json!([0.0, 0.1, 0.3, 0.6, 0.8, 1.0]),
             serde_json::json!({"max_cycles": 10000, "patience": 1000, "seed": 1}),
         );
+        big.task.samples = Some(540);
         let big_watch = Watch::new();
         let big_rx = start(&s, "big", big, big_watch.clone());
-        while big_watch.first_cycle.lock().unwrap().is_none() {
+        // Both slots computing the long job's k values, so that ours can only get one by a handover.
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while big_watch.first_cycle.lock().unwrap().is_none() || s.shared.lock().busy < 2 {
+            assert!(Instant::now() < deadline, "the long job never took both slots");
             std::thread::sleep(Duration::from_millis(5));
         }
         let shared = json(start(&s, "small", spec, Watch::new()).recv().unwrap());

@@ -64,13 +64,21 @@ impl PostgresStore {
     }
 
     /// Connect, migrate (under the migrator's advisory lock) and start listening for notifications.
-    /// A statement waiting longer than `busy_timeout` for a lock fails (`lock_timeout`).
+    /// A statement waiting longer than `busy_timeout` for a lock fails (`lock_timeout`), and a session
+    /// idle inside a transaction for as long is ended by the server
+    /// (`idle_in_transaction_session_timeout`): our transactions never wait on anything but their own
+    /// statements, so such a session belongs to a replica that stalled in the middle of one (paused,
+    /// cut off). Its row locks would otherwise hide the job from every reaper (`SKIP LOCKED`) for as long
+    /// as the stall lasts, and the job would never be taken over.
     pub async fn connect_with(url: &str, opts: StoreOptions) -> Result<PostgresStore, StoreError> {
-        let lock_timeout = format!("{}ms", opts.busy_timeout.as_millis().max(1));
+        let timeout = format!("{}ms", opts.busy_timeout.as_millis().max(1));
         let options = PgConnectOptions::from_str(url)
             .map_err(unavailable)?
             .application_name("taskplace")
-            .options([("lock_timeout", lock_timeout.as_str())]);
+            .options([
+                ("lock_timeout", timeout.as_str()),
+                ("idle_in_transaction_session_timeout", timeout.as_str()),
+            ]);
         let pool = PgPoolOptions::new()
             .max_connections(MAX_CONNECTIONS)
             .acquire_timeout(Duration::from_secs(10))
