@@ -43,7 +43,10 @@ pub(super) async fn dispatch(inner: Arc<Inner>) {
                     inner.tasks.spawn(run_job(inner.clone(), c, permit));
                 }
                 Ok(None) => {}
-                Err(e) => tracing::warn!(error = %e, "cannot claim a job"),
+                Err(e) => {
+                    ::metrics::counter!(m::STORE_ERRORS, "op" => "claim").increment(1);
+                    tracing::warn!(error = %e, "cannot claim a job");
+                }
             }
         }
         if let Ok(permit) = units.clone().try_acquire_owned() {
@@ -53,7 +56,10 @@ pub(super) async fn dispatch(inner: Arc<Inner>) {
                     inner.tasks.spawn(super::units::run_unit(inner.clone(), u, permit));
                 }
                 Ok(None) => {}
-                Err(e) => tracing::warn!(error = %e, "cannot claim a k value"),
+                Err(e) => {
+                    ::metrics::counter!(m::STORE_ERRORS, "op" => "claim_unit").increment(1);
+                    tracing::warn!(error = %e, "cannot claim a k value");
+                }
             }
         }
         if claimed {

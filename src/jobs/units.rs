@@ -187,16 +187,29 @@ pub(super) async fn await_units(
     timeout: Option<Duration>,
 ) -> Option<Outcome> {
     let id = held.lease.job_id.clone();
-    match inner.store.open_units(&held.lease, k_count as u32).await {
-        Ok(true) => inner.wake.notify_one(),
-        Ok(false) => {
-            held.mark_lost();
-            return None;
-        }
-        // The store is away: the lease lapses unless it comes back, and the job then runs again.
-        Err(e) => {
-            tracing::warn!(job = %id, error = %e, "cannot open the k values of a job");
-            return None;
+    // A store that is away (locked, cut off) is waited for while the lease holds: giving up here would
+    // leave the job to lapse and run again from the start a lease TTL later.
+    loop {
+        match inner.store.open_units(&held.lease, k_count as u32).await {
+            Ok(true) => {
+                inner.wake.notify_one();
+                break;
+            }
+            Ok(false) => {
+                held.mark_lost();
+                return None;
+            }
+            Err(e) => {
+                ::metrics::counter!(m::STORE_ERRORS, "op" => "open_units").increment(1);
+                tracing::warn!(job = %id, error = %e, "cannot open the k values of a job; will retry");
+                tokio::select! {
+                    _ = tokio::time::sleep(FOLLOW_PERIOD) => {}
+                    _ = inner.shutdown.cancelled() => return None,
+                }
+                if held.is_lost() {
+                    return None;
+                }
+            }
         }
     }
     let mut log = ProgressTracker::new(k_count as u32);
