@@ -1,0 +1,120 @@
+//! The paper's three experiments stay bit for bit what they were before issue 14 (tool orientation, joint
+//! speed and torque limits, the reasons a placement fails): a job without the new fields must take the
+//! same path through the code and give the same numbers.
+//!
+//! `tests/fixtures/paper_results.json` was written by this test (`UPDATE_PAPER_FIXTURE=1 cargo test --test
+//! paper_unchanged`) on main at 6384f2f, before any of issue 14 was merged, and is compared bit for bit:
+//! the reference, every k's optimum (placement, f1, f2, f3, f4, s_E, cycles, evaluations and the cycle
+//! history), and digests of the best trajectory and of the detailed evaluation at the initial placement.
+//! Regenerate it only for a change that is meant to move the paper's numbers, and say so.
+
+use serde_json::{Value, json};
+use taskplace::domain::report::evaluate_report;
+use taskplace::domain::solve::{NoObserver, solve};
+use taskplace::domain::spec::JobSpec;
+use taskplace::experiments::EXPERIMENTS;
+
+const FIXTURE: &str = "tests/fixtures/paper_results.json";
+
+/// FNV-1a over the bits of a sequence of numbers: a digest that changes with any bit of any of them.
+fn digest(values: impl IntoIterator<Item = f64>) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for v in values {
+        for b in v.to_bits().to_le_bytes() {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    format!("{h:016x}")
+}
+
+fn experiment(index: usize) -> Value {
+    let spec = JobSpec::from_json(EXPERIMENTS[index]).unwrap();
+    let r = solve(&spec, &NoObserver).unwrap();
+    let per_k: Vec<Value> = r
+        .per_k
+        .iter()
+        .map(|k| {
+            json!({
+                "k": k.k,
+                "placement": <[f64; 4]>::from(k.placement),
+                "f1": k.f1, "f2": k.f2, "f3": k.f3, "f4": k.f4, "s_e": k.s_e,
+                "cycles": k.cycles, "evaluations": k.evaluations,
+                "history": k.history.iter().map(|c| json!([c.cycle, c.f3, c.f4])).collect::<Vec<_>>(),
+            })
+        })
+        .collect();
+    let trajectory = digest(r.best.trajectory.iter().flat_map(|p| {
+        std::iter::once(p.t)
+            .chain(p.q.iter().copied())
+            .chain(p.qd.iter().copied())
+            .chain(p.tau.iter().copied())
+            .chain(std::iter::once(p.manipulability))
+    }));
+    let report = evaluate_report(&spec, None).unwrap();
+    let samples = digest(report.samples.iter().flat_map(|s| {
+        [s.t, s.manipulability, s.ik_error]
+            .into_iter()
+            .chain(s.target)
+            .chain(s.q.iter().copied())
+            .chain(s.qd.iter().copied())
+            .chain(s.qdd.iter().copied())
+            .chain(s.tau.iter().copied())
+    }));
+    json!({
+        "reference": {
+            "placement": <[f64; 4]>::from(r.reference.placement),
+            "f1": r.reference.f1, "f2": r.reference.f2, "searched": r.reference.searched,
+        },
+        "per_k": per_k,
+        "best_k_index": r.best.optimum.k_index,
+        "trajectory_digest": trajectory,
+        "evaluate": {"f1": report.f1, "f2": report.f2, "s_e": report.s_e, "samples_digest": samples},
+    })
+}
+
+/// Every number of `a` and `b` equal to the bit, reporting the first path that differs.
+fn same_bits(a: &Value, b: &Value, path: &str) -> Result<(), String> {
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            if x.to_bits() == y.to_bits() {
+                Ok(())
+            } else {
+                Err(format!("{path}: {x:e} became {y:e}"))
+            }
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => x
+            .iter()
+            .zip(y)
+            .enumerate()
+            .try_for_each(|(i, (x, y))| same_bits(x, y, &format!("{path}[{i}]"))),
+        (Value::Object(x), Value::Object(y)) if x.len() == y.len() => x.iter().try_for_each(|(k, v)| match y.get(k) {
+            Some(w) => same_bits(v, w, &format!("{path}.{k}")),
+            None => Err(format!("{path}.{k}: missing")),
+        }),
+        _ if a == b => Ok(()),
+        _ => Err(format!("{path}: {a} became {b}")),
+    }
+}
+
+#[test]
+fn the_three_experiments_give_the_same_bits() {
+    let now = Value::Array((0..3).map(experiment).collect());
+    if std::env::var_os("UPDATE_PAPER_FIXTURE").is_some() {
+        std::fs::create_dir_all("tests/fixtures").unwrap();
+        std::fs::write(FIXTURE, serde_json::to_string_pretty(&now).unwrap() + "\n").unwrap();
+        return;
+    }
+    let before: Value = serde_json::from_str(&std::fs::read_to_string(FIXTURE).unwrap()).unwrap();
+    // The comparison itself must be able to fail: one bit off in one f3 is caught.
+    let mut tampered = before.clone();
+    let f3 = tampered[2]["per_k"][5]["f3"].as_f64().unwrap();
+    tampered[2]["per_k"][5]["f3"] = json!(f64::from_bits(f3.to_bits() + 1));
+    assert!(same_bits(&before, &tampered, "").is_err());
+    for (i, (b, n)) in before.as_array().unwrap().iter().zip(now.as_array().unwrap()).enumerate() {
+        if let Err(e) = same_bits(b, n, &format!("experiment {}", i + 1)) {
+            panic!("the paper's results moved: {e}");
+        }
+    }
+}
