@@ -112,7 +112,13 @@ fn the_three_experiments_give_the_same_bits() {
     let f3 = tampered[2]["per_k"][5]["f3"].as_f64().unwrap();
     tampered[2]["per_k"][5]["f3"] = json!(f64::from_bits(f3.to_bits() + 1));
     assert!(same_bits(&before, &tampered, "").is_err());
-    for (i, (b, n)) in before.as_array().unwrap().iter().zip(now.as_array().unwrap()).enumerate() {
+    for (i, (b, n)) in before
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(now.as_array().unwrap())
+        .enumerate()
+    {
         if let Err(e) = same_bits(b, n, &format!("experiment {}", i + 1)) {
             panic!("the paper's results moved: {e}");
         }

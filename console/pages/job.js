@@ -178,7 +178,8 @@ export async function jobPage(id) {
         showBest();
         if (data.cycle_end) showProgress();
       } else if (name === "k_done") {
-        kDone.add(data.k_index);
+        // A k that the job's cancellation or timeout interrupted reports what it had found, but is not done.
+        if (data.termination !== "cancelled" && data.termination !== "timeout") kDone.add(data.k_index);
         countEvent(eventId, { ...data, cycle_end: false });
         note(data);
         showProgress();

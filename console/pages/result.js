@@ -6,11 +6,17 @@ import { api } from "../api.js";
 import { download, h, num, placementText } from "../dom.js";
 import { colour, frame, legend, series, svg, svgBlob } from "../chart.js";
 
-const STOPPED = {
+// Why each k's search stopped (`termination`; `stopped`, with cycle_cap/evaluation_cap, in results stored
+// before issue 14).
+const TERMINATION = {
   patience: "no improvement for `patience` cycles",
   no_tunnel_point: "no tunnel point found",
-  cycle_cap: "cycle cap",
-  evaluation_cap: "evaluation cap",
+  max_cycles: "max_cycles reached",
+  max_evaluations: "max_evaluations reached",
+  cycle_cap: "max_cycles reached",
+  evaluation_cap: "max_evaluations reached",
+  cancelled: "cancelled",
+  timeout: "timed out",
 };
 
 function perKTable(r) {
@@ -24,7 +30,7 @@ function perKTable(r) {
       h(
         "thead",
         {},
-        h("tr", {}, ["k", "f1", "f2", "f3", "f4", "placement (β, δx, δy, δz)", "cycles", "evaluations", "stopped"].map((c, i) => h("th", { class: i && i < 5 ? "num" : null }, c))),
+        h("tr", {}, ["k", "f1", "f2", "f3", "f4", "placement (β, δx, δy, δz)", "cycles", "evaluations", "termination"].map((c, i) => h("th", { class: i && i < 5 ? "num" : null }, c))),
       ),
       h(
         "tbody",
@@ -38,7 +44,7 @@ function perKTable(r) {
             h("td", {}, `(${o.placement.map((v) => num(v, 3)).join(", ")})`),
             h("td", { class: "num" }, String(o.cycles)),
             h("td", { class: "num" }, String(o.evaluations)),
-            h("td", {}, STOPPED[o.stopped] || o.stopped || ""),
+            h("td", {}, TERMINATION[o.termination ?? o.stopped] || o.termination || o.stopped || ""),
           ),
         ),
       ),

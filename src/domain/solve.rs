@@ -17,9 +17,7 @@ use super::dynamics::DynamicsModel;
 use super::error::DomainError;
 use super::kinematics::forward;
 use super::objective::{PlacementProblem, Reference, Workspace};
-use super::optimizer::{
-    Bounds, OptimizeError, Sample, SearchEvent, SearchPhase, Termination, feasibility_search, tunneling,
-};
+use super::optimizer::{self, Bounds, OptimizeError, Sample, SearchEvent, SearchPhase, feasibility_search, tunneling};
 use super::robot::{Chain, Motion};
 use super::spec::{JobSpec, OptimizerSettings, ValidJob};
 use super::spline::TaskSpline;
@@ -122,8 +120,9 @@ pub struct KOptimum {
     pub s_e: f64,
     pub cycles: u32,
     pub evaluations: u64,
-    /// Why this k's search stopped.
-    pub stopped: StopReason,
+    /// Why this k's search stopped (`stopped` before issue 14: stored results keep reading).
+    #[serde(alias = "stopped")]
+    pub termination: Termination,
     pub history: Vec<CycleRecord>,
     /// The equivalent robot-base pose for a task that cannot move.
     pub base_pose: BasePose,
@@ -145,27 +144,33 @@ pub struct RotationFamily {
     pub gamma: [f64; 2],
 }
 
-/// Why a k's tunneling search stopped (METHOD §7).
+/// Why a k's tunneling search stopped (METHOD §7): its own rules, a cap, or the job stopped around it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
-pub enum StopReason {
+pub enum Termination {
     /// `optimizer.patience` cycles in a row without improvement (the paper's rule).
     Patience,
     /// No tunneling start direction led to a point at least as good as the last minimum.
     NoTunnelPoint,
     /// `optimizer.max_cycles` reached.
-    CycleCap,
+    #[serde(alias = "cycle_cap")]
+    MaxCycles,
     /// `optimizer.max_evaluations` reached.
-    EvaluationCap,
+    #[serde(alias = "evaluation_cap")]
+    MaxEvaluations,
+    /// The job was cancelled while this k ran: the optimum is the best placement found until then.
+    Cancelled,
+    /// The job reached its wall-clock limit while this k ran: the best placement found until then.
+    Timeout,
 }
 
-impl From<Termination> for StopReason {
-    fn from(t: Termination) -> Self {
+impl From<optimizer::Termination> for Termination {
+    fn from(t: optimizer::Termination) -> Self {
         match t {
-            Termination::Patience => StopReason::Patience,
-            Termination::NoTunnelPoint => StopReason::NoTunnelPoint,
-            Termination::CycleCap => StopReason::CycleCap,
-            Termination::EvaluationCap => StopReason::EvaluationCap,
+            optimizer::Termination::Patience => Termination::Patience,
+            optimizer::Termination::NoTunnelPoint => Termination::NoTunnelPoint,
+            optimizer::Termination::CycleCap => Termination::MaxCycles,
+            optimizer::Termination::EvaluationCap => Termination::MaxEvaluations,
         }
     }
 }
@@ -306,8 +311,39 @@ impl Prepared {
     /// The global optimum of f3 for the k at `k_index` (Eq. 10, METHOD §7); reports its cycles and then
     /// its `KDone` to the observer.
     pub fn run_k(&self, k_index: usize, observer: &dyn Observer) -> Result<KOptimum, DomainError> {
-        let k = self.ks[k_index];
-        let run = KRun {
+        let opt = self
+            .k_run(observer)
+            .optimise(k_index, self.ks[k_index], &|| observer.cancelled())?;
+        observer.on_progress(&Progress::KDone(opt.clone()));
+        Ok(opt)
+    }
+
+    /// The optimum of a k whose search did not end (the job was cancelled or timed out while it ran),
+    /// from what its progress events had reached: `best`, the best placement they carry, evaluated
+    /// again here, and the cycles they recorded.
+    pub fn interrupted_optimum(
+        &self,
+        k_index: usize,
+        best: Placement,
+        history: Vec<CycleRecord>,
+        evaluations: u64,
+        termination: Termination,
+    ) -> KOptimum {
+        let cycles = history.len() as u32;
+        let mut ws = Workspace::new(&self.problem);
+        let found = Found {
+            placement: best,
+            cycles,
+            evaluations,
+            termination,
+            history,
+        };
+        self.k_run(&NoObserver)
+            .optimum(k_index, self.ks[k_index], found, &mut ws)
+    }
+
+    fn k_run<'a>(&'a self, observer: &'a dyn Observer) -> KRun<'a> {
+        KRun {
             problem: &self.problem,
             reference: &self.reference,
             r: Reference {
@@ -319,10 +355,7 @@ impl Prepared {
             settings: &self.settings,
             observer,
             best_f4: &self.best_f4,
-        };
-        let opt = run.optimise(k_index, k, &|| observer.cancelled())?;
-        observer.on_progress(&Progress::KDone(opt.clone()));
-        Ok(opt)
+        }
     }
 
     /// The job's result from every k's optimum (in k order): the one with the lowest f4 (Eq. 15), with its
@@ -538,11 +571,25 @@ impl KRun<'_> {
             &mut on_event,
         )
         .map_err(|e| optimize_error(e, &format!("k = {k}")))?;
-        let placement = Placement::from(result.x);
-        let e = self.problem.evaluate(&placement, &mut ws);
+        let found = Found {
+            placement: Placement::from(result.x),
+            cycles: result.cycles,
+            evaluations: result.evaluations,
+            termination: result.termination.into(),
+            history,
+        };
+        Ok(self.optimum(k_index, k, found, &mut ws))
+    }
+
+    /// A k's optimum from the best placement its search found: its objectives, base pose and rotation
+    /// family.
+    fn optimum(&self, k_index: usize, k: f64, found: Found, ws: &mut Workspace) -> KOptimum {
+        let r = self.r;
+        let placement = found.placement;
+        let e = self.problem.evaluate(&placement, ws);
         let rotations = self.symmetric.then(|| {
             // Joint 1 along the optimum's path: the turns that keep it within its limits.
-            let (_, samples) = self.problem.evaluate_detailed(&placement, &mut ws);
+            let (_, samples) = self.problem.evaluate_detailed(&placement, ws);
             let (lo, hi) = samples.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| {
                 (lo.min(s.q[0]), hi.max(s.q[0]))
             });
@@ -552,7 +599,7 @@ impl KRun<'_> {
                 gamma: [(joint1.lower - lo).clamp(-pi, 0.0), (joint1.upper - hi).clamp(0.0, pi)],
             }
         });
-        Ok(KOptimum {
+        KOptimum {
             k_index,
             k,
             placement,
@@ -561,14 +608,23 @@ impl KRun<'_> {
             f3: e.f3(k, &r),
             f4: e.f4(&r),
             s_e: e.s_e,
-            cycles: result.cycles,
-            evaluations: result.evaluations,
-            stopped: result.termination.into(),
-            history,
+            cycles: found.cycles,
+            evaluations: found.evaluations,
+            termination: found.termination,
+            history: found.history,
             base_pose: placement.base_pose_from(self.problem.chain.base.as_ref()),
             rotations,
-        })
+        }
     }
+}
+
+/// What a k's search found, and how it ended.
+struct Found {
+    placement: Placement,
+    cycles: u32,
+    evaluations: u64,
+    termination: Termination,
+    history: Vec<CycleRecord>,
 }
 
 #[cfg(test)]
@@ -610,6 +666,49 @@ mod tests {
         fn cancelled(&self) -> bool {
             let n = self.polls.fetch_add(1, Ordering::Relaxed);
             self.cancel_after.is_some_and(|c| n >= c)
+        }
+    }
+
+    #[test]
+    fn an_interrupted_k_is_its_best_placement_evaluated_again() {
+        let p = prepare(&job(|_| {}), &NoObserver).unwrap();
+        let full = p.run_k(1, &NoObserver).unwrap();
+        // What the job layer hands over for a k its events show at the optimum's placement: the same
+        // numbers, bit for bit, with the termination that stopped it.
+        let cut = p.interrupted_optimum(
+            1,
+            full.placement,
+            full.history.clone(),
+            full.evaluations,
+            Termination::Timeout,
+        );
+        assert_eq!(
+            cut,
+            KOptimum {
+                termination: Termination::Timeout,
+                ..full.clone()
+            }
+        );
+        // Earlier in the search: the reference placement, no cycle ended yet.
+        let early = p.interrupted_optimum(1, p.reference().placement, vec![], 7, Termination::Cancelled);
+        assert_eq!((early.cycles, early.evaluations, early.s_e), (0, 7, 0.0));
+        assert!(early.f3 >= full.f3 && early.f3.is_finite());
+    }
+
+    #[test]
+    fn results_stored_before_the_termination_rename_still_read() {
+        let r = solve(&job(|v| v["k"] = serde_json::json!([0.5])), &NoObserver).unwrap();
+        let mut v = serde_json::to_value(&r.per_k[0]).unwrap();
+        v.as_object_mut().unwrap().remove("termination").unwrap();
+        for (old, new) in [
+            ("patience", Termination::Patience),
+            ("no_tunnel_point", Termination::NoTunnelPoint),
+            ("cycle_cap", Termination::MaxCycles),
+            ("evaluation_cap", Termination::MaxEvaluations),
+        ] {
+            v["stopped"] = serde_json::json!(old);
+            let k: KOptimum = serde_json::from_value(v.clone()).unwrap();
+            assert_eq!(k.termination, new);
         }
     }
 

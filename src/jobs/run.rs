@@ -18,7 +18,7 @@ use super::model::{
 };
 use crate::domain::DomainError;
 use crate::domain::error::from_json_value;
-use crate::domain::solve::{KOptimum, Observer, Progress};
+use crate::domain::solve::{CycleRecord, KOptimum, Observer, Phase, Progress, Termination};
 use crate::domain::spec::JobSpec;
 use crate::store::Claimed;
 
@@ -92,6 +92,22 @@ pub(super) struct ProgressTracker {
     /// What a stopped run keeps (`timeout`).
     per_k: std::collections::BTreeMap<usize, KOptimum>,
     best: Option<BestPlacement>,
+    /// What each k's search had reached by its last recorded event, for a k still running when the job
+    /// is cancelled or times out.
+    reached: std::collections::BTreeMap<usize, Reached>,
+}
+
+/// Whether a k's `k_done` is the report of a search the job's end interrupted (issue 14).
+fn interrupted(k: &KOptimum) -> bool {
+    matches!(k.termination, Termination::Cancelled | Termination::Timeout)
+}
+
+/// The best placement a k's recorded events carry, with the cycles they ended.
+#[derive(Default, Clone)]
+pub(super) struct Reached {
+    pub(super) placement: Option<crate::domain::task::Placement>,
+    pub(super) history: Vec<CycleRecord>,
+    pub(super) evaluations: u64,
 }
 
 impl ProgressTracker {
@@ -119,6 +135,21 @@ impl ProgressTracker {
                 }
                 let v = self.evaluations.entry(e.k_index).or_default();
                 *v = (*v).max(e.evaluations);
+                // The reference's feasibility search reports as k index 0, but is no k's search.
+                if e.phase != Phase::Feasibility {
+                    let r = self.reached.entry(e.k_index).or_default();
+                    if e.f4.is_finite() {
+                        r.placement = Some(e.placement);
+                    }
+                    r.evaluations = r.evaluations.max(e.evaluations);
+                    if e.cycle_end {
+                        r.history.push(CycleRecord {
+                            cycle: e.cycle,
+                            f3: e.f3,
+                            f4: e.f4,
+                        });
+                    }
+                }
                 // Its own f4, not `best_f4`: that may come from a step the rate limit did not pass, whose
                 // placement is then not recorded, and `best_so_far` must have a placement for the best f4.
                 self.note_f4(e.f4);
@@ -131,10 +162,17 @@ impl ProgressTracker {
                 });
             }
             Progress::KDone(k) => {
-                if !self.seen_k.insert(k.k_index) {
+                // A k that the job's end interrupted reports its best placement, but is not done. Its own
+                // end may still come after that report (it ended while the holder was reporting it):
+                // then its own end is the one kept.
+                let cut = interrupted(k);
+                if !self.seen_k.insert(k.k_index) && (cut || self.per_k.get(&k.k_index).is_none_or(|o| !interrupted(o)))
+                {
                     return false;
                 }
-                self.progress.k_done += 1;
+                if !cut {
+                    self.progress.k_done += 1;
+                }
                 let v = self.evaluations.entry(k.k_index).or_default();
                 *v = (*v).max(k.evaluations);
                 self.note_f4(k.f4);
@@ -162,6 +200,15 @@ impl ProgressTracker {
         if b.f4.is_finite() && self.best.as_ref().is_none_or(|x| b.f4 < x.f4) {
             self.best = Some(b);
         }
+    }
+
+    /// The k values whose search has started and not ended, with what their events had reached.
+    pub(super) fn unfinished(&self) -> Vec<(usize, Reached)> {
+        self.reached
+            .iter()
+            .filter(|(k, r)| !self.seen_k.contains(k) && r.placement.is_some())
+            .map(|(k, r)| (*k, r.clone()))
+            .collect()
     }
 
     pub(super) fn best_so_far(&self) -> BestSoFar {

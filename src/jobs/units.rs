@@ -24,11 +24,11 @@ use tokio::sync::{OwnedSemaphorePermit, mpsc, oneshot};
 use super::Inner;
 use super::lease::{self, Held};
 use super::metrics as m;
-use super::model::{JobProgress, Outcome};
+use super::model::{EventKind, JobProgress, NewEvent, Outcome};
 use super::run::{self, JobObserver, ProgressTracker};
 use crate::domain::DomainError;
 use crate::domain::error::from_json_value;
-use crate::domain::solve::{self, KOptimum, NoObserver, Observer, Prepared, Progress};
+use crate::domain::solve::{self, KOptimum, NoObserver, Observer, Prepared, Progress, Termination};
 use crate::domain::spec::JobSpec;
 use crate::store::{ClaimedUnit, UnitOutcome};
 
@@ -169,6 +169,85 @@ async fn end_unit(inner: &Arc<Inner>, held: &Held, outcome: UnitOutcome) {
     inner.wake.notify_one();
 }
 
+/// Before a cancelled or timed-out job ends, the k values still running end too, each with the best
+/// placement its recorded events had reached, evaluated again (on the pool, in the job's lane) and
+/// recorded as its `k_done` with the `termination` that stopped it: the job's log, and a timeout's
+/// `best_so_far`, then say what every k had found and why it stopped. Their own runs stop when the job
+/// has ended (their later events are refused).
+async fn interrupt_units(
+    inner: &Arc<Inner>,
+    held: &Arc<Held>,
+    prep: &Arc<JobPrep>,
+    log: &mut ProgressTracker,
+    after: &mut u64,
+    termination: Termination,
+) {
+    let unfinished = log.unfinished();
+    if unfinished.is_empty() {
+        return;
+    }
+    let id = held.lease.job_id.clone();
+    let (done_tx, done_rx) = oneshot::channel();
+    let prep = prep.clone();
+    inner.scheduler.run(
+        &id,
+        Arc::new(NoObserver),
+        move |obs| {
+            prep.prepared(obs).map(|p| {
+                unfinished
+                    .into_iter()
+                    .filter_map(|(k, r)| {
+                        let best = r.placement?;
+                        Some(p.interrupted_optimum(k, best, r.history, r.evaluations, termination))
+                    })
+                    .collect::<Vec<_>>()
+            })
+        },
+        move |r| {
+            let _ = done_tx.send(r);
+        },
+    );
+    let optima = match done_rx.await {
+        Ok(Ok(Ok(optima))) => optima,
+        _ => {
+            tracing::warn!(job = %id, "cannot evaluate what the interrupted k values had reached");
+            return;
+        }
+    };
+    // A k that ended on its own meanwhile keeps its own end (and one that ends between this read and the
+    // record below keeps it too: see `ProgressTracker::ingest`).
+    read_log(inner, &id, after, log).await;
+    let events: Vec<NewEvent> = optima
+        .into_iter()
+        .filter(|k| log.ingest(&Progress::KDone(k.clone())))
+        .map(|k| NewEvent {
+            kind: EventKind::KDone,
+            data: run::to_json(&k),
+        })
+        .collect();
+    let batch = uuid::Uuid::new_v4().simple().to_string();
+    match inner
+        .store
+        .append_events(&held.lease, &batch, &events, &log.progress)
+        .await
+    {
+        Ok(Some(stored)) => stored.iter().for_each(|e| inner.hub.publish(e)),
+        Ok(None) => held.mark_lost(),
+        Err(e) => tracing::warn!(job = %id, error = %e, "cannot record the ends of the interrupted k values"),
+    }
+}
+
+/// Read the job's log after event `after` into `log`.
+async fn read_log(inner: &Inner, id: &str, after: &mut u64, log: &mut ProgressTracker) {
+    while let Ok(batch) = inner.store.events_after(id, *after, 1000).await {
+        *after = batch.last().map_or(*after, |e| e.seq);
+        batch.iter().for_each(|e| log.replay(e));
+        if batch.len() < 1000 {
+            break;
+        }
+    }
+}
+
 /// How often the job's holder looks at its k values and its log while they run.
 const FOLLOW_PERIOD: Duration = Duration::from_millis(200);
 
@@ -233,9 +312,6 @@ pub(super) async fn await_units(
         if let Ok(true) = inner.store.cancel_requested(&id).await {
             cancel.store(true, Ordering::Relaxed);
         }
-        if cancel.load(Ordering::Relaxed) {
-            return Some(Outcome::Cancelled);
-        }
         // Whether every k has ended, asked before reading the log: a k's events are recorded before its
         // end, so the progress below then counts them all.
         let ended = match inner.store.unit_outcomes(&id).await {
@@ -247,13 +323,7 @@ pub(super) async fn await_units(
             }
         };
         // Every replica's events of this job, for its progress.
-        while let Ok(batch) = inner.store.events_after(&id, after, 1000).await {
-            after = batch.last().map_or(after, |e| e.seq);
-            batch.iter().for_each(|e| log.replay(e));
-            if batch.len() < 1000 {
-                break;
-            }
-        }
+        read_log(inner, &id, &mut after, &mut log).await;
         if written.as_ref() != Some(&log.progress) {
             match inner.store.append_events(&held.lease, "", &[], &log.progress).await {
                 Ok(Some(_)) => written = Some(log.progress.clone()),
@@ -264,9 +334,14 @@ pub(super) async fn await_units(
                 Err(e) => tracing::warn!(job = %id, error = %e, "cannot record the progress of a job; will retry"),
             }
         }
-        // After the progress is written, so that `best_so_far` and the progress agree.
+        // After the log is read, so that the k values still running are known with what they reached.
+        if cancel.load(Ordering::Relaxed) {
+            interrupt_units(inner, held, prep, &mut log, &mut after, Termination::Cancelled).await;
+            return Some(Outcome::Cancelled);
+        }
         if timed_out.load(Ordering::Relaxed) {
             tracing::warn!(job = %id, timeout = ?timeout, "the job reached its wall-clock limit");
+            interrupt_units(inner, held, prep, &mut log, &mut after, Termination::Timeout).await;
             return Some(run::timeout_failure(timeout, &log));
         }
         if let Some(o) = ended

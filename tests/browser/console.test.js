@@ -229,6 +229,10 @@ test("experiment 1 through the form: evaluate, solve, the chart fills while it r
   assert.equal(await page.textContent("#best-k"), String(bestK));
   assert.equal(await page.getAttribute("#per-k tr.chosen", "data-k"), String(bestK));
   assert.equal(await page.locator("#per-k tbody tr").count(), EXP1.k.length);
+  // Each k says in words why its search stopped (its `termination`).
+  const words = { patience: "no improvement for `patience` cycles", no_tunnel_point: "no tunnel point found", max_cycles: "max_cycles reached", max_evaluations: "max_evaluations reached" };
+  const cells = await page.locator("#per-k tbody tr td:last-child").allTextContents();
+  assert.deepEqual(cells, job.result.per_k.map((o) => words[o.termination]));
   // Once finished, the chart holds every iteration event the server recorded, each once.
   const its = (await allEvents(open.base, id)).filter((e) => e.event === "iteration");
   assert.equal(Number(await page.getAttribute("#live-chart", "data-points")), its.length);

@@ -247,14 +247,14 @@ async fn job_result_is_typed() {
         its.iter().filter(|i| i.cycle_end).count() as u32,
         result.per_k[0].cycles
     );
-    let stopped = match rest["result"]["per_k"][0]["stopped"].as_str().unwrap() {
-        "patience" => pb::StopReason::Patience,
-        "no_tunnel_point" => pb::StopReason::NoTunnelPoint,
-        "cycle_cap" => pb::StopReason::CycleCap,
-        "evaluation_cap" => pb::StopReason::EvaluationCap,
+    let termination = match rest["result"]["per_k"][0]["termination"].as_str().unwrap() {
+        "patience" => pb::Termination::Patience,
+        "no_tunnel_point" => pb::Termination::NoTunnelPoint,
+        "max_cycles" => pb::Termination::MaxCycles,
+        "max_evaluations" => pb::Termination::MaxEvaluations,
         other => panic!("{other}"),
     };
-    assert_eq!(result.per_k[0].stopped, stopped as i32);
+    assert_eq!(result.per_k[0].termination, termination as i32);
     s.server.shutdown().await.unwrap();
 }
 

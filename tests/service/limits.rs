@@ -154,7 +154,10 @@ async fn a_job_past_its_wall_clock_limit_fails_with_timeout_and_keeps_its_best()
     let mut c = config(&dir.path().join("t.db"));
     c.jobs.limits.job_timeout = Some(Duration::from_millis(1500));
     let s = start(c).await;
-    let id = submit_ok(&s.base, &big_job()).await;
+    // Ten times the samples: about ten seconds of work on two idle cores, whatever the k searches do.
+    let mut job = big_job();
+    job["task"]["samples"] = json!(540);
+    let id = submit_ok(&s.base, &job).await;
     let v = wait_finished(&s.base, &id).await;
     assert_eq!(v["status"], "failed", "{v}");
     let err = &v["error"];
@@ -165,9 +168,21 @@ async fn a_job_past_its_wall_clock_limit_fails_with_timeout_and_keeps_its_best()
     assert!(f4.is_finite());
     // The best is the lowest f4 the job recorded, and each finished k is in per_k once.
     assert_eq!(Some(f4), v["progress"]["best_f4"].as_f64(), "{v}");
+    // Each finished k is in per_k once, and so is each k that was running at the limit, with the best
+    // placement it had reached and `termination: timeout` (issue 14).
     let per_k = best["per_k"].as_array().unwrap();
-    assert_eq!(per_k.len() as u64, v["progress"]["k_done"].as_u64().unwrap());
-    assert!(per_k.len() < 11, "the job should not have finished within the limit");
+    let (cut, done): (Vec<&Value>, Vec<&Value>) = per_k.iter().partition(|k| k["termination"] == "timeout");
+    assert_eq!(done.len() as u64, v["progress"]["k_done"].as_u64().unwrap());
+    assert!(done.len() < 11, "the job should not have finished within the limit");
+    assert!(!cut.is_empty(), "no k was running at the limit: {best}");
+    for k in &cut {
+        assert_eq!(k["s_e"], 0.0, "{k}");
+        assert!(k["f4"].as_f64().unwrap() >= f4, "{k}");
+    }
+    let mut indices: Vec<u64> = per_k.iter().map(|k| k["k_index"].as_u64().unwrap()).collect();
+    indices.sort_unstable();
+    indices.dedup();
+    assert_eq!(indices.len(), per_k.len(), "a k twice in per_k: {best}");
     let evs = follow(&s.base, &id).await;
     let last = evs.last().unwrap();
     assert_eq!(status_of(last), Some("failed"));
@@ -182,4 +197,11 @@ async fn a_job_past_its_wall_clock_limit_fails_with_timeout_and_keeps_its_best()
         .into_inner();
     let b = job.error.unwrap().best_so_far.unwrap();
     assert_eq!(b.best.unwrap().f4, f4);
+    assert_eq!(
+        b.per_k
+            .iter()
+            .filter(|k| k.termination == pb::Termination::Timeout as i32)
+            .count(),
+        cut.len()
+    );
 }

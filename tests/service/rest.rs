@@ -467,6 +467,37 @@ async fn cancelling_a_running_job() {
     let job = get_job(&s.base, &id).await;
     assert_eq!(job["status"], "cancelled");
     assert_eq!(job["cancel_requested"], true);
+    // The k values that were running end with the best placement they had found, saying why they
+    // stopped (issue 14), and do not count as done.
+    let all = read_sse(events(&s.base, &id, None).await).await;
+    let cut: Vec<&Sse> = all
+        .iter()
+        .filter(|e| e.event == "k_done" && e.data["termination"] == "cancelled")
+        .collect();
+    assert!(!cut.is_empty(), "no k_done with termination cancelled: {all:?}");
+    for e in &cut {
+        assert_eq!(e.data["s_e"], 0.0, "{e:?}");
+        assert!(e.data["f4"].as_f64().unwrap().is_finite(), "{e:?}");
+        assert!(e.data["evaluations"].as_u64().unwrap() > 0, "{e:?}");
+    }
+    // Each k reports one end of each kind at most (one that ended on its own just as the job was
+    // cancelled may report both, its own end counting), and only ends of their own count as done.
+    let mut ends: Vec<(u64, bool)> = all
+        .iter()
+        .filter(|e| e.event == "k_done")
+        .map(|e| {
+            (
+                e.data["k_index"].as_u64().unwrap(),
+                e.data["termination"] == "cancelled",
+            )
+        })
+        .collect();
+    let n = ends.len();
+    ends.sort_unstable();
+    ends.dedup();
+    assert_eq!(ends.len(), n, "a k reported the same end twice: {all:?}");
+    let finished = ends.iter().filter(|(_, cut)| !cut).count() as u64;
+    assert!(job["progress"]["k_done"].as_u64().unwrap() <= finished, "{job}");
     // Idempotent; and a finished job cannot be cancelled.
     let r = http().delete(format!("{}/v1/jobs/{id}", s.base)).send().await.unwrap();
     assert_eq!(r.status(), 200);

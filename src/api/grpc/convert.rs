@@ -10,7 +10,7 @@ use crate::domain::kinematics::ManipulabilityKind;
 use crate::domain::report::{EvaluateReport, ReferenceReport};
 use crate::domain::robot::import::Imported;
 use crate::domain::robot::{Convention, JointType, Kinematics, Robot};
-use crate::domain::solve::{IterationEvent, KOptimum, Phase, SolveResult, StopReason};
+use crate::domain::solve::{IterationEvent, KOptimum, Phase, SolveResult, Termination};
 use crate::domain::spec::{JobSpec, RobotRef};
 use crate::domain::spline::TaskSpline;
 use crate::domain::task::{BasePose, Placement};
@@ -467,11 +467,13 @@ pub fn pb_k_optimum(k: &KOptimum) -> pb::KOptimum {
             gamma_lower: r.gamma[0],
             gamma_upper: r.gamma[1],
         }),
-        stopped: match k.stopped {
-            StopReason::Patience => pb::StopReason::Patience,
-            StopReason::NoTunnelPoint => pb::StopReason::NoTunnelPoint,
-            StopReason::CycleCap => pb::StopReason::CycleCap,
-            StopReason::EvaluationCap => pb::StopReason::EvaluationCap,
+        termination: match k.termination {
+            Termination::Patience => pb::Termination::Patience,
+            Termination::NoTunnelPoint => pb::Termination::NoTunnelPoint,
+            Termination::MaxCycles => pb::Termination::MaxCycles,
+            Termination::MaxEvaluations => pb::Termination::MaxEvaluations,
+            Termination::Cancelled => pb::Termination::Cancelled,
+            Termination::Timeout => pb::Termination::Timeout,
         } as i32,
     }
 }
