@@ -41,6 +41,17 @@ fn experiment3_urdf() -> String {
     v.to_string()
 }
 
+/// The glue bead with a full tool-frame rotation per reference point, turning about the vertical.
+fn ur5e_glue_bead_with_rotations() -> String {
+    let mut v: serde_json::Value = serde_json::from_str(include_str!("../examples/ur5e-glue-bead.json")).unwrap();
+    let c = std::f64::consts::FRAC_1_SQRT_2;
+    v["task"]["orientation"] = serde_json::json!({
+        "rotations": [[0.0, 1.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, c, c, 0.0], [0.0, c, c, 0.0]],
+        "tolerance_deg": 1.0
+    });
+    v.to_string()
+}
+
 #[test]
 fn evaluating_a_placement_allocates_nothing() {
     // The counter sees this thread's allocations.
@@ -54,6 +65,9 @@ fn evaluating_a_placement_allocates_nothing() {
         experiment3_urdf(),
         // A 7-joint arm: the IK's null-space term toward home.
         include_str!("../examples/panda-pick-line.json").to_string(),
+        // Tool orientation: the pose IK with a tool axis (5 rows) and with full rotations (6 rows).
+        include_str!("../examples/ur5e-glue-bead.json").to_string(),
+        ur5e_glue_bead_with_rotations(),
     ] {
         let problem = JobSpec::from_json(&text).unwrap().problem().unwrap();
         let mut ws = Workspace::new(&problem);

@@ -278,6 +278,7 @@ pub(crate) mod tests {
                 joint(A1, [LC1 - A1, 0.0, 0.0], M1, I1),
                 joint(A2, [LC2 - A2, 0.0, 0.0], M2, I2),
             ],
+            tool_axis: None,
             enforce_triangle_inequality: true,
         }
     }
@@ -295,6 +296,7 @@ pub(crate) mod tests {
             tool: Some([A2, 0.0, 0.0]),
             home: vec![0.0, 0.5],
             joints: vec![joint(0.0, [LC1, 0.0, 0.0], M1, I1), joint(A1, [LC2, 0.0, 0.0], M2, I2)],
+            tool_axis: None,
             enforce_triangle_inequality: true,
         }
     }

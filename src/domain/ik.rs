@@ -17,7 +17,7 @@
 //! leaves the Gauss–Newton convergence as it was. Arms with fewer joints (the Puma, the SCARA, the URs, even though
 //! position-only IK is redundant for them too) skip it and give the same bits as before.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Cholesky, Matrix3, Rotation3, SMatrix, SVector, UnitQuaternion, Vector3};
 
 use super::kinematics::{Jacobian, JointTrig, Pose, forward_into};
 use super::robot::{Chain, MAX_JOINTS};
@@ -33,6 +33,8 @@ pub struct IkOptions {
     /// Give up once the error stalls above this distance (m): the sample is out of reach and only its
     /// residual matters. Set to ε so that infeasible placements cost about as much as feasible ones.
     pub stall_above: f64,
+    /// [`solve_pose`]: converged when, besides the position, the angular miss is this small (rad).
+    pub angle_tolerance: f64,
 }
 
 impl Default for IkOptions {
@@ -41,6 +43,7 @@ impl Default for IkOptions {
             tolerance: 1e-10,
             max_iterations: 64,
             stall_above: 0.0,
+            angle_tolerance: 1e-9,
         }
     }
 }
@@ -182,6 +185,253 @@ pub fn solve_position(
     IkSolution { error: err, iterations }
 }
 
+/// What [`solve_pose`] requires of the tool's orientation, in the world frame.
+#[derive(Debug, Clone, Copy)]
+pub enum PoseTarget {
+    /// The tool axis (`end_rot · tool_axis`) along this unit direction; rotation about it is free.
+    Axis(Vector3<f64>),
+    /// The tool frame (`end_rot · R_t`) equal to this rotation.
+    Rotation(UnitQuaternion<f64>),
+}
+
+/// The outcome of one [`solve_pose`] sample.
+#[derive(Debug, Clone, Copy)]
+pub struct PoseSolution {
+    /// Distance from the reached tool point to the target (m).
+    pub error: f64,
+    /// Angular miss (rad): between the reached and the required tool axis, or the rotation angle between
+    /// the reached and the required tool frame.
+    pub angle: f64,
+    pub iterations: usize,
+}
+
+/// The reached tool axis in the world frame.
+#[inline]
+pub fn tool_axis(chain: &Chain, pose: &Pose) -> Vector3<f64> {
+    pose.end_rot * chain.tool_axis
+}
+
+/// An orthonormal pair u, v spanning the plane perpendicular to unit `z` (the rows of the axis task).
+#[inline]
+pub fn perpendicular_basis(z: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    // Cross with the world axis least aligned with z: well conditioned for every z.
+    let helper = if z.x.abs() <= z.y.abs() && z.x.abs() <= z.z.abs() {
+        Vector3::x()
+    } else if z.y.abs() <= z.z.abs() {
+        Vector3::y()
+    } else {
+        Vector3::z()
+    };
+    let u = z.cross(&helper).normalize();
+    (u, z.cross(&u))
+}
+
+/// The stacked residual and Jacobian of a pose task at one configuration, angular rows weighed by `w`.
+/// R = 5 (axis): position, then u·e_ω, v·e_ω with rows u·Jω, v·Jω, where u, v ⊥ z_t and e_ω is the
+/// rotation vector taking z_t onto the target axis (the direction of z_t × a, its length the angle: the
+/// same as z_t × a to first order, and still pointing the right way beyond 90°); the component of Jω
+/// along z_t is left out, so rotation about the tool axis is free. R = 6 (rotation): position, then
+/// e_ω = log(R_target·R_toolᵀ) as a world-frame rotation vector with rows Jω.
+/// Returns (position miss, angular miss).
+#[inline]
+fn pose_residual<const R: usize>(
+    chain: &Chain,
+    pose: &Pose,
+    jac: &Jacobian,
+    target: &Vector3<f64>,
+    orientation: &PoseTarget,
+    w: f64,
+    e: &mut SVector<f64, R>,
+    cols: &mut [SVector<f64, R>; MAX_JOINTS],
+) -> (f64, f64) {
+    let n = chain.dof();
+    let ep = target - pose.tool;
+    e.fixed_rows_mut::<3>(0).copy_from(&ep);
+    for i in 0..n {
+        cols[i].fixed_rows_mut::<3>(0).copy_from(&jac.linear[i]);
+    }
+    let angle = match orientation {
+        PoseTarget::Axis(a) => {
+            let z = tool_axis(chain, pose);
+            let (u, v) = perpendicular_basis(&z);
+            let c = z.cross(a);
+            let s = c.norm();
+            let angle = s.atan2(z.dot(a));
+            // At exactly π any perpendicular axis turns z onto a; u is one.
+            let r = if s > 1e-300 { c * (angle / s) } else { u * angle };
+            e[3] = w * u.dot(&r);
+            e[4] = w * v.dot(&r);
+            for i in 0..n {
+                cols[i][3] = w * u.dot(&jac.angular[i]);
+                cols[i][4] = w * v.dot(&jac.angular[i]);
+            }
+            angle
+        }
+        PoseTarget::Rotation(rt) => {
+            let tool = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
+                pose.end_rot * chain.tool_rotation,
+            ));
+            let r = (rt * tool.inverse()).scaled_axis();
+            for k in 0..3 {
+                e[3 + k] = w * r[k];
+            }
+            for i in 0..n {
+                for k in 0..3 {
+                    cols[i][3 + k] = w * jac.angular[i][k];
+                }
+            }
+            r.norm()
+        }
+    };
+    (ep.norm(), angle)
+}
+
+/// Solve for the tool point at `target` and the tool orientation `orientation` at once (beyond the
+/// paper: a task with an orientation requirement), starting from (and overwriting) `q`. Damped least
+/// squares on the stacked residual as in [`solve_position`] (same limit clamp, λ schedule and stall
+/// rule), with R = 5 rows for an axis and 6 for a full rotation. The angular rows are weighed by the
+/// length `weight` = ε / tolerance (m/rad) so that both parts of the residual are measured in units of
+/// their tolerance: a miss of ε in position weighs as much as a miss of the tolerance in angle, and the
+/// stall rule's `stall_above` (ε) means "at least one tolerance off" for both. Converged when the
+/// position is within `opts.tolerance` (m) and the angle within `opts.angle_tolerance` (rad); bounded
+/// iterations; finite output. Fixed-size matrices only: no allocation. Afterwards `trig`, `scratch`
+/// hold the returned `q`'s trigonometry, pose and Jacobian, as after [`solve_position`].
+#[allow(clippy::too_many_arguments)]
+pub fn solve_pose(
+    chain: &Chain,
+    target: &Vector3<f64>,
+    orientation: &PoseTarget,
+    weight: f64,
+    q: &mut [f64],
+    opts: &IkOptions,
+    trig: &mut JointTrig,
+    scratch: &mut IkScratch,
+) -> PoseSolution {
+    match orientation {
+        PoseTarget::Axis(_) => solve_pose_rows::<5>(chain, target, orientation, weight, q, opts, trig, scratch),
+        PoseTarget::Rotation(_) => solve_pose_rows::<6>(chain, target, orientation, weight, q, opts, trig, scratch),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn solve_pose_rows<const R: usize>(
+    chain: &Chain,
+    target: &Vector3<f64>,
+    orientation: &PoseTarget,
+    weight: f64,
+    q: &mut [f64],
+    opts: &IkOptions,
+    trig: &mut JointTrig,
+    scratch: &mut IkScratch,
+) -> PoseSolution {
+    let n = chain.dof();
+    clamp_to_limits(chain, &mut q[..n]);
+    let mut cur = scratch.current;
+    forward_into(chain, q, trig, &mut scratch.poses[cur]);
+    scratch.jacobian.fill(chain, &scratch.poses[cur]);
+    let mut e = SVector::<f64, R>::zeros();
+    let mut cols = [SVector::<f64, R>::zeros(); MAX_JOINTS];
+    let (mut pos, mut angle) = pose_residual(
+        chain,
+        &scratch.poses[cur],
+        &scratch.jacobian,
+        target,
+        orientation,
+        weight,
+        &mut e,
+        &mut cols,
+    );
+    let gram_of = |cols: &[SVector<f64, R>; MAX_JOINTS]| {
+        let mut g = SMatrix::<f64, R, R>::zeros();
+        for c in &cols[..n] {
+            g += c * c.transpose();
+        }
+        g
+    };
+    let mut err = e.norm();
+    let scale = gram_of(&cols).trace().max(1e-12);
+    let mut lambda = 1e-6;
+    let mut iterations = 0;
+    let mut trial = [0.0; MAX_JOINTS];
+    let mut toward_home = [0.0; MAX_JOINTS];
+    let mut trial_e = SVector::<f64, R>::zeros();
+    let mut trial_cols = [SVector::<f64, R>::zeros(); MAX_JOINTS];
+    let mut trial_jac = Jacobian::new(n);
+    let mut trial_is_current = true;
+    let mut stalled = 0;
+    let converged = |pos: f64, angle: f64| pos <= opts.tolerance && angle <= opts.angle_tolerance;
+    while !converged(pos, angle) && iterations < opts.max_iterations {
+        iterations += 1;
+        let gram = gram_of(&cols) + SMatrix::<f64, R, R>::identity() * (lambda * scale);
+        let Some(chol) = Cholesky::new(gram) else {
+            lambda = (lambda * 10.0).min(LAMBDA_MAX);
+            continue;
+        };
+        if chain.null_space_gain > 0.0 {
+            // The same secondary step toward home as in solve_position, in the stacked task's null space.
+            let k = (chain.null_space_gain * err).min(1.0);
+            let mut jd = SVector::<f64, R>::zeros();
+            for i in 0..n {
+                toward_home[i] = k * (chain.home[i] - q[i]);
+                jd += cols[i] * toward_home[i];
+            }
+            let y = chol.solve(&(e - jd));
+            for i in 0..n {
+                trial[i] = q[i] + toward_home[i] + cols[i].dot(&y);
+            }
+        } else {
+            let y = chol.solve(&e);
+            for i in 0..n {
+                trial[i] = q[i] + cols[i].dot(&y);
+            }
+        }
+        clamp_to_limits(chain, &mut trial[..n]);
+        let other = 1 - cur;
+        forward_into(chain, &trial[..n], trig, &mut scratch.poses[other]);
+        trial_jac.fill(chain, &scratch.poses[other]);
+        let (trial_pos, trial_angle) = pose_residual(
+            chain,
+            &scratch.poses[other],
+            &trial_jac,
+            target,
+            orientation,
+            weight,
+            &mut trial_e,
+            &mut trial_cols,
+        );
+        let trial_err = trial_e.norm();
+        if trial_err < err {
+            stalled = if trial_err > 0.99 * err { stalled + 1 } else { 0 };
+            q[..n].copy_from_slice(&trial[..n]);
+            cur = other;
+            scratch.jacobian = trial_jac;
+            e = trial_e;
+            cols = trial_cols;
+            (err, pos, angle) = (trial_err, trial_pos, trial_angle);
+            lambda = (lambda * 0.1).max(LAMBDA_MIN);
+            trial_is_current = true;
+            if stalled >= 3 && err > opts.stall_above {
+                break;
+            }
+        } else {
+            trial_is_current = false;
+            if lambda >= LAMBDA_MAX {
+                break;
+            }
+            lambda = (lambda * 10.0).min(LAMBDA_MAX);
+        }
+    }
+    scratch.current = cur;
+    if !trial_is_current {
+        trig.update(chain, q);
+    }
+    PoseSolution {
+        error: pos,
+        angle,
+        iterations,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -271,5 +521,155 @@ mod tests {
         );
         assert_eq!(a, b);
         assert_eq!(sa.error.to_bits(), sb.error.to_bits());
+    }
+
+    fn ur5e_with_tool(tool_axis: Option<[f64; 3]>) -> Chain {
+        let mut r = Robot::builtin("ur5e").unwrap();
+        r.tool = Some([0.01, -0.02, 0.12]);
+        r.tool_axis = tool_axis;
+        r.validate().unwrap()
+    }
+
+    fn tool_quaternion(c: &Chain, pose: &Pose) -> UnitQuaternion<f64> {
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(pose.end_rot * c.tool_rotation))
+    }
+
+    #[test]
+    fn pose_ik_converges_to_1e10_m_and_1e9_rad_from_a_nearby_start() {
+        use crate::domain::kinematics::forward;
+        for (c, q_true) in [
+            (ur5e_with_tool(None), [0.3, -1.2, 1.4, -1.7, -1.4, 0.4]),
+            (ur5e_with_tool(Some([0.3, 0.0, 1.0])), [-0.5, -1.9, 1.1, -0.9, -1.7, 2.0]),
+            (Robot::builtin("puma560").unwrap().validate().unwrap(), [0.2, 0.9, -2.5, 0.3, 0.7, -0.4]),
+        ] {
+            let pose = forward(&c, &q_true);
+            for target in [
+                PoseTarget::Axis(tool_axis(&c, &pose)),
+                PoseTarget::Rotation(tool_quaternion(&c, &pose)),
+            ] {
+                let mut q: Vec<f64> = q_true.iter().enumerate().map(|(i, v)| v + 0.05 * (1.0 + i as f64 * 0.3)).collect();
+                let s = solve_pose(
+                    &c,
+                    &pose.tool,
+                    &target,
+                    0.001 / 2f64.to_radians(),
+                    &mut q,
+                    &IkOptions::default(),
+                    &mut JointTrig::new(),
+                    &mut IkScratch::new(),
+                );
+                assert!(s.error < 1e-10 && s.angle < 1e-9, "{}: {s:?}", c.name);
+                // Checked on a fresh FK, not on the solver's own residual.
+                let reached = forward(&c, &q);
+                assert!((reached.tool - pose.tool).norm() < 1e-10);
+                match target {
+                    PoseTarget::Axis(a) => assert!(tool_axis(&c, &reached).angle(&a) < 1e-8),
+                    PoseTarget::Rotation(r) => assert!(tool_quaternion(&c, &reached).angle_to(&r) < 1e-8),
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn pose_jacobian_rows_equal_finite_differences_of_the_residual() {
+        // At the target the residual's derivative is −J exactly (away from it the rows are the
+        // Gauss–Newton model): d(target − p) = −Jv·dq, and the rotation vector to the target axis or
+        // frame changes by −ω (projected on u, v ⊥ z_t for an axis).
+        use crate::domain::kinematics::forward;
+        let mut tilted = crate::domain::robot::urdf_tests::tilted_arm();
+        tilted.tool_axis = Some([0.2, -0.5, 0.7]);
+        let mut puma = Robot::builtin("puma560").unwrap();
+        puma.tool = Some([0.0, 0.03, 0.1]);
+        puma.tool_axis = Some([1.0, 0.0, 0.0]);
+        for (c, q0) in [
+            (ur5e_with_tool(Some([0.3, 0.2, 1.0])), vec![0.3, -1.2, 1.4, -1.7, -1.4, 0.4]),
+            (puma.validate().unwrap(), vec![0.2, 0.9, -2.5, 0.3, 0.7, -0.4]),
+            (tilted.validate().unwrap(), vec![0.4, -1.1, 0.12, 2.3]),
+        ] {
+            let n = c.dof();
+            let pose = forward(&c, &q0);
+            let w = 0.37;
+            let targets = [
+                PoseTarget::Axis(tool_axis(&c, &pose)),
+                PoseTarget::Rotation(tool_quaternion(&c, &pose)),
+            ];
+            for target in &targets {
+                let residual = |q: &[f64], e5: &mut SVector<f64, 5>, e6: &mut SVector<f64, 6>| {
+                    let p = forward(&c, q);
+                    let j = Jacobian::from_pose(&c, &p);
+                    match target {
+                        PoseTarget::Axis(_) => {
+                            pose_residual::<5>(&c, &p, &j, &pose.tool, target, w, e5, &mut [SVector::zeros(); MAX_JOINTS]);
+                        }
+                        PoseTarget::Rotation(_) => {
+                            pose_residual::<6>(&c, &p, &j, &pose.tool, target, w, e6, &mut [SVector::zeros(); MAX_JOINTS]);
+                        }
+                    }
+                };
+                let j = Jacobian::from_pose(&c, &pose);
+                let (mut c5, mut c6) = ([SVector::<f64, 5>::zeros(); MAX_JOINTS], [SVector::<f64, 6>::zeros(); MAX_JOINTS]);
+                let (mut e5, mut e6) = (SVector::zeros(), SVector::zeros());
+                pose_residual::<5>(&c, &pose, &j, &pose.tool, &targets[0], w, &mut e5, &mut c5);
+                pose_residual::<6>(&c, &pose, &j, &pose.tool, &targets[1], w, &mut e6, &mut c6);
+                let h = 1e-6;
+                for i in 0..n {
+                    let (mut qp, mut qm) = (q0.clone(), q0.clone());
+                    qp[i] += h;
+                    qm[i] -= h;
+                    let (mut p5, mut p6, mut m5, mut m6) = (SVector::zeros(), SVector::zeros(), SVector::zeros(), SVector::zeros());
+                    residual(&qp, &mut p5, &mut p6);
+                    residual(&qm, &mut m5, &mut m6);
+                    match target {
+                        PoseTarget::Axis(_) => {
+                            let d = (p5 - m5) / (2.0 * h);
+                            assert!((d + c5[i]).norm() < 1e-8, "{} joint {i}: {d} vs {}", c.name, -c5[i]);
+                        }
+                        PoseTarget::Rotation(_) => {
+                            let d = (p6 - m6) / (2.0 * h);
+                            assert!((d + c6[i]).norm() < 1e-8, "{} joint {i}: {d} vs {}", c.name, -c6[i]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn an_unreachable_pose_is_bounded_and_finite() {
+        let c = ur5e_with_tool(None);
+        let opts = IkOptions {
+            stall_above: 1e-3,
+            ..Default::default()
+        };
+        for target in [
+            PoseTarget::Axis(Vector3::new(0.0, 0.0, 1.0)),
+            PoseTarget::Rotation(UnitQuaternion::from_euler_angles(0.3, 2.0, -1.0)),
+        ] {
+            let mut q = c.home.clone();
+            let s = solve_pose(
+                &c,
+                &Vector3::new(2.0, 0.5, 0.3),
+                &target,
+                0.03,
+                &mut q,
+                &opts,
+                &mut JointTrig::new(),
+                &mut IkScratch::new(),
+            );
+            assert!(s.error.is_finite() && s.angle.is_finite() && q.iter().all(|v| v.is_finite()));
+            assert!(s.error > 0.9 && s.iterations <= opts.max_iterations);
+        }
+    }
+
+    #[test]
+    fn perpendicular_basis_is_orthonormal() {
+        for z in [Vector3::x(), -Vector3::z(), Vector3::new(0.3, -0.4, 0.5).normalize(), Vector3::new(1e-9, 1.0, 0.0).normalize()] {
+            let (u, v) = perpendicular_basis(&z);
+            for (a, b) in [(u, z), (v, z), (u, v)] {
+                assert!(a.dot(&b).abs() < 1e-15);
+            }
+            assert!((u.norm() - 1.0).abs() < 1e-15 && (v.norm() - 1.0).abs() < 1e-15);
+            assert!((u.cross(&v) - z).norm() < 1e-15);
+        }
     }
 }

@@ -3,7 +3,7 @@
 //! Everything works on fixed-size stack arrays sized by [`MAX_JOINTS`]: no allocation, so the IK and the
 //! objective can call it hundreds of thousands of times per job from many threads.
 
-use nalgebra::{Matrix3, Matrix6, Vector3};
+use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::robot::{Chain, Form, Link, MAX_JOINTS, Motion};
@@ -301,16 +301,36 @@ pub enum ManipulabilityKind {
     Translational,
     /// The full 6×n geometric Jacobian (arms with at least 6 joints).
     Full,
+    /// The rows of the task's own Jacobian (beyond the paper): the 3 position rows without an
+    /// orientation requirement, 5 with a tool axis (position, and the two angular rows perpendicular to
+    /// the tool axis), 6 with a full rotation. The default for a task with an orientation requirement.
+    Task,
 }
 
 /// Yoshikawa's manipulability w = sqrt(det(J·Jᵀ)) (Eq. 2).
 #[inline]
 pub fn manipulability(j: &Jacobian, kind: ManipulabilityKind) -> f64 {
     let det = match kind {
-        ManipulabilityKind::Translational => j.linear_gram().determinant(),
+        // A position-only task's rows are Jv's: `task` is then `translational` (an axis task goes
+        // through axis_task_manipulability, which needs the reached tool axis).
+        ManipulabilityKind::Translational | ManipulabilityKind::Task => j.linear_gram().determinant(),
         ManipulabilityKind::Full => j.full_gram().determinant(),
     };
     det.max(0.0).sqrt()
+}
+
+/// sqrt(det(Jt·Jtᵀ)) of an axis task's 5 rows: Jv, and u·Jω, v·Jω for an orthonormal u, v ⊥ the reached
+/// tool axis `z` (the rows ik::solve_pose drives, unweighted; the value does not depend on which u, v).
+#[inline]
+pub fn axis_task_manipulability(j: &Jacobian, z: &Vector3<f64>) -> f64 {
+    let (u, v) = super::ik::perpendicular_basis(z);
+    let mut g = SMatrix::<f64, 5, 5>::zeros();
+    for i in 0..j.n {
+        let a = j.angular[i];
+        let c = nalgebra::Vector5::new(j.linear[i].x, j.linear[i].y, j.linear[i].z, u.dot(&a), v.dot(&a));
+        g += c * c.transpose();
+    }
+    g.determinant().max(0.0).sqrt()
 }
 
 #[cfg(test)]

@@ -1,18 +1,19 @@
 //! One evaluation of a placement: IK along the path, the joint trajectories, the torques, and the paper's
-//! objectives f1 (Eq. 2), f2 (Eq. 4), s_E (Eq. 8), f3 (Eq. 10) and f4 (Eq. 15).
+//! objectives f1 (Eq. 2), f2 (Eq. 4), s_E (Eq. 8), f3 (Eq. 10) and f4 (Eq. 15); with a tool-orientation
+//! requirement (beyond the paper) the pose IK and the orientation constraint's sum s_O.
 //!
 //! [`PlacementProblem`] is immutable and shared by all threads; each thread owns a [`Workspace`] sized
 //! once, after which [`PlacementProblem::evaluate`] allocates nothing.
 
-use nalgebra::Vector3;
+use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::dynamics::{DynamicsModel, inverse_dynamics_trig};
-use super::ik::{IkOptions, IkScratch, solve_position};
-use super::kinematics::{JointTrig, ManipulabilityKind, manipulability};
+use super::ik::{IkOptions, IkScratch, PoseTarget, solve_pose, solve_position, tool_axis};
+use super::kinematics::{Jacobian, JointTrig, ManipulabilityKind, axis_task_manipulability, manipulability};
 use super::robot::{Chain, MAX_JOINTS};
 use super::spline::{ClampedScratch, TaskSpline, clamped_knot_derivatives};
-use super::task::{Placement, Task};
+use super::task::{Placement, Required, Task};
 
 /// Everything fixed about a placement problem: robot, task, tolerance and model options.
 #[derive(Debug, Clone)]
@@ -24,6 +25,7 @@ pub struct PlacementProblem {
     /// Start configuration of the first sample's IK.
     pub q0: [f64; MAX_JOINTS],
     pub dynamics: DynamicsModel,
+    /// The manipulability measure f1 uses (resolved: the job's, or the default for its task).
     pub manipulability: ManipulabilityKind,
     /// How the task was interpolated, reported with results.
     pub spline: Option<TaskSpline>,
@@ -41,6 +43,9 @@ pub struct Workspace {
     qdd: Vec<f64>,
     manip: Vec<f64>,
     ik_error: Vec<f64>,
+    /// The reached tool axis (world frame) and, with an orientation requirement, the angular miss (rad).
+    tool_axis: Vec<Vector3<f64>>,
+    angle_error: Vec<f64>,
     targets: Vec<Vector3<f64>>,
     /// Joint trigonometry at each sample's IK solution, reused by the torques.
     trig: Vec<JointTrig>,
@@ -58,6 +63,8 @@ impl Workspace {
             qdd: vec![0.0; n * s],
             manip: vec![0.0; s],
             ik_error: vec![0.0; s],
+            tool_axis: vec![Vector3::zeros(); s],
+            angle_error: vec![0.0; s],
             targets: vec![Vector3::zeros(); s],
             trig: vec![JointTrig::new(); s],
             spline: ClampedScratch::new(s),
@@ -74,7 +81,11 @@ pub struct Evaluation {
     pub f2: f64,
     /// Sum of the IK errors beyond ε (Eq. 8).
     pub s_e: f64,
-    /// s_E = 0: the robot follows the whole path within ε.
+    /// Sum of the angular misses (rad) of at least the orientation tolerance (beyond the paper; 0 for a
+    /// task without an orientation requirement).
+    pub s_o: f64,
+    /// s_E = 0 and s_O = 0: the robot follows the whole path within ε, and the required orientation
+    /// within its tolerance.
     pub feasible: bool,
 }
 
@@ -86,6 +97,13 @@ pub struct Reference {
 }
 
 impl Evaluation {
+    /// The constraint violation the optimiser drives to zero: s_E + s_O (s_E alone for the paper's
+    /// tasks, bit for bit, since s_O is then 0).
+    #[inline]
+    pub fn violation(&self) -> f64 {
+        self.s_e + self.s_o
+    }
+
     /// f3 = k·f1⁰/f1 + (1 − k)·f2/f2⁰ (Eq. 10). Infinite where f1 = 0 (a singular path) unless k = 0.
     #[inline]
     pub fn f3(&self, k: f64, r: &Reference) -> f64 {
@@ -114,6 +132,12 @@ pub struct SampleDetail {
     pub manipulability: f64,
     /// Distance from the reached tool point to the target (m).
     pub ik_error: f64,
+    /// The reached tool axis, a unit vector in the world frame.
+    pub tool_axis: [f64; 3],
+    /// The angular miss (rad) of a task with an orientation requirement: between the reached and the
+    /// required tool axis, or the rotation angle between the reached and the required tool frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orientation_error: Option<f64>,
 }
 
 /// The first sample of a path that misses its target (see [`PlacementProblem::evaluate_until_miss`]).
@@ -121,7 +145,8 @@ pub struct SampleDetail {
 pub struct Miss {
     /// Index of the sample.
     pub sample: usize,
-    /// Its contribution to s_E (> 0): a lower bound of the whole path's s_E.
+    /// Its contribution to the violation s_E + s_O (> 0; its position miss, plus its angular miss with
+    /// an orientation requirement): a lower bound of the whole path's violation.
     pub error: f64,
 }
 
@@ -176,6 +201,8 @@ impl PlacementProblem {
                 tau: taus[i][..n].to_vec(),
                 manipulability: ws.manip[i],
                 ik_error: ws.ik_error[i],
+                tool_axis: ws.tool_axis[i].into(),
+                orientation_error: self.task.orientation.as_ref().map(|_| ws.angle_error[i]),
             })
             .collect();
         (eval, details)
@@ -184,6 +211,9 @@ impl PlacementProblem {
     /// IK at every placed sample, warm-started along the path (METHOD §4); with `stop_at_miss`, only up to
     /// the first sample that misses (returned), leaving the later samples' buffers stale.
     fn solve_path(&self, x: &Placement, ws: &mut Workspace, stop_at_miss: bool) -> Option<Miss> {
+        if self.task.orientation.is_some() {
+            return self.solve_pose_path(x, ws, stop_at_miss);
+        }
         let (n, s) = (ws.n, ws.samples);
         let rot = x.rotation();
         let mut q = self.q0;
@@ -199,6 +229,7 @@ impl PlacementProblem {
             }
             ws.manip[i] = manipulability(&scratch.jacobian, self.manipulability);
             ws.ik_error[i] = sol.error;
+            ws.tool_axis[i] = tool_axis(&self.chain, scratch.pose());
             if stop_at_miss {
                 let error = miss(sol.error, self.epsilon);
                 if error > 0.0 {
@@ -209,15 +240,80 @@ impl PlacementProblem {
         None
     }
 
+    /// [`Self::solve_path`] for a task with an orientation requirement: the pose IK at every sample, the
+    /// required axis or rotation turned by Rz(β) like the points (Eq. 6).
+    fn solve_pose_path(&self, x: &Placement, ws: &mut Workspace, stop_at_miss: bool) -> Option<Miss> {
+        let (n, s) = (ws.n, ws.samples);
+        let o = self.task.orientation.as_ref().expect("called with an orientation requirement");
+        // Angular rows in units of the tolerance, like the position rows in units of ε (ik::solve_pose).
+        let weight = self.epsilon / o.tolerance;
+        let rot = x.rotation();
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), x.beta);
+        let mut q = self.q0;
+        let mut trig = JointTrig::new();
+        let mut scratch = IkScratch::new();
+        for i in 0..s {
+            let target = rot * self.task.points[i] + x.delta;
+            ws.targets[i] = target;
+            let required = match &o.required {
+                Required::Axes(a) => PoseTarget::Axis(rot * a[i]),
+                Required::Rotations(r) => PoseTarget::Rotation(turn * r[i]),
+            };
+            let sol = solve_pose(
+                &self.chain,
+                &target,
+                &required,
+                weight,
+                &mut q[..n],
+                &self.ik,
+                &mut trig,
+                &mut scratch,
+            );
+            ws.trig[i] = trig;
+            for j in 0..n {
+                ws.q[j * s + i] = q[j];
+            }
+            let axis = tool_axis(&self.chain, scratch.pose());
+            ws.manip[i] = self.pose_task_manipulability(&scratch.jacobian, &axis, &required);
+            ws.ik_error[i] = sol.error;
+            ws.angle_error[i] = sol.angle;
+            ws.tool_axis[i] = axis;
+            if stop_at_miss {
+                let error = miss(sol.error, self.epsilon) + miss(sol.angle, o.tolerance);
+                if error > 0.0 {
+                    return Some(Miss { sample: i, error });
+                }
+            }
+        }
+        None
+    }
+
+    /// f1's measure at one sample of a task with an orientation requirement: `task` is
+    /// sqrt(det(Jt·Jtᵀ)) of the task's rows (5 for an axis, 6 for a full rotation).
+    #[inline]
+    fn pose_task_manipulability(&self, j: &Jacobian, axis: &Vector3<f64>, required: &PoseTarget) -> f64 {
+        match (self.manipulability, required) {
+            (ManipulabilityKind::Task, PoseTarget::Axis(_)) => axis_task_manipulability(j, axis),
+            (ManipulabilityKind::Task, PoseTarget::Rotation(_)) => manipulability(j, ManipulabilityKind::Full),
+            (kind, _) => manipulability(j, kind),
+        }
+    }
+
     /// Joint splines (Eqs. 11–12), torques (Eq. 3) and the objectives from a solved path.
     fn objectives(&self, ws: &mut Workspace, mut on_sample: impl FnMut(usize, &[f64; MAX_JOINTS], f64)) -> Evaluation {
         let (n, s) = (ws.n, ws.samples);
         let t = &self.task.times;
         let mut s_e = 0.0;
+        let mut s_o = 0.0;
         let mut f1 = f64::INFINITY;
         for i in 0..s {
             s_e += miss(ws.ik_error[i], self.epsilon);
             f1 = f1.min(ws.manip[i]);
+        }
+        if let Some(o) = &self.task.orientation {
+            for i in 0..s {
+                s_o += miss(ws.angle_error[i], o.tolerance);
+            }
         }
         for j in 0..n {
             let r = j * s..(j + 1) * s;
@@ -258,7 +354,8 @@ impl PlacementProblem {
             f1,
             f2,
             s_e,
-            feasible: s_e == 0.0,
+            s_o,
+            feasible: s_e == 0.0 && s_o == 0.0,
         }
     }
 }

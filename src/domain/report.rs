@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::dynamics::DynamicsModel;
 use super::error::SpecError;
+use super::kinematics::ManipulabilityKind;
 use super::objective::{Evaluation, PlacementProblem, SampleDetail, Workspace};
 use super::spec::JobSpec;
 use super::spline::TaskSpline;
@@ -17,6 +18,8 @@ pub struct ReferenceReport {
     pub f1: f64,
     pub f2: f64,
     pub s_e: f64,
+    /// The orientation constraint's sum s_O (rad; 0 without an orientation requirement).
+    pub s_o: f64,
     pub feasible: bool,
     /// f4 of the evaluated placement against this reference (Eq. 15); absent if the reference is infeasible.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -30,8 +33,12 @@ pub struct EvaluateReport {
     pub f1: f64,
     pub f2: f64,
     pub s_e: f64,
+    /// The orientation constraint's sum s_O (rad; 0 without an orientation requirement).
+    pub s_o: f64,
     pub feasible: bool,
     pub dynamics: DynamicsModel,
+    /// The manipulability measure f1 used (the job's, or the default for its task).
+    pub manipulability: ManipulabilityKind,
     /// How the task was interpolated (absent for a task given as samples).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub spline: Option<TaskSpline>,
@@ -79,6 +86,7 @@ pub fn evaluate_report(spec: &JobSpec, placement: Option<Placement>) -> Result<E
             f1: r.f1,
             f2: r.f2,
             s_e: r.s_e,
+            s_o: r.s_o,
             feasible: r.feasible,
             f4: r
                 .feasible
@@ -90,8 +98,10 @@ pub fn evaluate_report(spec: &JobSpec, placement: Option<Placement>) -> Result<E
         f1: e.f1,
         f2: e.f2,
         s_e: e.s_e,
+        s_o: e.s_o,
         feasible: e.feasible,
         dynamics: problem.dynamics,
+        manipulability: problem.manipulability,
         spline: problem.spline,
         reference,
         samples,
@@ -120,7 +130,9 @@ pub fn scan(problem: &PlacementProblem, placements: &[Placement]) -> Vec<ScanLin
         .map_init(
             || Workspace::new(problem),
             |ws, x| match problem.evaluate_until_miss(x, ws) {
-                Ok(Evaluation { f1, f2, s_e, feasible }) => ScanLine {
+                Ok(Evaluation {
+                    f1, f2, s_e, feasible, ..
+                }) => ScanLine {
                     placement: *x,
                     feasible,
                     f1: Some(f1),

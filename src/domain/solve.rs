@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use super::dynamics::DynamicsModel;
 use super::error::DomainError;
-use super::kinematics::forward;
+use super::kinematics::{ManipulabilityKind, forward};
 use super::objective::{PlacementProblem, Reference, Workspace};
 use super::optimizer::{
     Bounds, OptimizeError, Sample, SearchEvent, SearchPhase, Termination, feasibility_search, tunneling,
@@ -120,6 +120,10 @@ pub struct KOptimum {
     pub f3: f64,
     pub f4: f64,
     pub s_e: f64,
+    /// The orientation constraint's sum s_O (rad; 0 without an orientation requirement; absent from
+    /// results stored before it existed).
+    #[serde(default)]
+    pub s_o: f64,
     pub cycles: u32,
     pub evaluations: u64,
     /// Why this k's search stopped.
@@ -196,6 +200,10 @@ pub struct SolveResult {
     pub best: BestResult,
     /// The model options the numbers were computed with.
     pub dynamics: DynamicsModel,
+    /// The manipulability measure f1 used (the job's, or the default for its task; results stored
+    /// before it was reported used the translational one).
+    #[serde(default)]
+    pub manipulability: ManipulabilityKind,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub spline: Option<TaskSpline>,
 }
@@ -357,6 +365,7 @@ impl Prepared {
                 trajectory,
             },
             dynamics: self.problem.dynamics,
+            manipulability: self.problem.manipulability,
             spline: self.problem.spline,
         })
     }
@@ -398,8 +407,8 @@ fn reference(
         let mut obj = |x: &[f64; 4]| {
             let e = problem.evaluate(&Placement::from(*x), &mut ws);
             Sample {
-                value: e.s_e,
-                violation: e.s_e,
+                value: e.violation(),
+                violation: e.violation(),
             }
         };
         let cancelled = || observer.cancelled();
@@ -423,7 +432,7 @@ fn reference(
             phase: Phase::Feasibility,
             step: 0,
             cycle_end: true,
-            f3: e.s_e,
+            f3: e.violation(),
             f4: 2.0,
             best_f4: 2.0,
             placement,
@@ -492,7 +501,7 @@ impl KRun<'_> {
             }
             Sample {
                 value: f3,
-                violation: e.s_e,
+                violation: e.violation(),
             }
         };
         let mut history = Vec::new();
@@ -561,6 +570,7 @@ impl KRun<'_> {
             f3: e.f3(k, &r),
             f4: e.f4(&r),
             s_e: e.s_e,
+            s_o: e.s_o,
             cycles: result.cycles,
             evaluations: result.evaluations,
             stopped: result.termination.into(),

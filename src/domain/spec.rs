@@ -197,8 +197,10 @@ pub struct JobSpec {
     pub q0: Option<Vec<f64>>,
     #[serde(default)]
     pub dynamics: DynamicsModel,
-    #[serde(default)]
-    pub manipulability: ManipulabilityKind,
+    /// f1's measure (METHOD §6). Default: `translational`, or `task` for a task with an orientation
+    /// requirement on an arm with at least as many joints as the task has rows (5 or 6).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub manipulability: Option<ManipulabilityKind>,
     /// Weights of Eq. 10 (default 0, 0.1, …, 1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub k: Option<Vec<f64>>,
@@ -269,12 +271,28 @@ impl JobSpec {
             }
             None => q0[..n].copy_from_slice(&chain.home),
         }
-        if self.manipulability == ManipulabilityKind::Full && n < 6 {
-            return Err(SpecError::new(
-                "manipulability",
-                format!("`full` needs an arm with at least 6 joints; this one has {n}"),
-            ));
-        }
+        // Rows of the task's Jacobian: 3 for the tool point, plus 2 (axis) or 3 (rotation).
+        let task_rows = 3 + task.orientation.as_ref().map_or(0, |o| o.rows());
+        let manipulability = match self.manipulability {
+            None if task_rows > 3 && n >= task_rows => ManipulabilityKind::Task,
+            None => ManipulabilityKind::Translational,
+            Some(ManipulabilityKind::Full) if n < 6 => {
+                return Err(SpecError::new(
+                    "manipulability",
+                    format!("`full` needs an arm with at least 6 joints; this one has {n}"),
+                ));
+            }
+            Some(ManipulabilityKind::Task) if n < task_rows => {
+                return Err(SpecError::new(
+                    "manipulability",
+                    format!(
+                        "`task` needs an arm with at least as many joints as the task has rows \
+                         ({task_rows}); this one has {n}"
+                    ),
+                ));
+            }
+            Some(kind) => kind,
+        };
         Ok(PlacementProblem {
             chain,
             spline: self.task.points.as_ref().map(|_| self.task.spline),
@@ -282,7 +300,7 @@ impl JobSpec {
             epsilon: self.epsilon,
             q0,
             dynamics: self.dynamics,
-            manipulability: self.manipulability,
+            manipulability,
             ik: IkOptions {
                 stall_above: self.epsilon,
                 ..Default::default()

@@ -1,6 +1,7 @@
-//! The task (Eq. 5): the tool-point path to follow, as N timed samples, and its placement (Eq. 6).
+//! The task (Eq. 5): the tool-point path to follow, as N timed samples, and its placement (Eq. 6); and
+//! the tool orientation a task may require at every sample (beyond the paper; README "Tool orientation").
 
-use nalgebra::{Isometry3, Matrix3, Rotation3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
 
 use super::error::SpecError;
@@ -27,6 +28,57 @@ pub struct TaskSpec {
     /// The samples `[t, x, y, z]` given directly, used as they are (instead of `points` and `samples`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub path: Option<Vec<[f64; 4]>>,
+    /// The tool orientation required at every sample, in the task frame (beyond the paper).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orientation: Option<OrientationSpec>,
+}
+
+/// A tool-orientation requirement: exactly one of `axis`, `axes` and `rotations`, and the tolerance.
+/// Directions and rotations are in the task frame, so they turn with β like the points (Eq. 6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct OrientationSpec {
+    /// The direction the tool axis must point along at every sample; rotation about it is free (5-DOF).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub axis: Option<[f64; 3]>,
+    /// One tool-axis direction per reference point (per sample with `path`), interpolated between
+    /// neighbouring points along the great circle by the sample time's fraction between theirs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub axes: Option<Vec<[f64; 3]>>,
+    /// One tool-frame rotation per reference point (per sample with `path`) as a unit quaternion
+    /// `[qw, qx, qy, qz]`, interpolated by slerp in the same way (6-DOF task).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotations: Option<Vec<[f64; 4]>>,
+    /// Largest accepted angular miss (degrees, in (0, 180)): the angle between the reached and the
+    /// required tool axis, or the rotation angle between the reached and the required tool frame.
+    pub tolerance_deg: f64,
+}
+
+/// What a sample requires of the tool's orientation, in the task frame before placement.
+#[derive(Debug, Clone)]
+pub enum Required {
+    /// The tool axis's direction (unit vectors), one per sample.
+    Axes(Vec<Vector3<f64>>),
+    /// The tool frame's rotation, one per sample.
+    Rotations(Vec<UnitQuaternion<f64>>),
+}
+
+/// A validated orientation requirement.
+#[derive(Debug, Clone)]
+pub struct Orientation {
+    pub required: Required,
+    /// Tolerance on the angular miss (rad).
+    pub tolerance: f64,
+}
+
+impl Orientation {
+    /// Rows of the task's Jacobian for the orientation part: 2 for an axis, 3 for a full rotation.
+    pub fn rows(&self) -> usize {
+        match self.required {
+            Required::Axes(_) => 2,
+            Required::Rotations(_) => 3,
+        }
+    }
 }
 
 /// A validated task: sample times and tool-point targets in the world frame before placement.
@@ -34,6 +86,8 @@ pub struct TaskSpec {
 pub struct Task {
     pub times: Vec<f64>,
     pub points: Vec<Vector3<f64>>,
+    /// The tool orientation every sample requires; `None`: the paper's position-only task.
+    pub orientation: Option<Orientation>,
 }
 
 impl Task {
@@ -55,21 +109,198 @@ impl Task {
                 CubicSpline::fit(&t, &y, spline.end_condition())
             })
             .collect();
-        let (t0, tf) = (t[0], t[t.len() - 1]);
-        let times: Vec<f64> = (0..n)
-            .map(|i| {
-                if i + 1 == n {
-                    tf
-                } else {
-                    t0 + (tf - t0) * i as f64 / (n - 1) as f64
-                }
-            })
-            .collect();
+        let times = sample_times(t[0], t[t.len() - 1], n);
         let points = times
             .iter()
             .map(|&ti| Vector3::new(fits[0].eval(ti).0, fits[1].eval(ti).0, fits[2].eval(ti).0))
             .collect();
-        Task { times, points }
+        Task {
+            times,
+            points,
+            orientation: None,
+        }
+    }
+}
+
+/// `n` equally spaced times from t0 to tf, the last one tf exactly.
+fn sample_times(t0: f64, tf: f64, n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|i| {
+            if i + 1 == n {
+                tf
+            } else {
+                t0 + (tf - t0) * i as f64 / (n - 1) as f64
+            }
+        })
+        .collect()
+}
+
+/// The unit vector a fraction `f` of the way from unit `a` to unit `b` along their great circle (slerp);
+/// `a` and `b` must not be antipodal.
+pub fn slerp_axis(a: &Vector3<f64>, b: &Vector3<f64>, f: f64) -> Vector3<f64> {
+    let omega = a.cross(b).norm().atan2(a.dot(b));
+    if omega < 1e-12 {
+        return *a;
+    }
+    let v = (a * ((1.0 - f) * omega).sin() + b * (f * omega).sin()) / omega.sin();
+    v / v.norm()
+}
+
+/// Quaternion slerp along the shorter arc (q and −q are the same rotation).
+pub fn slerp_rotation(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>, f: f64) -> UnitQuaternion<f64> {
+    let (va, mut vb) = (a.coords, b.coords);
+    if va.dot(&vb) < 0.0 {
+        vb = -vb;
+    }
+    let omega = (va - vb).norm().atan2((va + vb).norm()) * 2.0;
+    let v: Vector4<f64> = if omega < 1e-12 {
+        va
+    } else {
+        (va * ((1.0 - f) * omega).sin() + vb * (f * omega).sin()) / omega.sin()
+    };
+    UnitQuaternion::new_normalize(Quaternion::from(v))
+}
+
+/// For each sample time, the index k of the reference interval [t_k, t_{k+1}] holding it and the
+/// fraction of the way through it.
+fn brackets(ref_times: &[f64], times: &[f64]) -> Vec<(usize, f64)> {
+    let last = ref_times.len() - 2;
+    times
+        .iter()
+        .map(|&t| {
+            let k = ref_times[1..=last].partition_point(|&tk| tk <= t);
+            let f = ((t - ref_times[k]) / (ref_times[k + 1] - ref_times[k])).clamp(0.0, 1.0);
+            (k, f)
+        })
+        .collect()
+}
+
+/// Angle of the shorter arc between unit vectors (rad), accurate near 0 and π alike.
+pub fn angle_between(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    a.cross(b).norm().atan2(a.dot(b))
+}
+
+/// A finite, non-zero direction, normalised.
+fn unit_axis(field: &str, a: &[f64; 3]) -> Result<Vector3<f64>, SpecError> {
+    let v = Vector3::from(*a);
+    let norm = v.norm();
+    if !a.iter().all(|c| c.is_finite()) {
+        return Err(SpecError::new(field, format!("{a:?} is not a finite vector")));
+    }
+    if norm < 1e-9 {
+        return Err(SpecError::new(
+            field,
+            format!("{a:?} has length {norm}: a direction needs a non-zero vector"),
+        ));
+    }
+    Ok(v / norm)
+}
+
+/// Largest departure from unit length accepted of a quaternion.
+pub const QUATERNION_UNIT_TOLERANCE: f64 = 1e-6;
+
+fn unit_quaternion(field: &str, q: &[f64; 4]) -> Result<UnitQuaternion<f64>, SpecError> {
+    if !q.iter().all(|c| c.is_finite()) {
+        return Err(SpecError::new(field, format!("{q:?} is not a finite quaternion")));
+    }
+    let norm = Vector4::from(*q).norm();
+    if (norm - 1.0).abs() > QUATERNION_UNIT_TOLERANCE {
+        return Err(SpecError::new(
+            field,
+            format!(
+                "[qw, qx, qy, qz] = {q:?} has norm {norm}: a rotation needs a unit quaternion (within \
+                 {QUATERNION_UNIT_TOLERANCE}); divide it by its norm"
+            ),
+        ));
+    }
+    Ok(UnitQuaternion::new_normalize(Quaternion::new(q[0], q[1], q[2], q[3])))
+}
+
+impl OrientationSpec {
+    /// Check the requirement and give it per sample: `ref_times` are the times of the reference points
+    /// (one requirement each) and `times` the sample times, or `None` when the requirements are per
+    /// sample already (a `path`). Field names are relative to the task.
+    fn validate(&self, ref_times: Option<&[f64]>, times: &[f64]) -> Result<Orientation, SpecError> {
+        let tol = self.tolerance_deg;
+        if !(tol.is_finite() && tol > 0.0 && tol < 180.0) {
+            return Err(SpecError::new(
+                "orientation.tolerance_deg",
+                format!("must be a number of degrees in (0, 180), got {tol}"),
+            ));
+        }
+        let given = [self.axis.is_some(), self.axes.is_some(), self.rotations.is_some()];
+        if given.iter().filter(|g| **g).count() != 1 {
+            return Err(SpecError::new(
+                "orientation",
+                "give exactly one of `axis`, `axes` (one per point) and `rotations` (one per point)",
+            ));
+        }
+        let (what, count) = match ref_times {
+            Some(t) => ("reference points (`points`)", t.len()),
+            None => ("samples (`path`)", times.len()),
+        };
+        let check_count = |field: &str, n: usize| {
+            if n != count {
+                Err(SpecError::new(
+                    format!("orientation.{field}"),
+                    format!("has {n} entries, the task has {count} {what}: give one per point"),
+                ))
+            } else {
+                Ok(())
+            }
+        };
+        let required = if let Some(a) = &self.axis {
+            let a = unit_axis("orientation.axis", a)?;
+            Required::Axes(vec![a; times.len()])
+        } else if let Some(axes) = &self.axes {
+            check_count("axes", axes.len())?;
+            let mut unit = Vec::with_capacity(axes.len());
+            for (i, a) in axes.iter().enumerate() {
+                let field = format!("orientation.axes[{i}]");
+                let a = unit_axis(&field, a)?;
+                if let Some(prev) = unit.last() {
+                    // Antipodal neighbours have no unique great circle between them.
+                    if angle_between(prev, &a) > std::f64::consts::PI - 1e-6 {
+                        return Err(SpecError::new(
+                            field,
+                            format!(
+                                "points the opposite way to axes[{}]: the great circle between them is \
+                                 undefined; add a point in between",
+                                i - 1
+                            ),
+                        ));
+                    }
+                }
+                unit.push(a);
+            }
+            Required::Axes(match ref_times {
+                None => unit,
+                Some(rt) => brackets(rt, times)
+                    .into_iter()
+                    .map(|(k, f)| slerp_axis(&unit[k], &unit[k + 1], f))
+                    .collect(),
+            })
+        } else {
+            let rotations = self.rotations.as_deref().unwrap_or_default();
+            check_count("rotations", rotations.len())?;
+            let quats = rotations
+                .iter()
+                .enumerate()
+                .map(|(i, q)| unit_quaternion(&format!("orientation.rotations[{i}]"), q))
+                .collect::<Result<Vec<_>, _>>()?;
+            let per_sample = match ref_times {
+                None => quats,
+                Some(rt) => brackets(rt, times)
+                    .into_iter()
+                    .map(|(k, f)| slerp_rotation(&quats[k], &quats[k + 1], f))
+                    .collect(),
+            };
+            Required::Rotations(per_sample)
+        };
+        Ok(Orientation {
+            required,
+            tolerance: tol.to_radians(),
+        })
     }
 }
 
@@ -128,9 +359,15 @@ impl TaskSpec {
                     ));
                 }
                 check_timed_points("path", path, MAX_SAMPLES)?;
+                let times: Vec<f64> = path.iter().map(|p| p[0]).collect();
+                let orientation = match &self.orientation {
+                    Some(o) => Some(o.validate(None, &times)?),
+                    None => None,
+                };
                 Ok(Task {
-                    times: path.iter().map(|p| p[0]).collect(),
                     points: path.iter().map(|p| Vector3::new(p[1], p[2], p[3])).collect(),
+                    times,
+                    orientation,
                 })
             }
             (Some(points), None) => {
@@ -144,7 +381,12 @@ impl TaskSpec {
                         format!("must be between 2 and {MAX_SAMPLES}, got {n}"),
                     ));
                 }
-                Ok(Task::from_points(points, n, self.spline))
+                let mut task = Task::from_points(points, n, self.spline);
+                if let Some(o) = &self.orientation {
+                    let ref_times: Vec<f64> = points.iter().map(|p| p[0]).collect();
+                    task.orientation = Some(o.validate(Some(&ref_times), &task.times)?);
+                }
+                Ok(task)
             }
         }
     }
@@ -257,6 +499,7 @@ mod tests {
             samples: Some(n),
             spline: TaskSpline::NotAKnot,
             path: None,
+            orientation: None,
         }
     }
 
@@ -310,6 +553,7 @@ mod tests {
             samples: None,
             spline: TaskSpline::NotAKnot,
             path: Some(vec![[0.0, 0.1, 0.2, 0.3], [0.5, 0.1, 0.2, 0.4], [0.7, 0.1, 0.2, 0.5]]),
+            orientation: None,
         };
         assert_eq!(direct.validate().unwrap().len(), 3);
     }
@@ -346,5 +590,104 @@ mod tests {
         assert_eq!(pose.translation, [m[(0, 3)], m[(1, 3)], m[(2, 3)]]);
         // Without a base it is the plain inverse.
         assert_eq!(x.base_pose_from(None), x.base_pose());
+    }
+
+    fn with_orientation(o: serde_json::Value) -> Result<Task, SpecError> {
+        let mut s = spec(vec![[0.0, 0.4, 0.0, 0.0], [1.0, 0.4, 0.1, 0.0], [3.0, 0.4, 0.2, 0.0]], 7);
+        s.orientation = Some(serde_json::from_value(o).unwrap());
+        s.validate()
+    }
+
+    #[test]
+    fn axes_follow_the_great_circle_by_the_time_fraction() {
+        // Samples at t = 0, 0.5, …, 3; reference axes at t = 0, 1, 3: x, then y, then z.
+        let t = with_orientation(serde_json::json!({
+            "axes": [[2.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 3.0]], "tolerance_deg": 1.0
+        }))
+        .unwrap();
+        let o = t.orientation.unwrap();
+        assert!((o.tolerance - 1f64.to_radians()).abs() < 1e-15);
+        let Required::Axes(a) = o.required else { panic!() };
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        // Half way from x to y at t = 0.5; a quarter of the way from y to z at t = 1.5 (22.5°).
+        let (s22, c22) = (std::f64::consts::FRAC_PI_8.sin(), std::f64::consts::FRAC_PI_8.cos());
+        let want = [
+            Vector3::x(),
+            Vector3::new(h, h, 0.0),
+            Vector3::y(),
+            Vector3::new(0.0, c22, s22),
+            Vector3::new(0.0, h, h),
+        ];
+        for (i, w) in want.iter().enumerate() {
+            assert!((a[i] - w).norm() < 1e-15, "sample {i}: {} vs {w}", a[i]);
+        }
+        assert!((a[6] - Vector3::z()).norm() < 1e-15);
+    }
+
+    #[test]
+    fn rotations_are_slerped_along_the_shorter_arc() {
+        // 0 about z, then 90° about z given as the negated quaternion (the same rotation).
+        let (c, s) = (std::f64::consts::FRAC_PI_4.cos(), std::f64::consts::FRAC_PI_4.sin());
+        let t = with_orientation(serde_json::json!({
+            "rotations": [[1.0, 0.0, 0.0, 0.0], [-c, 0.0, 0.0, -s], [-c, 0.0, 0.0, -s]], "tolerance_deg": 1.0
+        }))
+        .unwrap();
+        let Required::Rotations(r) = t.orientation.unwrap().required else { panic!() };
+        let want = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_4);
+        assert!(r[1].angle_to(&want) < 1e-12, "{:?}", r[1]);
+        assert!(r[4].angle_to(&UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 2.0 * std::f64::consts::FRAC_PI_4)) < 1e-12);
+    }
+
+    #[test]
+    fn orientation_errors_name_the_field() {
+        let field = |o: serde_json::Value| with_orientation(o).unwrap_err().field;
+        assert_eq!(field(serde_json::json!({"axis": [0.0, 0.0, 0.0], "tolerance_deg": 2.0})), "orientation.axis");
+        assert_eq!(
+            field(serde_json::json!({"axes": [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]], "tolerance_deg": 2.0})),
+            "orientation.axes[2]"
+        );
+        assert_eq!(
+            field(serde_json::json!({"axes": [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]], "tolerance_deg": 2.0})),
+            "orientation.axes"
+        );
+        // Antipodal neighbours: no great circle.
+        assert_eq!(
+            field(serde_json::json!({"axes": [[0.0, 0.0, 1.0], [0.0, 0.0, -2.0], [1.0, 0.0, 0.0]], "tolerance_deg": 2.0})),
+            "orientation.axes[1]"
+        );
+        let e = with_orientation(serde_json::json!({
+            "rotations": [[1.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [1.0, 0.01, 0.0, 0.0]], "tolerance_deg": 2.0
+        }))
+        .unwrap_err();
+        assert_eq!(e.field, "orientation.rotations[2]");
+        assert!(e.message.contains("unit quaternion"), "{e}");
+        assert_eq!(
+            field(serde_json::json!({"rotations": [[1.0, 0.0, 0.0, 0.0]], "tolerance_deg": 2.0})),
+            "orientation.rotations"
+        );
+        for tol in [0.0, -1.0, 180.0, 200.0] {
+            assert_eq!(
+                field(serde_json::json!({"axis": [0.0, 0.0, 1.0], "tolerance_deg": tol})),
+                "orientation.tolerance_deg"
+            );
+        }
+        assert_eq!(
+            field(serde_json::json!({"axis": [0.0, 0.0, 1.0], "axes": [[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]], "tolerance_deg": 2.0})),
+            "orientation"
+        );
+        assert_eq!(field(serde_json::json!({"tolerance_deg": 2.0})), "orientation");
+        let mut s = spec(vec![[0.0, 0.4, 0.0, 0.0], [1.0, 0.4, 0.1, 0.0]], 3);
+        s.orientation = Some(OrientationSpec {
+            axis: None,
+            axes: Some(vec![[0.0, 0.0, 1.0], [f64::NAN, 0.0, 1.0]]),
+            rotations: None,
+            tolerance_deg: 2.0,
+        });
+        assert_eq!(s.validate().unwrap_err().field, "orientation.axes[1]");
+        // A unit quaternion within 1e-6 passes.
+        with_orientation(serde_json::json!({
+            "rotations": [[1.0, 0.0, 0.0, 0.0], [1.0 + 5e-7, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]], "tolerance_deg": 2.0
+        }))
+        .unwrap();
     }
 }

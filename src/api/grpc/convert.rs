@@ -89,6 +89,9 @@ fn robot_json(r: &pb::Robot) -> Result<Value, SpecError> {
     if let Some(t) = &r.tool {
         m.insert("tool".into(), vec3(t));
     }
+    if let Some(a) = &r.tool_axis {
+        m.insert("tool_axis".into(), vec3(a));
+    }
     m.insert("home".into(), nums(&r.home));
     let mut joints = Vec::with_capacity(r.joints.len());
     for (i, j) in r.joints.iter().enumerate() {
@@ -201,6 +204,21 @@ pub fn job_json(j: &pb::JobSpec) -> Result<Value, SpecError> {
     if !t.path.is_empty() {
         tm.insert("path".into(), points(&t.path));
     }
+    if let Some(o) = &t.orientation {
+        let mut om = Map::new();
+        if let Some(a) = &o.axis {
+            om.insert("axis".into(), vec3(a));
+        }
+        if !o.axes.is_empty() {
+            om.insert("axes".into(), Value::Array(o.axes.iter().map(vec3).collect()));
+        }
+        if !o.rotations.is_empty() {
+            let qs = o.rotations.iter().map(|q| nums(&[q.w, q.x, q.y, q.z])).collect();
+            om.insert("rotations".into(), Value::Array(qs));
+        }
+        om.insert("tolerance_deg".into(), num(o.tolerance_deg));
+        tm.insert("orientation".into(), Value::Object(om));
+    }
     m.insert("task".into(), Value::Object(tm));
     m.insert("epsilon".into(), num(j.epsilon));
     if !j.q0.is_empty() {
@@ -223,6 +241,9 @@ pub fn job_json(j: &pb::JobSpec) -> Result<Value, SpecError> {
         }
         Ok(pb::Manipulability::Full) => {
             m.insert("manipulability".into(), json!("full"));
+        }
+        Ok(pb::Manipulability::Task) => {
+            m.insert("manipulability".into(), json!("task"));
         }
         Err(_) => return Err(unknown_enum("manipulability", j.manipulability)),
     }
@@ -333,6 +354,7 @@ pub fn pb_robot(r: &Robot) -> pb::Robot {
             .map(|b| b.iter().flatten().copied().collect())
             .unwrap_or_default(),
         tool: r.tool.map(pb_vec3),
+        tool_axis: r.tool_axis.map(pb_vec3),
         home: r.home.clone(),
         joints: r
             .joints
@@ -388,6 +410,14 @@ fn pb_spline(s: TaskSpline) -> pb::TaskSpline {
     }
 }
 
+fn pb_manipulability(m: ManipulabilityKind) -> pb::Manipulability {
+    match m {
+        ManipulabilityKind::Translational => pb::Manipulability::Translational,
+        ManipulabilityKind::Full => pb::Manipulability::Full,
+        ManipulabilityKind::Task => pb::Manipulability::Task,
+    }
+}
+
 fn pb_dynamics(d: DynamicsModel) -> pb::DynamicsModel {
     match d {
         DynamicsModel::Rigid => pb::DynamicsModel::Rigid,
@@ -406,14 +436,27 @@ pub fn pb_job_spec(s: &JobSpec) -> pb::JobSpec {
             samples: s.task.samples.map(|n| n as u32),
             spline: pb_spline(s.task.spline) as i32,
             path: s.task.path.as_deref().map(pb_points).unwrap_or_default(),
+            orientation: s.task.orientation.as_ref().map(|o| pb::Orientation {
+                axis: o.axis.map(pb_vec3),
+                axes: o.axes.iter().flatten().copied().map(pb_vec3).collect(),
+                rotations: o
+                    .rotations
+                    .iter()
+                    .flatten()
+                    .map(|q| pb::Quaternion {
+                        w: q[0],
+                        x: q[1],
+                        y: q[2],
+                        z: q[3],
+                    })
+                    .collect(),
+                tolerance_deg: o.tolerance_deg,
+            }),
         }),
         epsilon: s.epsilon,
         q0: s.q0.clone().unwrap_or_default(),
         dynamics: pb_dynamics(s.dynamics) as i32,
-        manipulability: match s.manipulability {
-            ManipulabilityKind::Translational => pb::Manipulability::Translational,
-            ManipulabilityKind::Full => pb::Manipulability::Full,
-        } as i32,
+        manipulability: s.manipulability.map_or(pb::Manipulability::Unspecified, pb_manipulability) as i32,
         k: s.k.clone().unwrap_or_default(),
         initial: s.initial.map(|a| pb_placement(&Placement::from(a))),
         bounds: s.bounds.map(|b| pb::Bounds {
@@ -451,6 +494,7 @@ pub fn pb_k_optimum(k: &KOptimum) -> pb::KOptimum {
         f3: k.f3,
         f4: k.f4,
         s_e: k.s_e,
+        s_o: k.s_o,
         cycles: k.cycles,
         evaluations: k.evaluations,
         history: k
@@ -502,6 +546,7 @@ pub fn pb_result(r: &SolveResult) -> pb::JobResult {
         }),
         dynamics: pb_dynamics(r.dynamics) as i32,
         spline: r.spline.map_or(pb::TaskSpline::Unspecified, pb_spline) as i32,
+        manipulability: pb_manipulability(r.manipulability) as i32,
     }
 }
 
@@ -511,14 +556,17 @@ pub fn pb_evaluate(r: &EvaluateReport) -> pb::EvaluateResponse {
         f1: r.f1,
         f2: r.f2,
         s_e: r.s_e,
+        s_o: r.s_o,
         feasible: r.feasible,
         dynamics: pb_dynamics(r.dynamics) as i32,
+        manipulability: pb_manipulability(r.manipulability) as i32,
         spline: r.spline.map_or(pb::TaskSpline::Unspecified, pb_spline) as i32,
         reference: r.reference.as_ref().map(|x: &ReferenceReport| pb::ReferenceReport {
             placement: Some(pb_placement(&x.placement)),
             f1: x.f1,
             f2: x.f2,
             s_e: x.s_e,
+            s_o: x.s_o,
             feasible: x.feasible,
             f4: x.f4,
         }),
@@ -534,6 +582,8 @@ pub fn pb_evaluate(r: &EvaluateReport) -> pb::EvaluateResponse {
                 tau: s.tau.clone(),
                 manipulability: s.manipulability,
                 ik_error: s.ik_error,
+                tool_axis: Some(pb_vec3(s.tool_axis)),
+                orientation_error: s.orientation_error,
             })
             .collect(),
     }

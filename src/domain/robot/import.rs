@@ -671,6 +671,7 @@ pub fn import(text: &str, opts: &ImportOptions) -> Result<Imported, UrdfError> {
         tool: (tip_pose.pos != Vector3::zeros()).then(|| tip_pose.pos.into()),
         home,
         joints: robot_joints,
+        tool_axis: None,
         enforce_triangle_inequality: triangle,
     };
     Ok(Imported { robot, report })

@@ -186,6 +186,10 @@ pub struct Robot {
     /// Tool point in the last link frame (m).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tool: Option<[f64; 3]>,
+    /// The tool's axis in the last link frame (DH frame n, or the URDF tip link's frame), normalised;
+    /// default z. Only tasks with an orientation requirement use it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tool_axis: Option<[f64; 3]>,
     /// Configuration the first IK sample starts from unless the job gives `q0`.
     pub home: Vec<f64>,
     pub joints: Vec<Joint>,
@@ -270,6 +274,11 @@ pub struct Chain {
     pub base_frame: Frame,
     /// Tool point in frame n.
     pub tool: Vector3<f64>,
+    /// The tool axis (unit) in the last link's frame: the tool's direction is `end_rot · tool_axis`.
+    pub tool_axis: Vector3<f64>,
+    /// R_t, the smallest rotation taking the last link frame's z onto `tool_axis`: the tool frame of a
+    /// full-orientation task is `end_rot · R_t` (identity with the default axis).
+    pub tool_rotation: Matrix3<f64>,
     /// URDF form: the last link's frame is frame n turned by this (frame n's z is the last joint's
     /// axis, which need not be the link's); `None` where they coincide.
     pub end_post: Option<Matrix3<f64>>,
@@ -387,6 +396,10 @@ impl Robot {
         };
         let tool = self.tool.unwrap_or([0.0; 3]);
         finite_all("tool", &tool)?;
+        let (tool_axis, tool_rotation) = match self.tool_axis {
+            None => (Vector3::z(), Matrix3::identity()),
+            Some(a) => tool_frame(&a)?,
+        };
         if self.home.len() != n {
             return Err(SpecError::new(
                 "home",
@@ -453,11 +466,30 @@ impl Robot {
             // The tool is given in the last link's frame; frame n is that frame turned by end_postᵀ.
             tool: end_post.map_or(tool, |r: Matrix3<f64>| r * tool),
             end_post,
+            tool_axis,
+            tool_rotation,
             home: self.home.clone(),
             null_space_gain: if n >= REDUNDANT_DOF { NULL_SPACE_GAIN } else { 0.0 },
             links,
         })
     }
+}
+
+/// The unit tool axis and R_t, the smallest rotation taking z onto it (a half turn about x for −z).
+fn tool_frame(a: &[f64; 3]) -> Result<(Vector3<f64>, Matrix3<f64>), SpecError> {
+    finite_all("tool_axis", a)?;
+    let v = Vector3::from(*a);
+    let norm = v.norm();
+    if norm < 1e-9 {
+        return Err(SpecError::new(
+            "tool_axis",
+            format!("{a:?} has length {norm}: the tool axis needs a non-zero direction"),
+        ));
+    }
+    let axis = v / norm;
+    let r = nalgebra::Rotation3::rotation_between(&Vector3::z(), &axis)
+        .unwrap_or_else(|| nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+    Ok((axis, *r.matrix()))
 }
 
 fn finite_all(field: &str, values: &[f64]) -> Result<(), SpecError> {
@@ -750,6 +782,7 @@ mod tests {
                 row(0.0, -h, d5),
                 row(0.0, 0.0, d6),
             ],
+            tool_axis: None,
             enforce_triangle_inequality: true,
         }
     }

@@ -347,6 +347,7 @@ pub(crate) mod tests {
                     None,
                 ),
             ],
+            tool_axis: None,
             enforce_triangle_inequality: true,
         }
     }
