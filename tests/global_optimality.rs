@@ -197,6 +197,7 @@ fn check(index: usize) {
                         f1,
                         f2,
                         s_e: 0.0,
+                        s_o: 0.0,
                         feasible: true,
                     }
                     .f3(k, &reference),

@@ -286,7 +286,6 @@ fn a_full_rotation_task_is_reached_within_tolerance() {
         assert!((s.orientation_error.unwrap() - angle).abs() < 1e-9);
     }
     assert!(max_joint_step(&samples) < 0.1);
-    // The same requirement with the frame turned 90° more at every point is as good: the UR's wrist turns.
     // The 6-row manipulability (f1 with `task` here) is the full Jacobian's.
     let mut full = spec.clone();
     full.manipulability = Some(ManipulabilityKind::Full);
@@ -313,6 +312,39 @@ fn a_tool_axis_in_the_robot_model_is_the_one_that_points() {
         let flange_z = last_frame(&ur, &s.q).rotation * Vector3::z();
         assert!(flange_z.z.abs() < 1e-6, "flange z {flange_z}");
     }
+}
+
+#[test]
+fn axes_per_point_are_followed_along_the_great_circle_and_turn_with_beta() {
+    // The nozzle tilted 15° toward −x at the first point, vertical at the second, 15° toward +y at the
+    // third, vertical at the last; the placement turns it all by β = 0.7. The required axis of each
+    // sample is computed here: nalgebra's slerp of unit vectors by the sample's time fraction between its
+    // two reference points (t = 0, 2, 4, 6 s), then Rz(β).
+    let mut v: Value = serde_json::from_str(GLUE).unwrap();
+    let t15 = 15f64.to_radians().tan();
+    let axes = [[-t15, 0.0, -1.0], [0.0, 0.0, -1.0], [0.0, t15, -1.0], [0.0, 0.0, -1.0]];
+    v["task"]["orientation"] = json!({"axes": axes, "tolerance_deg": 2.0});
+    let spec = job(&v);
+    let robot = robot_of(&spec);
+    let p = spec.problem().unwrap();
+    let x = Placement::from([0.7, 0.0, 0.0, -0.2]);
+    let (e, samples) = p.evaluate_detailed(&x, &mut Workspace::new(&p));
+    assert!(e.feasible, "{e:?}");
+    let unit = |a: [f64; 3]| nalgebra::Unit::new_normalize(Vector3::from(a));
+    let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), x.beta);
+    let mut largest_tilt: f64 = 0.0;
+    for (i, s) in samples.iter().enumerate() {
+        let k = ((s.t / 2.0).floor() as usize).min(2);
+        let f = (s.t - 2.0 * k as f64) / 2.0;
+        let required = turn * unit(axes[k]).slerp(&unit(axes[k + 1]), f).into_inner();
+        let (point, reached, _) = tool(&robot, &s.q);
+        assert!((point - x.apply(&p.task.points[i])).norm() < p.epsilon);
+        let angle = reached.angle(&required);
+        assert!(angle < 1e-8, "sample {i} (t = {}): {angle} rad off {required}", s.t);
+        largest_tilt = largest_tilt.max(reached.angle(&-Vector3::z()));
+    }
+    assert!((largest_tilt - 15f64.to_radians()).abs() < 1e-8, "{largest_tilt}");
+    assert!(max_joint_step(&samples) < 0.1);
 }
 
 #[test]
