@@ -28,7 +28,9 @@ fn last_frame(robot: &Robot, q: &[f64]) -> Isometry3<f64> {
             )
         }
     };
-    let rot = |axis: Vector3<f64>, a: f64| Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_scaled_axis(axis * a));
+    let rot = |axis: Vector3<f64>, a: f64| {
+        Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_scaled_axis(axis * a))
+    };
     let shift = |v: Vector3<f64>| Isometry3::from_parts(Translation3::from(v), UnitQuaternion::identity());
     for (j, qi) in robot.joints.iter().zip(q) {
         let prismatic = j.joint_type == JointType::Prismatic;
@@ -44,7 +46,12 @@ fn last_frame(robot: &Robot, q: &[f64]) -> Isometry3<f64> {
                 t = t * c * motion;
             }
             Kinematics::Dh => {
-                let (a, alpha, d, theta) = (j.a.unwrap_or(0.0), j.alpha.unwrap_or(0.0), j.d.unwrap_or(0.0), j.theta.unwrap_or(0.0));
+                let (a, alpha, d, theta) = (
+                    j.a.unwrap_or(0.0),
+                    j.alpha.unwrap_or(0.0),
+                    j.d.unwrap_or(0.0),
+                    j.theta.unwrap_or(0.0),
+                );
                 let (theta, d) = if prismatic { (theta, d + qi) } else { (theta + qi, d) };
                 let (x, z) = (Vector3::x(), Vector3::z());
                 t = match robot.convention.unwrap() {
@@ -88,17 +95,33 @@ fn max_joint_step(samples: &[SampleDetail]) -> f64 {
 /// Every sample of a placement checked by the FK above: the tool point within ε of the placed target,
 /// the tool axis within the tolerance of Rz(β)·`axis`, and the reported tool axis and angular miss
 /// those of the FK. Returns the largest angular miss (rad).
-fn check_axis_samples(robot: &Robot, p: &PlacementProblem, x: &Placement, samples: &[SampleDetail], axis: Vector3<f64>, tol_deg: f64) -> f64 {
+fn check_axis_samples(
+    robot: &Robot,
+    p: &PlacementProblem,
+    x: &Placement,
+    samples: &[SampleDetail],
+    axis: Vector3<f64>,
+    tol_deg: f64,
+) -> f64 {
     let required = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), x.beta) * axis.normalize();
     let mut worst: f64 = 0.0;
     for (i, s) in samples.iter().enumerate() {
         let (point, reached, _) = tool(robot, &s.q);
         let target = x.apply(&p.task.points[i]);
-        assert!((point - target).norm() < p.epsilon, "sample {i}: tool point {point} vs {target}");
+        assert!(
+            (point - target).norm() < p.epsilon,
+            "sample {i}: tool point {point} vs {target}"
+        );
         let angle = reached.angle(&required);
         assert!(angle < tol_deg.to_radians(), "sample {i}: tool axis {angle} rad off");
-        assert!((Vector3::from(s.tool_axis) - reached).norm() < 1e-12, "sample {i}: reported tool axis");
-        assert!((s.orientation_error.unwrap() - angle).abs() < 1e-9, "sample {i}: reported angular miss");
+        assert!(
+            (Vector3::from(s.tool_axis) - reached).norm() < 1e-12,
+            "sample {i}: reported tool axis"
+        );
+        assert!(
+            (s.orientation_error.unwrap() - angle).abs() < 1e-9,
+            "sample {i}: reported angular miss"
+        );
         worst = worst.max(angle);
     }
     worst
@@ -109,7 +132,11 @@ fn the_glue_bead_job_solves_with_the_nozzle_down_at_every_sample() {
     let spec = JobSpec::from_json(GLUE).unwrap();
     let robot = robot_of(&spec);
     let p = spec.problem().unwrap();
-    assert_eq!(p.manipulability, ManipulabilityKind::Task, "default f1 with an orientation requirement");
+    assert_eq!(
+        p.manipulability,
+        ManipulabilityKind::Task,
+        "default f1 with an orientation requirement"
+    );
     let result = solve(&spec, &NoObserver).unwrap();
     assert_eq!(result.manipulability, ManipulabilityKind::Task);
     let mut ws = Workspace::new(&p);
@@ -123,7 +150,11 @@ fn the_glue_bead_job_solves_with_the_nozzle_down_at_every_sample() {
         assert!(worst < 1e-8, "k = {}: worst angular miss {worst}", k.k);
         // A smooth joint path: no wrist flips between neighbouring samples (0.4 m in 30 steps).
         let step = max_joint_step(&samples);
-        assert!(step < 0.1, "k = {}: a joint moves {step} rad between neighbouring samples", k.k);
+        assert!(
+            step < 0.1,
+            "k = {}: a joint moves {step} rad between neighbouring samples",
+            k.k
+        );
         // f1 is the axis task's manipulability: the smallest over the path of sqrt(det(Jt·Jtᵀ)), Jt the
         // 5 rows (position, and the tool axis's two tilts) from finite differences of the FK here.
         let i = samples
@@ -133,7 +164,12 @@ fn the_glue_bead_job_solves_with_the_nozzle_down_at_every_sample() {
             .unwrap()
             .0;
         let w = axis_task_manipulability_fd(&robot, &samples[i].q);
-        assert!((w - e.f1).abs() < 1e-6 * w, "k = {}: f1 {} vs finite differences {w}", k.k, e.f1);
+        assert!(
+            (w - e.f1).abs() < 1e-6 * w,
+            "k = {}: f1 {} vs finite differences {w}",
+            k.k,
+            e.f1
+        );
     }
 }
 
@@ -189,7 +225,10 @@ fn without_the_requirement_the_position_only_optimum_tilts_the_nozzle() {
             reached.angle(&-Vector3::z())
         })
         .fold(0.0, f64::max);
-    assert!(worst > 2f64.to_radians(), "position-only optimum's nozzle within {worst} rad of vertical");
+    assert!(
+        worst > 2f64.to_radians(),
+        "position-only optimum's nozzle within {worst} rad of vertical"
+    );
 }
 
 #[test]
@@ -252,7 +291,12 @@ fn a_five_dof_task_leaves_rotation_about_the_tool_axis_free() {
         let rel = ra.inverse() * rb;
         let (axis, angle) = rel.axis_angle().unwrap();
         assert!((angle - 1.0).abs() < 1e-8, "turned by {angle}");
-        assert!((ra * axis.into_inner()).angle(&za).min((ra * -axis.into_inner()).angle(&za)) < 1e-8);
+        assert!(
+            (ra * axis.into_inner())
+                .angle(&za)
+                .min((ra * -axis.into_inner()).angle(&za))
+                < 1e-8
+        );
     }
 }
 
@@ -360,17 +404,35 @@ fn bad_orientation_input_names_its_field() {
     };
     let o = |v: &mut Value, o: Value| v["task"]["orientation"] = o;
     assert_eq!(
-        field(&|v| o(v, json!({"axes": [[0, 0, -1], [0, 0, -1], [0, 0, -1], [0, 0, 0]], "tolerance_deg": 2}))),
+        field(&|v| o(
+            v,
+            json!({"axes": [[0, 0, -1], [0, 0, -1], [0, 0, -1], [0, 0, 0]], "tolerance_deg": 2})
+        )),
         "task.orientation.axes[3]"
     );
-    assert_eq!(field(&|v| o(v, json!({"axes": [[0, 0, -1]], "tolerance_deg": 2}))), "task.orientation.axes");
     assert_eq!(
-        field(&|v| o(v, json!({"rotations": [[0.5, 0, 0, 0], [1, 0, 0, 0], [1, 0, 0, 0], [1, 0, 0, 0]], "tolerance_deg": 2}))),
+        field(&|v| o(v, json!({"axes": [[0, 0, -1]], "tolerance_deg": 2}))),
+        "task.orientation.axes"
+    );
+    assert_eq!(
+        field(&|v| o(
+            v,
+            json!({"rotations": [[0.5, 0, 0, 0], [1, 0, 0, 0], [1, 0, 0, 0], [1, 0, 0, 0]], "tolerance_deg": 2})
+        )),
         "task.orientation.rotations[0]"
     );
-    assert_eq!(field(&|v| o(v, json!({"axis": [0, 0, -1], "tolerance_deg": 180}))), "task.orientation.tolerance_deg");
-    assert_eq!(field(&|v| o(v, json!({"axis": [0, 0, -1]}))), "task.orientation.tolerance_deg");
-    assert_eq!(field(&|v| o(v, json!({"axis": [0, 0, -1], "tolerance_deg": 2, "spin": 1}))), "task.orientation.spin");
+    assert_eq!(
+        field(&|v| o(v, json!({"axis": [0, 0, -1], "tolerance_deg": 180}))),
+        "task.orientation.tolerance_deg"
+    );
+    assert_eq!(
+        field(&|v| o(v, json!({"axis": [0, 0, -1]}))),
+        "task.orientation.tolerance_deg"
+    );
+    assert_eq!(
+        field(&|v| o(v, json!({"axis": [0, 0, -1], "tolerance_deg": 2, "spin": 1}))),
+        "task.orientation.spin"
+    );
     assert_eq!(
         field(&|v| {
             let mut ur = serde_json::to_value(Robot::builtin("ur5e").unwrap()).unwrap();
@@ -390,5 +452,8 @@ fn bad_orientation_input_names_its_field() {
     // Without the request, a 4-joint arm falls back to the translational measure.
     let mut v = base.clone();
     v["robot"] = json!("scara");
-    assert_eq!(job(&v).problem().unwrap().manipulability, ManipulabilityKind::Translational);
+    assert_eq!(
+        job(&v).problem().unwrap().manipulability,
+        ManipulabilityKind::Translational
+    );
 }

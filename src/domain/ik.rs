@@ -234,6 +234,7 @@ pub fn perpendicular_basis(z: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
 /// e_ω = log(R_target·R_toolᵀ) as a world-frame rotation vector with rows Jω.
 /// Returns (position miss, angular miss).
 #[inline]
+#[allow(clippy::too_many_arguments)]
 fn pose_residual<const R: usize>(
     chain: &Chain,
     pose: &Pose,
@@ -539,15 +540,25 @@ mod tests {
         use crate::domain::kinematics::forward;
         for (c, q_true) in [
             (ur5e_with_tool(None), [0.3, -1.2, 1.4, -1.7, -1.4, 0.4]),
-            (ur5e_with_tool(Some([0.3, 0.0, 1.0])), [-0.5, -1.9, 1.1, -0.9, -1.7, 2.0]),
-            (Robot::builtin("puma560").unwrap().validate().unwrap(), [0.2, 0.9, -2.5, 0.3, 0.7, -0.4]),
+            (
+                ur5e_with_tool(Some([0.3, 0.0, 1.0])),
+                [-0.5, -1.9, 1.1, -0.9, -1.7, 2.0],
+            ),
+            (
+                Robot::builtin("puma560").unwrap().validate().unwrap(),
+                [0.2, 0.9, -2.5, 0.3, 0.7, -0.4],
+            ),
         ] {
             let pose = forward(&c, &q_true);
             for target in [
                 PoseTarget::Axis(tool_axis(&c, &pose)),
                 PoseTarget::Rotation(tool_quaternion(&c, &pose)),
             ] {
-                let mut q: Vec<f64> = q_true.iter().enumerate().map(|(i, v)| v + 0.05 * (1.0 + i as f64 * 0.3)).collect();
+                let mut q: Vec<f64> = q_true
+                    .iter()
+                    .enumerate()
+                    .map(|(i, v)| v + 0.05 * (1.0 + i as f64 * 0.3))
+                    .collect();
                 let s = solve_pose(
                     &c,
                     &pose.tool,
@@ -582,7 +593,10 @@ mod tests {
         puma.tool = Some([0.0, 0.03, 0.1]);
         puma.tool_axis = Some([1.0, 0.0, 0.0]);
         for (c, q0) in [
-            (ur5e_with_tool(Some([0.3, 0.2, 1.0])), vec![0.3, -1.2, 1.4, -1.7, -1.4, 0.4]),
+            (
+                ur5e_with_tool(Some([0.3, 0.2, 1.0])),
+                vec![0.3, -1.2, 1.4, -1.7, -1.4, 0.4],
+            ),
             (puma.validate().unwrap(), vec![0.2, 0.9, -2.5, 0.3, 0.7, -0.4]),
             (tilted.validate().unwrap(), vec![0.4, -1.1, 0.12, 2.3]),
         ] {
@@ -599,15 +613,36 @@ mod tests {
                     let j = Jacobian::from_pose(&c, &p);
                     match target {
                         PoseTarget::Axis(_) => {
-                            pose_residual::<5>(&c, &p, &j, &pose.tool, target, w, e5, &mut [SVector::zeros(); MAX_JOINTS]);
+                            pose_residual::<5>(
+                                &c,
+                                &p,
+                                &j,
+                                &pose.tool,
+                                target,
+                                w,
+                                e5,
+                                &mut [SVector::zeros(); MAX_JOINTS],
+                            );
                         }
                         PoseTarget::Rotation(_) => {
-                            pose_residual::<6>(&c, &p, &j, &pose.tool, target, w, e6, &mut [SVector::zeros(); MAX_JOINTS]);
+                            pose_residual::<6>(
+                                &c,
+                                &p,
+                                &j,
+                                &pose.tool,
+                                target,
+                                w,
+                                e6,
+                                &mut [SVector::zeros(); MAX_JOINTS],
+                            );
                         }
                     }
                 };
                 let j = Jacobian::from_pose(&c, &pose);
-                let (mut c5, mut c6) = ([SVector::<f64, 5>::zeros(); MAX_JOINTS], [SVector::<f64, 6>::zeros(); MAX_JOINTS]);
+                let (mut c5, mut c6) = (
+                    [SVector::<f64, 5>::zeros(); MAX_JOINTS],
+                    [SVector::<f64, 6>::zeros(); MAX_JOINTS],
+                );
                 let (mut e5, mut e6) = (SVector::zeros(), SVector::zeros());
                 pose_residual::<5>(&c, &pose, &j, &pose.tool, &targets[0], w, &mut e5, &mut c5);
                 pose_residual::<6>(&c, &pose, &j, &pose.tool, &targets[1], w, &mut e6, &mut c6);
@@ -616,7 +651,8 @@ mod tests {
                     let (mut qp, mut qm) = (q0.clone(), q0.clone());
                     qp[i] += h;
                     qm[i] -= h;
-                    let (mut p5, mut p6, mut m5, mut m6) = (SVector::zeros(), SVector::zeros(), SVector::zeros(), SVector::zeros());
+                    let (mut p5, mut p6, mut m5, mut m6) =
+                        (SVector::zeros(), SVector::zeros(), SVector::zeros(), SVector::zeros());
                     residual(&qp, &mut p5, &mut p6);
                     residual(&qm, &mut m5, &mut m6);
                     match target {
@@ -663,7 +699,12 @@ mod tests {
 
     #[test]
     fn perpendicular_basis_is_orthonormal() {
-        for z in [Vector3::x(), -Vector3::z(), Vector3::new(0.3, -0.4, 0.5).normalize(), Vector3::new(1e-9, 1.0, 0.0).normalize()] {
+        for z in [
+            Vector3::x(),
+            -Vector3::z(),
+            Vector3::new(0.3, -0.4, 0.5).normalize(),
+            Vector3::new(1e-9, 1.0, 0.0).normalize(),
+        ] {
             let (u, v) = perpendicular_basis(&z);
             for (a, b) in [(u, z), (v, z), (u, v)] {
                 assert!(a.dot(&b).abs() < 1e-15);

@@ -244,7 +244,11 @@ impl PlacementProblem {
     /// required axis or rotation turned by Rz(β) like the points (Eq. 6).
     fn solve_pose_path(&self, x: &Placement, ws: &mut Workspace, stop_at_miss: bool) -> Option<Miss> {
         let (n, s) = (ws.n, ws.samples);
-        let o = self.task.orientation.as_ref().expect("called with an orientation requirement");
+        let o = self
+            .task
+            .orientation
+            .as_ref()
+            .expect("called with an orientation requirement");
         // Angular rows in units of the tolerance, like the position rows in units of ε (ik::solve_pose).
         let weight = self.epsilon / o.tolerance;
         let rot = x.rotation();

@@ -593,7 +593,10 @@ mod tests {
     }
 
     fn with_orientation(o: serde_json::Value) -> Result<Task, SpecError> {
-        let mut s = spec(vec![[0.0, 0.4, 0.0, 0.0], [1.0, 0.4, 0.1, 0.0], [3.0, 0.4, 0.2, 0.0]], 7);
+        let mut s = spec(
+            vec![[0.0, 0.4, 0.0, 0.0], [1.0, 0.4, 0.1, 0.0], [3.0, 0.4, 0.2, 0.0]],
+            7,
+        );
         s.orientation = Some(serde_json::from_value(o).unwrap());
         s.validate()
     }
@@ -632,18 +635,30 @@ mod tests {
             "rotations": [[1.0, 0.0, 0.0, 0.0], [-c, 0.0, 0.0, -s], [-c, 0.0, 0.0, -s]], "tolerance_deg": 1.0
         }))
         .unwrap();
-        let Required::Rotations(r) = t.orientation.unwrap().required else { panic!() };
+        let Required::Rotations(r) = t.orientation.unwrap().required else {
+            panic!()
+        };
         let want = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_4);
         assert!(r[1].angle_to(&want) < 1e-12, "{:?}", r[1]);
-        assert!(r[4].angle_to(&UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 2.0 * std::f64::consts::FRAC_PI_4)) < 1e-12);
+        assert!(
+            r[4].angle_to(&UnitQuaternion::from_axis_angle(
+                &Vector3::z_axis(),
+                2.0 * std::f64::consts::FRAC_PI_4
+            )) < 1e-12
+        );
     }
 
     #[test]
     fn orientation_errors_name_the_field() {
         let field = |o: serde_json::Value| with_orientation(o).unwrap_err().field;
-        assert_eq!(field(serde_json::json!({"axis": [0.0, 0.0, 0.0], "tolerance_deg": 2.0})), "orientation.axis");
         assert_eq!(
-            field(serde_json::json!({"axes": [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]], "tolerance_deg": 2.0})),
+            field(serde_json::json!({"axis": [0.0, 0.0, 0.0], "tolerance_deg": 2.0})),
+            "orientation.axis"
+        );
+        assert_eq!(
+            field(
+                serde_json::json!({"axes": [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]], "tolerance_deg": 2.0})
+            ),
             "orientation.axes[2]"
         );
         assert_eq!(
@@ -652,7 +667,9 @@ mod tests {
         );
         // Antipodal neighbours: no great circle.
         assert_eq!(
-            field(serde_json::json!({"axes": [[0.0, 0.0, 1.0], [0.0, 0.0, -2.0], [1.0, 0.0, 0.0]], "tolerance_deg": 2.0})),
+            field(
+                serde_json::json!({"axes": [[0.0, 0.0, 1.0], [0.0, 0.0, -2.0], [1.0, 0.0, 0.0]], "tolerance_deg": 2.0})
+            ),
             "orientation.axes[1]"
         );
         let e = with_orientation(serde_json::json!({
@@ -672,7 +689,9 @@ mod tests {
             );
         }
         assert_eq!(
-            field(serde_json::json!({"axis": [0.0, 0.0, 1.0], "axes": [[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]], "tolerance_deg": 2.0})),
+            field(
+                serde_json::json!({"axis": [0.0, 0.0, 1.0], "axes": [[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]], "tolerance_deg": 2.0})
+            ),
             "orientation"
         );
         assert_eq!(field(serde_json::json!({"tolerance_deg": 2.0})), "orientation");

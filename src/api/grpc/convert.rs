@@ -456,7 +456,9 @@ pub fn pb_job_spec(s: &JobSpec) -> pb::JobSpec {
         epsilon: s.epsilon,
         q0: s.q0.clone().unwrap_or_default(),
         dynamics: pb_dynamics(s.dynamics) as i32,
-        manipulability: s.manipulability.map_or(pb::Manipulability::Unspecified, pb_manipulability) as i32,
+        manipulability: s
+            .manipulability
+            .map_or(pb::Manipulability::Unspecified, pb_manipulability) as i32,
         k: s.k.clone().unwrap_or_default(),
         initial: s.initial.map(|a| pb_placement(&Placement::from(a))),
         bounds: s.bounds.map(|b| pb::Bounds {

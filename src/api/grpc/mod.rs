@@ -16,6 +16,9 @@ use crate::error::ServiceError;
 use crate::jobs::{Caller, IdempotencyKey, JobService};
 
 /// The generated protobuf types, client and server.
+// The job's `robot` oneof holds a whole inline robot model beside a name: generated code, decoded once per
+// request, where boxing would only add an allocation.
+#[allow(clippy::large_enum_variant)]
 pub mod pb {
     tonic::include_proto!("taskplace.v1");
 
