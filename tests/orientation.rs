@@ -457,3 +457,22 @@ fn bad_orientation_input_names_its_field() {
         ManipulabilityKind::Translational
     );
 }
+
+#[test]
+fn an_orientation_job_gives_the_same_bits_on_one_thread_and_on_several() {
+    let mut v: Value = serde_json::from_str(GLUE).unwrap();
+    v["k"] = json!([0.0, 0.5, 1.0]);
+    let spec = job(&v);
+    let run = |threads| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| solve(&spec, &NoObserver).unwrap())
+    };
+    let (a, b) = (run(1), run(3));
+    assert_eq!(serde_json::to_string(&a).unwrap(), serde_json::to_string(&b).unwrap());
+    for (x, y) in a.per_k.iter().zip(&b.per_k) {
+        assert_eq!(
+            [x.f1, x.f2, x.s_o].map(f64::to_bits),
+            [y.f1, y.f2, y.s_o].map(f64::to_bits)
+        );
+    }
+}

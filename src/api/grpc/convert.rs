@@ -740,3 +740,70 @@ pub fn pb_imported(i: &Imported) -> pb::ImportRobotResponse {
         }),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::report::evaluate_report;
+
+    fn glue(orientation: Value) -> JobSpec {
+        let mut v: Value = serde_json::from_str(include_str!("../../../examples/ur5e-glue-bead.json")).unwrap();
+        v["task"]["orientation"] = orientation;
+        let mut ur = serde_json::to_value(Robot::builtin("ur5e").unwrap()).unwrap();
+        ur["tool_axis"] = json!([0.0, 0.6, 0.8]);
+        v["robot"] = ur;
+        v["manipulability"] = json!("task");
+        crate::domain::error::from_json_value(v).unwrap()
+    }
+
+    #[test]
+    fn orientation_fields_survive_the_protobuf_round_trip() {
+        for o in [
+            json!({"axis": [0.0, 0.0, -1.0], "tolerance_deg": 2.0}),
+            json!({"axes": [[0.0, 0.0, -1.0], [0.1, 0.0, -1.0], [0.0, 0.1, -1.0], [0.0, 0.0, -1.0]], "tolerance_deg": 3.0}),
+            json!({"rotations": [[0.0, 1.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.6, 0.8, 0.0], [0.0, 0.6, 0.8, 0.0]], "tolerance_deg": 1.0}),
+        ] {
+            let spec = glue(o);
+            assert_eq!(job_spec(Some(&pb_job_spec(&spec))).unwrap(), spec);
+        }
+        // Without the field, `manipulability` stays unset (its default depends on the task).
+        let mut spec = glue(json!({"axis": [0.0, 0.0, -1.0], "tolerance_deg": 2.0}));
+        spec.manipulability = None;
+        let back = job_spec(Some(&pb_job_spec(&spec))).unwrap();
+        assert_eq!(back.manipulability, None);
+    }
+
+    #[test]
+    fn a_protobuf_job_with_a_bad_quaternion_names_the_field() {
+        let spec = glue(json!({"axis": [0.0, 0.0, -1.0], "tolerance_deg": 2.0}));
+        let mut m = pb_job_spec(&spec);
+        let o = m.task.as_mut().unwrap().orientation.as_mut().unwrap();
+        o.axis = None;
+        o.rotations = vec![
+            pb::Quaternion {
+                w: 0.9,
+                x: 0.0,
+                y: 0.0,
+                z: 0.0
+            };
+            4
+        ];
+        let e = job_spec(Some(&m)).unwrap().problem().unwrap_err();
+        assert_eq!(e.field, "task.orientation.rotations[0]");
+    }
+
+    #[test]
+    fn the_evaluate_response_carries_s_o_and_the_tool_axes() {
+        let spec = glue(json!({"axis": [0.0, 0.0, -1.0], "tolerance_deg": 2.0}));
+        let report = evaluate_report(&spec, None).unwrap();
+        let r = pb_evaluate(&report);
+        assert_eq!(r.s_o, report.s_o);
+        assert_eq!(r.manipulability, pb::Manipulability::Task as i32);
+        for (a, b) in r.samples.iter().zip(&report.samples) {
+            let t = a.tool_axis.as_ref().unwrap();
+            assert_eq!([t.x, t.y, t.z], b.tool_axis);
+            assert_eq!(a.orientation_error, b.orientation_error);
+            assert!(a.orientation_error.is_some());
+        }
+    }
+}
