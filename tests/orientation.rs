@@ -476,3 +476,21 @@ fn an_orientation_job_gives_the_same_bits_on_one_thread_and_on_several() {
         );
     }
 }
+
+#[test]
+fn a_seven_joint_arm_keeps_its_null_space_step_under_an_axis_task() {
+    // The Panda's pick line with the hand pointing down: the stacked 5-row task leaves the 7-joint arm two
+    // free motions, which the step toward `home` settles; every sample checked by the FK above.
+    let mut v: Value = serde_json::from_str(include_str!("../examples/panda-pick-line.json")).unwrap();
+    v["task"]["orientation"] = json!({"axis": [0.0, 0.0, -1.0], "tolerance_deg": 2.0});
+    let spec = job(&v);
+    let robot = robot_of(&spec);
+    let p = spec.problem().unwrap();
+    assert_eq!(p.manipulability, ManipulabilityKind::Task);
+    let x = Placement::default();
+    let (e, samples) = p.evaluate_detailed(&x, &mut Workspace::new(&p));
+    assert!(e.feasible, "{e:?}");
+    let worst = check_axis_samples(&robot, &p, &x, &samples, -Vector3::z(), 2.0);
+    assert!(worst < 1e-8, "{worst}");
+    assert!(max_joint_step(&samples) < 0.1, "{}", max_joint_step(&samples));
+}
