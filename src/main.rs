@@ -46,6 +46,9 @@ enum Command {
         /// A file with one JSON array [β,δx,δy,δz] per line; prints one compact JSON line each, in order.
         #[arg(long)]
         placements: Option<PathBuf>,
+        /// Also write the task path as placed, its failing samples marked, as an SVG plot to this file.
+        #[arg(long, conflicts_with = "placements")]
+        svg: Option<PathBuf>,
     },
     /// Optimise a job's placement for every k (METHOD §6–§7); the result JSON goes to stdout, progress to
     /// stderr.
@@ -314,10 +317,15 @@ fn main() -> Result<()> {
             job,
             placement,
             placements: None,
+            svg,
         } => {
             let spec = read_job(&job)?;
             let x = placement.as_deref().map(parse_placement).transpose()?;
             let report = evaluate_report(&spec, x)?;
+            if let Some(file) = svg {
+                taskplace::plots::evaluated_path(&file, &spec.problem()?, &report)?;
+                eprintln!("wrote {}", file.display());
+            }
             serde_json::to_writer_pretty(&mut out, &report)?;
             writeln!(out)?;
         }

@@ -1,12 +1,16 @@
 //! SVG plots of a solved job: f4 along the tunneling cycles per k (the paper's Figures 3, 9, 14) and the
-//! task path before and after placement in top and side views (Figures 5, 11, 16).
+//! task path before and after placement in top and side views (Figures 5, 11, 16), its failing samples
+//! marked (issue 14).
 
 use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
-use crate::domain::objective::PlacementProblem;
+use crate::domain::objective::{PlacementProblem, Workspace};
+use crate::domain::report::EvaluateReport;
 use crate::domain::solve::SolveResult;
+use crate::domain::task::Placement;
+use crate::domain::violations::sample_violations;
 
 fn err(e: impl std::fmt::Display) -> anyhow::Error {
     anyhow::anyhow!("plotting: {e}")
@@ -18,8 +22,22 @@ pub fn write_all(dir: &Path, problem: &PlacementProblem, r: &SolveResult) -> any
     let h = dir.join("history.svg");
     history(&h, r)?;
     let p = dir.join("path.svg");
-    paths(&p, problem, r)?;
+    // The best optimum is feasible, so it marks nothing; the rule is the evaluate report's all the same.
+    let x = r.best.optimum.placement;
+    let (_, samples) = problem.evaluate_detailed(&x, &mut Workspace::new(problem));
+    let failing: Vec<usize> = (0..samples.len())
+        .filter(|&i| !sample_violations(problem, &samples[i]).is_empty())
+        .collect();
+    paths(&p, problem, x, "optimal", &failing)?;
     Ok(vec![h, p])
+}
+
+/// The path plot of an evaluated placement (`taskplace evaluate --svg`), its failing samples marked.
+pub fn evaluated_path(file: &Path, problem: &PlacementProblem, report: &EvaluateReport) -> anyhow::Result<()> {
+    let failing: Vec<usize> = (0..report.samples.len())
+        .filter(|&i| !report.samples[i].violations.is_empty())
+        .collect();
+    paths(file, problem, report.placement, "placed", &failing)
 }
 
 /// f4 of each k's best placement after every tunneling cycle.
@@ -68,12 +86,18 @@ pub fn history(file: &Path, r: &SolveResult) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The task path as given (dashed in the paper; here grey) and as placed by the best optimum, seen from
-/// above (x, y) and from the side (y, z), with the robot base at the origin.
-pub fn paths(file: &Path, problem: &PlacementProblem, r: &SolveResult) -> anyhow::Result<()> {
+/// The task path as given (dashed in the paper; here grey) and as placed by `x` (`label`: the best
+/// optimum, or an evaluated placement), seen from above (x, y) and from the side (y, z), with the robot
+/// base at the origin; the samples in `failing` (indices) are marked with a cross.
+pub fn paths(
+    file: &Path,
+    problem: &PlacementProblem,
+    x: Placement,
+    label: &str,
+    failing: &[usize],
+) -> anyhow::Result<()> {
     let root = SVGBackend::new(file, (1100, 520)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
-    let x = r.best.optimum.placement;
     let before: Vec<[f64; 3]> = problem.task.points.iter().map(|p| [p.x, p.y, p.z]).collect();
     let after: Vec<[f64; 3]> = problem
         .task
@@ -131,8 +155,16 @@ pub fn paths(file: &Path, problem: &PlacementProblem, r: &SolveResult) -> anyhow
                 BLUE.stroke_width(2),
             ))
             .map_err(err)?
-            .label("optimal")
+            .label(label)
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLUE.stroke_width(2)));
+        if !failing.is_empty() {
+            let marker = MAGENTA.stroke_width(2);
+            chart
+                .draw_series(failing.iter().map(|&i| Cross::new((after[i][a], after[i][b]), 5, marker)))
+                .map_err(err)?
+                .label(format!("failing sample ({} of {})", failing.len(), after.len()))
+                .legend(move |(x, y)| Cross::new((x + 9, y), 5, marker));
+        }
         chart
             .draw_series(std::iter::once(Circle::new((0.0, 0.0), 5, RED.filled())))
             .map_err(err)?

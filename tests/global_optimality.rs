@@ -197,6 +197,8 @@ fn check(index: usize) {
                         f1,
                         f2,
                         s_e: 0.0,
+                        s_v: 0.0,
+                        s_t: 0.0,
                         feasible: true,
                     }
                     .f3(k, &reference),

@@ -49,6 +49,11 @@ pub enum DomainError {
     /// No placement inside the bounds lets the robot follow the whole task (s_E > 0 everywhere searched).
     #[error("infeasible task: {0}")]
     Infeasible(String),
+    /// No placement inside the bounds meets every constraint (the reference's feasibility search found
+    /// none): where it got closest, which constraint was closest to being met there, and its first
+    /// failing sample (issue 14).
+    #[error("infeasible everywhere: {0}")]
+    InfeasibleEverywhere(Box<super::violations::InfeasibleEverywhere>),
     #[error("cancelled")]
     Cancelled,
 }

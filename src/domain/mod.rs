@@ -13,5 +13,6 @@ pub mod solve;
 pub mod spec;
 pub mod spline;
 pub mod task;
+pub mod violations;
 
 pub use error::{DomainError, SpecError};

@@ -13,6 +13,7 @@ use super::kinematics::{JointTrig, ManipulabilityKind, manipulability};
 use super::robot::{Chain, MAX_JOINTS};
 use super::spline::{ClampedScratch, TaskSpline, clamped_knot_derivatives};
 use super::task::{Placement, Task};
+use super::violations::{RateLimits, excess};
 
 /// Everything fixed about a placement problem: robot, task, tolerance and model options.
 #[derive(Debug, Clone)]
@@ -28,6 +29,8 @@ pub struct PlacementProblem {
     /// How the task was interpolated, reported with results.
     pub spline: Option<TaskSpline>,
     pub ik: IkOptions,
+    /// The joint speed and torque limits the job asks to count (beyond the paper; none by default).
+    pub limits: RateLimits,
 }
 
 /// Per-thread scratch for [`PlacementProblem::evaluate`].
@@ -74,7 +77,12 @@ pub struct Evaluation {
     pub f2: f64,
     /// Sum of the IK errors beyond ε (Eq. 8).
     pub s_e: f64,
-    /// s_E = 0: the robot follows the whole path within ε.
+    /// s_V = Σ_i Σ_j max(0, |q̇_j(t_i)| − v_j) where the job counts velocity limits, else 0 (not computed).
+    pub s_v: f64,
+    /// s_T = Σ_i Σ_j max(0, |τ_j(t_i)| − e_j) where the job counts effort limits, else 0 (not computed).
+    pub s_t: f64,
+    /// s_E = s_V = s_T = 0: the robot follows the whole path within ε, and within the joint limits the job
+    /// counts.
     pub feasible: bool,
 }
 
@@ -86,6 +94,14 @@ pub struct Reference {
 }
 
 impl Evaluation {
+    /// The constraint violation the optimiser sees, s_E + s_V + s_T: zero iff the placement is feasible.
+    /// It adds metres to rad/s and N·m; with the default infinite penalty only whether it is zero matters
+    /// (and, in the feasibility search for a reference, that it decreases toward zero).
+    #[inline]
+    pub fn violation(&self) -> f64 {
+        self.s_e + self.s_v + self.s_t
+    }
+
     /// f3 = k·f1⁰/f1 + (1 − k)·f2/f2⁰ (Eq. 10). Infinite where f1 = 0 (a singular path) unless k = 0.
     #[inline]
     pub fn f3(&self, k: f64, r: &Reference) -> f64 {
@@ -149,9 +165,10 @@ impl PlacementProblem {
 
     /// Evaluate a placement, stopping at the first sample that misses its target by ε or more: the
     /// placement is then infeasible whatever the rest of the path does (Eq. 8), which is all a search with
-    /// an infinite penalty needs to know. A feasible placement gives exactly [`Self::evaluate`]'s
-    /// evaluation, bit for bit; an infeasible one only its first [`Miss`], so that it costs the IK up to
-    /// that sample rather than the whole path and the torques.
+    /// an infinite penalty needs to know. A placement that reaches every sample gives exactly
+    /// [`Self::evaluate`]'s evaluation, bit for bit (infeasible still where it breaks a joint limit the job
+    /// counts); one that misses only its first [`Miss`], so that it costs the IK up to that sample rather
+    /// than the whole path and the torques.
     pub fn evaluate_until_miss(&self, x: &Placement, ws: &mut Workspace) -> Result<Evaluation, Miss> {
         if let Some(m) = self.solve_path(x, ws, true) {
             return Err(m);
@@ -231,6 +248,7 @@ impl PlacementProblem {
         }
         let (mut q, mut qd, mut qdd) = ([0.0; MAX_JOINTS], [0.0; MAX_JOINTS], [0.0; MAX_JOINTS]);
         let mut f2 = 0.0;
+        let (mut s_v, mut s_t) = (0.0, 0.0);
         let mut prev_power = 0.0;
         for i in 0..s {
             for j in 0..n {
@@ -252,13 +270,26 @@ impl PlacementProblem {
                 f2 += 0.5 * (t[i] - t[i - 1]) * (power + prev_power);
             }
             prev_power = power;
+            // The joint limits the job counts (skipped entirely where it counts none, as in the paper).
+            if let Some(v) = &self.limits.velocity {
+                for j in 0..n {
+                    s_v += excess(qd[j], v[j]);
+                }
+            }
+            if let Some(e) = &self.limits.effort {
+                for j in 0..n {
+                    s_t += excess(tau[j], e[j]);
+                }
+            }
             on_sample(i, &tau, power);
         }
         Evaluation {
             f1,
             f2,
             s_e,
-            feasible: s_e == 0.0,
+            s_v,
+            s_t,
+            feasible: s_e == 0.0 && s_v == 0.0 && s_t == 0.0,
         }
     }
 }

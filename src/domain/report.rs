@@ -9,6 +9,7 @@ use super::objective::{Evaluation, PlacementProblem, SampleDetail, Workspace};
 use super::spec::JobSpec;
 use super::spline::TaskSpline;
 use super::task::Placement;
+use super::violations::{Violation, ViolationKind, ViolationSummary, sample_violations, summary};
 
 /// The reference placement's values, when another placement was evaluated.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -17,6 +18,11 @@ pub struct ReferenceReport {
     pub f1: f64,
     pub f2: f64,
     pub s_e: f64,
+    /// s_V, s_T where the job counts velocity / effort limits.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_v: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_t: Option<f64>,
     pub feasible: bool,
     /// f4 of the evaluated placement against this reference (Eq. 15); absent if the reference is infeasible.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -30,6 +36,13 @@ pub struct EvaluateReport {
     pub f1: f64,
     pub f2: f64,
     pub s_e: f64,
+    /// s_V = Σ_i Σ_j max(0, |q̇_j(t_i)| − v_j) and s_T = Σ_i Σ_j max(0, |τ_j(t_i)| − e_j), where the job
+    /// counts velocity / effort limits (`limits`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_v: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_t: Option<f64>,
+    /// s_E = 0 (and s_V = s_T = 0 where counted).
     pub feasible: bool,
     pub dynamics: DynamicsModel,
     /// How the task was interpolated (absent for a task given as samples).
@@ -37,7 +50,20 @@ pub struct EvaluateReport {
     pub spline: Option<TaskSpline>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reference: Option<ReferenceReport>,
-    pub samples: Vec<SampleDetail>,
+    /// Why the placement fails, in short: failing samples, by kind, and the worst violation.
+    pub summary: ViolationSummary,
+    pub samples: Vec<EvaluatedSample>,
+}
+
+/// One sample of an evaluated placement, with what it violates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct EvaluatedSample {
+    #[serde(flatten)]
+    pub detail: SampleDetail,
+    /// What this sample violates (absent where it is fine): reach, the joints at a position limit where
+    /// it misses, and the velocity / effort limits the job counts.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub violations: Vec<Violation>,
 }
 
 /// One line of a placement scan. A scan is for finding where the task can be placed: an infeasible
@@ -61,6 +87,17 @@ pub struct ScanLine {
     /// …and that sample's miss distance (m), a lower bound of the whole path's s_E.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub s_e_at_least: Option<f64>,
+    /// An infeasible placement: the first constraint found failing (`reach` for a miss; `velocity` or
+    /// `effort` for a path followed beyond a joint limit the job counts).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fails: Option<ViolationKind>,
+}
+
+impl std::ops::Deref for EvaluatedSample {
+    type Target = SampleDetail;
+    fn deref(&self) -> &SampleDetail {
+        &self.detail
+    }
 }
 
 /// Evaluate `placement` (default: the job's initial placement). When a placement other than the initial
@@ -72,6 +109,14 @@ pub fn evaluate_report(spec: &JobSpec, placement: Option<Placement>) -> Result<E
     check_placement("placement", &x)?;
     let mut ws = Workspace::new(&problem);
     let (e, samples) = problem.evaluate_detailed(&x, &mut ws);
+    let violations: Vec<Vec<Violation>> = samples.iter().map(|s| sample_violations(&problem, s)).collect();
+    let summary = summary(&violations, &problem.task.times);
+    let samples = samples
+        .into_iter()
+        .zip(violations)
+        .map(|(detail, violations)| EvaluatedSample { detail, violations })
+        .collect();
+    let (velocity, effort) = (problem.limits.velocity.is_some(), problem.limits.effort.is_some());
     let reference = (x != initial).then(|| {
         let r = problem.evaluate(&initial, &mut ws);
         ReferenceReport {
@@ -79,6 +124,8 @@ pub fn evaluate_report(spec: &JobSpec, placement: Option<Placement>) -> Result<E
             f1: r.f1,
             f2: r.f2,
             s_e: r.s_e,
+            s_v: velocity.then_some(r.s_v),
+            s_t: effort.then_some(r.s_t),
             feasible: r.feasible,
             f4: r
                 .feasible
@@ -90,10 +137,13 @@ pub fn evaluate_report(spec: &JobSpec, placement: Option<Placement>) -> Result<E
         f1: e.f1,
         f2: e.f2,
         s_e: e.s_e,
+        s_v: velocity.then_some(e.s_v),
+        s_t: effort.then_some(e.s_t),
         feasible: e.feasible,
         dynamics: problem.dynamics,
         spline: problem.spline,
         reference,
+        summary,
         samples,
     })
 }
@@ -120,7 +170,14 @@ pub fn scan(problem: &PlacementProblem, placements: &[Placement]) -> Vec<ScanLin
         .map_init(
             || Workspace::new(problem),
             |ws, x| match problem.evaluate_until_miss(x, ws) {
-                Ok(Evaluation { f1, f2, s_e, feasible }) => ScanLine {
+                Ok(Evaluation {
+                    f1,
+                    f2,
+                    s_e,
+                    s_v,
+                    s_t: _,
+                    feasible,
+                }) => ScanLine {
                     placement: *x,
                     feasible,
                     f1: Some(f1),
@@ -128,6 +185,11 @@ pub fn scan(problem: &PlacementProblem, placements: &[Placement]) -> Vec<ScanLin
                     s_e: Some(s_e),
                     first_miss: None,
                     s_e_at_least: None,
+                    fails: match (feasible, s_v > 0.0) {
+                        (true, _) => None,
+                        (false, true) => Some(ViolationKind::Velocity),
+                        (false, false) => Some(ViolationKind::Effort),
+                    },
                 },
                 Err(m) => ScanLine {
                     placement: *x,
@@ -137,6 +199,7 @@ pub fn scan(problem: &PlacementProblem, placements: &[Placement]) -> Vec<ScanLin
                     s_e: None,
                     first_miss: Some(m.sample),
                     s_e_at_least: Some(m.error),
+                    fails: Some(ViolationKind::Reach),
                 },
             },
         )

@@ -24,6 +24,7 @@ use super::robot::{Chain, Motion};
 use super::spec::{JobSpec, OptimizerSettings, ValidJob};
 use super::spline::TaskSpline;
 use super::task::{BasePose, Placement};
+use super::violations::InfeasibleEverywhere;
 
 /// Which phase of a tunneling cycle an event comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -120,6 +121,11 @@ pub struct KOptimum {
     pub f3: f64,
     pub f4: f64,
     pub s_e: f64,
+    /// s_V and s_T (issue 14; 0 at an optimum), present where the job counts velocity / effort limits.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_v: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_t: Option<f64>,
     pub cycles: u32,
     pub evaluations: u64,
     /// Why this k's search stopped.
@@ -373,9 +379,9 @@ fn stream(seed: u64, stream: u64) -> ChaCha8Rng {
 fn optimize_error(e: OptimizeError, what: &str) -> DomainError {
     match e {
         OptimizeError::Cancelled => DomainError::Cancelled,
-        OptimizeError::Infeasible { violation } => DomainError::Infeasible(format!(
+        OptimizeError::Infeasible { violation, .. } => DomainError::Infeasible(format!(
             "{what}: no placement inside the bounds lets the robot follow the whole task \
-             (smallest s_E found {violation:.6} m)"
+             (smallest violation found {violation:.6})"
         )),
     }
 }
@@ -395,11 +401,12 @@ fn reference(
         (initial, e0, false)
     } else {
         let mut rng = stream(settings.seed, 0);
+        // The reference must meet every constraint the job counts: the search minimises their sum.
         let mut obj = |x: &[f64; 4]| {
             let e = problem.evaluate(&Placement::from(*x), &mut ws);
             Sample {
-                value: e.s_e,
-                violation: e.s_e,
+                value: e.violation(),
+                violation: e.violation(),
             }
         };
         let cancelled = || observer.cancelled();
@@ -411,7 +418,16 @@ fn reference(
             &mut rng,
             &cancelled,
         )
-        .map_err(|e| optimize_error(e, "reference"))?;
+        .map_err(|e| match e {
+            // Nowhere feasible: say where the search got closest and what fails there.
+            OptimizeError::Infeasible {
+                point: Some(p), ..
+            } if p.len() == 4 => DomainError::InfeasibleEverywhere(Box::new(InfeasibleEverywhere::at(
+                problem,
+                Placement::from([p[0], p[1], p[2], p[3]]),
+            ))),
+            e => optimize_error(e, "reference"),
+        })?;
         let placement = Placement::from(x);
         let e = problem.evaluate(&placement, &mut ws);
         // One event for the whole search, before any k runs: f3 carries the s_E reached (0), and f4 the
@@ -423,7 +439,7 @@ fn reference(
             phase: Phase::Feasibility,
             step: 0,
             cycle_end: true,
-            f3: e.s_e,
+            f3: e.violation(),
             f4: 2.0,
             best_f4: 2.0,
             placement,
@@ -492,7 +508,7 @@ impl KRun<'_> {
             }
             Sample {
                 value: f3,
-                violation: e.s_e,
+                violation: e.violation(),
             }
         };
         let mut history = Vec::new();
@@ -561,6 +577,8 @@ impl KRun<'_> {
             f3: e.f3(k, &r),
             f4: e.f4(&r),
             s_e: e.s_e,
+            s_v: self.problem.limits.velocity.map(|_| e.s_v),
+            s_t: self.problem.limits.effort.map(|_| e.s_t),
             cycles: result.cycles,
             evaluations: result.evaluations,
             stopped: result.termination.into(),

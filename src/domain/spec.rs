@@ -13,6 +13,7 @@ use super::objective::PlacementProblem;
 use super::optimizer::TunnelingOptions;
 use super::robot::{BUILTIN_NAMES, MAX_JOINTS, Robot};
 use super::task::{Placement, TaskSpec};
+use super::violations::RateLimits;
 
 /// A built-in robot by name, or a whole robot model inline.
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
@@ -184,6 +185,20 @@ impl OptimizerSpec {
     }
 }
 
+/// The joint limits a job asks to count as constraints (beyond the paper): each one makes a placement
+/// infeasible where some sample's joint speed (`velocity`) or RNEA torque (`effort`) exceeds the robot's
+/// limit for that joint. Both default to false: the paper's constraint s_E alone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct LimitsSpec {
+    /// Count each joint's `velocity` limit (rad/s or m/s): s_V.
+    #[serde(default)]
+    pub velocity: bool,
+    /// Count each joint's `effort` limit (N·m or N): s_T.
+    #[serde(default)]
+    pub effort: bool,
+}
+
 /// The job document.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -209,6 +224,9 @@ pub struct JobSpec {
     pub bounds: Option<BoundsSpec>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub optimizer: Option<OptimizerSpec>,
+    /// Joint speed and torque limits that count as constraints (default: none, as in the paper).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limits: Option<LimitsSpec>,
 }
 
 /// A validated job.
@@ -240,6 +258,7 @@ impl JobSpec {
     pub fn problem(&self) -> Result<PlacementProblem, SpecError> {
         let robot = self.robot.resolve()?;
         let chain = robot.validate().map_err(|e| e.within("robot"))?;
+        let limits = self.rate_limits(&robot)?;
         let task = self.task.validate().map_err(|e| e.within("task"))?;
         if !(self.epsilon.is_finite() && self.epsilon > 0.0 && self.epsilon <= MAX_EPSILON) {
             return Err(SpecError::new(
@@ -287,6 +306,40 @@ impl JobSpec {
                 stall_above: self.epsilon,
                 ..Default::default()
             },
+            limits,
+        })
+    }
+
+    /// Each joint's velocity and effort limit where the job asks for them to count (`limits`), from the
+    /// validated robot (which refuses negative or non-finite ones, naming `robot.joints[i].velocity`). A
+    /// limit asked for where some joint has none is refused, naming `limits.velocity` / `limits.effort`.
+    fn rate_limits(&self, robot: &Robot) -> Result<RateLimits, SpecError> {
+        let asked = self.limits.unwrap_or_default();
+        let per_joint = |name: &str,
+                         asked: bool,
+                         of: fn(&super::robot::Joint) -> Option<f64>|
+         -> Result<Option<[f64; MAX_JOINTS]>, SpecError> {
+            if !asked {
+                return Ok(None);
+            }
+            let mut v = [f64::INFINITY; MAX_JOINTS];
+            for (i, j) in robot.joints.iter().enumerate() {
+                v[i] = of(j).ok_or_else(|| {
+                    SpecError::new(
+                        format!("limits.{name}"),
+                        format!(
+                            "the robot `{}` has no {name} limit for joint {i} (robot.joints[{i}].{name}); give one \
+                             in the robot model or leave limits.{name} false",
+                            robot.name
+                        ),
+                    )
+                })?;
+            }
+            Ok(Some(v))
+        };
+        Ok(RateLimits {
+            velocity: per_joint("velocity", asked.velocity, |j| j.velocity)?,
+            effort: per_joint("effort", asked.effort, |j| j.effort)?,
         })
     }
 

@@ -67,8 +67,10 @@ pub struct JobProgress {
 /// Why a job failed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct JobFailure {
-    /// `infeasible`, `degenerate_reference`, `invalid_input`, `unknown_robot`, `timeout`, `abandoned` (every
-    /// replica that ran it lost its lease, `--max-attempts` times) or `internal`.
+    /// `infeasible_everywhere` (no placement in the bounds meets every constraint; the message says
+    /// which was closest and where), `infeasible`, `degenerate_reference`, `invalid_input`,
+    /// `unknown_robot`, `timeout`, `abandoned` (every replica that ran it lost its lease, `--max-attempts`
+    /// times) or `internal`.
     pub code: String,
     pub message: String,
     /// The offending field of the job document, for `invalid_input`.

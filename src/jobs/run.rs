@@ -272,6 +272,7 @@ pub(super) fn failure(e: &DomainError) -> JobFailure {
         DomainError::UnknownRobot(_) => ("unknown_robot", Some("robot".to_string())),
         DomainError::DegenerateReference(_) => ("degenerate_reference", None),
         DomainError::Infeasible(_) => ("infeasible", None),
+        DomainError::InfeasibleEverywhere(_) => ("infeasible_everywhere", None),
         DomainError::Cancelled => ("cancelled", None),
     };
     JobFailure {

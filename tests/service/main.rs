@@ -23,3 +23,4 @@ mod restart;
 mod resume_finished;
 mod store_faults;
 mod subscriber;
+mod why_infeasible;

@@ -14,6 +14,7 @@ use crate::domain::solve::{IterationEvent, KOptimum, Phase, SolveResult, StopRea
 use crate::domain::spec::{JobSpec, RobotRef};
 use crate::domain::spline::TaskSpline;
 use crate::domain::task::{BasePose, Placement};
+use crate::domain::violations::{Violation, ViolationKind, ViolationSummary};
 use crate::jobs::model::{EventKind, JobFailure, JobProgress, JobRecord, JobStatus, StatusChange, StoredEvent};
 
 // ---------------------------------------------------------------------------------------------- input
@@ -263,6 +264,9 @@ pub fn job_json(j: &pb::JobSpec) -> Result<Value, SpecError> {
         }
         m.insert("optimizer".into(), Value::Object(om));
     }
+    if let Some(l) = &j.limits {
+        m.insert("limits".into(), json!({"velocity": l.velocity, "effort": l.effort}));
+    }
     Ok(Value::Object(m))
 }
 
@@ -430,6 +434,10 @@ pub fn pb_job_spec(s: &JobSpec) -> pb::JobSpec {
             eta: o.eta,
             directions: o.directions,
         }),
+        limits: s.limits.map(|l| pb::Limits {
+            velocity: l.velocity,
+            effort: l.effort,
+        }),
     }
 }
 
@@ -451,6 +459,8 @@ pub fn pb_k_optimum(k: &KOptimum) -> pb::KOptimum {
         f3: k.f3,
         f4: k.f4,
         s_e: k.s_e,
+        s_v: k.s_v,
+        s_t: k.s_t,
         cycles: k.cycles,
         evaluations: k.evaluations,
         history: k
@@ -521,7 +531,12 @@ pub fn pb_evaluate(r: &EvaluateReport) -> pb::EvaluateResponse {
             s_e: x.s_e,
             feasible: x.feasible,
             f4: x.f4,
+            s_v: x.s_v,
+            s_t: x.s_t,
         }),
+        s_v: r.s_v,
+        s_t: r.s_t,
+        summary: Some(pb_summary(&r.summary)),
         samples: r
             .samples
             .iter()
@@ -534,8 +549,51 @@ pub fn pb_evaluate(r: &EvaluateReport) -> pb::EvaluateResponse {
                 tau: s.tau.clone(),
                 manipulability: s.manipulability,
                 ik_error: s.ik_error,
+                violations: s.violations.iter().map(pb_violation).collect(),
             })
             .collect(),
+    }
+}
+
+fn pb_violation_kind(k: ViolationKind) -> pb::ViolationKind {
+    match k {
+        ViolationKind::Reach => pb::ViolationKind::Reach,
+        ViolationKind::JointLimit => pb::ViolationKind::JointLimit,
+        ViolationKind::Orientation => pb::ViolationKind::Orientation,
+        ViolationKind::Velocity => pb::ViolationKind::Velocity,
+        ViolationKind::Effort => pb::ViolationKind::Effort,
+    }
+}
+
+fn pb_violation(v: &Violation) -> pb::Violation {
+    pb::Violation {
+        kind: pb_violation_kind(v.kind) as i32,
+        joint: v.joint.map(|j| j as u32),
+        value: v.value,
+        limit: v.limit,
+    }
+}
+
+fn pb_summary(s: &ViolationSummary) -> pb::ViolationSummary {
+    let c = &s.by_kind;
+    pb::ViolationSummary {
+        failing_samples: s.failing_samples as u32,
+        by_kind: Some(pb::ViolationCounts {
+            reach: c.reach as u32,
+            joint_limit: c.joint_limit as u32,
+            orientation: c.orientation as u32,
+            velocity: c.velocity as u32,
+            effort: c.effort as u32,
+        }),
+        worst: s.worst.map(|w| pb::WorstViolation {
+            sample: w.sample as u32,
+            t: w.t,
+            kind: pb_violation_kind(w.kind) as i32,
+            joint: w.joint.map(|j| j as u32),
+            value: w.value,
+            limit: w.limit,
+            relative_excess: w.relative_excess,
+        }),
     }
 }
 

@@ -182,6 +182,7 @@ pub fn local_minimum<const D: usize, O: Objective<D>>(
             Some((u, s)) => Ok((c.to_user(&u), s, c.evaluations)),
             None => Err(OptimizeError::Infeasible {
                 violation: c.least_violation.map_or(f64::INFINITY, |(_, s)| s.violation),
+                point: c.least_violation.map(|(u, _)| c.to_user(&u).to_vec()),
             }),
         },
     }

@@ -73,13 +73,14 @@ pub enum Interrupt {
 }
 
 /// Errors of a whole optimisation.
-#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum OptimizeError {
     #[error("cancelled")]
     Cancelled,
-    /// No feasible point was found; `violation` is the smallest one seen.
+    /// No feasible point was found; `violation` is the smallest one seen, at `point` (in the caller's
+    /// coordinates; `None` if nothing was evaluated), so that the caller can say what fails there.
     #[error("no feasible point found (smallest violation {violation})")]
-    Infeasible { violation: f64 },
+    Infeasible { violation: f64, point: Option<Vec<f64>> },
 }
 
 pub(crate) type Point<const D: usize> = [f64; D];

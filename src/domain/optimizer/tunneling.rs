@@ -419,6 +419,7 @@ fn interrupt_error<const D: usize, O: Objective<D>>(c: &Counted<'_, D, O>, i: In
         Interrupt::Cancelled => OptimizeError::Cancelled,
         Interrupt::EvaluationCap => OptimizeError::Infeasible {
             violation: c.least_violation.map_or(f64::INFINITY, |(_, s)| s.violation),
+            point: c.least_violation.map(|(u, _)| c.to_user(&u).to_vec()),
         },
     }
 }

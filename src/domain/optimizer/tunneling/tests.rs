@@ -163,7 +163,7 @@ fn infeasible_start_is_searched_first() {
     };
     let e = tunneling(&mut nowhere, [0.0, 0.0], b, &opts, &mut rng, &never, &mut |_| {}).unwrap_err();
     assert!(
-        matches!(e, OptimizeError::Infeasible { violation } if violation == 1.0),
+        matches!(e, OptimizeError::Infeasible { violation, point: Some(ref p) } if violation == 1.0 && p.len() == 2),
         "{e:?}"
     );
 }
