@@ -160,7 +160,11 @@ pub fn paths(
         if !failing.is_empty() {
             let marker = MAGENTA.stroke_width(2);
             chart
-                .draw_series(failing.iter().map(|&i| Cross::new((after[i][a], after[i][b]), 5, marker)))
+                .draw_series(
+                    failing
+                        .iter()
+                        .map(|&i| Cross::new((after[i][a], after[i][b]), 5, marker)),
+                )
                 .map_err(err)?
                 .label(format!("failing sample ({} of {})", failing.len(), after.len()))
                 .legend(move |(x, y)| Cross::new((x + 9, y), 5, marker));

@@ -63,7 +63,10 @@ fn the_velocity_sum_matches_a_hand_computation() {
     assert!(r.samples[0].violations.is_empty() && r.samples[2].violations.is_empty());
     let v = &r.samples[1].violations;
     assert_eq!(v.len(), 1, "{v:?}");
-    assert_eq!((v[0].kind, v[0].joint, v[0].limit), (ViolationKind::Velocity, Some(2), 0.05));
+    assert_eq!(
+        (v[0].kind, v[0].joint, v[0].limit),
+        (ViolationKind::Velocity, Some(2), 0.05)
+    );
     assert_eq!(v[0].value, r.samples[1].qd[2]);
     assert_eq!(r.summary.failing_samples, 1);
     assert_eq!(r.summary.by_kind.velocity, 1);
@@ -128,7 +131,11 @@ fn evaluate_at_an_infeasible_placement_says_why_and_adds_up_to_s_e() {
             reach_sum += v.value;
         }
         reach_samples += reach.len();
-        let at_limit: Vec<_> = s.violations.iter().filter(|v| v.kind == ViolationKind::JointLimit).collect();
+        let at_limit: Vec<_> = s
+            .violations
+            .iter()
+            .filter(|v| v.kind == ViolationKind::JointLimit)
+            .collect();
         for v in &at_limit {
             // Only at a missed sample, and the joint really is at the bound of the robot model.
             assert_eq!(reach.len(), 1);
@@ -163,11 +170,35 @@ fn evaluate_at_an_infeasible_placement_says_why_and_adds_up_to_s_e() {
     let file = dir.path().join("path.svg");
     taskplace::plots::evaluated_path(&file, &spec.problem().unwrap(), &r).unwrap();
     let svg = std::fs::read_to_string(&file).unwrap();
-    assert!(svg.contains(&format!("failing sample ({failing} of 27)")), "legend missing");
+    assert!(
+        svg.contains(&format!("failing sample ({failing} of 27)")),
+        "legend missing"
+    );
     let ok = evaluate_report(&spec, None).unwrap();
     assert!(ok.feasible && ok.summary.failing_samples == 0 && ok.summary.worst.is_none());
     taskplace::plots::evaluated_path(&file, &spec.problem().unwrap(), &ok).unwrap();
     assert!(!std::fs::read_to_string(&file).unwrap().contains("failing sample"));
+}
+
+#[test]
+fn a_miss_at_a_joint_limit_names_the_joint() {
+    // The SCARA's quill (joint index 2) lowers the tool point by 0 to 0.5 m below the arm's plane z = 0.
+    // Raised 0.35 m, the task (z = −0.3) lies 0.05 m above that plane: the quill sits fully up, at its
+    // limit q = 0, and every sample misses by 0.05 m straight up.
+    let spec = exp1(|_| {});
+    let r = evaluate_report(&spec, Some(Placement::from([0.0, 0.0, 0.0, 0.35]))).unwrap();
+    assert_eq!(r.summary.failing_samples, 27);
+    assert_eq!((r.summary.by_kind.reach, r.summary.by_kind.joint_limit), (27, 27));
+    for s in &r.samples {
+        assert!((s.ik_error - 0.05).abs() < 1e-6, "{}", s.ik_error);
+        let at: Vec<_> = s
+            .violations
+            .iter()
+            .filter(|v| v.kind == ViolationKind::JointLimit)
+            .collect();
+        assert_eq!(at.len(), 1, "{:?}", s.violations);
+        assert_eq!((at[0].joint, at[0].value, at[0].limit), (Some(2), 0.0, 0.0));
+    }
 }
 
 /// Slopes of the clamped cubic spline with zero end slopes through (t_i, y_i), solved for directly
@@ -220,7 +251,10 @@ fn a_binding_velocity_limit_changes_the_optimum_and_holds_at_every_sample() {
         })
         .unwrap();
     let (peak, reference) = (max_abs(&free, |p| &p.qd, j), ref_max(j));
-    assert!(peak > reference, "joint {j}: free optimum {peak} vs reference {reference}");
+    assert!(
+        peak > reference,
+        "joint {j}: free optimum {peak} vs reference {reference}"
+    );
     let limit = 0.5 * (peak + reference);
     let mut v = [10.0; 4];
     v[j] = limit;
@@ -233,14 +267,22 @@ fn a_binding_velocity_limit_changes_the_optimum_and_holds_at_every_sample() {
     assert_eq!(r.best.optimum.s_v, Some(0.0));
     assert_eq!(r.best.optimum.s_e, 0.0);
     assert_ne!(r.best.optimum.placement, free.best.optimum.placement);
-    assert!(r.best.optimum.f3 > free.best.optimum.f3, "a binding constraint cannot improve f3");
+    assert!(
+        r.best.optimum.f3 > free.best.optimum.f3,
+        "a binding constraint cannot improve f3"
+    );
     // At every sample, from the reported q̇ and from q̇ recomputed from q by an independent spline.
     let t: Vec<f64> = r.best.trajectory.iter().map(|p| p.t).collect();
     for jj in 0..4 {
         let q: Vec<f64> = r.best.trajectory.iter().map(|p| p.q[jj]).collect();
         let slopes = clamped_slopes(&t, &q);
         for (i, p) in r.best.trajectory.iter().enumerate() {
-            assert!(p.qd[jj].abs() <= v[jj], "sample {i} joint {jj}: {} > {}", p.qd[jj], v[jj]);
+            assert!(
+                p.qd[jj].abs() <= v[jj],
+                "sample {i} joint {jj}: {} > {}",
+                p.qd[jj],
+                v[jj]
+            );
             assert!(
                 (slopes[i] - p.qd[jj]).abs() < 1e-9 * (1.0 + p.qd[jj].abs()),
                 "sample {i} joint {jj}: spline slope {} vs reported {}",
@@ -270,7 +312,10 @@ fn a_binding_effort_limit_changes_the_optimum_and_holds_at_every_sample() {
         })
         .unwrap();
     let (peak, reference) = (max_abs(&free, |p| &p.tau, j), ref_max(j));
-    assert!(peak > reference, "joint {j}: free optimum {peak} vs reference {reference}");
+    assert!(
+        peak > reference,
+        "joint {j}: free optimum {peak} vs reference {reference}"
+    );
     let limit = 0.5 * (peak + reference);
     let mut e = [1000.0; 4];
     e[j] = limit;
@@ -286,7 +331,12 @@ fn a_binding_effort_limit_changes_the_optimum_and_holds_at_every_sample() {
     assert!(r.best.optimum.f3 > free.best.optimum.f3);
     for (i, p) in r.best.trajectory.iter().enumerate() {
         for jj in 0..4 {
-            assert!(p.tau[jj].abs() <= e[jj], "sample {i} joint {jj}: {} > {}", p.tau[jj], e[jj]);
+            assert!(
+                p.tau[jj].abs() <= e[jj],
+                "sample {i} joint {jj}: {} > {}",
+                p.tau[jj],
+                e[jj]
+            );
         }
     }
     // The evaluate report at the optimum agrees: feasible, s_T = 0, no violations.
@@ -353,7 +403,12 @@ fn a_task_infeasible_everywhere_fails_naming_the_closest_constraint() {
     let first = rep.samples.iter().position(|s| !s.violations.is_empty()).unwrap();
     assert_eq!(c.sample, first);
     let msg = e.to_string();
-    for part in ["infeasible everywhere", "closest to being met: reach", "s_E = ", "first failing sample there"] {
+    for part in [
+        "infeasible everywhere",
+        "closest to being met: reach",
+        "s_E = ",
+        "first failing sample there",
+    ] {
         assert!(msg.contains(part), "{part:?} missing in {msg}");
     }
 
@@ -394,7 +449,10 @@ fn bad_limits_are_refused_naming_the_field() {
     v["limits"] = json!({"effort": true});
     let e = JobSpec::from_json(&v.to_string()).unwrap().problem().unwrap_err();
     assert_eq!(e.field, "limits.effort");
-    assert!(e.message.contains("joint 0") && e.message.contains("robot.joints[0].effort"), "{e}");
+    assert!(
+        e.message.contains("joint 0") && e.message.contains("robot.joints[0].effort"),
+        "{e}"
+    );
     v["limits"] = json!({"velocity": true});
     assert_eq!(field(v.clone()), "limits.velocity");
     // …and asking for nothing is fine.

@@ -18,9 +18,10 @@ pub struct ReferenceReport {
     pub f1: f64,
     pub f2: f64,
     pub s_e: f64,
-    /// s_V, s_T where the job counts velocity / effort limits.
+    /// s_V, where the job counts velocity limits.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub s_v: Option<f64>,
+    /// s_T, where the job counts effort limits.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub s_t: Option<f64>,
     pub feasible: bool,
@@ -36,10 +37,10 @@ pub struct EvaluateReport {
     pub f1: f64,
     pub f2: f64,
     pub s_e: f64,
-    /// s_V = Σ_i Σ_j max(0, |q̇_j(t_i)| − v_j) and s_T = Σ_i Σ_j max(0, |τ_j(t_i)| − e_j), where the job
-    /// counts velocity / effort limits (`limits`).
+    /// s_V = Σ_i Σ_j max(0, |q̇_j(t_i)| − v_j), where the job counts velocity limits (`limits.velocity`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub s_v: Option<f64>,
+    /// s_T = Σ_i Σ_j max(0, |τ_j(t_i)| − e_j), where the job counts effort limits (`limits.effort`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub s_t: Option<f64>,
     /// s_E = 0 (and s_V = s_T = 0 where counted).
@@ -74,7 +75,8 @@ pub struct EvaluatedSample {
 pub struct ScanLine {
     pub placement: Placement,
     pub feasible: bool,
-    /// f1, f2 and s_E (= 0) of a feasible placement.
+    /// f1, f2 and s_E (= 0) of a placement that reaches every sample (feasible, or infeasible only by a
+    /// joint limit the job counts: see `fails`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub f1: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -121,9 +121,10 @@ pub struct KOptimum {
     pub f3: f64,
     pub f4: f64,
     pub s_e: f64,
-    /// s_V and s_T (issue 14; 0 at an optimum), present where the job counts velocity / effort limits.
+    /// s_V (0 at an optimum), present where the job counts velocity limits.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub s_v: Option<f64>,
+    /// s_T (0 at an optimum), present where the job counts effort limits.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub s_t: Option<f64>,
     pub cycles: u32,
@@ -420,12 +421,12 @@ fn reference(
         )
         .map_err(|e| match e {
             // Nowhere feasible: say where the search got closest and what fails there.
-            OptimizeError::Infeasible {
-                point: Some(p), ..
-            } if p.len() == 4 => DomainError::InfeasibleEverywhere(Box::new(InfeasibleEverywhere::at(
-                problem,
-                Placement::from([p[0], p[1], p[2], p[3]]),
-            ))),
+            OptimizeError::Infeasible { point: Some(p), .. } if p.len() == 4 => {
+                DomainError::InfeasibleEverywhere(Box::new(InfeasibleEverywhere::at(
+                    problem,
+                    Placement::from([p[0], p[1], p[2], p[3]]),
+                )))
+            }
             e => optimize_error(e, "reference"),
         })?;
         let placement = Placement::from(x);
@@ -884,7 +885,9 @@ mod tests {
             v["k"] = serde_json::json!([0.5]);
             v["optimizer"] = serde_json::json!({"max_evaluations": 300});
         });
-        assert!(matches!(solve(&spec, &NoObserver), Err(DomainError::Infeasible(_))));
+        // …which the job's failure says, with where the search got closest (issue 14).
+        let r = solve(&spec, &NoObserver);
+        assert!(matches!(r, Err(DomainError::InfeasibleEverywhere(_))), "{r:?}");
     }
 
     #[test]

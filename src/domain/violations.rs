@@ -130,7 +130,9 @@ impl std::fmt::Display for Violation {
                 "reach: the tool point misses by {:.6} m (ε = {} m)",
                 self.value, self.limit
             ),
-            ViolationKind::JointLimit => write!(f, "joint {} sits at its limit {}", self.joint.unwrap_or(0), self.limit),
+            ViolationKind::JointLimit => {
+                write!(f, "joint {} sits at its limit {}", self.joint.unwrap_or(0), self.limit)
+            }
             ViolationKind::Orientation => write!(
                 f,
                 "orientation: the tool axis misses by {:.6} rad (tolerance {} rad)",
@@ -368,11 +370,11 @@ impl std::fmt::Display for InfeasibleEverywhere {
         if let Some(c) = &self.closest {
             write!(
                 f,
-                "; closest to being met: {} ({} beyond its limits by {:.3} times them in total); first failing \
-                 sample there: {} (t = {:.4} s), {}",
+                "; closest to being met: {} (Σ (|value| − limit)/limit = {:.3} over its failing samples, in \
+                 {}); first failing sample there: {} (t = {:.4} s), {}",
                 c.kind.name(),
-                c.kind.sum_name(),
                 c.relative_total,
+                c.kind.sum_name(),
                 c.sample,
                 c.t,
                 c.first
