@@ -5,7 +5,7 @@
 use serde_json::{Value, json};
 use taskplace::domain::DomainError;
 use taskplace::domain::error::from_json_value;
-use taskplace::domain::report::evaluate_report;
+use taskplace::domain::report::{evaluate_report, scan};
 use taskplace::domain::robot::Robot;
 use taskplace::domain::solve::{NoObserver, SolveResult, solve};
 use taskplace::domain::spec::JobSpec;
@@ -73,6 +73,19 @@ fn the_velocity_sum_matches_a_hand_computation() {
     let w = r.summary.worst.unwrap();
     assert_eq!((w.sample, w.kind, w.joint), (1, ViolationKind::Velocity, Some(2)));
     assert!((w.relative_excess - 0.5).abs() < 1e-8, "{w:?}");
+
+    // A scan's line says which constraint failed first: velocity here, reach for a placement out of reach.
+    let problem = spec.problem().unwrap();
+    let lines = scan(&problem, &[Placement::default(), Placement::from([0.0, 2.0, 0.0, 0.0])]);
+    assert_eq!(
+        (lines[0].feasible, lines[0].fails),
+        (false, Some(ViolationKind::Velocity))
+    );
+    assert_eq!(lines[0].s_e, Some(0.0));
+    assert_eq!(
+        (lines[1].fails, lines[1].first_miss),
+        (Some(ViolationKind::Reach), Some(0))
+    );
 
     // Without `limits` the same robot's velocity data are not a constraint, and nothing is reported.
     let mut v = serde_json::to_value(&spec).unwrap();

@@ -67,6 +67,43 @@ async fn evaluate_says_why_a_placement_fails_over_rest_and_grpc() {
         .collect();
     assert_eq!(g_reach, reach);
     assert_eq!((g.s_v, g.s_t), (None, None));
+
+    // A velocity limit the job counts: s_V and the violation, the same over both transports.
+    let mut robot = serde_json::to_value(taskplace::domain::robot::Robot::builtin("scara").unwrap()).unwrap();
+    for (j, v) in [1.0, 1.0, 0.05, 1.0].into_iter().enumerate() {
+        robot["joints"][j]["velocity"] = json!(v);
+    }
+    let job = json!({
+        "robot": robot,
+        "task": {"path": [[0.0, 0.4, 0.0, -0.3], [1.0, 0.4, 0.0, -0.35], [2.0, 0.4, 0.0, -0.4]]},
+        "epsilon": 0.001,
+        "limits": {"velocity": true},
+    });
+    let r: Value = http()
+        .post(format!("{}/v1/evaluate", s.base))
+        .json(&job)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let g = c
+        .evaluate(pb::EvaluateRequest {
+            job: Some(pb_job(&job)),
+            placement: None,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(g.s_v, r["s_v"].as_f64());
+    assert!((g.s_v.unwrap() - 0.025).abs() < 1e-9, "{:?}", g.s_v);
+    assert_eq!(r["samples"][1]["violations"][0]["kind"], "velocity");
+    let v = &g.samples[1].violations[0];
+    assert_eq!(
+        (v.kind, v.joint, v.limit),
+        (pb::ViolationKind::Velocity as i32, Some(2), 0.05)
+    );
     s.server.shutdown().await.unwrap();
 }
 
