@@ -431,7 +431,7 @@ fn reference(
         })?;
         let placement = Placement::from(x);
         let e = problem.evaluate(&placement, &mut ws);
-        // One event for the whole search, before any k runs: f3 carries the s_E reached (0), and f4 the
+        // One event for the whole search, before any k runs: f3 carries the violation reached (0), and f4 the
         // reference's own value 2 (Eq. 15), since there is no optimum yet.
         observer.on_progress(&Progress::Iteration(IterationEvent {
             k_index: 0,
