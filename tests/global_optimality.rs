@@ -198,6 +198,8 @@ fn check(index: usize) {
                         f2,
                         s_e: 0.0,
                         s_o: 0.0,
+                        s_v: 0.0,
+                        s_t: 0.0,
                         feasible: true,
                     }
                     .f3(k, &reference),

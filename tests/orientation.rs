@@ -9,10 +9,12 @@ use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 use serde_json::{Value, json};
 use taskplace::domain::kinematics::ManipulabilityKind;
 use taskplace::domain::objective::{PlacementProblem, SampleDetail, Workspace};
+use taskplace::domain::report::evaluate_report;
 use taskplace::domain::robot::{Convention, JointType, Kinematics, Robot};
 use taskplace::domain::solve::{NoObserver, solve};
 use taskplace::domain::spec::{JobSpec, RobotRef};
 use taskplace::domain::task::Placement;
+use taskplace::domain::violations::{Violation, ViolationKind};
 
 const GLUE: &str = include_str!("../examples/ur5e-glue-bead.json");
 
@@ -261,7 +263,22 @@ fn a_puma_cannot_point_its_tool_up_under_itself() {
         }
     }
     assert!(sum > 0.0 && (sum - e.s_o).abs() < 1e-9 * sum, "{sum} vs s_O {}", e.s_o);
-    assert!(up.evaluate_until_miss(&Placement::default(), &mut ws).is_err());
+    let m = up.evaluate_until_miss(&Placement::default(), &mut ws).unwrap_err();
+    assert!(m.orientation > 0.0 && m.orientation <= e.s_o && m.violation() <= e.violation());
+    // `evaluate` says why, sample by sample: the orientation violations add up to s_O, in rad, each
+    // against the tolerance, and the summary counts them.
+    let report = evaluate_report(&job(&v), None).unwrap();
+    let kinds: Vec<&Violation> = report
+        .samples
+        .iter()
+        .flat_map(|s| &s.violations)
+        .filter(|x| x.kind == ViolationKind::Orientation)
+        .collect();
+    let listed: f64 = kinds.iter().map(|x| x.value).sum();
+    assert!((listed - e.s_o).abs() < 1e-9 * e.s_o, "{listed} vs s_O {}", e.s_o);
+    assert!(kinds.iter().all(|x| x.limit == 5f64.to_radians() && x.value >= x.limit));
+    assert_eq!(report.summary.by_kind.orientation, kinds.len());
+    assert_eq!(report.s_o, e.s_o);
 }
 
 #[test]

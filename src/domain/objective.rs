@@ -14,6 +14,7 @@ use super::kinematics::{Jacobian, JointTrig, ManipulabilityKind, axis_task_manip
 use super::robot::{Chain, MAX_JOINTS};
 use super::spline::{ClampedScratch, TaskSpline, clamped_knot_derivatives};
 use super::task::{Placement, Required, Task};
+use super::violations::{RateLimits, excess};
 
 /// Everything fixed about a placement problem: robot, task, tolerance and model options.
 #[derive(Debug, Clone)]
@@ -30,6 +31,8 @@ pub struct PlacementProblem {
     /// How the task was interpolated, reported with results.
     pub spline: Option<TaskSpline>,
     pub ik: IkOptions,
+    /// The joint speed and torque limits the job asks to count (beyond the paper; none by default).
+    pub limits: RateLimits,
 }
 
 /// Per-thread scratch for [`PlacementProblem::evaluate`].
@@ -84,8 +87,12 @@ pub struct Evaluation {
     /// Sum of the angular misses (rad) of at least the orientation tolerance (beyond the paper; 0 for a
     /// task without an orientation requirement).
     pub s_o: f64,
-    /// s_E = 0 and s_O = 0: the robot follows the whole path within ε, and the required orientation
-    /// within its tolerance.
+    /// s_V = Σ_i Σ_j max(0, |q̇_j(t_i)| − v_j) where the job counts velocity limits, else 0 (not computed).
+    pub s_v: f64,
+    /// s_T = Σ_i Σ_j max(0, |τ_j(t_i)| − e_j) where the job counts effort limits, else 0 (not computed).
+    pub s_t: f64,
+    /// s_E = s_O = s_V = s_T = 0: the robot follows the whole path within ε, the required orientation
+    /// within its tolerance, and the joint limits the job counts.
     pub feasible: bool,
 }
 
@@ -97,11 +104,13 @@ pub struct Reference {
 }
 
 impl Evaluation {
-    /// The constraint violation the optimiser drives to zero: s_E + s_O (s_E alone for the paper's
-    /// tasks, bit for bit, since s_O is then 0).
+    /// The constraint violation the optimiser drives to zero, s_E + s_O + s_V + s_T: zero iff the
+    /// placement is feasible (s_E alone for the paper's tasks, bit for bit, the others being 0). It adds
+    /// metres to radians, rad/s and N·m; with the default infinite penalty only whether it is zero
+    /// matters (and, in the feasibility search for a reference, that it decreases toward zero).
     #[inline]
     pub fn violation(&self) -> f64 {
-        self.s_e + self.s_o
+        self.s_e + self.s_o + self.s_v + self.s_t
     }
 
     /// f3 = k·f1⁰/f1 + (1 − k)·f2/f2⁰ (Eq. 10). Infinite where f1 = 0 (a singular path) unless k = 0.
@@ -145,9 +154,18 @@ pub struct SampleDetail {
 pub struct Miss {
     /// Index of the sample.
     pub sample: usize,
-    /// Its contribution to the violation s_E + s_O (> 0; its position miss, plus its angular miss with
-    /// an orientation requirement): a lower bound of the whole path's violation.
-    pub error: f64,
+    /// Its contribution to s_E (m; 0 where only its orientation misses): a lower bound of the path's s_E.
+    pub reach: f64,
+    /// Its contribution to s_O (rad; 0 without an orientation requirement): a lower bound of the path's s_O.
+    pub orientation: f64,
+}
+
+impl Miss {
+    /// Its contribution to the violation s_E + s_O (> 0): a lower bound of the whole path's violation.
+    #[inline]
+    pub fn violation(&self) -> f64 {
+        self.reach + self.orientation
+    }
 }
 
 /// A sample's contribution to s_E (Eq. 7): its miss distance when it is ε or more, else 0. A NaN
@@ -174,9 +192,10 @@ impl PlacementProblem {
 
     /// Evaluate a placement, stopping at the first sample that misses its target by ε or more: the
     /// placement is then infeasible whatever the rest of the path does (Eq. 8), which is all a search with
-    /// an infinite penalty needs to know. A feasible placement gives exactly [`Self::evaluate`]'s
-    /// evaluation, bit for bit; an infeasible one only its first [`Miss`], so that it costs the IK up to
-    /// that sample rather than the whole path and the torques.
+    /// an infinite penalty needs to know. A placement that reaches every sample gives exactly
+    /// [`Self::evaluate`]'s evaluation, bit for bit (infeasible still where it breaks a joint limit the job
+    /// counts); one that misses only its first [`Miss`], so that it costs the IK up to that sample rather
+    /// than the whole path and the torques.
     pub fn evaluate_until_miss(&self, x: &Placement, ws: &mut Workspace) -> Result<Evaluation, Miss> {
         if let Some(m) = self.solve_path(x, ws, true) {
             return Err(m);
@@ -231,9 +250,13 @@ impl PlacementProblem {
             ws.ik_error[i] = sol.error;
             ws.tool_axis[i] = tool_axis(&self.chain, scratch.pose());
             if stop_at_miss {
-                let error = miss(sol.error, self.epsilon);
-                if error > 0.0 {
-                    return Some(Miss { sample: i, error });
+                let reach = miss(sol.error, self.epsilon);
+                if reach > 0.0 {
+                    return Some(Miss {
+                        sample: i,
+                        reach,
+                        orientation: 0.0,
+                    });
                 }
             }
         }
@@ -283,9 +306,13 @@ impl PlacementProblem {
             ws.angle_error[i] = sol.angle;
             ws.tool_axis[i] = axis;
             if stop_at_miss {
-                let error = miss(sol.error, self.epsilon) + miss(sol.angle, o.tolerance);
-                if error > 0.0 {
-                    return Some(Miss { sample: i, error });
+                let (reach, orientation) = (miss(sol.error, self.epsilon), miss(sol.angle, o.tolerance));
+                if reach > 0.0 || orientation > 0.0 {
+                    return Some(Miss {
+                        sample: i,
+                        reach,
+                        orientation,
+                    });
                 }
             }
         }
@@ -331,6 +358,7 @@ impl PlacementProblem {
         }
         let (mut q, mut qd, mut qdd) = ([0.0; MAX_JOINTS], [0.0; MAX_JOINTS], [0.0; MAX_JOINTS]);
         let mut f2 = 0.0;
+        let (mut s_v, mut s_t) = (0.0, 0.0);
         let mut prev_power = 0.0;
         for i in 0..s {
             for j in 0..n {
@@ -352,6 +380,17 @@ impl PlacementProblem {
                 f2 += 0.5 * (t[i] - t[i - 1]) * (power + prev_power);
             }
             prev_power = power;
+            // The joint limits the job counts (skipped entirely where it counts none, as in the paper).
+            if let Some(v) = &self.limits.velocity {
+                for j in 0..n {
+                    s_v += excess(qd[j], v[j]);
+                }
+            }
+            if let Some(e) = &self.limits.effort {
+                for j in 0..n {
+                    s_t += excess(tau[j], e[j]);
+                }
+            }
             on_sample(i, &tau, power);
         }
         Evaluation {
@@ -359,7 +398,9 @@ impl PlacementProblem {
             f2,
             s_e,
             s_o,
-            feasible: s_e == 0.0 && s_o == 0.0,
+            s_v,
+            s_t,
+            feasible: s_e == 0.0 && s_o == 0.0 && s_v == 0.0 && s_t == 0.0,
         }
     }
 }
@@ -487,8 +528,8 @@ mod tests {
                         .position(|s| s.ik_error >= p.epsilon || s.ik_error.is_nan())
                         .unwrap();
                     assert_eq!(m.sample, first);
-                    assert_eq!(m.error, samples[first].ik_error);
-                    assert!(m.error > 0.0 && m.error <= full.s_e);
+                    assert_eq!(m.reach, samples[first].ik_error);
+                    assert!(m.reach > 0.0 && m.reach <= full.s_e && m.orientation == 0.0);
                 }
             }
         }

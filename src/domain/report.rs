@@ -10,6 +10,7 @@ use super::objective::{Evaluation, PlacementProblem, SampleDetail, Workspace};
 use super::spec::JobSpec;
 use super::spline::TaskSpline;
 use super::task::Placement;
+use super::violations::{Violation, ViolationKind, ViolationSummary, sample_violations, summary};
 
 /// The reference placement's values, when another placement was evaluated.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -20,6 +21,12 @@ pub struct ReferenceReport {
     pub s_e: f64,
     /// The orientation constraint's sum s_O (rad; 0 without an orientation requirement).
     pub s_o: f64,
+    /// s_V, where the job counts velocity limits.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_v: Option<f64>,
+    /// s_T, where the job counts effort limits.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_t: Option<f64>,
     pub feasible: bool,
     /// f4 of the evaluated placement against this reference (Eq. 15); absent if the reference is infeasible.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -35,6 +42,13 @@ pub struct EvaluateReport {
     pub s_e: f64,
     /// The orientation constraint's sum s_O (rad; 0 without an orientation requirement).
     pub s_o: f64,
+    /// s_V = Σ_i Σ_j max(0, |q̇_j(t_i)| − v_j), where the job counts velocity limits (`limits.velocity`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_v: Option<f64>,
+    /// s_T = Σ_i Σ_j max(0, |τ_j(t_i)| − e_j), where the job counts effort limits (`limits.effort`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_t: Option<f64>,
+    /// s_E = 0 and s_O = 0 (and s_V = s_T = 0 where counted).
     pub feasible: bool,
     pub dynamics: DynamicsModel,
     /// The manipulability measure f1 used (the job's, or the default for its task).
@@ -44,7 +58,20 @@ pub struct EvaluateReport {
     pub spline: Option<TaskSpline>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reference: Option<ReferenceReport>,
-    pub samples: Vec<SampleDetail>,
+    /// Why the placement fails, in short: failing samples, by kind, and the worst violation.
+    pub summary: ViolationSummary,
+    pub samples: Vec<EvaluatedSample>,
+}
+
+/// One sample of an evaluated placement, with what it violates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct EvaluatedSample {
+    #[serde(flatten)]
+    pub detail: SampleDetail,
+    /// What this sample violates (absent where it is fine): reach, the joints at a position limit where
+    /// it misses, and the velocity / effort limits the job counts.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub violations: Vec<Violation>,
 }
 
 /// One line of a placement scan. A scan is for finding where the task can be placed: an infeasible
@@ -55,19 +82,36 @@ pub struct EvaluateReport {
 pub struct ScanLine {
     pub placement: Placement,
     pub feasible: bool,
-    /// f1, f2 and s_E (= 0) of a feasible placement.
+    /// f1, f2 and s_E (= 0) of a placement that reaches every sample (feasible, or infeasible only by a
+    /// joint limit the job counts: see `fails`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub f1: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub f2: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub s_e: Option<f64>,
-    /// An infeasible placement: the index of the first sample that misses by ε or more…
+    /// An infeasible placement: the index of the first sample that misses by ε or more (or, with an
+    /// orientation requirement, by its tolerance)…
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub first_miss: Option<usize>,
-    /// …and that sample's miss distance (m), a lower bound of the whole path's s_E.
+    /// …that sample's miss distance (m; 0 where only its orientation misses), a lower bound of the whole
+    /// path's s_E…
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub s_e_at_least: Option<f64>,
+    /// …and its angular miss (rad), a lower bound of s_O, where it misses the required orientation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_o_at_least: Option<f64>,
+    /// An infeasible placement: the first constraint found failing (`reach` or `orientation` for a miss,
+    /// `reach` where both; `velocity` or `effort` for a path followed beyond a joint limit the job counts).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fails: Option<ViolationKind>,
+}
+
+impl std::ops::Deref for EvaluatedSample {
+    type Target = SampleDetail;
+    fn deref(&self) -> &SampleDetail {
+        &self.detail
+    }
 }
 
 /// Evaluate `placement` (default: the job's initial placement). When a placement other than the initial
@@ -79,6 +123,14 @@ pub fn evaluate_report(spec: &JobSpec, placement: Option<Placement>) -> Result<E
     check_placement("placement", &x)?;
     let mut ws = Workspace::new(&problem);
     let (e, samples) = problem.evaluate_detailed(&x, &mut ws);
+    let violations: Vec<Vec<Violation>> = samples.iter().map(|s| sample_violations(&problem, s)).collect();
+    let summary = summary(&violations, &problem.task.times);
+    let samples = samples
+        .into_iter()
+        .zip(violations)
+        .map(|(detail, violations)| EvaluatedSample { detail, violations })
+        .collect();
+    let (velocity, effort) = (problem.limits.velocity.is_some(), problem.limits.effort.is_some());
     let reference = (x != initial).then(|| {
         let r = problem.evaluate(&initial, &mut ws);
         ReferenceReport {
@@ -87,6 +139,8 @@ pub fn evaluate_report(spec: &JobSpec, placement: Option<Placement>) -> Result<E
             f2: r.f2,
             s_e: r.s_e,
             s_o: r.s_o,
+            s_v: velocity.then_some(r.s_v),
+            s_t: effort.then_some(r.s_t),
             feasible: r.feasible,
             f4: r
                 .feasible
@@ -99,11 +153,14 @@ pub fn evaluate_report(spec: &JobSpec, placement: Option<Placement>) -> Result<E
         f2: e.f2,
         s_e: e.s_e,
         s_o: e.s_o,
+        s_v: velocity.then_some(e.s_v),
+        s_t: effort.then_some(e.s_t),
         feasible: e.feasible,
         dynamics: problem.dynamics,
         manipulability: problem.manipulability,
         spline: problem.spline,
         reference,
+        summary,
         samples,
     })
 }
@@ -131,7 +188,12 @@ pub fn scan(problem: &PlacementProblem, placements: &[Placement]) -> Vec<ScanLin
             || Workspace::new(problem),
             |ws, x| match problem.evaluate_until_miss(x, ws) {
                 Ok(Evaluation {
-                    f1, f2, s_e, feasible, ..
+                    f1,
+                    f2,
+                    s_e,
+                    s_v,
+                    feasible,
+                    ..
                 }) => ScanLine {
                     placement: *x,
                     feasible,
@@ -140,6 +202,12 @@ pub fn scan(problem: &PlacementProblem, placements: &[Placement]) -> Vec<ScanLin
                     s_e: Some(s_e),
                     first_miss: None,
                     s_e_at_least: None,
+                    s_o_at_least: None,
+                    fails: match (feasible, s_v > 0.0) {
+                        (true, _) => None,
+                        (false, true) => Some(ViolationKind::Velocity),
+                        (false, false) => Some(ViolationKind::Effort),
+                    },
                 },
                 Err(m) => ScanLine {
                     placement: *x,
@@ -148,7 +216,13 @@ pub fn scan(problem: &PlacementProblem, placements: &[Placement]) -> Vec<ScanLin
                     f2: None,
                     s_e: None,
                     first_miss: Some(m.sample),
-                    s_e_at_least: Some(m.error),
+                    s_e_at_least: Some(m.reach),
+                    s_o_at_least: (m.orientation > 0.0).then_some(m.orientation),
+                    fails: Some(if m.reach > 0.0 {
+                        ViolationKind::Reach
+                    } else {
+                        ViolationKind::Orientation
+                    }),
                 },
             },
         )

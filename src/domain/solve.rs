@@ -22,6 +22,7 @@ use super::robot::{Chain, Motion};
 use super::spec::{JobSpec, OptimizerSettings, ValidJob};
 use super::spline::TaskSpline;
 use super::task::{BasePose, Placement};
+use super::violations::InfeasibleEverywhere;
 
 /// Which phase of a tunneling cycle an event comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -122,6 +123,12 @@ pub struct KOptimum {
     /// results stored before it existed).
     #[serde(default)]
     pub s_o: f64,
+    /// s_V (0 at an optimum), present where the job counts velocity limits.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_v: Option<f64>,
+    /// s_T (0 at an optimum), present where the job counts effort limits.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_t: Option<f64>,
     pub cycles: u32,
     pub evaluations: u64,
     /// Why this k's search stopped (`stopped` before issue 14: stored results keep reading).
@@ -415,9 +422,9 @@ fn stream(seed: u64, stream: u64) -> ChaCha8Rng {
 fn optimize_error(e: OptimizeError, what: &str) -> DomainError {
     match e {
         OptimizeError::Cancelled => DomainError::Cancelled,
-        OptimizeError::Infeasible { violation } => DomainError::Infeasible(format!(
+        OptimizeError::Infeasible { violation, .. } => DomainError::Infeasible(format!(
             "{what}: no placement inside the bounds lets the robot follow the whole task \
-             (smallest s_E found {violation:.6} m)"
+             (smallest violation found {violation:.6})"
         )),
     }
 }
@@ -437,6 +444,7 @@ fn reference(
         (initial, e0, false)
     } else {
         let mut rng = stream(settings.seed, 0);
+        // The reference must meet every constraint the job counts: the search minimises their sum.
         let mut obj = |x: &[f64; 4]| {
             let e = problem.evaluate(&Placement::from(*x), &mut ws);
             Sample {
@@ -453,10 +461,19 @@ fn reference(
             &mut rng,
             &cancelled,
         )
-        .map_err(|e| optimize_error(e, "reference"))?;
+        .map_err(|e| match e {
+            // Nowhere feasible: say where the search got closest and what fails there.
+            OptimizeError::Infeasible { point: Some(p), .. } if p.len() == 4 => {
+                DomainError::InfeasibleEverywhere(Box::new(InfeasibleEverywhere::at(
+                    problem,
+                    Placement::from([p[0], p[1], p[2], p[3]]),
+                )))
+            }
+            e => optimize_error(e, "reference"),
+        })?;
         let placement = Placement::from(x);
         let e = problem.evaluate(&placement, &mut ws);
-        // One event for the whole search, before any k runs: f3 carries the s_E reached (0), and f4 the
+        // One event for the whole search, before any k runs: f3 carries the violation reached (0), and f4 the
         // reference's own value 2 (Eq. 15), since there is no optimum yet.
         observer.on_progress(&Progress::Iteration(IterationEvent {
             k_index: 0,
@@ -521,7 +538,7 @@ impl KRun<'_> {
                     Err(m) => {
                         return Sample {
                             value: f64::INFINITY,
-                            violation: m.error,
+                            violation: m.violation(),
                         };
                     }
                 }
@@ -618,6 +635,8 @@ impl KRun<'_> {
             f4: e.f4(&r),
             s_e: e.s_e,
             s_o: e.s_o,
+            s_v: self.problem.limits.velocity.map(|_| e.s_v),
+            s_t: self.problem.limits.effort.map(|_| e.s_t),
             cycles: found.cycles,
             evaluations: found.evaluations,
             termination: found.termination,
@@ -975,7 +994,9 @@ mod tests {
             v["k"] = serde_json::json!([0.5]);
             v["optimizer"] = serde_json::json!({"max_evaluations": 300});
         });
-        assert!(matches!(solve(&spec, &NoObserver), Err(DomainError::Infeasible(_))));
+        // …which the job's failure says, with where the search got closest (issue 14).
+        let r = solve(&spec, &NoObserver);
+        assert!(matches!(r, Err(DomainError::InfeasibleEverywhere(_))), "{r:?}");
     }
 
     #[test]
