@@ -893,6 +893,56 @@ mod tests {
     }
 
     #[test]
+    fn iteration_events_say_the_phase_they_come_from() {
+        // Each k's events follow the cycles of METHOD §7: steps of cycle c's minimisation phase, its end
+        // (cycle_end, phase minimization), then the steps of the tunneling phase that leaves c's minimum
+        // (still numbered c), then the minimisation phase of cycle c + 1. A step put in the wrong phase
+        // (or cycle) breaks this order.
+        let rec = Recorder::new(None);
+        let r = solve(&job(|_| {}), &rec).unwrap();
+        let events = rec.events.into_inner().unwrap();
+        let mut tunneling_steps = 0;
+        for o in &r.per_k {
+            let mut its: Vec<&IterationEvent> = events
+                .iter()
+                .filter_map(|e| match e {
+                    Progress::Iteration(i) if i.k_index == o.k_index => Some(i),
+                    _ => None,
+                })
+                .collect();
+            its.sort_by_key(|i| i.step);
+            // (cycle, whether its minimisation phase has ended)
+            let mut at = (1, false);
+            for i in &its {
+                match (i.phase, i.cycle_end) {
+                    (Phase::Minimization, true) => {
+                        // A minimisation phase may end without an accepted step of its own.
+                        let cycle = if at.1 { at.0 + 1 } else { at.0 };
+                        assert_eq!(i.cycle, cycle, "k = {}: {i:?}", o.k);
+                        at = (cycle, true);
+                    }
+                    (Phase::Minimization, false) if at.1 => {
+                        assert_eq!(i.cycle, at.0 + 1, "k = {}: {i:?}", o.k);
+                        at = (i.cycle, false);
+                    }
+                    (Phase::Minimization, false) => assert_eq!(i.cycle, at.0, "k = {}: {i:?}", o.k),
+                    (Phase::Tunneling, false) => {
+                        assert!(
+                            at.1 && i.cycle == at.0,
+                            "k = {}: a tunneling step inside a minimisation: {i:?}",
+                            o.k
+                        );
+                        tunneling_steps += 1;
+                    }
+                    other => panic!("k = {}: unexpected {other:?} in {i:?}", o.k),
+                }
+            }
+            assert_eq!(its.iter().filter(|i| i.cycle_end).count() as u32, o.cycles);
+        }
+        assert!(tunneling_steps > 0, "no tunneling step was reported");
+    }
+
+    #[test]
     fn result_is_consistent_and_streams_progress() {
         let spec = job(|_| {});
         let rec = Recorder::new(None);

@@ -113,8 +113,9 @@ impl Limits {
         Ok(())
     }
 
-    /// Check a job to queue against every limit, and write the optimiser caps it will run with into it,
-    /// so that the stored job is exactly what runs (and a rerun reproduces it).
+    /// Check a job to queue against every limit, and write the optimiser caps and the manipulability
+    /// measure it will run with into it, so that the stored job is exactly what runs (and a rerun
+    /// reproduces it).
     pub fn admit(&self, spec: &mut JobSpec, valid: &ValidJob) -> Result<(), ServiceError> {
         self.check_size(spec, valid)?;
         if valid.k.len() > self.max_k_values {
@@ -157,6 +158,10 @@ impl Limits {
         if *o == OptimizerSpec::default() {
             spec.optimizer = None;
         }
+        // The manipulability measure the job runs with, written out (its default depends on the task):
+        // jobs stored before it could be left out carry it too, so a resubmission with the same
+        // idempotency key and the same document finds them equal.
+        spec.manipulability = Some(valid.problem.manipulability);
         Ok(())
     }
 
