@@ -89,6 +89,49 @@ pub struct IkSolution {
 const LAMBDA_MIN: f64 = 1e-12;
 const LAMBDA_MAX: f64 = 1e8;
 
+/// The damping schedule and the stall rule of both IK iterations ([`solve_position`], [`solve_pose`]):
+/// λ starts small (Gauss–Newton), shrinks tenfold after an accepted step and grows tenfold after a
+/// rejected one.
+struct Damping {
+    lambda: f64,
+    /// Accepted steps in a row that gained less than 1 % each.
+    stalled: u32,
+}
+
+impl Damping {
+    fn new() -> Self {
+        Damping {
+            lambda: 1e-6,
+            stalled: 0,
+        }
+    }
+
+    /// A step that could not be taken (a singular damped Gram matrix): more damping.
+    fn singular(&mut self) {
+        self.lambda = (self.lambda * 10.0).min(LAMBDA_MAX);
+    }
+
+    /// A step from `err` to the lower `trial_err` was accepted. True where the iteration should stop:
+    /// three accepted steps in a row that gain less than 1 % each converge to a point short of the
+    /// target, not to the target (which Gauss–Newton approaches quadratically), and the error is still
+    /// above `stall_above` (nothing below it needs the last digits).
+    fn accepted(&mut self, err: f64, trial_err: f64, stall_above: f64) -> bool {
+        self.stalled = if trial_err > 0.99 * err { self.stalled + 1 } else { 0 };
+        self.lambda = (self.lambda * 0.1).max(LAMBDA_MIN);
+        self.stalled >= 3 && trial_err > stall_above
+    }
+
+    /// A step that did not lower the error was rejected. True where the damping is already at its cap:
+    /// stalled, the target out of reach (or against a limit), the closest point kept.
+    fn rejected(&mut self) -> bool {
+        if self.lambda >= LAMBDA_MAX {
+            return true;
+        }
+        self.lambda = (self.lambda * 10.0).min(LAMBDA_MAX);
+        false
+    }
+}
+
 #[inline]
 fn clamp_to_limits(chain: &Chain, q: &mut [f64]) {
     for (qi, l) in q.iter_mut().zip(&chain.links) {
@@ -118,17 +161,16 @@ pub fn solve_position(
     // λ² is scaled by the Jacobian's size so that the damping means the same for a 0.3 m SCARA and a
     // 3 m arm; it starts small (Gauss–Newton) and only grows when a step fails to reduce the error.
     let scale = jac.linear_gram().trace().max(1e-12);
-    let mut lambda = 1e-6;
+    let mut damping = Damping::new();
     let mut iterations = 0;
     let mut trial = [0.0; MAX_JOINTS];
     let mut toward_home = [0.0; MAX_JOINTS];
     let mut trial_is_current = true;
-    let mut stalled = 0;
     while err > opts.tolerance && iterations < opts.max_iterations {
         iterations += 1;
-        let gram = jac.linear_gram() + Matrix3::identity() * (lambda * scale);
+        let gram = jac.linear_gram() + Matrix3::identity() * (damping.lambda * scale);
         let Some(chol) = gram.cholesky() else {
-            lambda = (lambda * 10.0).min(LAMBDA_MAX);
+            damping.singular();
             continue;
         };
         if chain.null_space_gain > 0.0 {
@@ -156,26 +198,21 @@ pub fn solve_position(
         let trial_e = target - scratch.poses[other].tool;
         let trial_err = trial_e.norm();
         if trial_err < err {
-            // Three accepted steps in a row that gain less than 1 % each: converging to a point short of
-            // the target, not to the target (which Gauss–Newton approaches quadratically).
-            stalled = if trial_err > 0.99 * err { stalled + 1 } else { 0 };
+            let stop = damping.accepted(err, trial_err, opts.stall_above);
             q[..n].copy_from_slice(&trial[..n]);
             cur = other;
             jac.fill(chain, &scratch.poses[cur]);
             e = trial_e;
             err = trial_err;
-            lambda = (lambda * 0.1).max(LAMBDA_MIN);
             trial_is_current = true;
-            if stalled >= 3 && err > opts.stall_above {
+            if stop {
                 break;
             }
         } else {
             trial_is_current = false;
-            if lambda >= LAMBDA_MAX {
-                // Stalled: the target is out of reach (or against a limit); keep the closest point.
+            if damping.rejected() {
                 break;
             }
-            lambda = (lambda * 10.0).min(LAMBDA_MAX);
         }
     }
     scratch.current = cur;
@@ -351,7 +388,7 @@ fn solve_pose_rows<const R: usize>(
     };
     let mut err = e.norm();
     let scale = gram_of(&cols).trace().max(1e-12);
-    let mut lambda = 1e-6;
+    let mut damping = Damping::new();
     let mut iterations = 0;
     let mut trial = [0.0; MAX_JOINTS];
     let mut toward_home = [0.0; MAX_JOINTS];
@@ -359,13 +396,12 @@ fn solve_pose_rows<const R: usize>(
     let mut trial_cols = [SVector::<f64, R>::zeros(); MAX_JOINTS];
     let mut trial_jac = Jacobian::new(n);
     let mut trial_is_current = true;
-    let mut stalled = 0;
     let converged = |pos: f64, angle: f64| pos <= opts.tolerance && angle <= opts.angle_tolerance;
     while !converged(pos, angle) && iterations < opts.max_iterations {
         iterations += 1;
-        let gram = gram_of(&cols) + SMatrix::<f64, R, R>::identity() * (lambda * scale);
+        let gram = gram_of(&cols) + SMatrix::<f64, R, R>::identity() * (damping.lambda * scale);
         let Some(chol) = Cholesky::new(gram) else {
-            lambda = (lambda * 10.0).min(LAMBDA_MAX);
+            damping.singular();
             continue;
         };
         if chain.null_space_gain > 0.0 {
@@ -402,24 +438,22 @@ fn solve_pose_rows<const R: usize>(
         );
         let trial_err = trial_e.norm();
         if trial_err < err {
-            stalled = if trial_err > 0.99 * err { stalled + 1 } else { 0 };
+            let stop = damping.accepted(err, trial_err, opts.stall_above);
             q[..n].copy_from_slice(&trial[..n]);
             cur = other;
             scratch.jacobian = trial_jac;
             e = trial_e;
             cols = trial_cols;
             (err, pos, angle) = (trial_err, trial_pos, trial_angle);
-            lambda = (lambda * 0.1).max(LAMBDA_MIN);
             trial_is_current = true;
-            if stalled >= 3 && err > opts.stall_above {
+            if stop {
                 break;
             }
         } else {
             trial_is_current = false;
-            if lambda >= LAMBDA_MAX {
+            if damping.rejected() {
                 break;
             }
-            lambda = (lambda * 10.0).min(LAMBDA_MAX);
         }
     }
     scratch.current = cur;
