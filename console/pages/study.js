@@ -6,6 +6,36 @@ import { api, ApiError } from "../api.js";
 import { clearFieldErrors, h, num, showFieldError } from "../dom.js";
 import { CUSTOM_ROBOT } from "./robots.js";
 
+// Why an evaluated placement fails, from the report's summary (issue 14): how many samples fail, on
+// which constraints.
+function whyItFails(r) {
+  const s = r.summary;
+  if (!s) return `s_E = ${num(r.s_e)} m`;
+  const kinds = Object.entries(s.by_kind)
+    .filter(([, n]) => n > 0)
+    .map(([k, n]) => `${k.replace("_", " ")} ${n}`);
+  return `${s.failing_samples} of ${r.samples.length} samples fail (${kinds.join(", ")})`;
+}
+
+// Units of a violation's value and limit where the kind fixes them (a joint's speed and effort are in
+// rad/s and N·m, or m/s and N for a prismatic joint).
+const UNITS = { reach: "m", orientation: "rad" };
+
+function worstText(w) {
+  const joint = w.joint === undefined || w.joint === null ? "" : ` of joint ${w.joint}`;
+  const u = UNITS[w.kind] ? ` ${UNITS[w.kind]}` : "";
+  return `sample ${w.sample} (t = ${num(w.t, 3)} s): ${w.kind.replace("_", " ")}${joint} ${num(w.value)}${u} against the limit ${num(w.limit)}${u}`;
+}
+
+function sums(r) {
+  const parts = [`s_E = ${num(r.s_e)} m`];
+  // s_O where the task requires an orientation (its samples then carry their angular miss).
+  if (r.samples.length && r.samples[0].orientation_error !== undefined) parts.push(`s_O = ${num(r.s_o)} rad`);
+  if (r.s_v !== undefined) parts.push(`s_V = ${num(r.s_v)}`);
+  if (r.s_t !== undefined) parts.push(`s_T = ${num(r.s_t)}`);
+  return parts.join(", ");
+}
+
 // The server's defaults (src/domain/spec.rs, src/domain/optimizer/tunneling.rs), shown as placeholders:
 // an empty field sends nothing, and the server uses these.
 const DEFAULTS = {
@@ -201,7 +231,12 @@ export async function studyPage(params = new URLSearchParams()) {
               h("dt", {}, "mechanical power f2"),
               h("dd", { id: "eval-f2" }, num(r.f2)),
               h("dt", {}, "feasible"),
-              h("dd", { id: "eval-feasible" }, r.feasible ? "yes: the robot follows the whole task" : `no: the tool misses the path by up to ${num(r.s_e)} m (s_E)`),
+              h("dd", { id: "eval-feasible" }, r.feasible ? "yes: the robot follows the whole task" : `no: ${whyItFails(r)}`),
+              ...(r.summary?.worst ? [h("dt", {}, "worst violation"), h("dd", { id: "eval-worst" }, worstText(r.summary.worst))] : []),
+              h("dt", {}, "constraint sums"),
+              h("dd", { id: "eval-sums" }, sums(r)),
+              h("dt", {}, "manipulability measure"),
+              h("dd", { id: "eval-measure" }, r.manipulability || "translational"),
               h("dt", {}, "samples"),
               h("dd", {}, String(r.samples.length)),
             ),

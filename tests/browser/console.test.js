@@ -321,6 +321,32 @@ test("a pasted robot, pasted CSV and an uploaded JSON job each make the document
   await page.locator("#study-message").filter({ hasText: "Loaded experiment1.json" }).waitFor();
   assert.equal(await evaluated(), want.f1.toPrecision(4));
 
+  // An uploaded job keeps what the form has no place for: the glue bead's nozzle-down requirement (issue
+  // 14) reaches the server, whose report the page shows — the task measure, s_O — and, at a placement
+  // where the path cannot be followed, why it fails, as the report's summary says.
+  const glue = JSON.parse(readFileSync(join(ROOT, "examples/ur5e-glue-bead.json"), "utf8"));
+  const glueReport = (await api(open.base, "POST", "/v1/evaluate", glue)).data;
+  await page.reload();
+  await page.waitForSelector("#study");
+  await page.setInputFiles("#upload", join(ROOT, "examples/ur5e-glue-bead.json"));
+  await page.locator("#study-message").filter({ hasText: "Loaded ur5e-glue-bead.json" }).waitFor();
+  assert.equal(await evaluated(), glueReport.f1.toPrecision(4));
+  assert.equal(await page.textContent("#eval-measure"), "task");
+  assert.match(await page.textContent("#eval-sums"), /s_O = /);
+  const far = { ...glue, initial: [0, 0.5, 0.5, 0.5] };
+  const farReport = (await api(open.base, "POST", "/v1/evaluate", far)).data;
+  assert.equal(farReport.feasible, false);
+  await page.fill("#initial-dx", "0.5");
+  await page.fill("#initial-dy", "0.5");
+  await page.fill("#initial-dz", "0.5");
+  await page.evaluate(() => document.getElementById("evaluation-result").remove());
+  await evaluated();
+  const why = await page.textContent("#eval-feasible");
+  assert.ok(why.startsWith(`no: ${farReport.summary.failing_samples} of ${farReport.samples.length} samples fail (`), why);
+  for (const [kind, n] of Object.entries(farReport.summary.by_kind)) if (n > 0) assert.ok(why.includes(`${kind.replace("_", " ")} ${n}`), why);
+  assert.match(await page.textContent("#eval-worst"), new RegExp(`^sample ${farReport.summary.worst.sample} `));
+  await shot(page, "evaluate-why");
+
   // CSV t,x,y,z (with a header line) fills the points table.
   await page.reload();
   await page.waitForSelector("#study");
