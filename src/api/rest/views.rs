@@ -47,12 +47,29 @@ impl From<JobRecord> for JobView {
             started_at: r.started_at,
             finished_at: r.finished_at,
             progress: r.progress,
-            result: r.result,
+            result: r.result.map(current_shape),
             error: r.error,
             cancel_requested: r.cancel_requested,
             attempts: r.attempts,
             idempotency_key: r.idempotency_key,
         }
+    }
+}
+
+/// A result stored before issue 14 names each k's termination `stopped` (with `cycle_cap`,
+/// `evaluation_cap`): it is shown in today's shape, read through the domain type, which takes both. Only
+/// such results are converted (one look at the first k), so a current one is passed on untouched.
+fn current_shape(v: serde_json::Value) -> serde_json::Value {
+    let old = v
+        .get("per_k")
+        .and_then(|p| p.get(0))
+        .is_some_and(|k| k.get("stopped").is_some());
+    if !old {
+        return v;
+    }
+    match serde_json::from_value::<SolveResult>(v.clone()) {
+        Ok(r) => serde_json::to_value(r).unwrap_or(v),
+        Err(_) => v,
     }
 }
 
@@ -168,4 +185,30 @@ pub struct QueueView {
     pub succeeded: u64,
     pub failed: u64,
     pub cancelled: u64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::solve::{NoObserver, solve};
+
+    #[test]
+    fn a_result_stored_before_the_termination_rename_is_shown_in_todays_shape() {
+        let mut spec: serde_json::Value =
+            serde_json::from_str(include_str!("../../../examples/experiment1.json")).unwrap();
+        spec["k"] = serde_json::json!([0.5]);
+        spec["optimizer"] = serde_json::json!({"max_cycles": 1});
+        let r = solve(&crate::domain::error::from_json_value(spec).unwrap(), &NoObserver).unwrap();
+        let now = serde_json::to_value(&r).unwrap();
+        assert_eq!(now["per_k"][0]["termination"], "max_cycles");
+        // As stored before: `stopped`, with the old name, in per_k and in the best optimum.
+        let mut before = now.clone();
+        for path in ["/per_k/0", "/best"] {
+            let o = before.pointer_mut(path).unwrap().as_object_mut().unwrap();
+            o.remove("termination");
+            o.insert("stopped".into(), serde_json::json!("cycle_cap"));
+        }
+        assert_eq!(current_shape(before), now);
+        assert_eq!(current_shape(now.clone()), now);
+    }
 }
