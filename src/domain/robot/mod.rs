@@ -117,10 +117,12 @@ pub struct Joint {
     /// [lower, upper] in rad (revolute) or m (prismatic); absent for a continuous joint.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub limits: Option<[f64; 2]>,
-    /// Velocity limit (rad/s or m/s), kept from the URDF for later checks.
+    /// Velocity limit (rad/s or m/s), from the URDF's `<limit>`: a constraint where the job asks
+    /// (`limits.velocity`, s_V).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub velocity: Option<f64>,
-    /// Effort limit (N·m or N), kept from the URDF for later checks.
+    /// Effort limit (N·m or N), from the URDF's `<limit>`: a constraint where the job asks
+    /// (`limits.effort`, s_T).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub effort: Option<f64>,
     pub mass: f64,
