@@ -189,6 +189,7 @@ impl Limits {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::domain::kinematics::ManipulabilityKind;
 
     fn exp1() -> JobSpec {
         JobSpec::from_json(include_str!("../../examples/experiment1.json")).unwrap()
@@ -213,12 +214,27 @@ mod tests {
     }
 
     #[test]
-    fn a_job_within_the_defaults_is_stored_unchanged() {
+    fn a_job_within_the_defaults_is_stored_unchanged_but_for_its_manipulability_measure() {
         let mut spec = exp1();
         let before = spec.clone();
+        assert_eq!(before.manipulability, None);
         let valid = spec.validate().unwrap();
         Limits::default().admit(&mut spec, &valid).unwrap();
-        assert_eq!(spec, before);
+        assert_eq!(
+            spec,
+            JobSpec {
+                manipulability: Some(ManipulabilityKind::Translational),
+                ..before
+            }
+        );
+        // With an orientation requirement the default measure is the task's, and it is written out too.
+        let mut v: serde_json::Value =
+            serde_json::from_str(include_str!("../../examples/ur5e-glue-bead.json")).unwrap();
+        v.as_object_mut().unwrap().remove("manipulability");
+        let mut glue: JobSpec = serde_json::from_value(v).unwrap();
+        let valid = glue.validate().unwrap();
+        Limits::default().admit(&mut glue, &valid).unwrap();
+        assert_eq!(glue.manipulability, Some(ManipulabilityKind::Task));
     }
 
     #[test]
