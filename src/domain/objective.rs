@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::dynamics::{DynamicsModel, inverse_dynamics_trig};
 use super::ik::{IkOptions, IkScratch, PoseTarget, solve_pose, solve_position, tool_axis};
-use super::kinematics::{Jacobian, JointTrig, ManipulabilityKind, axis_task_manipulability, manipulability};
+use super::kinematics::{Jacobian, JointTrig, ManipulabilityKind, axis_task_manipulability, forward, manipulability};
 use super::robot::{Chain, MAX_JOINTS};
 use super::spline::{ClampedScratch, TaskSpline, clamped_knot_derivatives};
 use super::task::{Placement, Required, Task};
@@ -206,6 +206,18 @@ impl PlacementProblem {
     /// Evaluate a placement and return every sample's state.
     pub fn evaluate_detailed(&self, x: &Placement, ws: &mut Workspace) -> (Evaluation, Vec<SampleDetail>) {
         self.solve_path(x, ws, false);
+        if self.task.orientation.is_none() {
+            // The reached tool axes of a position-only path, for the report alone: the search never needs
+            // them, so its IK loop does not compute them.
+            let (n, s) = (ws.n, ws.samples);
+            let mut q = [0.0; MAX_JOINTS];
+            for i in 0..s {
+                for j in 0..n {
+                    q[j] = ws.q[j * s + i];
+                }
+                ws.tool_axis[i] = tool_axis(&self.chain, &forward(&self.chain, &q[..n]));
+            }
+        }
         let mut taus = vec![[0.0; MAX_JOINTS]; ws.samples];
         let eval = self.objectives(ws, |i, tau, _| taus[i] = *tau);
         let (n, s) = (ws.n, ws.samples);
@@ -248,7 +260,6 @@ impl PlacementProblem {
             }
             ws.manip[i] = manipulability(&scratch.jacobian, self.manipulability);
             ws.ik_error[i] = sol.error;
-            ws.tool_axis[i] = tool_axis(&self.chain, scratch.pose());
             if stop_at_miss {
                 let reach = miss(sol.error, self.epsilon);
                 if reach > 0.0 {
