@@ -121,7 +121,9 @@ pub(crate) fn minimize<const D: usize, O: Objective<D>>(
             alpha *= 0.5;
         }
         let Some((t, st, ft)) = accepted else {
-            if reset {
+            if reset || h == identity() {
+                // Along the steepest descent already: nothing has changed, so another iteration would
+                // evaluate the very same trial points and fail again.
                 break;
             }
             // The curvature model misled the search: retry once along the steepest descent.

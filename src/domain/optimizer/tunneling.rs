@@ -249,7 +249,8 @@ impl<const D: usize> Tunnel<'_, D> {
                     alpha *= 0.5;
                 }
                 let Some((t, ht)) = accepted else {
-                    if reset {
+                    if reset || hess == identity() {
+                        // Along the steepest descent already: a repeat would fail on the same points.
                         break;
                     }
                     hess = identity();

@@ -363,3 +363,42 @@ fn a_cancelled_run_reports_a_prefix_of_the_uninterrupted_one() {
     }
     assert!(shorter >= 4);
 }
+
+/// How many evaluations a search makes on the box [−2, 2]², and how many points inside it are evaluated
+/// more than once: the search is deterministic, so such a repeat is an evaluation wasted.
+fn repeats<const D: usize>(run: impl FnOnce(&mut dyn FnMut(&[f64; D]) -> Sample)) -> (u64, u64) {
+    let mut seen = std::collections::HashMap::<[u64; D], u32>::new();
+    let mut record = |x: &[f64; D]| {
+        *seen.entry(x.map(f64::to_bits)).or_default() += 1;
+    };
+    run(&mut |x| {
+        record(x);
+        // A kink at the minimum: forward-difference gradients never vanish there, so the line search
+        // ends by failing, along the quasi-Newton direction and then along the steepest descent.
+        free((x[0] - 0.3).abs() + 2.0 * (x[1] + 0.2).abs() + 0.1 * levy(x))
+    });
+    let total = seen.values().map(|&n| n as u64).sum();
+    // Descents of the tunneling phase that run into the same corner of the box probe it again, each
+    // from its own start; inside the box nothing is evaluated twice.
+    let inside = |x: &[u64; D]| x.iter().all(|&v| f64::from_bits(v).abs() < 1.9);
+    (total, seen.iter().filter(|&(x, &n)| n > 1 && inside(x)).count() as u64)
+}
+
+#[test]
+fn a_failed_line_search_is_not_repeated() {
+    let b = Bounds::new([-2.0, -2.0], [2.0, 2.0]);
+    let opts = TunnelingOptions::default();
+    let (local_total, local_repeated) = repeats::<2>(|f| {
+        let mut obj = |x: &[f64; 2]| f(x);
+        local_minimum(&mut obj, [1.1, 0.9], b, &opts.local, 100_000, &never).unwrap();
+    });
+    assert!(local_total > 20, "{local_total}");
+    assert_eq!(local_repeated, 0, "of {local_total} evaluations");
+    let (total, repeated) = repeats::<2>(|f| {
+        let mut obj = |x: &[f64; 2]| f(x);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        tunneling(&mut obj, [1.1, 0.9], b, &opts, &mut rng, &never, &mut |_| {}).unwrap();
+    });
+    assert!(total > 200, "{total}");
+    assert_eq!(repeated, 0, "of {total} evaluations");
+}
