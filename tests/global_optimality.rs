@@ -345,3 +345,55 @@ fn experiment_2_is_global() {
 fn experiment_3_is_global() {
     check(2);
 }
+
+/// The k values whose optimum depends on the seed at the seeds of [`the_answer_does_not_depend_on_the_seed`]
+/// (issue 12, measured with `cargo run --release --example seeds`): the tunneling phase finds their best
+/// basin at some seeds only. (experiment, k).
+const SEED_DEPENDENT: [(usize, f64); 5] = [(1, 0.0), (2, 0.0), (2, 0.8), (2, 1.0), (3, 0.1)];
+
+/// Another seed changes only the tunneling phase's start directions. The answer (the k of least f4, and
+/// its f4) must not move, and no k outside [`SEED_DEPENDENT`] may move by more than 1e-4 (relative): a
+/// change to the search that makes another k depend on its luck fails here.
+#[test]
+fn the_answer_does_not_depend_on_the_seed() {
+    for (index, text) in EXPERIMENTS.iter().enumerate() {
+        let experiment = index + 1;
+        let runs: Vec<_> = [taskplace::domain::spec::DEFAULT_SEED, 1, 2]
+            .iter()
+            .map(|&seed| {
+                let mut job: serde_json::Value = serde_json::from_str(text).unwrap();
+                job["optimizer"]["seed"] = seed.into();
+                let spec = JobSpec::from_json(&job.to_string()).unwrap();
+                (seed, solve(&spec, &NoObserver).unwrap())
+            })
+            .collect();
+        let (_, first) = &runs[0];
+        for (seed, r) in &runs[1..] {
+            assert_eq!(
+                r.best.optimum.k, first.best.optimum.k,
+                "experiment {experiment}, seed {seed}: the best k moved"
+            );
+            let moved = (r.best.optimum.f4 - first.best.optimum.f4).abs() / first.best.optimum.f4;
+            assert!(
+                moved < 1e-4,
+                "experiment {experiment}, seed {seed}: the best f4 moved by {moved:e}"
+            );
+        }
+        for (i, o) in first.per_k.iter().enumerate() {
+            let f3: Vec<f64> = runs.iter().map(|(_, r)| r.per_k[i].f3).collect();
+            let best = f3.iter().copied().fold(f64::INFINITY, f64::min);
+            let spread = f3.iter().map(|v| (v - best) / best).fold(0.0, f64::max);
+            let known = SEED_DEPENDENT.contains(&(experiment, o.k));
+            println!(
+                "experiment {experiment}, k = {:.1}: spread over the seeds {spread:.1e}{}",
+                o.k,
+                if known { " (known)" } else { "" }
+            );
+            assert!(
+                known || spread <= 1e-4,
+                "experiment {experiment}, k = {}: f3 at the seeds {f3:?} spread by {spread:e}",
+                o.k
+            );
+        }
+    }
+}
