@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use super::dynamics::DynamicsModel;
 use super::error::DomainError;
 use super::kinematics::{ManipulabilityKind, forward};
-use super::objective::{PlacementProblem, Reference, Workspace};
+use super::objective::{Evaluation, PlacementProblem, Reference, Workspace};
 use super::optimizer::{self, Bounds, OptimizeError, Sample, SearchEvent, SearchPhase, feasibility_search, tunneling};
 use super::robot::{Chain, Motion};
 use super::spec::{JobSpec, OptimizerSettings, ValidJob};
@@ -141,6 +141,10 @@ pub struct KOptimum {
     /// (and, where β's box is the full circle and joint 1 has no limits, β was held at the reference's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rotations: Option<RotationFamily>,
+    /// With `optimizer.share_k`, the k whose search found this placement, where it is not this k's own
+    /// (whose search, as `cycles`, `evaluations`, `termination` and `history` say, ended higher).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shared_from: Option<f64>,
 }
 
 /// The placements equivalent to an optimum by the rotation symmetry (issue 12): for a robot whose joint 1
@@ -376,6 +380,12 @@ impl Prepared {
     /// The job's result from every k's optimum (in k order): the one with the lowest f4 (Eq. 15), with its
     /// trajectory.
     pub fn finish(&self, per_k: Vec<KOptimum>) -> Result<SolveResult, DomainError> {
+        let per_k = if self.settings.share_k {
+            let r = self.k_run(&NoObserver).r;
+            share_optima(&per_k, &r, self.settings.options.improvement)
+        } else {
+            per_k
+        };
         // Lowest f4; the first such k on a tie, so that the choice does not depend on the schedule.
         let best = per_k
             .iter()
@@ -643,8 +653,52 @@ impl KRun<'_> {
             history: found.history,
             base_pose: placement.base_pose_from(self.problem.chain.base.as_ref()),
             rotations,
+            shared_from: None,
         }
     }
+}
+
+/// `optimizer.share_k` (beyond the paper; issue 12): each k's optimum becomes the best, by its own f3
+/// (Eq. 10), of every k's optimum, where that is lower than its own by more than the optimiser's
+/// `improvement` (the first such k on a tie). f1 and f2 depend on the placement alone, so this costs no
+/// evaluation; the k keeps its own search's record (cycles, evaluations, termination, history).
+fn share_optima(own: &[KOptimum], r: &Reference, improvement: f64) -> Vec<KOptimum> {
+    let f3 = |o: &KOptimum, k: f64| {
+        let e = Evaluation {
+            f1: o.f1,
+            f2: o.f2,
+            s_e: o.s_e,
+            s_o: o.s_o,
+            s_v: o.s_v.unwrap_or(0.0),
+            s_t: o.s_t.unwrap_or(0.0),
+            feasible: true,
+        };
+        e.f3(k, r)
+    };
+    own.iter()
+        .map(|mine| {
+            let threshold = mine.f3 - improvement * (1.0 + mine.f3.abs());
+            let better = own
+                .iter()
+                .map(|o| (f3(o, mine.k), o))
+                .filter(|(v, _)| *v < threshold)
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            match better {
+                Some((value, found)) => KOptimum {
+                    k_index: mine.k_index,
+                    k: mine.k,
+                    f3: value,
+                    cycles: mine.cycles,
+                    evaluations: mine.evaluations,
+                    termination: mine.termination,
+                    history: mine.history.clone(),
+                    shared_from: Some(found.k),
+                    ..found.clone()
+                },
+                None => mine.clone(),
+            }
+        })
+        .collect()
 }
 
 /// What a k's search found, and how it ended.
@@ -843,6 +897,59 @@ mod tests {
         )
         .unwrap();
         assert!(r.per_k.iter().any(|o| o.placement.beta != 0.0));
+    }
+
+    #[test]
+    fn shared_optima_are_never_worse_and_say_where_they_come_from() {
+        // Experiment 2 at seed 4: three k values (0.6, 0.8, 0.9) end their own searches in a basin up to
+        // 3 % above one another k's search found (issue 12, `examples/seeds.rs`).
+        let mut v: serde_json::Value = serde_json::from_str(crate::experiments::EXPERIMENTS[1]).unwrap();
+        v["optimizer"]["seed"] = 4.into();
+        let own = solve(&from_json_value(v.clone()).unwrap(), &NoObserver).unwrap();
+        v["optimizer"]["share_k"] = true.into();
+        let spec = from_json_value(v).unwrap();
+        let shared = solve(&spec, &NoObserver).unwrap();
+        let problem = spec.problem().unwrap();
+        let mut ws = Workspace::new(&problem);
+        let r = Reference {
+            f1: shared.reference.f1,
+            f2: shared.reference.f2,
+        };
+        let mut moved = 0;
+        for (a, b) in own.per_k.iter().zip(&shared.per_k) {
+            let Some(from) = b.shared_from else {
+                assert_eq!(a, b, "a k left as it was is its own search's optimum, bit for bit");
+                continue;
+            };
+            moved += 1;
+            let donor = own.per_k.iter().find(|o| o.k == from).unwrap();
+            assert_ne!(from, a.k);
+            assert_eq!(b.placement, donor.placement);
+            assert!(b.f3 < a.f3, "k = {}: {} is not below its own {}", a.k, b.f3, a.f3);
+            // The shared placement evaluated afresh, with this k's weights.
+            let e = problem.evaluate(&b.placement, &mut ws);
+            assert!(e.feasible);
+            assert_eq!((e.f1, e.f2, e.f3(b.k, &r), e.f4(&r)), (b.f1, b.f2, b.f3, b.f4));
+            // The k's own search is still what its record says.
+            assert_eq!(
+                (b.k_index, b.cycles, b.evaluations, b.termination, &b.history),
+                (a.k_index, a.cycles, a.evaluations, a.termination, &a.history)
+            );
+        }
+        assert!(moved >= 3, "only {moved} k values took another k's optimum");
+        // No k's optimum is beaten, by its own f3, by another k's.
+        for b in &shared.per_k {
+            for o in &own.per_k {
+                let e = problem.evaluate(&o.placement, &mut ws);
+                assert!(
+                    e.f3(b.k, &r) >= b.f3 * (1.0 - 1e-6),
+                    "k = {}: k = {} scores lower",
+                    b.k,
+                    o.k
+                );
+            }
+        }
+        assert!(shared.best.optimum.f4 <= own.best.optimum.f4);
     }
 
     #[test]

@@ -125,6 +125,12 @@ pub struct OptimizerSpec {
     /// Number of start directions of each tunneling phase.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub directions: Option<u32>,
+    /// Beyond the paper: once every k's own search has ended, score each k's optimum with every k's f3
+    /// (their f1 and f2 are known: no evaluation) and give each k the best of them; a k whose placement
+    /// another k's search found says so in `shared_from`. Never worse than the independent runs, and better
+    /// where a k's own search missed a basin another k found. Default false: the paper's independent runs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub share_k: Option<bool>,
 }
 
 /// Default seed of the tunneling start directions.
@@ -135,6 +141,8 @@ pub const DEFAULT_SEED: u64 = 2010;
 pub struct OptimizerSettings {
     pub options: TunnelingOptions,
     pub seed: u64,
+    /// [`OptimizerSpec::share_k`].
+    pub share_k: bool,
 }
 
 impl OptimizerSpec {
@@ -181,6 +189,7 @@ impl OptimizerSpec {
         Ok(OptimizerSettings {
             options: o,
             seed: self.seed.unwrap_or(DEFAULT_SEED),
+            share_k: self.share_k.unwrap_or(false),
         })
     }
 }

@@ -21,6 +21,7 @@ mod replicas;
 mod rest;
 mod restart;
 mod resume_finished;
+mod share_k;
 mod store_faults;
 mod subscriber;
 mod why_infeasible;

@@ -283,6 +283,9 @@ pub fn job_json(j: &pb::JobSpec) -> Result<Value, SpecError> {
         if let Some(v) = o.directions {
             om.insert("directions".into(), json!(v));
         }
+        if let Some(v) = o.share_k {
+            om.insert("share_k".into(), json!(v));
+        }
         m.insert("optimizer".into(), Value::Object(om));
     }
     if let Some(l) = &j.limits {
@@ -478,6 +481,7 @@ pub fn pb_job_spec(s: &JobSpec) -> pb::JobSpec {
             seed: o.seed,
             eta: o.eta,
             directions: o.directions,
+            share_k: o.share_k,
         }),
         limits: s.limits.map(|l| pb::Limits {
             velocity: l.velocity,
@@ -519,6 +523,7 @@ pub fn pb_k_optimum(k: &KOptimum) -> pb::KOptimum {
             })
             .collect(),
         base_pose: Some(pb_base_pose(&k.base_pose)),
+        shared_from: k.shared_from,
         rotations: k.rotations.map(|r| pb::RotationFamily {
             gamma_lower: r.gamma[0],
             gamma_upper: r.gamma[1],

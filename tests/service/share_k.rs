@@ -1,0 +1,57 @@
+//! `optimizer.share_k` through the service (issue 12): submitted over gRPC, read over REST and gRPC.
+
+use taskplace::api::grpc::pb;
+
+use crate::common::*;
+
+/// Needs the optimiser: experiment 2 at seed 4, where three k values' own searches end above an optimum
+/// another k's search found (the domain's unit test checks the values; this checks the contracts).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn shared_optima_say_where_they_come_from_over_rest_and_grpc() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(&dir.path().join("t.db"))).await;
+    let path = format!("{}/examples/experiment2.json", env!("CARGO_MANIFEST_DIR"));
+    let mut job: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    job["optimizer"] = serde_json::json!({"seed": 4, "share_k": true});
+    let mut c = client(&s).await;
+    let id = c
+        .submit_job(pb::SubmitJobRequest {
+            job: Some(pb_job(&job)),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .id;
+    let rest = wait_finished(&s.base, &id).await;
+    assert_eq!(rest["status"], "succeeded", "{rest}");
+    assert_eq!(
+        rest["spec"]["optimizer"]["share_k"], true,
+        "the job as stored keeps the option"
+    );
+    let per_k = rest["result"]["per_k"].as_array().unwrap();
+    let shared: Vec<(f64, f64)> = per_k
+        .iter()
+        .filter_map(|o| Some((o["k"].as_f64()?, o.get("shared_from")?.as_f64()?)))
+        .collect();
+    assert!(shared.len() >= 3, "{shared:?}");
+    for &(k, from) in &shared {
+        let donor = per_k.iter().find(|o| o["k"].as_f64() == Some(from)).unwrap();
+        let me = per_k.iter().find(|o| o["k"].as_f64() == Some(k)).unwrap();
+        assert_eq!(me["placement"], donor["placement"]);
+        assert_ne!(
+            me["evaluations"], donor["evaluations"],
+            "k = {k} keeps its own search's record"
+        );
+    }
+    let got = c.get_job(pb::GetJobRequest { id }).await.unwrap().into_inner();
+    let typed: Vec<(f64, f64)> = got
+        .result
+        .unwrap()
+        .per_k
+        .iter()
+        .filter_map(|o| Some((o.k, o.shared_from?)))
+        .collect();
+    assert_eq!(typed, shared);
+    s.server.shutdown().await.unwrap();
+}
