@@ -7,7 +7,7 @@
 //! speed-up that changes the search's path (not only its cost) moves such a k to another seed's basin.
 //!
 //! ```sh
-//! cargo run --release --example seeds -- --seeds 8 [--directions 16]
+//! cargo run --release --example seeds -- --seeds 8 [--directions 16] [--share-k]
 //! ```
 
 use anyhow::{Context, Result};
@@ -26,6 +26,9 @@ struct Args {
     /// Start directions per tunneling phase (`optimizer.directions`; default: the solver's, 3·D).
     #[arg(long)]
     directions: Option<u32>,
+    /// Solve with `optimizer.share_k` (each k the best of all k values' optima).
+    #[arg(long)]
+    share_k: bool,
 }
 
 fn main() -> Result<()> {
@@ -41,6 +44,9 @@ fn main() -> Result<()> {
             job["optimizer"]["seed"] = seed.into();
             if let Some(d) = args.directions {
                 job["optimizer"]["directions"] = d.into();
+            }
+            if args.share_k {
+                job["optimizer"]["share_k"] = true.into();
             }
             let spec = JobSpec::from_json(&job.to_string())?;
             let result = solve(&spec, &NoObserver).with_context(|| format!("experiment {}, seed {seed}", e + 1))?;
