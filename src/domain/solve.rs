@@ -361,14 +361,19 @@ impl Prepared {
             .optimum(k_index, self.ks[k_index], found, &mut ws)
     }
 
+    /// f1⁰ and f2⁰, which normalise Eq. 10 and Eq. 15.
+    fn normalisation(&self) -> Reference {
+        Reference {
+            f1: self.reference.f1,
+            f2: self.reference.f2,
+        }
+    }
+
     fn k_run<'a>(&'a self, observer: &'a dyn Observer) -> KRun<'a> {
         KRun {
             problem: &self.problem,
             reference: &self.reference,
-            r: Reference {
-                f1: self.reference.f1,
-                f2: self.reference.f2,
-            },
+            r: self.normalisation(),
             bounds: self.bounds,
             symmetric: self.symmetric,
             settings: &self.settings,
@@ -381,8 +386,7 @@ impl Prepared {
     /// trajectory.
     pub fn finish(&self, per_k: Vec<KOptimum>) -> Result<SolveResult, DomainError> {
         let per_k = if self.settings.share_k {
-            let r = self.k_run(&NoObserver).r;
-            share_optima(&per_k, &r, self.settings.options.improvement)
+            share_optima(&per_k, &self.normalisation(), self.settings.options.improvement)
         } else {
             per_k
         };
@@ -901,8 +905,8 @@ mod tests {
 
     #[test]
     fn shared_optima_are_never_worse_and_say_where_they_come_from() {
-        // Experiment 2 at seed 4: three k values (0.6, 0.8, 0.9) end their own searches in a basin up to
-        // 3 % above one another k's search found (issue 12, `examples/seeds.rs`).
+        // Experiment 2 at seed 4: k = 0.6, 0.7 and 0.9 end their own searches 0.9 % to 2.0 % above k = 0.8's
+        // optimum, scored with their own f3 (issue 12, `examples/seeds.rs`).
         let mut v: serde_json::Value = serde_json::from_str(crate::experiments::EXPERIMENTS[1]).unwrap();
         v["optimizer"]["seed"] = 4.into();
         let own = solve(&from_json_value(v.clone()).unwrap(), &NoObserver).unwrap();
