@@ -1,4 +1,6 @@
-//! The whole 11-k job of the paper's third experiment (Puma 560, N = 54) on the default rayon pool.
+//! The whole 11-k job of the paper's third experiment (Puma 560, N = 54) on the default rayon pool: with
+//! the job defaults (restarts and sharing across k, issue 12) and with the paper's method (12 tunneling
+//! start directions, no restarts, independent k values).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 
@@ -6,12 +8,18 @@ use taskplace::domain::solve::{NoObserver, solve};
 use taskplace::domain::spec::JobSpec;
 
 fn experiment3(c: &mut Criterion) {
-    let spec = JobSpec::from_json(include_str!("../examples/experiment3.json")).expect("experiment 3 parses");
+    let text = include_str!("../examples/experiment3.json");
+    let defaults = JobSpec::from_json(text).expect("experiment 3 parses");
+    let mut paper: serde_json::Value = serde_json::from_str(text).expect("experiment 3 is JSON");
+    paper["optimizer"] = serde_json::json!({"directions": 12, "restarts": 0, "share_k": false});
+    let paper = JobSpec::from_json(&paper.to_string()).expect("the paper's method parses");
     let mut g = c.benchmark_group("solve");
     g.sample_size(10);
-    g.bench_function("experiment3_11k", |b| {
-        b.iter(|| solve(std::hint::black_box(&spec), &NoObserver).expect("experiment 3 solves"))
-    });
+    for (name, spec) in [("experiment3_11k", &defaults), ("experiment3_11k_paper_method", &paper)] {
+        g.bench_function(name, |b| {
+            b.iter(|| solve(std::hint::black_box(spec), &NoObserver).expect("experiment 3 solves"))
+        });
+    }
     g.finish();
 }
 

@@ -7,7 +7,7 @@
 //! speed-up that changes the search's path (not only its cost) moves such a k to another seed's basin.
 //!
 //! ```sh
-//! cargo run --release --example seeds -- --seeds 8 [--directions 16] [--share-k]
+//! cargo run --release --example seeds -- --seeds 8 [--paper] [--set restarts=2 …] [--json runs.json]
 //! ```
 
 use anyhow::{Context, Result};
@@ -23,34 +23,60 @@ struct Args {
     /// Seeds per experiment: the default one, then 1, 2, …
     #[arg(long, default_value_t = 8)]
     seeds: u64,
-    /// Start directions per tunneling phase (`optimizer.directions`; default: the solver's, 3·D).
+    /// The paper's method rather than the job defaults: 12 start directions, no restarts, independent k
+    /// values (`optimizer.directions` 12, `restarts` 0, `share_k` false).
     #[arg(long)]
-    directions: Option<u32>,
-    /// Solve with `optimizer.share_k` (each k the best of all k values' optima).
+    paper: bool,
+    /// Only these experiments (1, 2, 3; default: all).
+    #[arg(long, value_delimiter = ',')]
+    experiments: Vec<usize>,
+    /// Only these k values (default: each experiment's own grid).
+    #[arg(long, value_delimiter = ',')]
+    k: Vec<f64>,
+    /// Any other optimizer field, as `name=value` (JSON), e.g. `--set patience=3`; may be repeated.
+    #[arg(long = "set")]
+    set: Vec<String>,
+    /// Also write every seed's per-k f3 and evaluations as JSON to this file.
     #[arg(long)]
-    share_k: bool,
+    json: Option<std::path::PathBuf>,
 }
 
 fn main() -> Result<()> {
     let args = Args::parse();
     let seeds: Vec<u64> = std::iter::once(DEFAULT_SEED).chain(1..args.seeds).collect();
+    let mut dump = Vec::new();
     for (e, text) in EXPERIMENTS.iter().enumerate() {
+        if !args.experiments.is_empty() && !args.experiments.contains(&(e + 1)) {
+            continue;
+        }
         let mut job: Value = serde_json::from_str(text)?;
+        if !args.k.is_empty() {
+            job["k"] = serde_json::json!(args.k);
+        }
         // f3[seed][k]
         let mut f3: Vec<Vec<f64>> = Vec::new();
         let mut ks = Vec::new();
         let mut evaluations = 0;
         for &seed in &seeds {
             job["optimizer"]["seed"] = seed.into();
-            if let Some(d) = args.directions {
-                job["optimizer"]["directions"] = d.into();
+            if args.paper {
+                job["optimizer"]["directions"] = 12.into();
+                job["optimizer"]["restarts"] = 0.into();
+                job["optimizer"]["share_k"] = false.into();
             }
-            if args.share_k {
-                job["optimizer"]["share_k"] = true.into();
+            for kv in &args.set {
+                let (name, value) = kv.split_once('=').context("--set takes name=value")?;
+                job["optimizer"][name] = serde_json::from_str(value).with_context(|| format!("--set {kv}"))?;
             }
             let spec = JobSpec::from_json(&job.to_string())?;
             let result = solve(&spec, &NoObserver).with_context(|| format!("experiment {}, seed {seed}", e + 1))?;
             ks = result.per_k.iter().map(|o| o.k).collect();
+            dump.push(serde_json::json!({
+                "experiment": e + 1,
+                "seed": seed,
+                "f3": result.per_k.iter().map(|o| o.f3).collect::<Vec<_>>(),
+                "evaluations": result.per_k.iter().map(|o| o.evaluations).collect::<Vec<_>>(),
+            }));
             f3.push(result.per_k.iter().map(|o| o.f3).collect());
             evaluations += result.per_k.iter().map(|o| o.evaluations).sum::<u64>();
         }
@@ -73,6 +99,9 @@ fn main() -> Result<()> {
             );
         }
         println!();
+    }
+    if let Some(path) = args.json {
+        std::fs::write(&path, serde_json::to_string(&dump)?).with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }

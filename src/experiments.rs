@@ -92,13 +92,20 @@ pub fn table(index: usize, r: &SolveResult, elapsed: Duration) -> String {
         vec4(b.placement.into()),
         vec4(p.placement)
     );
-    let _ = writeln!(s, "\nPer k (f3 minimised; f4 compares them):\n");
-    let _ = writeln!(s, "| k | f1 | f2 | f3 | f4 | (β, δx, δy, δz) | cycles | evaluations |");
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(
+        s,
+        "\nPer k (f3 minimised; f4 compares them; \"from k\": continued from a point that k's search saw, \
+         `optimizer.share_k`):\n"
+    );
+    let _ = writeln!(
+        s,
+        "| k | f1 | f2 | f3 | f4 | (β, δx, δy, δz) | cycles | evaluations | from k |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
     for o in &r.per_k {
         let _ = writeln!(
             s,
-            "| {:.1} | {:.4} | {:.3} | {:.4} | {:.4}{} | {} | {} | {} |",
+            "| {:.1} | {:.4} | {:.3} | {:.4} | {:.4}{} | {} | {} | {} | {} |",
             o.k,
             o.f1,
             o.f2,
@@ -107,7 +114,8 @@ pub fn table(index: usize, r: &SolveResult, elapsed: Duration) -> String {
             if o.k_index == b.k_index { " ←" } else { "" },
             vec4(o.placement.into()),
             o.cycles,
-            o.evaluations
+            o.evaluations,
+            o.shared_from.map_or(String::new(), |k| format!("{k:.1}"))
         );
     }
     let total: u64 = r.per_k.iter().map(|o| o.evaluations).sum();

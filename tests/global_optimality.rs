@@ -347,9 +347,12 @@ fn experiment_3_is_global() {
 }
 
 /// The k values whose optimum depends on the seed at the seeds of [`the_answer_does_not_depend_on_the_seed`]
-/// (issue 12, measured with `cargo run --release --example seeds`): the tunneling phase finds their best
-/// basin at some seeds only. (experiment, k).
-const SEED_DEPENDENT: [(usize, f64); 5] = [(1, 0.0), (2, 0.0), (2, 0.8), (2, 1.0), (3, 0.1)];
+/// (issue 12, measured with `cargo run --release --example seeds`): the search finds their best basin at
+/// some seeds only. (experiment, k). With the paper's method (12 start directions, no restarts,
+/// independent k values) there were five: also experiment 1's k = 0 and experiment 2's k = 0.8 and 1.
+/// Experiment 2's k = 0 has a narrow basin at 0.0439 (f1 = 0.041), 3.7 % below the one found at the
+/// default seed; experiment 3's k = 0.1 spreads by 1.2e-4.
+const SEED_DEPENDENT: [(usize, f64); 2] = [(2, 0.0), (3, 0.1)];
 
 /// Another seed changes only the tunneling phase's start directions. The answer (the k of least f4, and
 /// its f4) must not move, and no k outside [`SEED_DEPENDENT`] may move by more than 1e-4 (relative): a

@@ -1,12 +1,18 @@
-//! The paper's three experiments stay bit for bit what they were before issue 14 (tool orientation, joint
-//! speed and torque limits, the reasons a placement fails): a job without the new fields must take the
-//! same path through the code and give the same numbers.
+//! The paper's three experiments stay bit for bit what they were: a job without the fields of issue 14
+//! (tool orientation, joint speed and torque limits) must take the same path through the code and give the
+//! same numbers, both with the paper's method and with the job defaults.
 //!
-//! `tests/fixtures/paper_results.json` was written by this test (`UPDATE_PAPER_FIXTURE=1 cargo test --test
-//! paper_unchanged`) on main at 6384f2f, before any of issue 14 was merged, and is compared bit for bit:
-//! the reference, every k's optimum (placement, f1, f2, f3, f4, s_E, cycles, evaluations and the cycle
-//! history), and digests of the best trajectory and of the detailed evaluation at the initial placement.
-//! Regenerate it only for a change that is meant to move the paper's numbers, and say so.
+//! The fixtures were written by this test (`UPDATE_PAPER_FIXTURE=1 cargo test --test paper_unchanged`) and
+//! are compared bit for bit: the reference, every k's optimum (placement, f1, f2, f3, f4, s_E, cycles,
+//! evaluations and the cycle history), and digests of the best trajectory and of the detailed evaluation at
+//! the initial placement.
+//! - `tests/fixtures/paper_results.json`: the paper's method (`optimizer`: 12 start directions, no
+//!   restarts, independent k values), written on main at 6384f2f before issue 14, regenerated at 4058e69
+//!   for the per-k evaluation counts only (a failed line search is no longer repeated).
+//! - `tests/fixtures/default_results.json`: the job defaults (2 directions, 4 restarts, shared k values;
+//!   issue 12), written when they became the defaults.
+//!
+//! Regenerate them only for a change that is meant to move the paper's numbers, and say so.
 
 use serde_json::{Value, json};
 use taskplace::domain::report::evaluate_report;
@@ -14,7 +20,14 @@ use taskplace::domain::solve::{NoObserver, solve};
 use taskplace::domain::spec::JobSpec;
 use taskplace::experiments::EXPERIMENTS;
 
-const FIXTURE: &str = "tests/fixtures/paper_results.json";
+/// The fixture, and the `optimizer` object the experiments run with (none: the job defaults).
+const RUNS: [(&str, Option<&str>); 2] = [
+    (
+        "tests/fixtures/paper_results.json",
+        Some(r#"{"directions": 12, "restarts": 0, "share_k": false}"#),
+    ),
+    ("tests/fixtures/default_results.json", None),
+];
 
 /// FNV-1a over the bits of a sequence of numbers: a digest that changes with any bit of any of them.
 fn digest(values: impl IntoIterator<Item = f64>) -> String {
@@ -28,20 +41,28 @@ fn digest(values: impl IntoIterator<Item = f64>) -> String {
     format!("{h:016x}")
 }
 
-fn experiment(index: usize) -> Value {
-    let spec = JobSpec::from_json(EXPERIMENTS[index]).unwrap();
+fn experiment(index: usize, optimizer: Option<&str>) -> Value {
+    let mut job: Value = serde_json::from_str(EXPERIMENTS[index]).unwrap();
+    if let Some(o) = optimizer {
+        job["optimizer"] = serde_json::from_str(o).unwrap();
+    }
+    let spec = JobSpec::from_json(&job.to_string()).unwrap();
     let r = solve(&spec, &NoObserver).unwrap();
     let per_k: Vec<Value> = r
         .per_k
         .iter()
         .map(|k| {
-            json!({
+            let mut o = json!({
                 "k": k.k,
                 "placement": <[f64; 4]>::from(k.placement),
                 "f1": k.f1, "f2": k.f2, "f3": k.f3, "f4": k.f4, "s_e": k.s_e,
                 "cycles": k.cycles, "evaluations": k.evaluations,
                 "history": k.history.iter().map(|c| json!([c.cycle, c.f3, c.f4])).collect::<Vec<_>>(),
-            })
+            });
+            if let Some(from) = k.shared_from {
+                o["shared_from"] = json!(from);
+            }
+            o
         })
         .collect();
     let trajectory = digest(r.best.trajectory.iter().flat_map(|p| {
@@ -100,27 +121,29 @@ fn same_bits(a: &Value, b: &Value, path: &str) -> Result<(), String> {
 
 #[test]
 fn the_three_experiments_give_the_same_bits() {
-    let now = Value::Array((0..3).map(experiment).collect());
-    if std::env::var_os("UPDATE_PAPER_FIXTURE").is_some() {
-        std::fs::create_dir_all("tests/fixtures").unwrap();
-        std::fs::write(FIXTURE, serde_json::to_string_pretty(&now).unwrap() + "\n").unwrap();
-        return;
-    }
-    let before: Value = serde_json::from_str(&std::fs::read_to_string(FIXTURE).unwrap()).unwrap();
-    // The comparison itself must be able to fail: one bit off in one f3 is caught.
-    let mut tampered = before.clone();
-    let f3 = tampered[2]["per_k"][5]["f3"].as_f64().unwrap();
-    tampered[2]["per_k"][5]["f3"] = json!(f64::from_bits(f3.to_bits() + 1));
-    assert!(same_bits(&before, &tampered, "").is_err());
-    for (i, (b, n)) in before
-        .as_array()
-        .unwrap()
-        .iter()
-        .zip(now.as_array().unwrap())
-        .enumerate()
-    {
-        if let Err(e) = same_bits(b, n, &format!("experiment {}", i + 1)) {
-            panic!("the paper's results moved: {e}");
+    for (fixture, optimizer) in RUNS {
+        let now = Value::Array((0..3).map(|i| experiment(i, optimizer)).collect());
+        if std::env::var_os("UPDATE_PAPER_FIXTURE").is_some() {
+            std::fs::create_dir_all("tests/fixtures").unwrap();
+            std::fs::write(fixture, serde_json::to_string_pretty(&now).unwrap() + "\n").unwrap();
+            continue;
+        }
+        let before: Value = serde_json::from_str(&std::fs::read_to_string(fixture).unwrap()).unwrap();
+        // The comparison itself must be able to fail: one bit off in one f3 is caught.
+        let mut tampered = before.clone();
+        let f3 = tampered[2]["per_k"][5]["f3"].as_f64().unwrap();
+        tampered[2]["per_k"][5]["f3"] = json!(f64::from_bits(f3.to_bits() + 1));
+        assert!(same_bits(&before, &tampered, "").is_err());
+        for (i, (b, n)) in before
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(now.as_array().unwrap())
+            .enumerate()
+        {
+            if let Err(e) = same_bits(b, n, &format!("{fixture}, experiment {}", i + 1)) {
+                panic!("the paper's results moved: {e}");
+            }
         }
     }
 }

@@ -17,7 +17,9 @@ use super::dynamics::DynamicsModel;
 use super::error::DomainError;
 use super::kinematics::{ManipulabilityKind, forward};
 use super::objective::{Evaluation, PlacementProblem, Reference, Workspace};
-use super::optimizer::{self, Bounds, OptimizeError, Sample, SearchEvent, SearchPhase, feasibility_search, tunneling};
+use super::optimizer::{
+    self, Bounds, OptimizeError, Sample, SearchEvent, SearchPhase, TunnelingOptions, feasibility_search, tunneling,
+};
 use super::robot::{Chain, Motion};
 use super::spec::{JobSpec, OptimizerSettings, ValidJob};
 use super::spline::TaskSpline;
@@ -31,6 +33,7 @@ pub enum Phase {
     /// Looking for a feasible reference placement (only when the initial one is infeasible).
     Feasibility,
     Minimization,
+    /// The tunneling phase, and the restarts that continue it where it found nothing (issue 12).
     Tunneling,
 }
 
@@ -141,8 +144,9 @@ pub struct KOptimum {
     /// (and, where β's box is the full circle and joint 1 has no limits, β was held at the reference's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rotations: Option<RotationFamily>,
-    /// With `optimizer.share_k`, the k whose search found this placement, where it is not this k's own
-    /// (whose search, as `cycles`, `evaluations`, `termination` and `history` say, ended higher).
+    /// With `optimizer.share_k`, the k whose search saw the point this optimum was refined from, where
+    /// that beat this k's own search (which ended higher, as `cycles`, `termination` and `history` say;
+    /// `evaluations` counts the refinement too).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shared_from: Option<f64>,
 }
@@ -165,7 +169,8 @@ pub struct RotationFamily {
 pub enum Termination {
     /// `optimizer.patience` cycles in a row without improvement (the paper's rule).
     Patience,
-    /// No tunneling start direction led to a point at least as good as the last minimum.
+    /// No tunneling start direction led to a point at least as good as the last minimum, and no restart
+    /// (`optimizer.restarts`) to a lower one.
     NoTunnelPoint,
     /// `optimizer.max_cycles` reached.
     #[serde(alias = "cycle_cap")]
@@ -229,11 +234,12 @@ pub struct SolveResult {
 /// number of threads.
 pub fn solve(spec: &JobSpec, observer: &dyn Observer) -> Result<SolveResult, DomainError> {
     let prepared = prepare(spec, observer)?;
-    let per_k: Vec<Result<KOptimum, DomainError>> = (0..prepared.k_count())
+    let per_k: Vec<Result<KOutcome, DomainError>> = (0..prepared.k_count())
         .into_par_iter()
         .map(|k_index| prepared.run_k(k_index, observer))
         .collect();
-    prepared.finish(per_k.into_iter().collect::<Result<Vec<_>, _>>()?)
+    let per_k = per_k.into_iter().collect::<Result<Vec<_>, _>>()?;
+    prepared.finish(per_k)
 }
 
 /// The first unit of work of a job: validation and the reference placement f1⁰, f2⁰ (METHOD §6), searched
@@ -328,13 +334,14 @@ impl Prepared {
     }
 
     /// The global optimum of f3 for the k at `k_index` (Eq. 10, METHOD §7); reports its cycles and then
-    /// its `KDone` to the observer.
-    pub fn run_k(&self, k_index: usize, observer: &dyn Observer) -> Result<KOptimum, DomainError> {
-        let opt = self
+    /// its `KDone` to the observer. With `optimizer.share_k`, the outcome also carries what the search saw
+    /// for every other k.
+    pub fn run_k(&self, k_index: usize, observer: &dyn Observer) -> Result<KOutcome, DomainError> {
+        let outcome = self
             .k_run(observer)
             .optimise(k_index, self.ks[k_index], &|| observer.cancelled())?;
-        observer.on_progress(&Progress::KDone(opt.clone()));
-        Ok(opt)
+        observer.on_progress(&Progress::KDone(outcome.optimum.clone()));
+        Ok(outcome)
     }
 
     /// The optimum of a k whose search did not end (the job was cancelled or timed out while it ran),
@@ -371,6 +378,7 @@ impl Prepared {
 
     fn k_run<'a>(&'a self, observer: &'a dyn Observer) -> KRun<'a> {
         KRun {
+            ks: &self.ks,
             problem: &self.problem,
             reference: &self.reference,
             r: self.normalisation(),
@@ -382,13 +390,63 @@ impl Prepared {
         }
     }
 
-    /// The job's result from every k's optimum (in k order): the one with the lowest f4 (Eq. 15), with its
-    /// trajectory.
-    pub fn finish(&self, per_k: Vec<KOptimum>) -> Result<SolveResult, DomainError> {
-        let per_k = if self.settings.share_k {
-            share_optima(&per_k, &self.normalisation(), self.settings.options.improvement)
+    /// `optimizer.share_k` (beyond the paper; issue 12) for the k at `k_index`: the best point, by this k's
+    /// f3 (Eq. 10), that any k's search evaluated, where it is lower than this k's own optimum by more than
+    /// the optimiser's `improvement` (the first k's on a tie), refined by a minimisation phase from there
+    /// within what is left of this k's evaluation cap. f1 and f2 depend on the placement alone, so every
+    /// search's evaluations score every k at no cost. The k keeps its own search's record (cycles,
+    /// termination, history) and counts the refinement's evaluations; `shared_from` names the k whose
+    /// search found the start.
+    fn share(&self, k_index: usize, per_k: &[KOutcome]) -> KOptimum {
+        let own = &per_k[k_index].optimum;
+        let k = self.ks[k_index];
+        let threshold = own.f3 - self.settings.options.improvement * (1.0 + own.f3.abs());
+        let start = per_k
+            .iter()
+            .filter_map(|o| o.seen(k_index, k, &self.normalisation()).map(|a| (a, o.optimum.k)))
+            .filter(|(a, _)| a.f3 < threshold)
+            .min_by(|a, b| a.0.f3.total_cmp(&b.0.f3));
+        let Some((start, from)) = start else {
+            return own.clone();
+        };
+        let run = self.k_run(&NoObserver);
+        let mut ws = Workspace::new(&self.problem);
+        let stop_at_miss = self.settings.options.penalty == f64::INFINITY;
+        let mut objective = |x: &[f64; 4]| run.sample(&Placement::from(*x), k, &mut ws, stop_at_miss).0;
+        let budget = self.settings.options.max_evaluations.saturating_sub(own.evaluations);
+        // The start was evaluated (feasible) by its search: with no budget left it stands as it is.
+        let (placement, evaluations) = match optimizer::local_minimum(
+            &mut objective,
+            start.placement.into(),
+            self.bounds,
+            &self.settings.options.local,
+            budget,
+            &|| false,
+        ) {
+            Ok((x, _, used)) => (Placement::from(x), used),
+            Err(_) => (start.placement, 0),
+        };
+        let found = Found {
+            placement,
+            cycles: own.cycles,
+            evaluations: own.evaluations + evaluations,
+            termination: own.termination,
+            history: own.history.clone(),
+        };
+        KOptimum {
+            shared_from: Some(from),
+            ..run.optimum(k_index, k, found, &mut ws)
+        }
+    }
+
+    /// The job's result from every k's outcome (in k order): the optimum with the lowest f4 (Eq. 15), with
+    /// its trajectory; with `optimizer.share_k`, each k's optimum first refined from the best point any
+    /// k's search saw for it ([`Prepared::share`]).
+    pub fn finish(&self, per_k: Vec<KOutcome>) -> Result<SolveResult, DomainError> {
+        let per_k: Vec<KOptimum> = if self.settings.share_k {
+            (0..per_k.len()).map(|i| self.share(i, &per_k)).collect()
         } else {
-            per_k
+            per_k.into_iter().map(|o| o.optimum).collect()
         };
         // Lowest f4; the first such k on a tie, so that the choice does not depend on the schedule.
         let best = per_k
@@ -467,24 +525,22 @@ fn reference(
             }
         };
         let cancelled = || observer.cancelled();
-        let (x, _, evaluations) = feasibility_search(
-            &mut obj,
-            initial.into(),
-            bounds,
-            &settings.options,
-            &mut rng,
-            &cancelled,
-        )
-        .map_err(|e| match e {
-            // Nowhere feasible: say where the search got closest and what fails there.
-            OptimizeError::Infeasible { point: Some(p), .. } if p.len() == 4 => {
-                DomainError::InfeasibleEverywhere(Box::new(InfeasibleEverywhere::at(
-                    problem,
-                    Placement::from([p[0], p[1], p[2], p[3]]),
-                )))
-            }
-            e => optimize_error(e, "reference"),
-        })?;
+        // Its own start directions (3 per coordinate), whatever the k searches use: it has no restarts.
+        let opts = TunnelingOptions {
+            directions: TunnelingOptions::default().directions,
+            ..settings.options
+        };
+        let (x, _, evaluations) = feasibility_search(&mut obj, initial.into(), bounds, &opts, &mut rng, &cancelled)
+            .map_err(|e| match e {
+                // Nowhere feasible: say where the search got closest and what fails there.
+                OptimizeError::Infeasible { point: Some(p), .. } if p.len() == 4 => {
+                    DomainError::InfeasibleEverywhere(Box::new(InfeasibleEverywhere::at(
+                        problem,
+                        Placement::from([p[0], p[1], p[2], p[3]]),
+                    )))
+                }
+                e => optimize_error(e, "reference"),
+            })?;
         let placement = Placement::from(x);
         let e = problem.evaluate(&placement, &mut ws);
         // One event for the whole search, before any k runs: f3 carries the violation reached (0), and f4 the
@@ -522,6 +578,8 @@ fn reference(
 
 /// What one k's global search needs.
 struct KRun<'a> {
+    /// Every k of the job (for what a search sees with `optimizer.share_k`).
+    ks: &'a [f64],
     problem: &'a PlacementProblem,
     reference: &'a ReferenceResult,
     r: Reference,
@@ -533,8 +591,40 @@ struct KRun<'a> {
 }
 
 impl KRun<'_> {
-    fn optimise(&self, k_index: usize, k: f64, cancelled: &dyn Fn() -> bool) -> Result<KOptimum, DomainError> {
+    /// A placement's sample for the search of `k`, with its evaluation where it is feasible. With
+    /// `stop_at_miss`, an infeasible placement's evaluation stops at its first missed sample.
+    fn sample(&self, x: &Placement, k: f64, ws: &mut Workspace, stop_at_miss: bool) -> (Sample, Option<Evaluation>) {
+        let e = if stop_at_miss {
+            match self.problem.evaluate_until_miss(x, ws) {
+                Ok(e) => e,
+                Err(m) => {
+                    let miss = Sample {
+                        value: f64::INFINITY,
+                        violation: m.violation(),
+                    };
+                    return (miss, None);
+                }
+            }
+        } else {
+            self.problem.evaluate(x, ws)
+        };
+        let f3 = e.f3(k, &self.r);
+        let sample = Sample {
+            value: f3,
+            violation: e.violation(),
+        };
+        (sample, (e.feasible && f3.is_finite()).then_some(e))
+    }
+
+    fn optimise(&self, k_index: usize, k: f64, cancelled: &dyn Fn() -> bool) -> Result<KOutcome, DomainError> {
         let mut ws = Workspace::new(self.problem);
+        // With share_k, the best feasible point seen for each k of the job (allocated here, once: the
+        // objective below only overwrites its slots).
+        let mut seen: Vec<Option<Seen>> = if self.settings.share_k {
+            vec![None; self.ks.len()]
+        } else {
+            Vec::new()
+        };
         let r = self.r;
         // f4 of the best feasible point so far, kept beside the optimiser's own record of that point
         // (same rule: feasible, strictly lower f3) so that each cycle's event can carry it.
@@ -546,27 +636,19 @@ impl KRun<'_> {
         let stop_at_miss = self.settings.options.penalty == f64::INFINITY;
         let mut obj = |x: &[f64; 4]| {
             let x = Placement::from(*x);
-            let e = if stop_at_miss {
-                match self.problem.evaluate_until_miss(&x, &mut ws) {
-                    Ok(e) => e,
-                    Err(m) => {
-                        return Sample {
-                            value: f64::INFINITY,
-                            violation: m.violation(),
-                        };
+            let (sample, feasible) = self.sample(&x, k, &mut ws, stop_at_miss);
+            if let Some(e) = feasible {
+                if sample.value < best.get().0 {
+                    best.set((sample.value, e.f4(&r)));
+                }
+                for (slot, &kj) in seen.iter_mut().zip(self.ks) {
+                    let f3 = e.f3(kj, &r);
+                    if slot.is_none_or(|s| f3 < s.f3) {
+                        *slot = Some(Seen { placement: x, f3 });
                     }
                 }
-            } else {
-                self.problem.evaluate(&x, &mut ws)
-            };
-            let f3 = e.f3(k, &r);
-            if e.feasible && f3.is_finite() && f3 < best.get().0 {
-                best.set((f3, e.f4(&r)));
             }
-            Sample {
-                value: f3,
-                violation: e.violation(),
-            }
+            sample
         };
         let mut history = Vec::new();
         // One iteration event per accepted step and per cycle end, carrying the best placement so far.
@@ -618,7 +700,10 @@ impl KRun<'_> {
             termination: result.termination.into(),
             history,
         };
-        Ok(self.optimum(k_index, k, found, &mut ws))
+        Ok(KOutcome {
+            optimum: self.optimum(k_index, k, found, &mut ws),
+            seen,
+        })
     }
 
     /// A k's optimum from the best placement its search found: its objectives, base pose and rotation
@@ -662,12 +747,26 @@ impl KRun<'_> {
     }
 }
 
-/// `optimizer.share_k` (beyond the paper; issue 12): each k's optimum becomes the best, by its own f3
-/// (Eq. 10), of every k's optimum, where that is lower than its own by more than the optimiser's
-/// `improvement` (the first such k on a tie). f1 and f2 depend on the placement alone, so this costs no
-/// evaluation; the k keeps its own search's record (cycles, evaluations, termination, history).
-fn share_optima(own: &[KOptimum], r: &Reference, improvement: f64) -> Vec<KOptimum> {
-    let f3 = |o: &KOptimum, k: f64| {
+/// One k's unit of work as the job layer keeps it: the k's optimum and, with `optimizer.share_k`, the
+/// best feasible point its search evaluated for each k of the job (by k index), which
+/// [`Prepared::finish`] shares. Stored as JSON; an outcome stored as a bare `KOptimum` (before issue 12's
+/// sharing) reads with nothing seen.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct KOutcome {
+    #[serde(flatten)]
+    pub optimum: KOptimum,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub seen: Vec<Option<Seen>>,
+}
+
+impl KOutcome {
+    /// The best point this search saw for the k at `k_index`: from its record, or, where it kept none
+    /// (stored before it did), its own optimum scored with that k's f3.
+    fn seen(&self, k_index: usize, k: f64, r: &Reference) -> Option<Seen> {
+        if !self.seen.is_empty() {
+            return self.seen.get(k_index).copied().flatten();
+        }
+        let o = &self.optimum;
         let e = Evaluation {
             f1: o.f1,
             f2: o.f2,
@@ -677,32 +776,18 @@ fn share_optima(own: &[KOptimum], r: &Reference, improvement: f64) -> Vec<KOptim
             s_t: o.s_t.unwrap_or(0.0),
             feasible: true,
         };
-        e.f3(k, r)
-    };
-    own.iter()
-        .map(|mine| {
-            let threshold = mine.f3 - improvement * (1.0 + mine.f3.abs());
-            let better = own
-                .iter()
-                .map(|o| (f3(o, mine.k), o))
-                .filter(|(v, _)| *v < threshold)
-                .min_by(|a, b| a.0.total_cmp(&b.0));
-            match better {
-                Some((value, found)) => KOptimum {
-                    k_index: mine.k_index,
-                    k: mine.k,
-                    f3: value,
-                    cycles: mine.cycles,
-                    evaluations: mine.evaluations,
-                    termination: mine.termination,
-                    history: mine.history.clone(),
-                    shared_from: Some(found.k),
-                    ..found.clone()
-                },
-                None => mine.clone(),
-            }
+        Some(Seen {
+            placement: o.placement,
+            f3: e.f3(k, r),
         })
-        .collect()
+    }
+}
+
+/// A feasible placement a search evaluated, with its f3 for one k.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Seen {
+    pub placement: Placement,
+    pub f3: f64,
 }
 
 /// What a k's search found, and how it ended.
@@ -759,7 +844,7 @@ mod tests {
     #[test]
     fn an_interrupted_k_is_its_best_placement_evaluated_again() {
         let p = prepare(&job(|_| {}), &NoObserver).unwrap();
-        let full = p.run_k(1, &NoObserver).unwrap();
+        let full = p.run_k(1, &NoObserver).unwrap().optimum;
         // What the job layer hands over for a k its events show at the optimum's placement: the same
         // numbers, bit for bit, with the termination that stopped it.
         let cut = p.interrupted_optimum(
@@ -905,15 +990,17 @@ mod tests {
 
     #[test]
     fn shared_optima_are_never_worse_and_say_where_they_come_from() {
-        // Experiment 2 at seed 4: k = 0.6, 0.7 and 0.9 end their own searches 0.9 % to 2.0 % above k = 0.8's
-        // optimum, scored with their own f3 (issue 12, `examples/seeds.rs`).
+        // Experiment 2 at seed 4 with the paper's method otherwise (12 start directions, no restarts): k = 0.6,
+        // 0.7 and 0.9 end their own searches 0.9 % to 2.0 % above k = 0.8's optimum, scored with their own f3
+        // (issue 12, `examples/seeds.rs`).
         let mut v: serde_json::Value = serde_json::from_str(crate::experiments::EXPERIMENTS[1]).unwrap();
-        v["optimizer"]["seed"] = 4.into();
+        v["optimizer"] = serde_json::json!({"seed": 4, "directions": 12, "restarts": 0, "share_k": false});
         let own = solve(&from_json_value(v.clone()).unwrap(), &NoObserver).unwrap();
         v["optimizer"]["share_k"] = true.into();
-        let spec = from_json_value(v).unwrap();
+        let spec: JobSpec = from_json_value(v).unwrap();
         let shared = solve(&spec, &NoObserver).unwrap();
         let problem = spec.problem().unwrap();
+        let cap = spec.optimizer_settings().unwrap().options.max_evaluations;
         let mut ws = Workspace::new(&problem);
         let r = Reference {
             f1: shared.reference.f1,
@@ -926,34 +1013,83 @@ mod tests {
                 continue;
             };
             moved += 1;
-            let donor = own.per_k.iter().find(|o| o.k == from).unwrap();
             assert_ne!(from, a.k);
-            assert_eq!(b.placement, donor.placement);
-            assert!(b.f3 < a.f3, "k = {}: {} is not below its own {}", a.k, b.f3, a.f3);
-            // The shared placement evaluated afresh, with this k's weights.
+            assert!(
+                b.f3 < a.f3 * (1.0 - 1e-4),
+                "k = {}: {} is not below its own {}",
+                a.k,
+                b.f3,
+                a.f3
+            );
+            // The refined placement evaluated afresh, with this k's weights.
             let e = problem.evaluate(&b.placement, &mut ws);
             assert!(e.feasible);
             assert_eq!((e.f1, e.f2, e.f3(b.k, &r), e.f4(&r)), (b.f1, b.f2, b.f3, b.f4));
-            // The k's own search is still what its record says.
+            // The k's own search is still what its record says; the refinement adds its evaluations.
             assert_eq!(
-                (b.k_index, b.cycles, b.evaluations, b.termination, &b.history),
-                (a.k_index, a.cycles, a.evaluations, a.termination, &a.history)
+                (b.k_index, b.cycles, b.termination, &b.history),
+                (a.k_index, a.cycles, a.termination, &a.history)
             );
+            assert!(b.evaluations > a.evaluations && b.evaluations <= cap, "k = {}", b.k);
         }
-        assert!(moved >= 3, "only {moved} k values took another k's optimum");
-        // No k's optimum is beaten, by its own f3, by another k's.
+        assert!(moved >= 3, "only {moved} k values took another k's find");
+        // No k's optimum is beaten, by its own f3, by another k's: each search saw its own optimum, and the
+        // refinement only descends.
         for b in &shared.per_k {
             for o in &own.per_k {
                 let e = problem.evaluate(&o.placement, &mut ws);
-                assert!(
-                    e.f3(b.k, &r) >= b.f3 * (1.0 - 1e-6),
-                    "k = {}: k = {} scores lower",
-                    b.k,
-                    o.k
-                );
+                assert!(e.f3(b.k, &r) >= b.f3, "k = {}: k = {}'s optimum scores lower", b.k, o.k);
             }
         }
         assert!(shared.best.optimum.f4 <= own.best.optimum.f4);
+    }
+
+    #[test]
+    fn a_k_outcome_stored_before_sharing_still_reads_and_shares() {
+        let p = prepare(
+            &job(|v| v["optimizer"] = serde_json::json!({"share_k": true})),
+            &NoObserver,
+        )
+        .unwrap();
+        let outcome = p.run_k(1, &NoObserver).unwrap();
+        assert_eq!(outcome.seen.len(), 3, "one slot per k of the job");
+        // What the store keeps reads back bit for bit.
+        let back: KOutcome = serde_json::from_value(serde_json::to_value(&outcome).unwrap()).unwrap();
+        assert_eq!(back, outcome);
+        // A bare KOptimum (a unit stored before issue 12's sharing) is an outcome that saw only its optimum.
+        let bare: KOutcome = serde_json::from_value(serde_json::to_value(&outcome.optimum).unwrap()).unwrap();
+        assert_eq!((&bare.optimum, bare.seen.len()), (&outcome.optimum, 0));
+        let r = p.normalisation();
+        for (i, &k) in p.ks.iter().enumerate() {
+            let from_bare = bare.seen(i, k, &r).unwrap();
+            assert_eq!(from_bare.placement, outcome.optimum.placement);
+            // The optimum is among what the search saw: its record is never worse for any k.
+            assert!(outcome.seen(i, k, &r).unwrap().f3 <= from_bare.f3, "k = {k}");
+        }
+    }
+
+    #[test]
+    fn restarts_find_the_k0_basin_the_tunneling_misses_and_only_extend_the_search() {
+        // Experiment 1, k = 0, two start directions: the tunneling phase alone ends at 0.1896 (f1 = 0.086);
+        // a local search from a random feasible placement reaches the near-singular basin at 0.1454
+        // (f1 = 0.010) 39 times in 100 (issue 12).
+        let run = |restarts: u32| {
+            let mut v: serde_json::Value = serde_json::from_str(crate::experiments::EXPERIMENTS[0]).unwrap();
+            v["k"] = serde_json::json!([0.0]);
+            v["optimizer"] = serde_json::json!({"directions": 2, "restarts": restarts, "share_k": false});
+            solve(&from_json_value(v).unwrap(), &NoObserver)
+                .unwrap()
+                .per_k
+                .remove(0)
+        };
+        let (alone, restarted) = (run(0), run(4));
+        assert!(alone.f3 > 0.18, "{}", alone.f3);
+        assert!(restarted.f3 < 0.1455, "{}", restarted.f3);
+        // Restarts run only where the search would have stopped: until then it is the same search.
+        assert_eq!(alone.termination, Termination::NoTunnelPoint);
+        assert!(restarted.history.len() > alone.history.len());
+        assert_eq!(restarted.history[..alone.history.len()], alone.history[..]);
+        assert!(restarted.evaluations > alone.evaluations);
     }
 
     #[test]
@@ -1077,7 +1213,14 @@ mod tests {
                 o.f4
             );
             assert_eq!(o.history.len() as u32, o.cycles);
-            assert_eq!(o.history.last().unwrap().f3, o.f3);
+            // The k's own search ends at the best point it evaluated: its last cycle's, or a restart's that
+            // is lower by less than the optimiser's `improvement` (which starts no cycle). A k that
+            // continued from a point another k's search saw (share_k, the default) may end lower still.
+            let last = o.history.last().unwrap().f3;
+            assert!(o.f3 <= last, "k = {}", o.k);
+            if o.shared_from.is_none() {
+                assert!(o.f3 >= last - 1e-6 * (1.0 + last), "k = {}: {} below {last}", o.k, o.f3);
+            }
             assert!(o.history.windows(2).all(|w| w[1].f3 <= w[0].f3));
             // f3 of the optimum is no worse than at the reference (where it is exactly 1).
             assert!(o.f3 <= 1.0);
@@ -1109,8 +1252,11 @@ mod tests {
             // Every accepted step is reported, numbered with the cycle ends in the order of the search.
             assert!(its.len() > ends.len(), "{} events for {} cycles", its.len(), ends.len());
             assert!(its.iter().enumerate().all(|(n, i)| i.step == n as u64 + 1));
-            // The best f4 so far of this k reaches the optimum's at the last cycle end.
-            assert_eq!(ends.last().unwrap().f4, o.f4);
+            // The best f4 so far of this k reaches its own search's optimum by its last event: the last cycle
+            // end, or a restart's step after it.
+            if o.shared_from.is_none() {
+                assert_eq!(its.last().unwrap().f4, o.f4, "k = {}", o.k);
+            }
         }
     }
 

@@ -122,16 +122,37 @@ pub struct OptimizerSpec {
     /// Pole strength η of Eq. 14 (> 1); raised automatically where the step away from x* does not descend.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eta: Option<f64>,
-    /// Number of start directions of each tunneling phase.
+    /// Number of start directions of each tunneling phase of the k searches (default 2, as ± pairs; 12, 3
+    /// per coordinate, before issue 12's restarts and sharing made the search reliable at less cost). The
+    /// reference's feasibility search, where the initial placement is infeasible, keeps 12.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub directions: Option<u32>,
-    /// Beyond the paper: once every k's own search has ended, score each k's optimum with every k's f3
-    /// (their f1 and f2 are known: no evaluation) and give each k the best of them; a k whose placement
-    /// another k's search found says so in `shared_from`. Never worse than the independent runs, and better
-    /// where a k's own search missed a basin another k found. Default false: the paper's independent runs.
+    /// Beyond the paper: every k's search scores each placement it evaluates with every k's f3 (f1 and f2
+    /// depend on the placement alone); once all have ended, each k whose own optimum is beaten by a point
+    /// another k's search saw continues from that point with a minimisation phase, and says so in
+    /// `shared_from`. Never worse than the independent runs. Default true; false gives the paper's
+    /// independent runs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub share_k: Option<bool>,
+    /// Beyond the paper: once a tunneling phase finds nothing, this many local searches from random
+    /// feasible placements, one after another; the first that ends lower than the best so far starts the
+    /// next cycle. Finds narrow basins the tunneling phase reaches only by chance. Default 4; 0 gives the
+    /// paper's tunneling alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub restarts: Option<u32>,
 }
+
+/// A job's optimiser defaults where they differ from the tunneling algorithm's own (the paper's
+/// method: 3 start directions per coordinate, no restarts, independent k values). Measured on the
+/// paper's three experiments at 8 seeds each (issue 12; `examples/seeds.rs`, README "Restarts and
+/// sharing"): the mean excess of a k's f3 over the best any run found falls from 5.9e-4 to 5.0e-6 (and
+/// for k = 0 from 6.0e-2 to 1.1e-2) with 30 % fewer evaluations; at the default seed no k ends higher
+/// than with the paper's defaults by more than 1e-4.
+pub const JOB_DIRECTIONS: u32 = 2;
+/// See [`JOB_DIRECTIONS`].
+pub const JOB_RESTARTS: u32 = 4;
+/// See [`JOB_DIRECTIONS`].
+pub const JOB_SHARE_K: bool = true;
 
 /// Default seed of the tunneling start directions.
 pub const DEFAULT_SEED: u64 = 2010;
@@ -183,13 +204,12 @@ impl OptimizerSpec {
             o.max_eta = o.max_eta.max(eta + (o.max_eta - o.eta));
             o.eta = eta;
         }
-        if let Some(d) = range("directions", self.directions, 1, 64)? {
-            o.directions = d as usize;
-        }
+        o.directions = range("directions", self.directions, 1, 64)?.unwrap_or(JOB_DIRECTIONS) as usize;
+        o.restarts = range("restarts", self.restarts, 0, 64)?.unwrap_or(JOB_RESTARTS);
         Ok(OptimizerSettings {
             options: o,
             seed: self.seed.unwrap_or(DEFAULT_SEED),
-            share_k: self.share_k.unwrap_or(false),
+            share_k: self.share_k.unwrap_or(JOB_SHARE_K),
         })
     }
 }
@@ -534,6 +554,7 @@ mod tests {
             ("eta", serde_json::json!(1.0)),
             ("eta", serde_json::json!(25.0)),
             ("directions", serde_json::json!(0)),
+            ("restarts", serde_json::json!(65)),
         ] {
             let mut v: serde_json::Value = serde_json::from_str(EXP3).unwrap();
             v["optimizer"] = serde_json::json!({ field: value });

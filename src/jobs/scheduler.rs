@@ -365,7 +365,7 @@ mod tests {
     use super::*;
     use crate::domain::DomainError;
     use crate::domain::error::from_json_value;
-    use crate::domain::solve::{self, KOptimum, NoObserver, SolveResult};
+    use crate::domain::solve::{self, KOutcome, NoObserver, SolveResult};
     use crate::domain::spec::JobSpec;
 
     fn exp1(k: serde_json::Value, optimizer: serde_json::Value) -> JobSpec {
@@ -428,7 +428,7 @@ mod tests {
                 on(s, job, &obs, move |o| p.run_k(k, o))
             })
             .collect();
-        let per_k: Vec<std::thread::Result<Result<KOptimum, DomainError>>> =
+        let per_k: Vec<std::thread::Result<Result<KOutcome, DomainError>>> =
             ks.into_iter().map(|rx| rx.recv().unwrap()).collect();
         let mut optima = Vec::new();
         for r in per_k {

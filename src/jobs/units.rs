@@ -28,7 +28,7 @@ use super::model::{EventKind, JobProgress, NewEvent, Outcome};
 use super::run::{self, JobObserver, ProgressTracker};
 use crate::domain::DomainError;
 use crate::domain::error::from_json_value;
-use crate::domain::solve::{self, KOptimum, NoObserver, Observer, Prepared, Progress, Termination};
+use crate::domain::solve::{self, KOutcome, NoObserver, Observer, Prepared, Progress, Termination};
 use crate::domain::spec::JobSpec;
 use crate::store::{ClaimedUnit, UnitOutcome};
 
@@ -355,7 +355,7 @@ pub(super) async fn await_units(
     for o in outcomes.into_iter().flatten() {
         match o {
             UnitOutcome::Failed(f) => return Some(Outcome::Failed(f)),
-            UnitOutcome::Done(v) => match serde_json::from_value::<KOptimum>(v) {
+            UnitOutcome::Done(v) => match serde_json::from_value::<KOutcome>(v) {
                 Ok(k) => per_k.push(k),
                 Err(e) => {
                     return Some(Outcome::Failed(run::internal(format!(

@@ -28,7 +28,9 @@ fn chatty_job() -> Value {
         "epsilon": 0.001,
         "k": (0..=100).map(|i| i as f64 / 100.0).collect::<Vec<_>>(),
         "bounds": {"beta": [-0.5, 0.5], "dx": [-0.1, 0.1], "dy": [-0.1, 0.1], "dz": [-0.1, 0.1]},
-        "optimizer": {"max_cycles": 100, "patience": 1000, "seed": 1}
+        // The paper's tunneling (12 start directions): on this flat landscape every phase tunnels, so each
+        // k runs its 100 cycles.
+        "optimizer": {"max_cycles": 100, "patience": 1000, "seed": 1, "directions": 12, "restarts": 0}
     })
 }
 

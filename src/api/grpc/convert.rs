@@ -286,6 +286,9 @@ pub fn job_json(j: &pb::JobSpec) -> Result<Value, SpecError> {
         if let Some(v) = o.share_k {
             om.insert("share_k".into(), json!(v));
         }
+        if let Some(v) = o.restarts {
+            om.insert("restarts".into(), json!(v));
+        }
         m.insert("optimizer".into(), Value::Object(om));
     }
     if let Some(l) = &j.limits {
@@ -482,6 +485,7 @@ pub fn pb_job_spec(s: &JobSpec) -> pb::JobSpec {
             eta: o.eta,
             directions: o.directions,
             share_k: o.share_k,
+            restarts: o.restarts,
         }),
         limits: s.limits.map(|l| pb::Limits {
             velocity: l.velocity,

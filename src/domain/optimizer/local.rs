@@ -75,13 +75,15 @@ pub(crate) fn quasi_newton_direction<const D: usize>(
 }
 
 /// The phase on already-counted evaluations. `u0` must be acceptable to `mode` (feasible for
-/// `Constrained`).
+/// `Constrained`). Its accepted steps are reported as steps of `phase`: a restart's local search belongs
+/// to the tunneling phase it continues.
 pub(crate) fn minimize<const D: usize, O: Objective<D>>(
     c: &mut Counted<'_, D, O>,
     u0: Point<D>,
     s0: Sample,
     mode: Mode,
     opts: &LocalOptions,
+    phase: SearchPhase,
 ) -> Result<(Point<D>, Sample), Flow<D>> {
     let Some(mut f) = mode.local_score(&s0) else {
         return Ok((u0, s0));
@@ -130,7 +132,7 @@ pub(crate) fn minimize<const D: usize, O: Objective<D>>(
             h = identity();
             continue;
         };
-        c.accepted(mode, SearchPhase::Minimization);
+        c.accepted(mode, phase);
         let gt = fd_gradient(&t, ft, opts.fd_step, &free, |p| {
             c.probe(p, mode).map(|sp| mode.local_score(&sp))
         })?;
@@ -176,7 +178,14 @@ pub fn local_minimum<const D: usize, O: Objective<D>>(
         if !s0.feasible() {
             return Err(Flow::Interrupt(Interrupt::EvaluationCap));
         }
-        minimize(&mut c, u0, s0, Mode::Constrained { penalty: 0.0 }, opts)
+        minimize(
+            &mut c,
+            u0,
+            s0,
+            Mode::Constrained { penalty: 0.0 },
+            opts,
+            SearchPhase::Minimization,
+        )
     })();
     match run {
         Err(Flow::Interrupt(Interrupt::Cancelled)) => Err(OptimizeError::Cancelled),

@@ -65,6 +65,9 @@ pub struct TunnelingOptions {
     pub max_tunnel_iterations: u32,
     /// Movable poles per start direction.
     pub movable_poles: u32,
+    /// Local searches from random feasible points once a tunneling phase finds nothing (0: the paper's
+    /// tunneling alone). See [`restart`].
+    pub restarts: u32,
     /// Weight of the violation in the tunneling phase; infinite (the default) rejects infeasible points
     /// there as the minimisation phase does. For the placement problem an infeasible point costs about ten
     /// feasible ones (the IK runs to its iteration cap at every unreachable sample), so a search that
@@ -88,6 +91,7 @@ impl Default for TunnelingOptions {
             tunnel_step: 0.05,
             max_tunnel_iterations: 10,
             movable_poles: 1,
+            restarts: 0,
             penalty: f64::INFINITY,
             improvement: 1e-6,
             local: LocalOptions::default(),
@@ -115,7 +119,7 @@ pub struct CycleReport<const D: usize> {
 pub enum Termination {
     /// `patience` consecutive cycles without improvement.
     Patience,
-    /// No start direction led to a point at least as good as x*.
+    /// No start direction led to a point at least as good as x*, and no restart to a lower minimum.
     NoTunnelPoint,
     CycleCap,
     EvaluationCap,
@@ -392,7 +396,7 @@ fn feasibility<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
         if s.feasible() {
             return Ok(Some((u, s)));
         }
-        match minimize(c, u, s, mode, &opts.local) {
+        match minimize(c, u, s, mode, &opts.local, SearchPhase::Minimization) {
             Ok((ul, sl)) => (u, s) = (ul, sl),
             Err(Flow::Reached(ur, sr)) => (u, s) = (ur, sr),
             Err(Flow::Interrupt(i)) => return Err(i),
@@ -414,6 +418,75 @@ fn feasibility<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
     }
     Ok(s.feasible().then_some((u, s)))
 }
+
+/// The restart stage (beyond the paper; issue 12): once a tunneling phase has found nothing, local
+/// minimisations from `opts.restarts` random feasible points of the box, one after another; the first
+/// that ends lower than `level` (by more than `improvement`) starts the next cycle. Ok(None) when none
+/// does: the search then ends as the paper's does. The local searches' steps are reported as steps of the
+/// tunneling phase whose work they continue (the cycle whose minimum they try to leave).
+///
+/// Why: the tunneling phase only looks for points at least as good as x*, from x*'s neighbourhood
+/// outwards, so a basin that is narrow at x*'s level but wide above it (the paper's k = 0 optima lie at
+/// near-singular placements) is found only by chance. A local search from anywhere in its wide part
+/// slides into it: from uniform random feasible starts, 39 of 100 local searches reach experiment 1's
+/// k = 0 optimum, which its tunneling finds at 17 of 32 seeds. Random starts beat the best of several
+/// random points by value, which lean away from such basins (measured: README, "Restarts").
+fn restart<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
+    c: &mut Counted<'_, D, O>,
+    mode: Mode,
+    level: f64,
+    opts: &TunnelingOptions,
+    rng: &mut R,
+) -> Result<Option<(Point<D>, Sample)>, Interrupt> {
+    let free = c.free();
+    let threshold = level - opts.improvement * (1.0 + level.abs());
+    let mut started = 0;
+    // Most of the box may be infeasible (experiment 1: 85 % of it); an infeasible point costs one
+    // evaluation that stops at its first missed sample.
+    for _ in 0..RESTART_DRAWS * opts.restarts {
+        if started >= opts.restarts {
+            break;
+        }
+        let u0: Point<D> = std::array::from_fn(|i| if free[i] { rng.random::<f64>() } else { 0.0 });
+        let s0 = match c.probe(&u0, mode) {
+            Ok(s) => s,
+            Err(Flow::Interrupt(i)) => return Err(i),
+            Err(Flow::Reached(u, s)) => return Ok(Some((u, s))),
+        };
+        if mode.local_score(&s0).is_none() {
+            continue;
+        }
+        started += 1;
+        let local = LocalOptions {
+            max_iterations: opts.local.max_iterations.min(RESTART_ITERATIONS),
+            ..opts.local
+        };
+        let (u, s) = match minimize(c, u0, s0, mode, &local, SearchPhase::Tunneling) {
+            Ok(end) => end,
+            Err(Flow::Reached(u, s)) => (u, s),
+            Err(Flow::Interrupt(i)) => return Err(i),
+        };
+        if mode.local_score(&s).is_some_and(|v| v < threshold) {
+            return Ok(Some((u, s)));
+        }
+    }
+    // A point below x* by less than `improvement` starts no cycle, but it is the search's best now: the
+    // stream says so.
+    if c.best.is_some_and(|(_, b)| b.value < level) {
+        c.accepted(mode, SearchPhase::Tunneling);
+    }
+    Ok(None)
+}
+
+/// Random points drawn per restart at most, feasible or not.
+const RESTART_DRAWS: u32 = 64;
+
+/// Iteration cap of a restart's local search: a restart only has to get below the best so far, and the
+/// next cycle's minimisation phase converges from there. Measured on the paper's three experiments at 8
+/// seeds (2 start directions, 4 restarts, k values shared): 20 instead of the phase's 40 saves 19 % of
+/// the evaluations with the mean excess over the best known f3 at 5e-6 instead of 2e-6; 10 saves 43 % but
+/// lets 8 k-runs end above the best by more than 1e-4 (README, "Restarts").
+const RESTART_ITERATIONS: u32 = 20;
 
 fn interrupt_error<const D: usize, O: Objective<D>>(c: &Counted<'_, D, O>, i: Interrupt) -> OptimizeError {
     match i {
@@ -479,7 +552,7 @@ pub fn tunneling<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
     let termination = loop {
         cycle += 1;
         c.cycle = cycle;
-        let flow = minimize(&mut c, u, s, mode, &opts.local).map(|_| ());
+        let flow = minimize(&mut c, u, s, mode, &opts.local, SearchPhase::Minimization).map(|_| ());
         let interrupted = match flow {
             // A cancelled phase ends no cycle: its end would not be the one an uninterrupted run reports
             // (and a rerun after a restart must find only events the uninterrupted run reports too).
@@ -523,7 +596,12 @@ pub fn tunneling<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
             opts,
         };
         match next(tunnel.run(&mut c, rng)) {
-            Next::Done => break Termination::NoTunnelPoint,
+            Next::Done => match restart(&mut c, mode, sb.value, opts, rng) {
+                Ok(Some((ur, sr))) => (u, s) = (ur, sr),
+                Ok(None) => break Termination::NoTunnelPoint,
+                Err(Interrupt::Cancelled) => return Err(OptimizeError::Cancelled),
+                Err(Interrupt::EvaluationCap) => break Termination::EvaluationCap,
+            },
             Next::Reached(ur, sr) => (u, s) = (ur, sr),
             Next::Stop(Interrupt::Cancelled) => return Err(OptimizeError::Cancelled),
             Next::Stop(Interrupt::EvaluationCap) => break Termination::EvaluationCap,
