@@ -30,7 +30,13 @@ function perKTable(r) {
       h(
         "thead",
         {},
-        h("tr", {}, ["k", "f1", "f2", "f3", "f4", "placement (β, δx, δy, δz)", "cycles", "evaluations", "termination"].map((c, i) => h("th", { class: i && i < 5 ? "num" : null }, c))),
+        h(
+          "tr",
+          {},
+          ["k", "f1", "f2", "f3", "f4", "placement (β, δx, δy, δz)", "cycles", "evaluations", "from k", "termination"].map((c, i) =>
+            h("th", { class: i && i < 5 ? "num" : null, title: c === "from k" ? "continued from a point that k's search saw (optimizer.share_k)" : null }, c),
+          ),
+        ),
       ),
       h(
         "tbody",
@@ -44,6 +50,8 @@ function perKTable(r) {
             h("td", {}, `(${o.placement.map((v) => num(v, 3)).join(", ")})`),
             h("td", { class: "num" }, String(o.cycles)),
             h("td", { class: "num" }, String(o.evaluations)),
+            // Where the optimum continues from a point another k's search saw (share_k, issue 12).
+            h("td", { class: "num from-k" }, o.shared_from == null ? "" : String(o.shared_from)),
             h("td", {}, TERMINATION[o.termination ?? o.stopped] || o.termination || o.stopped || ""),
           ),
         ),

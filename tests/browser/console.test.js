@@ -233,6 +233,9 @@ test("experiment 1 through the form: evaluate, solve, the chart fills while it r
   const words = { patience: "no improvement for `patience` cycles", no_tunnel_point: "no tunnel point found", max_cycles: "max_cycles reached", max_evaluations: "max_evaluations reached" };
   const cells = await page.locator("#per-k tbody tr td:last-child").allTextContents();
   assert.deepEqual(cells, job.result.per_k.map((o) => words[o.termination]));
+  // And which k's search saw the point a shared optimum continued from (empty for its own).
+  const from = await page.locator("#per-k tbody tr td.from-k").allTextContents();
+  assert.deepEqual(from, job.result.per_k.map((o) => (o.shared_from == null ? "" : String(o.shared_from))));
   // Once finished, the chart holds every iteration event the server recorded, each once.
   const its = (await allEvents(open.base, id)).filter((e) => e.event === "iteration");
   assert.equal(Number(await page.getAttribute("#live-chart", "data-points")), its.length);

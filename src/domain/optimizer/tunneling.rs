@@ -429,8 +429,9 @@ fn feasibility<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
 /// outwards, so a basin that is narrow at x*'s level but wide above it (the paper's k = 0 optima lie at
 /// near-singular placements) is found only by chance. A local search from anywhere in its wide part
 /// slides into it: from uniform random feasible starts, 39 of 100 local searches reach experiment 1's
-/// k = 0 optimum, which its tunneling finds at 17 of 32 seeds. Random starts beat the best of several
-/// random points by value, which lean away from such basins (measured: README, "Restarts").
+/// k = 0 optimum, which the paper's tunneling finds at 17 of 32 seeds. Random starts beat the best of
+/// several random points by value, which lean away from such basins (measured: README, "Restarts and
+/// sharing").
 fn restart<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
     c: &mut Counted<'_, D, O>,
     mode: Mode,
@@ -485,7 +486,7 @@ const RESTART_DRAWS: u32 = 64;
 /// next cycle's minimisation phase converges from there. Measured on the paper's three experiments at 8
 /// seeds (2 start directions, 4 restarts, k values shared): 20 instead of the phase's 40 saves 19 % of
 /// the evaluations with the mean excess over the best known f3 at 5e-6 instead of 2e-6; 10 saves 43 % but
-/// lets 8 k-runs end above the best by more than 1e-4 (README, "Restarts").
+/// lets 8 k-runs end above the best by more than 1e-4 (README, "Restarts and sharing").
 const RESTART_ITERATIONS: u32 = 20;
 
 fn interrupt_error<const D: usize, O: Objective<D>>(c: &Counted<'_, D, O>, i: Interrupt) -> OptimizeError {
