@@ -52,7 +52,7 @@ function perKTable(r) {
             h("td", { class: "num" }, String(o.evaluations)),
             // Where the optimum continues from a point another k's search saw (share_k, issue 12).
             h("td", { class: "num from-k" }, o.shared_from == null ? "" : String(o.shared_from)),
-            h("td", {}, TERMINATION[o.termination ?? o.stopped] || o.termination || o.stopped || ""),
+            h("td", { class: "why" }, TERMINATION[o.termination ?? o.stopped] || o.termination || o.stopped || ""),
           ),
         ),
       ),
