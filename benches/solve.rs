@@ -5,13 +5,13 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 
 use taskplace::domain::solve::{NoObserver, solve};
-use taskplace::domain::spec::JobSpec;
+use taskplace::domain::spec::{JobSpec, OptimizerSpec};
 
 fn experiment3(c: &mut Criterion) {
     let text = include_str!("../examples/experiment3.json");
     let defaults = JobSpec::from_json(text).expect("experiment 3 parses");
     let mut paper: serde_json::Value = serde_json::from_str(text).expect("experiment 3 is JSON");
-    paper["optimizer"] = serde_json::json!({"directions": 12, "restarts": 0, "share_k": false});
+    paper["optimizer"] = serde_json::to_value(OptimizerSpec::paper_method()).expect("settings are JSON");
     let paper = JobSpec::from_json(&paper.to_string()).expect("the paper's method parses");
     let mut g = c.benchmark_group("solve");
     g.sample_size(10);

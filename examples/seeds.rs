@@ -15,7 +15,7 @@ use clap::Parser;
 use serde_json::Value;
 
 use taskplace::domain::solve::{NoObserver, solve};
-use taskplace::domain::spec::{DEFAULT_SEED, JobSpec};
+use taskplace::domain::spec::{DEFAULT_SEED, JobSpec, OptimizerSpec};
 use taskplace::experiments::EXPERIMENTS;
 
 #[derive(Parser)]
@@ -58,12 +58,10 @@ fn main() -> Result<()> {
         let mut ks = Vec::new();
         let mut evaluations = 0;
         for &seed in &seeds {
-            job["optimizer"]["seed"] = seed.into();
             if args.paper {
-                job["optimizer"]["directions"] = 12.into();
-                job["optimizer"]["restarts"] = 0.into();
-                job["optimizer"]["share_k"] = false.into();
+                job["optimizer"] = serde_json::to_value(OptimizerSpec::paper_method())?;
             }
+            job["optimizer"]["seed"] = seed.into();
             for kv in &args.set {
                 let (name, value) = kv.split_once('=').context("--set takes name=value")?;
                 job["optimizer"][name] = serde_json::from_str(value).with_context(|| format!("--set {kv}"))?;

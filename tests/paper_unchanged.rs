@@ -17,16 +17,14 @@
 use serde_json::{Value, json};
 use taskplace::domain::report::evaluate_report;
 use taskplace::domain::solve::{NoObserver, solve};
-use taskplace::domain::spec::JobSpec;
+use taskplace::domain::spec::{JobSpec, OptimizerSpec};
 use taskplace::experiments::EXPERIMENTS;
 
-/// The fixture, and the `optimizer` object the experiments run with (none: the job defaults).
-const RUNS: [(&str, Option<&str>); 2] = [
-    (
-        "tests/fixtures/paper_results.json",
-        Some(r#"{"directions": 12, "restarts": 0, "share_k": false}"#),
-    ),
-    ("tests/fixtures/default_results.json", None),
+/// The fixture, and whether the experiments run with the paper's method (`OptimizerSpec::paper_method`)
+/// rather than the job defaults.
+const RUNS: [(&str, bool); 2] = [
+    ("tests/fixtures/paper_results.json", true),
+    ("tests/fixtures/default_results.json", false),
 ];
 
 /// FNV-1a over the bits of a sequence of numbers: a digest that changes with any bit of any of them.
@@ -41,10 +39,10 @@ fn digest(values: impl IntoIterator<Item = f64>) -> String {
     format!("{h:016x}")
 }
 
-fn experiment(index: usize, optimizer: Option<&str>) -> Value {
+fn experiment(index: usize, paper: bool) -> Value {
     let mut job: Value = serde_json::from_str(EXPERIMENTS[index]).unwrap();
-    if let Some(o) = optimizer {
-        job["optimizer"] = serde_json::from_str(o).unwrap();
+    if paper {
+        job["optimizer"] = serde_json::to_value(OptimizerSpec::paper_method()).unwrap();
     }
     let spec = JobSpec::from_json(&job.to_string()).unwrap();
     let r = solve(&spec, &NoObserver).unwrap();
@@ -121,8 +119,8 @@ fn same_bits(a: &Value, b: &Value, path: &str) -> Result<(), String> {
 
 #[test]
 fn the_three_experiments_give_the_same_bits() {
-    for (fixture, optimizer) in RUNS {
-        let now = Value::Array((0..3).map(|i| experiment(i, optimizer)).collect());
+    for (fixture, paper) in RUNS {
+        let now = Value::Array((0..3).map(|i| experiment(i, paper)).collect());
         if std::env::var_os("UPDATE_PAPER_FIXTURE").is_some() {
             std::fs::create_dir_all("tests/fixtures").unwrap();
             std::fs::write(fixture, serde_json::to_string_pretty(&now).unwrap() + "\n").unwrap();

@@ -401,9 +401,10 @@ impl Prepared {
         let own = &per_k[k_index].optimum;
         let k = self.ks[k_index];
         let threshold = own.f3 - self.settings.options.improvement * (1.0 + own.f3.abs());
+        let r = self.normalisation();
         let start = per_k
             .iter()
-            .filter_map(|o| o.seen(k_index, k, &self.normalisation()).map(|a| (a, o.optimum.k)))
+            .filter_map(|o| o.seen(k_index, k, &r).map(|a| (a, o.optimum.k)))
             .filter(|(a, _)| a.f3 < threshold)
             .min_by(|a, b| a.0.f3.total_cmp(&b.0.f3));
         let Some((start, from)) = start else {
@@ -994,7 +995,8 @@ mod tests {
         // 0.7 and 0.9 end their own searches 0.9 % to 2.0 % above k = 0.8's optimum, scored with their own f3
         // (issue 12, `examples/seeds.rs`).
         let mut v: serde_json::Value = serde_json::from_str(crate::experiments::EXPERIMENTS[1]).unwrap();
-        v["optimizer"] = serde_json::json!({"seed": 4, "directions": 12, "restarts": 0, "share_k": false});
+        v["optimizer"] = serde_json::to_value(crate::domain::spec::OptimizerSpec::paper_method()).unwrap();
+        v["optimizer"]["seed"] = 4.into();
         let own = solve(&from_json_value(v.clone()).unwrap(), &NoObserver).unwrap();
         v["optimizer"]["share_k"] = true.into();
         let spec: JobSpec = from_json_value(v).unwrap();

@@ -154,6 +154,20 @@ pub const JOB_RESTARTS: u32 = 4;
 /// See [`JOB_DIRECTIONS`].
 pub const JOB_SHARE_K: bool = true;
 
+impl OptimizerSpec {
+    /// The paper's method where the job defaults differ from it: 12 start directions (3 per design
+    /// variable), no restarts, independent k values. Such a job's search is bit for bit what it was
+    /// before issue 12 (`tests/paper_unchanged.rs`).
+    pub fn paper_method() -> Self {
+        OptimizerSpec {
+            directions: Some(12),
+            restarts: Some(0),
+            share_k: Some(false),
+            ..Default::default()
+        }
+    }
+}
+
 /// Default seed of the tunneling start directions.
 pub const DEFAULT_SEED: u64 = 2010;
 

@@ -63,14 +63,23 @@ pub fn small_job() -> Value {
     v
 }
 
+/// `optimizer` with the paper's method where the job defaults differ from it
+/// (`OptimizerSpec::paper_method`).
+pub fn paper_method(mut optimizer: Value) -> Value {
+    let paper = serde_json::to_value(taskplace::domain::spec::OptimizerSpec::paper_method()).unwrap();
+    for (name, value) in paper.as_object().unwrap() {
+        optimizer[name] = value.clone();
+    }
+    optimizer
+}
+
 /// Experiment 3 with every k and many cycles: a job that runs long enough to be cancelled. With the
 /// paper's tunneling (12 start directions, no restarts, independent k values): the job defaults end each
-/// k's search in about 30 % fewer evaluations, and a dev-profile k then often ends before a
-/// cancellation reaches it.
+/// k's search in about 30 % fewer evaluations, and `rest::cancelling_a_running_job` failed with them: its
+/// dev-profile k values ended before the cancellation reached them.
 pub fn big_job() -> Value {
     let mut v = example("experiment3");
-    v["optimizer"] = json!({"max_cycles": 10000, "patience": 1000, "seed": 1,
-                            "directions": 12, "restarts": 0, "share_k": false});
+    v["optimizer"] = paper_method(json!({"max_cycles": 10000, "patience": 1000, "seed": 1}));
     v
 }
 

@@ -1,6 +1,7 @@
 //! `optimizer.share_k` through the service (issue 12): submitted over gRPC, read over REST and gRPC.
 
 use taskplace::api::grpc::pb;
+use taskplace::domain::spec::OptimizerSpec;
 
 use crate::common::*;
 
@@ -14,7 +15,9 @@ async fn shared_optima_say_where_they_come_from_over_rest_and_grpc() {
     let s = start(config(&dir.path().join("t.db"))).await;
     let path = format!("{}/examples/experiment2.json", env!("CARGO_MANIFEST_DIR"));
     let mut job: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-    job["optimizer"] = serde_json::json!({"seed": 4, "directions": 12, "restarts": 0, "share_k": true});
+    job["optimizer"] = serde_json::to_value(OptimizerSpec::paper_method()).unwrap();
+    job["optimizer"]["seed"] = 4.into();
+    job["optimizer"]["share_k"] = true.into();
     let mut c = client(&s).await;
     let id = c
         .submit_job(pb::SubmitJobRequest {

@@ -30,7 +30,7 @@ fn chatty_job() -> Value {
         "bounds": {"beta": [-0.5, 0.5], "dx": [-0.1, 0.1], "dy": [-0.1, 0.1], "dz": [-0.1, 0.1]},
         // The paper's tunneling (12 start directions): on this flat landscape every phase tunnels, so each
         // k runs its 100 cycles.
-        "optimizer": {"max_cycles": 100, "patience": 1000, "seed": 1, "directions": 12, "restarts": 0}
+        "optimizer": paper_method(json!({"max_cycles": 100, "patience": 1000, "seed": 1}))
     })
 }
 

@@ -441,6 +441,10 @@ fn restart<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
 ) -> Result<Option<(Point<D>, Sample)>, Interrupt> {
     let free = c.free();
     let threshold = level - opts.improvement * (1.0 + level.abs());
+    let local = LocalOptions {
+        max_iterations: opts.local.max_iterations.min(RESTART_ITERATIONS),
+        ..opts.local
+    };
     let mut started = 0;
     // Most of the box may be infeasible (experiment 1: 85 % of it); an infeasible point costs one
     // evaluation that stops at its first missed sample.
@@ -458,10 +462,6 @@ fn restart<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
             continue;
         }
         started += 1;
-        let local = LocalOptions {
-            max_iterations: opts.local.max_iterations.min(RESTART_ITERATIONS),
-            ..opts.local
-        };
         let (u, s) = match minimize(c, u0, s0, mode, &local, SearchPhase::Tunneling) {
             Ok(end) => end,
             Err(Flow::Reached(u, s)) => (u, s),
