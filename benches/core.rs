@@ -82,6 +82,14 @@ fn chain_benches(c: &mut Criterion, label: &str, robot: &Robot) {
     c.bench_function(&format!("{label}/experiment3_evaluate_placement_n54"), |b| {
         b.iter(|| problem.evaluate(black_box(&x), &mut ws))
     });
+    // A forward-difference probe of that placement (1e-6 of the box in δx) as the search evaluates it:
+    // each sample's IK started from the placement's solved path (issue 12).
+    let mut anchor = Workspace::new(&problem);
+    assert!(problem.evaluate_until_miss(&x, &mut anchor).is_ok() && problem.can_anchor(&anchor));
+    let probe = Placement::from([0.391, 0.101 + 1e-6, 0.169, 0.418]);
+    c.bench_function(&format!("{label}/experiment3_probe_near_n54"), |b| {
+        b.iter(|| problem.evaluate_near(black_box(&probe), &anchor, &mut ws).is_ok())
+    });
     // An infeasible placement (the far samples out of reach): the whole path, or up to its first miss.
     let out = Placement::from([0.0, 0.5, 0.5, 0.5]);
     assert!(!problem.evaluate(&out, &mut ws).feasible);

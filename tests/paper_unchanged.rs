@@ -8,9 +8,12 @@
 //! the initial placement.
 //! - `tests/fixtures/paper_results.json`: the paper's method (`optimizer`: 12 start directions, no
 //!   restarts, independent k values), written on main at 6384f2f before issue 14, regenerated at 4058e69
-//!   for the per-k evaluation counts only (a failed line search is no longer repeated).
+//!   for the per-k evaluation counts only (a failed line search is no longer repeated), and again when
+//!   the minimisation phase got its step along kinks and the gradient probes their IK start from the
+//!   base point's path (issue 12): every k's f3 moved by −4.4e-4 to +3.8e-5 (relative).
 //! - `tests/fixtures/default_results.json`: the job defaults (2 directions, 4 restarts, shared k values;
-//!   issue 12), written when they became the defaults.
+//!   issue 12), written when they became the defaults, regenerated with the paper's fixture (f3 moved by
+//!   −1.1e-5 to +1.9e-5).
 //!
 //! Regenerate them only for a change that is meant to move the paper's numbers, and say so.
 

@@ -50,6 +50,9 @@ pub struct Workspace {
     tool_axis: Vec<Vector3<f64>>,
     angle_error: Vec<f64>,
     targets: Vec<Vector3<f64>>,
+    /// The position Jacobian's columns at each sample's IK solution, sample-major (position-only tasks):
+    /// what a probe from this path predicts its first step with.
+    linear_jacobian: Vec<Vector3<f64>>,
     /// Joint trigonometry at each sample's IK solution, reused by the torques.
     trig: Vec<JointTrig>,
     spline: ClampedScratch,
@@ -69,8 +72,40 @@ impl Workspace {
             tool_axis: vec![Vector3::zeros(); s],
             angle_error: vec![0.0; s],
             targets: vec![Vector3::zeros(); s],
+            linear_jacobian: vec![Vector3::zeros(); n * s],
             trig: vec![JointTrig::new(); s],
             spline: ClampedScratch::new(s),
+        }
+    }
+
+    /// The joint solution at sample `i` of the path this workspace last solved.
+    #[inline]
+    fn start_at(&self, i: usize, q: &mut [f64]) {
+        for (j, qj) in q.iter_mut().enumerate() {
+            *qj = self.q[j * self.samples + i];
+        }
+    }
+
+    /// The joint solution at sample `i` of the position-only path this workspace last solved, moved by
+    /// the least-norm first-order step toward `target`, Jvᵀ(Jv·Jvᵀ)⁻¹·(target − its target): a probe
+    /// 1e-6 of the box away then starts within about (1e-6)² of its solution, below the IK tolerance, and
+    /// its IK takes no step at all (the step is the one the IK's first Gauss–Newton iteration would take,
+    /// with the anchor's Jacobian).
+    #[inline]
+    fn predict_at(&self, i: usize, target: &Vector3<f64>, q: &mut [f64]) {
+        self.start_at(i, q);
+        let n = q.len();
+        let columns = &self.linear_jacobian[i * n..(i + 1) * n];
+        let mut gram = nalgebra::Matrix3::zeros();
+        for c in columns {
+            gram += c * c.transpose();
+        }
+        let Some(chol) = gram.cholesky() else {
+            return;
+        };
+        let y = chol.solve(&(target - self.targets[i]));
+        for (qj, c) in q.iter_mut().zip(columns) {
+            *qj += c.dot(&y);
         }
     }
 }
@@ -186,7 +221,7 @@ impl PlacementProblem {
     /// Evaluate a placement: allocation-free after the workspace is built, deterministic, and safe to call
     /// from many threads at once (each with its own workspace).
     pub fn evaluate(&self, x: &Placement, ws: &mut Workspace) -> Evaluation {
-        self.solve_path(x, ws, false);
+        self.solve_path(x, ws, None, false);
         self.objectives(ws, |_, _, _| {})
     }
 
@@ -197,7 +232,54 @@ impl PlacementProblem {
     /// counts); one that misses only its first [`Miss`], so that it costs the IK up to that sample rather
     /// than the whole path and the torques.
     pub fn evaluate_until_miss(&self, x: &Placement, ws: &mut Workspace) -> Result<Evaluation, Miss> {
-        if let Some(m) = self.solve_path(x, ws, true) {
+        if let Some(m) = self.solve_path(x, ws, None, true) {
+            return Err(m);
+        }
+        Ok(self.objectives(ws, |_, _, _| {}))
+    }
+
+    /// Whether the path `ws` solved last reached every target to the IK tolerance (and, with an
+    /// orientation requirement, every required orientation to its angular tolerance), so that it can
+    /// anchor [`Self::evaluate_near`]. A sample reached only within ε (against a joint limit, say) is not:
+    /// where the IK stalls there depends on where it starts, so a probe started from the anchor's
+    /// solution would not see the stall a full evaluation sees (measured: 1 to 2 % of the probes of random
+    /// feasible placements of the paper's experiments, f2 off by up to 0.5 %).
+    ///
+    /// Nor can a path whose IK is redundant (more joints move the tool than the task has rows: a 6-joint
+    /// UR on a position-only task, any arm on an axis task with 6 joints or more). Its solution depends
+    /// on where the IK starts (the minimum-norm steps keep the self-motion where it was), so a probe
+    /// started from the anchor's joints misses how the full evaluation's joints drift along the
+    /// self-motion with the placement, and its difference quotient is not the objective's derivative
+    /// (measured: 0.7 % off for the UR5e glue bead). The Puma's wrist and the SCARA's last joint do not
+    /// move the tool point (zero Jacobian columns), so their position tasks are not redundant.
+    pub fn can_anchor(&self, ws: &Workspace) -> bool {
+        let exact = ws.ik_error.iter().all(|&e| e <= self.ik.tolerance);
+        exact
+            && match &self.task.orientation {
+                None => ws.linear_jacobian.chunks_exact(ws.n).all(|columns| {
+                    let scale = columns.iter().map(|c| c.norm()).fold(0.0, f64::max);
+                    columns.iter().filter(|c| c.norm() > 1e-9 * scale).count() <= 3
+                }),
+                Some(o) => {
+                    let rows = match o.required {
+                        Required::Axes(_) => 5,
+                        Required::Rotations(_) => 6,
+                    };
+                    ws.n <= rows && ws.angle_error.iter().all(|&a| a <= self.ik.angle_tolerance)
+                }
+            }
+    }
+
+    /// [`Self::evaluate_until_miss`] for a placement `x` next to one whose whole path `anchor` holds
+    /// solved (its last evaluation, feasible, [`Self::can_anchor`]): each sample's IK starts from the
+    /// anchor's solution at that sample instead of the previous sample's, which is what a
+    /// finite-difference probe needs (issue 12). For a position-only task the start is moved by the
+    /// first-order step toward the probe's target, so the IK takes no step where the path's warm start
+    /// takes three or four; with an orientation requirement the anchor's solution, 1e-6 of the box from the
+    /// probe's, takes one. The IK stops at the same tolerance either way, so the evaluation agrees with
+    /// [`Self::evaluate`]'s to that tolerance but not bit for bit: a search uses it for gradients only.
+    pub fn evaluate_near(&self, x: &Placement, anchor: &Workspace, ws: &mut Workspace) -> Result<Evaluation, Miss> {
+        if let Some(m) = self.solve_path(x, ws, Some(anchor), true) {
             return Err(m);
         }
         Ok(self.objectives(ws, |_, _, _| {}))
@@ -205,7 +287,7 @@ impl PlacementProblem {
 
     /// Evaluate a placement and return every sample's state.
     pub fn evaluate_detailed(&self, x: &Placement, ws: &mut Workspace) -> (Evaluation, Vec<SampleDetail>) {
-        self.solve_path(x, ws, false);
+        self.solve_path(x, ws, None, false);
         if self.task.orientation.is_none() {
             // The reached tool axes of a position-only path, for the report alone: the search never needs
             // them, so its IK loop does not compute them.
@@ -239,11 +321,18 @@ impl PlacementProblem {
         (eval, details)
     }
 
-    /// IK at every placed sample, warm-started along the path (METHOD §4); with `stop_at_miss`, only up to
-    /// the first sample that misses (returned), leaving the later samples' buffers stale.
-    fn solve_path(&self, x: &Placement, ws: &mut Workspace, stop_at_miss: bool) -> Option<Miss> {
+    /// IK at every placed sample, warm-started along the path (METHOD §4) or, with an `anchor`, from the
+    /// anchor's solution at each sample ([`Self::evaluate_near`]); with `stop_at_miss`, only up to the
+    /// first sample that misses (returned), leaving the later samples' buffers stale.
+    fn solve_path(
+        &self,
+        x: &Placement,
+        ws: &mut Workspace,
+        anchor: Option<&Workspace>,
+        stop_at_miss: bool,
+    ) -> Option<Miss> {
         if self.task.orientation.is_some() {
-            return self.solve_pose_path(x, ws, stop_at_miss);
+            return self.solve_pose_path(x, ws, anchor, stop_at_miss);
         }
         let (n, s) = (ws.n, ws.samples);
         let rot = x.rotation();
@@ -252,8 +341,12 @@ impl PlacementProblem {
         let mut scratch = IkScratch::new();
         for i in 0..s {
             let target = rot * self.task.points[i] + x.delta;
+            if let Some(a) = anchor {
+                a.predict_at(i, &target, &mut q[..n]);
+            }
             ws.targets[i] = target;
             let sol = solve_position(&self.chain, &target, &mut q[..n], &self.ik, &mut trig, &mut scratch);
+            ws.linear_jacobian[i * n..(i + 1) * n].copy_from_slice(&scratch.jacobian.linear[..n]);
             ws.trig[i] = trig;
             for j in 0..n {
                 ws.q[j * s + i] = q[j];
@@ -276,7 +369,13 @@ impl PlacementProblem {
 
     /// [`Self::solve_path`] for a task with an orientation requirement: the pose IK at every sample, the
     /// required axis or rotation turned by Rz(β) like the points (Eq. 6).
-    fn solve_pose_path(&self, x: &Placement, ws: &mut Workspace, stop_at_miss: bool) -> Option<Miss> {
+    fn solve_pose_path(
+        &self,
+        x: &Placement,
+        ws: &mut Workspace,
+        anchor: Option<&Workspace>,
+        stop_at_miss: bool,
+    ) -> Option<Miss> {
         let (n, s) = (ws.n, ws.samples);
         let o = self
             .task
@@ -292,6 +391,9 @@ impl PlacementProblem {
         let mut scratch = IkScratch::new();
         for i in 0..s {
             let target = rot * self.task.points[i] + x.delta;
+            if let Some(a) = anchor {
+                a.start_at(i, &mut q[..n]);
+            }
             ws.targets[i] = target;
             let required = match &o.required {
                 Required::Axes(a) => PoseTarget::Axis(rot * a[i]),
@@ -510,6 +612,87 @@ mod tests {
         }
         let min_w = samples.iter().map(|s| s.manipulability).fold(f64::INFINITY, f64::min);
         assert_eq!(min_w, e.f1);
+    }
+
+    #[test]
+    fn a_probe_from_the_anchor_path_agrees_with_the_full_evaluation() {
+        // Forward-difference probes of feasible placements, one coordinate at a time, 1e-6 of the search
+        // box away (the optimiser's step): started from the anchor's path (with the first-order step for a
+        // position-only task), each must give the full evaluation's f1 and f2 to the IK tolerance, and the
+        // same feasibility; their differences from the anchor, the gradient, must match a central
+        // difference of the full evaluation 100 times wider. (An anchor whose path is not exactly solved
+        // is never used: `can_anchor`.)
+        let ur5e: serde_json::Value = serde_json::from_str(include_str!("../../examples/ur5e-glue-bead.json")).unwrap();
+        let with_orientation = |o: Option<serde_json::Value>| {
+            let mut v = ur5e.clone();
+            match o {
+                Some(o) => v["task"]["orientation"] = o,
+                None => drop(v["task"].as_object_mut().unwrap().remove("orientation")),
+            }
+            v.to_string()
+        };
+        let points = ur5e["task"]["points"].as_array().unwrap().len();
+        // The tool frame turned half a turn about x (its axis pointing down), the same at every point.
+        let down = serde_json::json!({"rotations": vec![[0.0, 1.0, 0.0, 0.0]; points], "tolerance_deg": 2.0});
+        let ur5e_x = [0.3, 0.02, -0.03, 0.01];
+        // (job, anchor placement, whether the task is not redundant for the arm)
+        let cases = [
+            (
+                include_str!("../../examples/experiment1.json").to_string(),
+                [0.0, 0.0, 0.0, 0.0],
+                true,
+            ),
+            (EXP3.to_string(), [0.2, 0.05, 0.1, 0.2], true),
+            (with_orientation(Some(down)), ur5e_x, true),
+            (with_orientation(None), ur5e_x, false),
+            (
+                with_orientation(Some(ur5e["task"]["orientation"].clone())),
+                ur5e_x,
+                false,
+            ),
+        ];
+        let width = [2.0 * std::f64::consts::PI, 1.0, 1.0, 1.0];
+        for (text, x, anchors) in cases {
+            let p = JobSpec::from_json(&text).unwrap().problem().unwrap();
+            let (mut anchor, mut ws) = (Workspace::new(&p), Workspace::new(&p));
+            let base = Placement::from(x);
+            let e0 = p.evaluate_until_miss(&base, &mut anchor).expect("a feasible anchor");
+            assert_eq!(p.can_anchor(&anchor), anchors, "{}", p.chain.name);
+            if !anchors {
+                continue;
+            }
+            for i in 0..4 {
+                let at = |h: f64| {
+                    let mut y = x;
+                    y[i] += h * width[i];
+                    Placement::from(y)
+                };
+                let near = p.evaluate_near(&at(1e-6), &anchor, &mut ws).expect("a feasible probe");
+                let full = p.evaluate(&at(1e-6), &mut ws);
+                assert!(full.feasible, "{}: coordinate {i}", p.chain.name);
+                for (a, b) in [(near.f1, full.f1), (near.f2, full.f2)] {
+                    assert!(
+                        (a - b).abs() <= 1e-8 * b.abs(),
+                        "{}: coordinate {i}: {a} vs {b}",
+                        p.chain.name
+                    );
+                }
+                let (plus, minus) = (p.evaluate(&at(1e-4), &mut ws), p.evaluate(&at(-1e-4), &mut ws));
+                for (d, fp, fm, f) in [
+                    ((near.f2 - e0.f2) / 1e-6, plus.f2, minus.f2, e0.f2),
+                    ((near.f1 - e0.f1) / 1e-6, plus.f1, minus.f1, e0.f1),
+                ] {
+                    // The forward difference's own error: its truncation, and the IK tolerance (1e-10
+                    // relative) over the step (1e-6), 1e-4 of the value.
+                    let central = (fp - fm) / 2e-4;
+                    assert!(
+                        (d - central).abs() <= 1e-3 * central.abs() + 1e-4 * f,
+                        "{}: coordinate {i}: {d} vs {central}",
+                        p.chain.name
+                    );
+                }
+            }
+        }
     }
 
     #[test]

@@ -18,7 +18,8 @@ use super::error::DomainError;
 use super::kinematics::{ManipulabilityKind, forward};
 use super::objective::{Evaluation, PlacementProblem, Reference, Workspace};
 use super::optimizer::{
-    self, Bounds, OptimizeError, Sample, SearchEvent, SearchPhase, TunnelingOptions, feasibility_search, tunneling,
+    self, Bounds, Objective, OptimizeError, Sample, SearchEvent, SearchPhase, TunnelingOptions, feasibility_search,
+    tunneling,
 };
 use super::robot::{Chain, Motion};
 use super::spec::{JobSpec, OptimizerSettings, ValidJob};
@@ -411,9 +412,7 @@ impl Prepared {
             return own.clone();
         };
         let run = self.k_run(&NoObserver);
-        let mut ws = Workspace::new(&self.problem);
-        let stop_at_miss = self.settings.options.penalty == f64::INFINITY;
-        let mut objective = |x: &[f64; 4]| run.sample(&Placement::from(*x), k, &mut ws, stop_at_miss).0;
+        let mut objective = run.objective(k, |_, _, _| {});
         let budget = self.settings.options.max_evaluations.saturating_sub(own.evaluations);
         // The start was evaluated (feasible) by its search: with no budget left it stands as it is.
         let (placement, evaluations) = match optimizer::local_minimum(
@@ -436,7 +435,7 @@ impl Prepared {
         };
         KOptimum {
             shared_from: Some(from),
-            ..run.optimum(k_index, k, found, &mut ws)
+            ..run.optimum(k_index, k, found, &mut objective.ws)
         }
     }
 
@@ -617,8 +616,26 @@ impl KRun<'_> {
         (sample, (e.feasible && f3.is_finite()).then_some(e))
     }
 
+    /// The search objective of `k`, which calls `feasible` with every feasible placement it samples (not
+    /// with the finite-difference probes it evaluates from a base point's path).
+    fn objective<F: FnMut(&Placement, &Evaluation, f64)>(&self, k: f64, feasible: F) -> SearchObjective<'_, F> {
+        SearchObjective {
+            run: self,
+            k,
+            // With the default infinite penalty the search only asks of an infeasible point that it is
+            // infeasible (its value and the size of its violation are never used), so its evaluation stops
+            // at the first missed sample. The searches start from feasible points (the reference, or a
+            // point a search saw), so they never run the violation-minimising phase that would need the
+            // whole s_E.
+            stop_at_miss: self.settings.options.penalty == f64::INFINITY,
+            ws: Workspace::new(self.problem),
+            probe_ws: Workspace::new(self.problem),
+            anchor: None,
+            feasible,
+        }
+    }
+
     fn optimise(&self, k_index: usize, k: f64, cancelled: &dyn Fn() -> bool) -> Result<KOutcome, DomainError> {
-        let mut ws = Workspace::new(self.problem);
         // With share_k, the best feasible point seen for each k of the job (allocated here, once: the
         // objective below only overwrites its slots).
         let mut seen: Vec<Option<Seen>> = if self.settings.share_k {
@@ -630,27 +647,17 @@ impl KRun<'_> {
         // f4 of the best feasible point so far, kept beside the optimiser's own record of that point
         // (same rule: feasible, strictly lower f3) so that each cycle's event can carry it.
         let best = Cell::new((f64::INFINITY, f64::NAN));
-        // With the default infinite penalty the search only asks of an infeasible point that it is
-        // infeasible (its value and the size of its violation are never used), so its evaluation stops at
-        // the first missed sample. The search starts from the reference, which is feasible, so it never
-        // runs the violation-minimising phase that would need the whole s_E.
-        let stop_at_miss = self.settings.options.penalty == f64::INFINITY;
-        let mut obj = |x: &[f64; 4]| {
-            let x = Placement::from(*x);
-            let (sample, feasible) = self.sample(&x, k, &mut ws, stop_at_miss);
-            if let Some(e) = feasible {
-                if sample.value < best.get().0 {
-                    best.set((sample.value, e.f4(&r)));
-                }
-                for (slot, &kj) in seen.iter_mut().zip(self.ks) {
-                    let f3 = e.f3(kj, &r);
-                    if slot.is_none_or(|s| f3 < s.f3) {
-                        *slot = Some(Seen { placement: x, f3 });
-                    }
+        let mut obj = self.objective(k, |x, e, f3| {
+            if f3 < best.get().0 {
+                best.set((f3, e.f4(&r)));
+            }
+            for (slot, &kj) in seen.iter_mut().zip(self.ks) {
+                let f3 = e.f3(kj, &r);
+                if slot.is_none_or(|s| f3 < s.f3) {
+                    *slot = Some(Seen { placement: *x, f3 });
                 }
             }
-            sample
-        };
+        });
         let mut history = Vec::new();
         // One iteration event per accepted step and per cycle end, carrying the best placement so far.
         let mut on_event = |e: &SearchEvent<4>| {
@@ -701,6 +708,7 @@ impl KRun<'_> {
             termination: result.termination.into(),
             history,
         };
+        let mut ws = obj.ws;
         Ok(KOutcome {
             optimum: self.optimum(k_index, k, found, &mut ws),
             seen,
@@ -745,6 +753,50 @@ impl KRun<'_> {
             rotations,
             shared_from: None,
         }
+    }
+}
+
+/// A k's search objective: f3 subject to the violation, with the finite-difference probes of a feasible
+/// placement evaluated from its solved path ([`PlacementProblem::evaluate_near`]).
+struct SearchObjective<'a, F> {
+    run: &'a KRun<'a>,
+    k: f64,
+    stop_at_miss: bool,
+    /// The workspace of every placement sampled in full: after a feasible one, its solved path.
+    ws: Workspace,
+    probe_ws: Workspace,
+    /// The placement whose solved path `ws` holds, where it was feasible.
+    anchor: Option<[f64; 4]>,
+    feasible: F,
+}
+
+impl<F: FnMut(&Placement, &Evaluation, f64)> Objective<4> for SearchObjective<'_, F> {
+    fn sample(&mut self, x: &[f64; 4]) -> Sample {
+        let p = Placement::from(*x);
+        let (sample, feasible) = self.run.sample(&p, self.k, &mut self.ws, self.stop_at_miss);
+        self.anchor = (feasible.is_some() && self.run.problem.can_anchor(&self.ws)).then_some(*x);
+        if let Some(e) = feasible {
+            (self.feasible)(&p, &e, sample.value);
+        }
+        sample
+    }
+
+    fn sample_near(&mut self, x: &[f64; 4], base: &[f64; 4]) -> Option<Sample> {
+        if self.anchor != Some(*base) || !self.stop_at_miss {
+            return None;
+        }
+        let p = Placement::from(*x);
+        let sample = match self.run.problem.evaluate_near(&p, &self.ws, &mut self.probe_ws) {
+            Ok(e) => Sample {
+                value: e.f3(self.k, &self.run.r),
+                violation: e.violation(),
+            },
+            Err(m) => Sample {
+                value: f64::INFINITY,
+                violation: m.violation(),
+            },
+        };
+        Some(sample)
     }
 }
 
@@ -991,9 +1043,9 @@ mod tests {
 
     #[test]
     fn shared_optima_are_never_worse_and_say_where_they_come_from() {
-        // Experiment 2 at seed 4 with the paper's method otherwise (12 start directions, no restarts): k = 0.6,
-        // 0.7 and 0.9 end their own searches 0.9 % to 2.0 % above k = 0.8's optimum, scored with their own f3
-        // (issue 12, `examples/seeds.rs`).
+        // Experiment 2 at seed 4 with the paper's method otherwise (12 start directions, no restarts): k = 0.6
+        // and 0.9 end their own searches 0.9 % and 1.7 % above what k = 0.7's search saw, scored with their
+        // own f3 (issue 12, `examples/seeds.rs`).
         let mut v: serde_json::Value = serde_json::from_str(crate::experiments::EXPERIMENTS[1]).unwrap();
         v["optimizer"] = serde_json::to_value(crate::domain::spec::OptimizerSpec::paper_method()).unwrap();
         v["optimizer"]["seed"] = 4.into();
@@ -1002,7 +1054,8 @@ mod tests {
         let spec: JobSpec = from_json_value(v).unwrap();
         let shared = solve(&spec, &NoObserver).unwrap();
         let problem = spec.problem().unwrap();
-        let cap = spec.optimizer_settings().unwrap().options.max_evaluations;
+        let options = spec.optimizer_settings().unwrap().options;
+        let (cap, improvement) = (options.max_evaluations, options.improvement);
         let mut ws = Workspace::new(&problem);
         let r = Reference {
             f1: shared.reference.f1,
@@ -1014,15 +1067,19 @@ mod tests {
                 assert_eq!(a, b, "a k left as it was is its own search's optimum, bit for bit");
                 continue;
             };
-            moved += 1;
             assert_ne!(from, a.k);
+            // Refined only where the point it starts from beats the k's own optimum by more than the
+            // optimiser's `improvement`; the refinement only descends from there.
             assert!(
-                b.f3 < a.f3 * (1.0 - 1e-4),
+                b.f3 < a.f3 - improvement * (1.0 + a.f3),
                 "k = {}: {} is not below its own {}",
                 a.k,
                 b.f3,
                 a.f3
             );
+            if b.f3 < a.f3 * (1.0 - 1e-4) {
+                moved += 1;
+            }
             // The refined placement evaluated afresh, with this k's weights.
             let e = problem.evaluate(&b.placement, &mut ws);
             assert!(e.feasible);
@@ -1034,13 +1091,23 @@ mod tests {
             );
             assert!(b.evaluations > a.evaluations && b.evaluations <= cap, "k = {}", b.k);
         }
-        assert!(moved >= 3, "only {moved} k values took another k's find");
-        // No k's optimum is beaten, by its own f3, by another k's: each search saw its own optimum, and the
-        // refinement only descends.
+        assert!(
+            moved >= 2,
+            "only {moved} k values took another k's find and moved by 1e-4"
+        );
+        // No k's optimum is beaten, by its own f3, by another k's by more than the `improvement` that
+        // starts a refinement: each search saw its own optimum, and the refinement only descends.
         for b in &shared.per_k {
             for o in &own.per_k {
                 let e = problem.evaluate(&o.placement, &mut ws);
-                assert!(e.f3(b.k, &r) >= b.f3, "k = {}: k = {}'s optimum scores lower", b.k, o.k);
+                assert!(
+                    e.f3(b.k, &r) >= b.f3 - improvement * (1.0 + b.f3),
+                    "k = {}: k = {}'s optimum scores lower, {} < {}",
+                    b.k,
+                    o.k,
+                    e.f3(b.k, &r),
+                    b.f3
+                );
             }
         }
         assert!(shared.best.optimum.f4 <= own.best.optimum.f4);

@@ -6,7 +6,7 @@ use taskplace::domain::spec::OptimizerSpec;
 use crate::common::*;
 
 /// Needs the optimiser: experiment 2 at seed 4 with the paper's search otherwise (12 directions, no
-/// restarts), where three k values' own searches end above a point another k's search saw (the domain's
+/// restarts), where two k values' own searches end above a point another k's search saw (the domain's
 /// unit test checks the values; this checks the contracts, and that what each k's unit saw goes through
 /// the store to the job's end).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -45,7 +45,7 @@ async fn shared_optima_say_where_they_come_from_over_rest_and_grpc() {
         .iter()
         .filter_map(|o| Some((o["k"].as_f64()?, o.get("shared_from")?.as_f64()?)))
         .collect();
-    assert!(shared.len() >= 3, "{shared:?}");
+    assert!(shared.len() >= 2, "{shared:?}");
     for &(k, from) in &shared {
         let donor = per_k.iter().find(|o| o["k"].as_f64() == Some(from)).unwrap();
         let me = per_k.iter().find(|o| o["k"].as_f64() == Some(k)).unwrap();

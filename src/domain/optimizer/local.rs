@@ -91,7 +91,7 @@ pub(crate) fn minimize<const D: usize, O: Objective<D>>(
     let free = c.free();
     let (mut u, mut s) = (u0, s0);
     let mut g = fd_gradient(&u, f, opts.fd_step, &free, |t| {
-        c.probe(t, mode).map(|st| mode.local_score(&st))
+        c.probe_near(t, &u, mode).map(|st| mode.local_score(&st))
     })?;
     let mut h = identity::<D>();
     let mut scaled = false;
@@ -125,8 +125,21 @@ pub(crate) fn minimize<const D: usize, O: Objective<D>>(
         let Some((t, st, ft)) = accepted else {
             if reset || h == identity() {
                 // Along the steepest descent already: nothing has changed, so another iteration would
-                // evaluate the very same trial points and fail again.
-                break;
+                // evaluate the very same trial points and fail again. Unless u sits on a kink.
+                let Some((t, st, ft)) = kink_step(c, &u, f, &pg, mode, opts)? else {
+                    break;
+                };
+                c.accepted(mode, phase);
+                let gt = fd_gradient(&t, ft, opts.fd_step, &free, |p| {
+                    c.probe_near(p, &t, mode).map(|sp| mode.local_score(&sp))
+                })?;
+                let decrease = f - ft;
+                (u, s, f, g) = (t, st, ft, gt);
+                (h, scaled) = (identity(), false);
+                if decrease <= opts.value_tolerance * (1.0 + f.abs()) {
+                    break;
+                }
+                continue;
             }
             // The curvature model misled the search: retry once along the steepest descent.
             h = identity();
@@ -134,7 +147,7 @@ pub(crate) fn minimize<const D: usize, O: Objective<D>>(
         };
         c.accepted(mode, phase);
         let gt = fd_gradient(&t, ft, opts.fd_step, &free, |p| {
-            c.probe(p, mode).map(|sp| mode.local_score(&sp))
+            c.probe_near(p, &t, mode).map(|sp| mode.local_score(&sp))
         })?;
         let step: Point<D> = std::array::from_fn(|i| t[i] - u[i]);
         let dg: Point<D> = std::array::from_fn(|i| gt[i] - g[i]);
@@ -158,6 +171,69 @@ pub(crate) fn minimize<const D: usize, O: Objective<D>>(
         }
     }
     Ok((u, s))
+}
+
+/// Length (unit box) of the step along the steepest descent to the far side of a kink.
+const KINK_STEP: f64 = 1e-4;
+
+/// A step along a kink, where the steepest descent `-pg` (the projected gradient at `u`, value `f`) fails
+/// at once although the gradient is far from zero: f3 is not smooth where the sample of least
+/// manipulability changes (f1 is a minimum over the path, Eq. 2), and the optima of k > 0 often lie on
+/// such a kink. The gradient at a point `KINK_STEP` along the steepest descent is that of the kink's
+/// other side; the least-norm point m of the segment between the two gradients is the steepest
+/// descent of the two sides together (a bundle of two subgradients), and −m runs along the kink. None
+/// where m vanishes (the kink's own minimum) or no step along −m descends.
+fn kink_step<const D: usize, O: Objective<D>>(
+    c: &mut Counted<'_, D, O>,
+    u: &Point<D>,
+    f: f64,
+    pg: &Point<D>,
+    mode: Mode,
+    opts: &LocalOptions,
+) -> Result<Option<(Point<D>, Sample, f64)>, Flow<D>> {
+    let norm = dot(pg, pg).sqrt();
+    let mut across: Point<D> = std::array::from_fn(|i| u[i] - KINK_STEP * pg[i] / norm);
+    clamp_unit(&mut across);
+    if across == *u {
+        return Ok(None);
+    }
+    let Some(fa) = mode.local_score(&c.probe(&across, mode)?) else {
+        return Ok(None);
+    };
+    let free = c.free();
+    let ga = fd_gradient(&across, fa, opts.fd_step, &free, |p| {
+        c.probe_near(p, &across, mode).map(|sp| mode.local_score(&sp))
+    })?;
+    // The other side's gradient on the coordinates free at u.
+    let ga: Point<D> = std::array::from_fn(|i| if pg[i] == 0.0 { 0.0 } else { ga[i] });
+    let diff: Point<D> = std::array::from_fn(|i| pg[i] - ga[i]);
+    let dd = dot(&diff, &diff);
+    let lambda = if dd > 0.0 {
+        (-dot(&ga, &diff) / dd).clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    let m: Point<D> = std::array::from_fn(|i| ga[i] + lambda * diff[i]);
+    let mm = dot(&m, &m);
+    if norm_inf(&m) <= opts.gradient_tolerance || dot(&m, pg) <= 0.0 {
+        return Ok(None);
+    }
+    let mut alpha = (opts.max_step / norm_inf(&m)).min(1.0);
+    for _ in 0..MAX_BACKTRACKS {
+        let mut t: Point<D> = std::array::from_fn(|i| u[i] - alpha * m[i]);
+        clamp_unit(&mut t);
+        if t == *u {
+            break;
+        }
+        let st = c.probe(&t, mode)?;
+        if let Some(ft) = mode.local_score(&st) {
+            if ft <= f - ARMIJO * alpha * mm {
+                return Ok(Some((t, st, ft)));
+            }
+        }
+        alpha *= 0.5;
+    }
+    Ok(None)
 }
 
 /// One minimisation phase from `start` on its own: a local minimum of the value subject to
@@ -196,5 +272,66 @@ pub fn local_minimum<const D: usize, O: Objective<D>>(
                 point: c.least_violation.map(|(u, _)| c.to_user(&u).to_vec()),
             }),
         },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::optimizer::Bounds;
+
+    #[test]
+    fn a_kink_does_not_stop_the_phase() {
+        // f = 10·|x − 0.5| + (y − 0.2)², started on the kink x = 0.5 at y = 0.9: the steepest descent of
+        // either side crosses the kink and climbs at once (10 against 1.4), so without the kink step the
+        // phase ends where it started. Along the kink it runs down to the minimum (0.5, 0.2).
+        let evaluations = std::cell::Cell::new(0);
+        let mut f = |x: &[f64; 2]| {
+            evaluations.set(evaluations.get() + 1);
+            Sample {
+                value: 10.0 * (x[0] - 0.5).abs() + (x[1] - 0.2) * (x[1] - 0.2),
+                violation: 0.0,
+            }
+        };
+        let bounds = Bounds::new([0.0, 0.0], [1.0, 1.0]);
+        let (x, s, used) =
+            local_minimum(&mut f, [0.5, 0.9], bounds, &LocalOptions::default(), 10_000, &|| false).unwrap();
+        assert!((x[0] - 0.5).abs() < 1e-6 && (x[1] - 0.2).abs() < 1e-3, "{x:?}");
+        assert!(s.value < 1e-5, "{}", s.value);
+        assert_eq!(used, evaluations.get());
+    }
+
+    /// A bowl whose probes (`sample_near`) read 0.01 low: a probe's value may be off by the objective's
+    /// noise, so it steers the gradient but is never a point found.
+    struct LowProbes;
+    impl Objective<2> for LowProbes {
+        fn sample(&mut self, x: &[f64; 2]) -> Sample {
+            Sample {
+                value: (x[0] - 0.3).powi(2) + (x[1] - 0.6).powi(2),
+                violation: 0.0,
+            }
+        }
+        fn sample_near(&mut self, x: &[f64; 2], _base: &[f64; 2]) -> Option<Sample> {
+            let s = self.sample(x);
+            Some(Sample {
+                value: s.value - 0.01,
+                ..s
+            })
+        }
+    }
+
+    #[test]
+    fn a_probe_is_never_the_point_found() {
+        let bounds = Bounds::new([0.0, 0.0], [1.0, 1.0]);
+        let (x, s, _) = local_minimum(
+            &mut LowProbes,
+            [0.9, 0.1],
+            bounds,
+            &LocalOptions::default(),
+            10_000,
+            &|| false,
+        )
+        .unwrap();
+        assert_eq!(s, LowProbes.sample(&x), "the point found is one sampled as itself");
     }
 }

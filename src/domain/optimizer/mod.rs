@@ -39,6 +39,15 @@ impl Sample {
 /// A function to minimise subject to its violation being zero.
 pub trait Objective<const D: usize> {
     fn sample(&mut self, x: &[f64; D]) -> Sample;
+
+    /// A cheaper sample of `x`, a finite-difference neighbour of `base` (a point this objective sampled
+    /// before), where the objective has one; `None` (the default) where it has not, and `x` is then
+    /// sampled as any point. Its value may differ from [`Self::sample`]'s by the objective's own numerical
+    /// noise, so a search uses it for a gradient only, never as a point it found (issue 12: the placement
+    /// problem starts each probe's IK from the base point's joint path).
+    fn sample_near(&mut self, _x: &[f64; D], _base: &[f64; D]) -> Option<Sample> {
+        None
+    }
 }
 
 impl<const D: usize, F: FnMut(&[f64; D]) -> Sample> Objective<D> for F {
@@ -188,7 +197,19 @@ impl<'a, const D: usize, O: Objective<D>> Counted<'a, D, O> {
         u
     }
 
-    pub fn eval(&mut self, u: &Point<D>) -> Result<Sample, Interrupt> {
+    /// A finite-difference probe `u` of `base` ([`Objective::sample_near`]), ending the phase where
+    /// `mode` says it ends the search. Counted like any evaluation; an approximate sample never becomes
+    /// the best point.
+    #[inline]
+    pub fn probe_near(&mut self, u: &Point<D>, base: &Point<D>, mode: Mode) -> Result<Sample, Flow<D>> {
+        let s = self.eval_near(u, base)?;
+        if mode.done(&s) {
+            return Err(Flow::Reached(*u, s));
+        }
+        Ok(s)
+    }
+
+    fn admit(&mut self) -> Result<(), Interrupt> {
         if (self.cancelled)() {
             return Err(Interrupt::Cancelled);
         }
@@ -196,20 +217,44 @@ impl<'a, const D: usize, O: Objective<D>> Counted<'a, D, O> {
             return Err(Interrupt::EvaluationCap);
         }
         self.evaluations += 1;
-        let x = self.to_user(u);
-        let mut s = self.objective.sample(&x);
-        if s.violation.is_nan() || s.violation < 0.0 {
-            // A NaN or negative violation cannot be trusted as feasible.
-            s.violation = f64::INFINITY;
+        Ok(())
+    }
+
+    fn eval_near(&mut self, u: &Point<D>, base: &Point<D>) -> Result<Sample, Interrupt> {
+        self.admit()?;
+        let (x, b) = (self.to_user(u), self.to_user(base));
+        match self.objective.sample_near(&x, &b) {
+            Some(s) => Ok(trusted(s)),
+            None => Ok(self.record(u, &x)),
         }
+    }
+
+    pub fn eval(&mut self, u: &Point<D>) -> Result<Sample, Interrupt> {
+        self.admit()?;
+        let x = self.to_user(u);
+        Ok(self.record(u, &x))
+    }
+
+    /// Sample `x` (= `u` in the caller's coordinates) and keep it if it is the best so far.
+    fn record(&mut self, u: &Point<D>, x: &Point<D>) -> Sample {
+        let s = trusted(self.objective.sample(x));
         if s.feasible() && self.best.is_none_or(|(_, b)| s.value < b.value) {
             self.best = Some((*u, s));
         }
         if self.least_violation.is_none_or(|(_, b)| s.violation < b.violation) {
             self.least_violation = Some((*u, s));
         }
-        Ok(s)
+        s
     }
+}
+
+/// A NaN or negative violation cannot be trusted as feasible: it counts as infinite.
+#[inline]
+fn trusted(mut s: Sample) -> Sample {
+    if s.violation.is_nan() || s.violation < 0.0 {
+        s.violation = f64::INFINITY;
+    }
+    s
 }
 
 /// What a search minimises: the objective among feasible points, or the violation itself.

@@ -200,6 +200,21 @@ impl<const D: usize> Tunnel<'_, D> {
     /// same minimum seen through finite-difference noise).
     fn probe<O: Objective<D>>(&self, c: &mut Counted<'_, D, O>, u: &Point<D>) -> Result<Option<f64>, Flow<D>> {
         let s = c.probe(u, self.mode)?;
+        self.score(u, s)
+    }
+
+    /// [`Self::probe`] for a finite-difference probe `u` of `base`.
+    fn probe_near<O: Objective<D>>(
+        &self,
+        c: &mut Counted<'_, D, O>,
+        u: &Point<D>,
+        base: &Point<D>,
+    ) -> Result<Option<f64>, Flow<D>> {
+        let s = c.probe_near(u, base, self.mode)?;
+        self.score(u, s)
+    }
+
+    fn score(&self, u: &Point<D>, s: Sample) -> Result<Option<f64>, Flow<D>> {
         let min_r = 0.5 * self.opts.start_step;
         if self.mode.tunnels(&s, self.level) && dist2(u, &self.u_star) >= min_r * min_r {
             return Err(Flow::Reached(*u, s));
@@ -215,7 +230,7 @@ impl<const D: usize> Tunnel<'_, D> {
         let mut n_poles = 0usize;
         let max_poles = (opts.movable_poles as usize).min(poles.len());
         let (mut u, mut h) = (u0, h0);
-        let mut gh = fd_gradient(&u, h, opts.local.fd_step, &free, |t| self.probe(c, t))?;
+        let mut gh = fd_gradient(&u, h, opts.local.fd_step, &free, |t| self.probe_near(c, t, &u))?;
         let mut eta = opts.eta;
         loop {
             // Raise η until moving away from x* descends: otherwise the search slides back into x*.
@@ -261,7 +276,7 @@ impl<const D: usize> Tunnel<'_, D> {
                     continue;
                 };
                 c.accepted(self.mode, SearchPhase::Tunneling);
-                let ght = fd_gradient(&t, ht, opts.local.fd_step, &free, |p| self.probe(c, p))?;
+                let ght = fd_gradient(&t, ht, opts.local.fd_step, &free, |p| self.probe_near(c, p, &t))?;
                 let (ft, gft) = auxiliary_function(&t, ht, &ght, &self.u_star, self.level, &poles[..n_poles], eta);
                 let step: Point<D> = std::array::from_fn(|i| t[i] - u[i]);
                 let dg: Point<D> = std::array::from_fn(|i| gft[i] - gf[i]);
@@ -287,7 +302,7 @@ impl<const D: usize> Tunnel<'_, D> {
             };
             u = next;
             h = hn;
-            gh = fd_gradient(&u, h, opts.local.fd_step, &free, |t| self.probe(c, t))?;
+            gh = fd_gradient(&u, h, opts.local.fd_step, &free, |t| self.probe_near(c, t, &u))?;
         }
     }
 
