@@ -3,7 +3,10 @@
 //! Projected BFGS in the spirit of the method of feasible directions: the search direction is the
 //! quasi-Newton one restricted to the coordinates not held by an active bound, every trial point is
 //! projected onto the box, and the backtracking (Armijo) line search treats an infeasible trial point as
-//! a failed one, so the iterates stay feasible. Gradients are forward differences (D evaluations).
+//! a failed one, so the iterates stay feasible. Gradients are forward differences (D evaluations), their
+//! probes sampled with [`Objective::sample_near`]. Beyond plain BFGS (issue 12): where the steepest
+//! descent fails at once on a kink, a step along the kink from the gradients of its two sides
+//! (`kink_step`).
 
 use super::{
     Bounds, Counted, Flow, Interrupt, Mode, Objective, OptimizeError, Point, Sample, SearchPhase, bfgs_update,
