@@ -429,14 +429,19 @@ test("with API keys the console asks for the key once and never puts it in a URL
   }
 });
 
+// The k grid of the long jobs below: 101 values, 0 to 1.
+const LONG_K = Array.from({ length: 101 }, (_, i) => i / 100);
+
 test("a server restart and a reload during a running job resume the chart without gap or duplicate", async () => {
   // Experiment 3 with a large budget: long enough to restart the server and reload while it runs.
   const server = await startServer({ flags: ["--workers", "1"] });
   try {
     const exp3 = JSON.parse(readFileSync(join(ROOT, "examples/experiment3.json"), "utf8"));
-    // Ten times the samples: every evaluation costs ten times as much, so the job lasts (its k values stop
-    // when no tunnel point is found, whatever the budget).
+    // Ten times the samples and 101 k values: the job lasts a minute or more (each k stops when no tunnel
+    // point is found, whatever the budget; since issue 12's cheaper probes 11 k values can end within
+    // the seconds a test needs, and cancelling a finished job is a 409).
     exp3.task.samples = 540;
+    exp3.k = LONG_K;
     exp3.optimizer = { patience: 1000, max_cycles: 10000, seed: 5 };
     const { data: sub } = await api(server.base, "POST", "/v1/jobs", exp3);
     const b = await browser(server.base, { allowNetworkErrors: true });
@@ -474,6 +479,7 @@ test("a server restart and a reload during a running job resume the chart withou
 test("cancel stops a running job", async () => {
   const exp3 = JSON.parse(readFileSync(join(ROOT, "examples/experiment3.json"), "utf8"));
   exp3.task.samples = 540;
+  exp3.k = LONG_K;
   exp3.optimizer = { patience: 1000, max_cycles: 10000, seed: 6 };
   const { data: sub } = await api(open.base, "POST", "/v1/jobs", exp3);
   const b = await browser(open.base);
@@ -554,6 +560,7 @@ test("an expired event-stream ticket is replaced when the stream reconnects, wit
   try {
     const exp3 = JSON.parse(readFileSync(join(ROOT, "examples/experiment3.json"), "utf8"));
     exp3.task.samples = 540;
+    exp3.k = LONG_K;
     exp3.optimizer = { patience: 1000, max_cycles: 10000, seed: 7 };
     const { data: sub } = await api(server.base, "POST", "/v1/jobs", exp3, key);
     const b = await browser(server.base, { allowNetworkErrors: true, expectHttp: [401] });
