@@ -243,7 +243,8 @@ impl PlacementProblem {
     /// anchor [`Self::evaluate_near`]. A sample reached only within ε (against a joint limit, say) is not:
     /// where the IK stalls there depends on where it starts, so a probe started from the anchor's
     /// solution would not see the stall a full evaluation sees (measured: 1 to 2 % of the probes of random
-    /// feasible placements of the paper's experiments, f2 off by up to 0.5 %).
+    /// feasible placements of the paper's experiments, f2 off by up to 0.5 %, f1 at near-singular ones by
+    /// more).
     ///
     /// Nor can a path whose IK is redundant (more joints move the tool than the task has rows: a 6-joint
     /// UR on a position-only task, any arm on an axis task with 6 joints or more). Its solution depends

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use super::dynamics::DynamicsModel;
 use super::error::DomainError;
 use super::kinematics::{ManipulabilityKind, forward};
-use super::objective::{Evaluation, PlacementProblem, Reference, Workspace};
+use super::objective::{Evaluation, Miss, PlacementProblem, Reference, Workspace};
 use super::optimizer::{
     self, Bounds, Objective, OptimizeError, Sample, SearchEvent, SearchPhase, TunnelingOptions, feasibility_search,
     tunneling,
@@ -595,18 +595,25 @@ impl KRun<'_> {
     /// `stop_at_miss`, an infeasible placement's evaluation stops at its first missed sample.
     fn sample(&self, x: &Placement, k: f64, ws: &mut Workspace, stop_at_miss: bool) -> (Sample, Option<Evaluation>) {
         let e = if stop_at_miss {
-            match self.problem.evaluate_until_miss(x, ws) {
-                Ok(e) => e,
-                Err(m) => {
-                    let miss = Sample {
-                        value: f64::INFINITY,
-                        violation: m.violation(),
-                    };
-                    return (miss, None);
-                }
-            }
+            self.problem.evaluate_until_miss(x, ws)
         } else {
-            self.problem.evaluate(x, ws)
+            Ok(self.problem.evaluate(x, ws))
+        };
+        self.score(e, k)
+    }
+
+    /// The sample for the search of `k` of an evaluation, or of a path's first miss, with the evaluation
+    /// where it is feasible.
+    fn score(&self, e: Result<Evaluation, Miss>, k: f64) -> (Sample, Option<Evaluation>) {
+        let e = match e {
+            Ok(e) => e,
+            Err(m) => {
+                let miss = Sample {
+                    value: f64::INFINITY,
+                    violation: m.violation(),
+                };
+                return (miss, None);
+            }
         };
         let f3 = e.f3(k, &self.r);
         let sample = Sample {
@@ -785,18 +792,11 @@ impl<F: FnMut(&Placement, &Evaluation, f64)> Objective<4> for SearchObjective<'_
         if self.anchor != Some(*base) || !self.stop_at_miss {
             return None;
         }
-        let p = Placement::from(*x);
-        let sample = match self.run.problem.evaluate_near(&p, &self.ws, &mut self.probe_ws) {
-            Ok(e) => Sample {
-                value: e.f3(self.k, &self.run.r),
-                violation: e.violation(),
-            },
-            Err(m) => Sample {
-                value: f64::INFINITY,
-                violation: m.violation(),
-            },
-        };
-        Some(sample)
+        let e = self
+            .run
+            .problem
+            .evaluate_near(&Placement::from(*x), &self.ws, &mut self.probe_ws);
+        Some(self.run.score(e, self.k).0)
     }
 }
 
