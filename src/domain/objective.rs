@@ -12,7 +12,7 @@ use super::dynamics::{DynamicsModel, inverse_dynamics_trig};
 use super::ik::{IkOptions, IkScratch, PoseTarget, solve_pose, solve_position, tool_axis};
 use super::kinematics::{Jacobian, JointTrig, ManipulabilityKind, axis_task_manipulability, forward, manipulability};
 use super::robot::{Chain, MAX_JOINTS};
-use super::spline::{ClampedScratch, TaskSpline, clamped_knot_derivatives};
+use super::spline::{ClampedKnots, TaskSpline, clamped_knot_derivatives};
 use super::task::{Placement, Required, Task};
 use super::violations::{RateLimits, excess};
 
@@ -55,7 +55,8 @@ pub struct Workspace {
     linear_jacobian: Vec<Vector3<f64>>,
     /// Joint trigonometry at each sample's IK solution, reused by the torques.
     trig: Vec<JointTrig>,
-    spline: ClampedScratch,
+    /// The joint splines' equations at the task's knots, factored once.
+    spline: ClampedKnots,
 }
 
 impl Workspace {
@@ -74,7 +75,7 @@ impl Workspace {
             targets: vec![Vector3::zeros(); s],
             linear_jacobian: vec![Vector3::zeros(); n * s],
             trig: vec![JointTrig::new(); s],
-            spline: ClampedScratch::new(s),
+            spline: ClampedKnots::new(&problem.task.times),
         }
     }
 
@@ -462,13 +463,7 @@ impl PlacementProblem {
         }
         for j in 0..n {
             let r = j * s..(j + 1) * s;
-            clamped_knot_derivatives(
-                t,
-                &ws.q[r.clone()],
-                &mut ws.spline,
-                &mut ws.qd[r.clone()],
-                &mut ws.qdd[r],
-            );
+            clamped_knot_derivatives(t, &ws.q[r.clone()], &ws.spline, &mut ws.qd[r.clone()], &mut ws.qdd[r]);
         }
         let (mut q, mut qd, mut qdd) = ([0.0; MAX_JOINTS], [0.0; MAX_JOINTS], [0.0; MAX_JOINTS]);
         let mut f2 = 0.0;

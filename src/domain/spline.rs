@@ -2,7 +2,8 @@
 //!
 //! Two users with different needs: the task path (METHOD §2, fitted once per job, may allocate) and the
 //! joint trajectories (METHOD §5, Eqs. 11–12, fitted for every joint at every evaluation of a placement,
-//! so [`clamped_knot_derivatives`] works in caller-provided scratch and allocates nothing).
+//! so [`clamped_knot_derivatives`] solves with factors computed once for the task's knots and allocates
+//! nothing).
 
 use serde::{Deserialize, Serialize};
 
@@ -72,15 +73,13 @@ impl CubicSpline {
                         sup[r] = h1;
                         rhs[r] = 6.0 * ((y[i + 1] - y[i]) / h1 - (y[i] - y[i - 1]) / h0);
                     }
-                    let mut scratch = vec![0.0; k];
-                    solve_tridiagonal(&sub, &diag, &sup, &mut rhs, &mut scratch);
+                    Tridiagonal::factor(&sub, &diag, &sup).solve(&mut rhs);
                     m[1..n - 1].copy_from_slice(&rhs);
                 }
             }
             EndCondition::Clamped { start, end } => {
-                let mut scratch = vec![0.0; 5 * n];
-                let (a, b) = scratch.split_at_mut(4 * n);
-                clamped_moments(t, y, start, end, a, b, &mut m);
+                clamped_rhs(t, y, start, end, &mut m);
+                Tridiagonal::factor_clamped(t).solve(&mut m);
             }
             EndCondition::NotAKnot => not_a_knot_moments(t, y, &mut m),
         }
@@ -114,47 +113,78 @@ impl CubicSpline {
     }
 }
 
-/// Thomas algorithm for a tridiagonal system; `rhs` becomes the solution. `sub[0]` and `sup[k-1]` are
-/// unused. The systems solved here are strictly diagonally dominant, so no pivoting is needed.
-pub fn solve_tridiagonal(sub: &[f64], diag: &[f64], sup: &[f64], rhs: &mut [f64], scratch: &mut [f64]) {
-    let k = diag.len();
-    debug_assert!(sub.len() >= k && sup.len() >= k && rhs.len() >= k && scratch.len() >= k);
-    let mut beta = diag[0];
-    rhs[0] /= beta;
-    for i in 1..k {
-        scratch[i] = sup[i - 1] / beta;
-        beta = diag[i] - sub[i] * scratch[i];
-        rhs[i] = (rhs[i] - sub[i] * rhs[i - 1]) / beta;
+/// The Thomas algorithm's factors of a tridiagonal matrix (its LU decomposition without pivoting: the
+/// systems solved here are strictly diagonally dominant). Factored once where the matrix is fixed (the
+/// joint splines' knots are the task's times, the same at every evaluation), solved for each right-hand
+/// side; a solve gives, bit for bit, what factoring and solving in one sweep gives.
+#[derive(Debug, Clone)]
+pub struct Tridiagonal {
+    sub: Vec<f64>,
+    /// The pivots (U's diagonal).
+    pivot: Vec<f64>,
+    /// U's superdiagonal over its pivot (`upper[0]` unused).
+    upper: Vec<f64>,
+}
+
+impl Tridiagonal {
+    /// Factors of the matrix with diagonals `sub`, `diag`, `sup` (`sub[0]` and `sup[k-1]` unused).
+    pub fn factor(sub: &[f64], diag: &[f64], sup: &[f64]) -> Self {
+        let k = diag.len();
+        debug_assert!(sub.len() >= k && sup.len() >= k);
+        let (mut pivot, mut upper) = (vec![0.0; k], vec![0.0; k]);
+        pivot[0] = diag[0];
+        for i in 1..k {
+            upper[i] = sup[i - 1] / pivot[i - 1];
+            pivot[i] = diag[i] - sub[i] * upper[i];
+        }
+        Self {
+            sub: sub[..k].to_vec(),
+            pivot,
+            upper,
+        }
     }
-    for i in (0..k - 1).rev() {
-        rhs[i] -= scratch[i + 1] * rhs[i + 1];
+
+    /// The moment equations of the clamped spline through knots `t` (given end slopes).
+    fn factor_clamped(t: &[f64]) -> Self {
+        let n = t.len();
+        let (mut sub, mut diag, mut sup) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        let h_first = t[1] - t[0];
+        diag[0] = 2.0 * h_first;
+        sup[0] = h_first;
+        for i in 1..n - 1 {
+            let (h0, h1) = (t[i] - t[i - 1], t[i + 1] - t[i]);
+            sub[i] = h0;
+            diag[i] = 2.0 * (h0 + h1);
+            sup[i] = h1;
+        }
+        let h_last = t[n - 1] - t[n - 2];
+        sub[n - 1] = h_last;
+        diag[n - 1] = 2.0 * h_last;
+        Self::factor(&sub, &diag, &sup)
+    }
+
+    /// Solve in place: `rhs` becomes the solution. Allocates nothing.
+    pub fn solve(&self, rhs: &mut [f64]) {
+        let k = self.pivot.len();
+        rhs[0] /= self.pivot[0];
+        for i in 1..k {
+            rhs[i] = (rhs[i] - self.sub[i] * rhs[i - 1]) / self.pivot[i];
+        }
+        for i in (0..k - 1).rev() {
+            rhs[i] -= self.upper[i + 1] * rhs[i + 1];
+        }
     }
 }
 
-/// Moments of the clamped spline (s'(t_0) = d0, s'(t_n) = dn). `work` needs 4·n, `scratch` n values.
-fn clamped_moments(t: &[f64], y: &[f64], d0: f64, dn: f64, work: &mut [f64], scratch: &mut [f64], m: &mut [f64]) {
+/// The right-hand side of the clamped spline's moment equations (s'(t_0) = d0, s'(t_n) = dn) into `m`.
+fn clamped_rhs(t: &[f64], y: &[f64], d0: f64, dn: f64, m: &mut [f64]) {
     let n = t.len();
-    let (sub, rest) = work.split_at_mut(n);
-    let (diag, rest) = rest.split_at_mut(n);
-    let (sup, _) = rest.split_at_mut(n);
-    let h_first = t[1] - t[0];
-    sub[0] = 0.0;
-    diag[0] = 2.0 * h_first;
-    sup[0] = h_first;
-    m[0] = 6.0 * ((y[1] - y[0]) / h_first - d0);
+    m[0] = 6.0 * ((y[1] - y[0]) / (t[1] - t[0]) - d0);
     for i in 1..n - 1 {
         let (h0, h1) = (t[i] - t[i - 1], t[i + 1] - t[i]);
-        sub[i] = h0;
-        diag[i] = 2.0 * (h0 + h1);
-        sup[i] = h1;
         m[i] = 6.0 * ((y[i + 1] - y[i]) / h1 - (y[i] - y[i - 1]) / h0);
     }
-    let h_last = t[n - 1] - t[n - 2];
-    sub[n - 1] = h_last;
-    diag[n - 1] = 2.0 * h_last;
-    sup[n - 1] = 0.0;
-    m[n - 1] = 6.0 * (dn - (y[n - 1] - y[n - 2]) / h_last);
-    solve_tridiagonal(sub, diag, sup, m, scratch);
+    m[n - 1] = 6.0 * (dn - (y[n - 1] - y[n - 2]) / (t[n - 1] - t[n - 2]));
 }
 
 fn not_a_knot_moments(t: &[f64], y: &[f64], m: &mut [f64]) {
@@ -186,8 +216,7 @@ fn not_a_knot_moments(t: &[f64], y: &[f64], m: &mut [f64]) {
             let (ha, hb) = (t[n - 2] - t[n - 3], t[n - 1] - t[n - 2]);
             diag[k - 1] += hb * (ha + hb) / ha;
             sub[k - 1] -= hb * hb / ha;
-            let mut scratch = vec![0.0; k];
-            solve_tridiagonal(&sub, &diag, &sup, &mut rhs, &mut scratch);
+            Tridiagonal::factor(&sub, &diag, &sup).solve(&mut rhs);
             m[1..n - 1].copy_from_slice(&rhs);
             m[0] = ((h0 + h1) * m[1] - h0 * m[2]) / h1;
             m[n - 1] = ((ha + hb) * m[n - 2] - hb * m[n - 3]) / ha;
@@ -195,27 +224,35 @@ fn not_a_knot_moments(t: &[f64], y: &[f64], m: &mut [f64]) {
     }
 }
 
-/// Scratch for [`clamped_knot_derivatives`], sized once for N knots.
+/// The joint trajectories' splines at the task's knots, factored once (per workspace: the knots are the
+/// same at every evaluation of a placement problem).
 #[derive(Debug, Clone)]
-pub struct ClampedScratch {
-    work: Vec<f64>,
-    scratch: Vec<f64>,
+pub struct ClampedKnots {
+    factors: Tridiagonal,
 }
 
-impl ClampedScratch {
-    pub fn new(knots: usize) -> Self {
+impl ClampedKnots {
+    pub fn new(t: &[f64]) -> Self {
         Self {
-            work: vec![0.0; 4 * knots],
-            scratch: vec![0.0; knots],
+            factors: Tridiagonal::factor_clamped(t),
         }
     }
 }
 
 /// The joint trajectory of Eqs. 11–12: the clamped cubic through (t_i, y_i) with zero end velocities,
-/// differentiated at its own knots. Writes ẏ into `yd` and ÿ into `ydd`; allocates nothing.
-pub fn clamped_knot_derivatives(t: &[f64], y: &[f64], ws: &mut ClampedScratch, yd: &mut [f64], ydd: &mut [f64]) {
+/// differentiated at its own knots (`knots`: those `t`, factored). Writes ẏ into `yd` and ÿ into `ydd`;
+/// allocates nothing. A joint that does not move along the path (the Puma's wrist on a position-only
+/// task) has ẏ = ÿ = 0 without a solve: its equations' right-hand side is zero, and so is, exactly, what
+/// the solve would give.
+pub fn clamped_knot_derivatives(t: &[f64], y: &[f64], knots: &ClampedKnots, yd: &mut [f64], ydd: &mut [f64]) {
     let n = t.len();
-    clamped_moments(t, y, 0.0, 0.0, &mut ws.work[..4 * n], &mut ws.scratch[..n], ydd);
+    if y.iter().all(|&v| v == y[0]) {
+        yd[..n].fill(0.0);
+        ydd[..n].fill(0.0);
+        return;
+    }
+    clamped_rhs(t, y, 0.0, 0.0, ydd);
+    knots.factors.solve(&mut ydd[..n]);
     yd[0] = 0.0;
     for i in 1..n - 1 {
         let h = t[i + 1] - t[i];
@@ -312,9 +349,9 @@ mod tests {
         let t = uneven_knots();
         let y: Vec<f64> = t.iter().map(|&x| (x * 0.8).cos() + 0.1 * x).collect();
         let s = CubicSpline::fit(&t, &y, EndCondition::Clamped { start: 0.0, end: 0.0 });
-        let mut ws = ClampedScratch::new(t.len());
+        let knots = ClampedKnots::new(&t);
         let (mut yd, mut ydd) = (vec![0.0; t.len()], vec![0.0; t.len()]);
-        clamped_knot_derivatives(&t, &y, &mut ws, &mut yd, &mut ydd);
+        clamped_knot_derivatives(&t, &y, &knots, &mut yd, &mut ydd);
         for i in 0..t.len() {
             let (_, d, dd) = s.eval(t[i]);
             assert!((yd[i] - d).abs() < 1e-12, "i={i}: {} vs {d}", yd[i]);
