@@ -345,6 +345,44 @@ mod tests {
     }
 
     #[test]
+    fn a_factored_tridiagonal_solve_satisfies_its_equations() {
+        // Checked against the matrix itself, multiplied out: A·x = b to rounding, for two right-hand sides
+        // solved with the same factors.
+        let (sub, diag, sup) = (
+            [0.0, 1.0, -0.5, 2.0, 0.3],
+            [4.0, 5.0, 3.0, 6.0, 2.5],
+            [1.5, 2.0, 0.7, -1.0, 0.0],
+        );
+        let a = Tridiagonal::factor(&sub, &diag, &sup);
+        for b in [[1.0, -2.0, 0.5, 3.0, -1.0], [0.0, 0.0, 7.0, 0.0, 0.0]] {
+            let mut x = b;
+            a.solve(&mut x);
+            for i in 0..5 {
+                let lower = if i > 0 { sub[i] * x[i - 1] } else { 0.0 };
+                let upper = if i < 4 { sup[i] * x[i + 1] } else { 0.0 };
+                assert!((lower + diag[i] * x[i] + upper - b[i]).abs() < 1e-14, "row {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_joint_that_does_not_move_has_exactly_the_derivatives_the_solve_gives() {
+        let t = uneven_knots();
+        let knots = ClampedKnots::new(&t);
+        let y = vec![0.37; t.len()];
+        let (mut yd, mut ydd) = (vec![1.0; t.len()], vec![1.0; t.len()]);
+        clamped_knot_derivatives(&t, &y, &knots, &mut yd, &mut ydd);
+        // What the equations give without the shortcut, bit for bit.
+        let mut solved = vec![0.0; t.len()];
+        clamped_rhs(&t, &y, 0.0, 0.0, &mut solved);
+        knots.factors.solve(&mut solved);
+        for i in 0..t.len() {
+            assert_eq!(ydd[i].to_bits(), solved[i].to_bits(), "i={i}");
+            assert_eq!(yd[i].to_bits(), 0.0f64.to_bits(), "i={i}");
+        }
+    }
+
+    #[test]
     fn knot_derivatives_match_the_fitted_clamped_spline() {
         let t = uneven_knots();
         let y: Vec<f64> = t.iter().map(|&x| (x * 0.8).cos() + 0.1 * x).collect();
