@@ -48,7 +48,8 @@ const DEFAULTS = {
     ["max_evaluations", "20000", "most objective evaluations per k (or the server's cap)"],
     ["seed", "2010", "random start directions; the same seed gives the same result"],
     ["eta", "2", "pole strength η of Eq. 14 (> 1)"],
-    ["directions", "3·D = 12", "start directions per tunneling phase"],
+    ["directions", "2", "start directions per tunneling phase (the paper: 3·D = 12)"],
+    ["restarts", "4", "local searches from random placements once a tunneling phase finds nothing (the paper: 0)"],
   ],
 };
 
@@ -193,7 +194,9 @@ export async function studyPage(params = new URLSearchParams()) {
     for (const [n, pair] of Object.entries(bounds)) pair.forEach((inp, i) => (inp.value = job.bounds?.[n]?.[i] ?? ""));
     for (const [n, inp] of Object.entries(optimizer)) inp.value = job.optimizer?.[n] ?? "";
     delete extra.bounds;
-    delete extra.optimizer;
+    // The optimiser fields the form has no place for (share_k, the tunneling knobs) are sent as uploaded;
+    // those it shows are sent as the fields say (an emptied field: the server's default).
+    extra.optimizer = Object.fromEntries(Object.entries(job.optimizer || {}).filter(([n]) => !(n in optimizer)));
   };
 
   const form = h("form", { id: "study", novalidate: true, onsubmit: (e) => e.preventDefault() });

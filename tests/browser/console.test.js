@@ -324,6 +324,17 @@ test("a pasted robot, pasted CSV and an uploaded JSON job each make the document
   await page.locator("#study-message").filter({ hasText: "Loaded experiment1.json" }).waitFor();
   assert.equal(await evaluated(), want.f1.toPrecision(4));
 
+  // An uploaded job's optimiser fields reach the server as uploaded, those the form shows (directions,
+  // restarts) and those it does not (share_k): the paper's method stays the paper's method.
+  const paper = { ...EXP1, optimizer: { directions: 12, restarts: 0, share_k: false } };
+  await page.setInputFiles("#upload", { name: "paper.json", mimeType: "application/json", buffer: Buffer.from(JSON.stringify(paper)) });
+  await page.locator("#study-message").filter({ hasText: "Loaded paper.json" }).waitFor();
+  assert.equal(await page.inputValue("#opt-restarts"), "0");
+  const sent = page.waitForRequest((r) => r.url().endsWith("/v1/evaluate") && r.method() === "POST");
+  await page.evaluate(() => document.getElementById("evaluation-result")?.remove());
+  assert.equal(await evaluated(), want.f1.toPrecision(4));
+  assert.deepEqual((await sent).postDataJSON().optimizer, paper.optimizer);
+
   // An uploaded job keeps what the form has no place for: the glue bead's nozzle-down requirement (issue
   // 14) reaches the server, whose report the page shows — the task measure, s_O — and, at a placement
   // where the path cannot be followed, why it fails, as the report's summary says.
@@ -463,7 +474,8 @@ test("a server restart and a reload during a running job resume the chart withou
     await page.reload();
     await page.waitForSelector("#live-chart");
     assert.equal(await page.textContent("#job-status"), "running", "reloaded while it ran");
-    await page.waitForSelector("#per-k", { timeout: WAIT });
+    // The job's end: about a minute on an idle 2-core machine, twice that while other builds run.
+    await page.waitForSelector("#per-k", { timeout: 4 * WAIT });
     const keys = await page.$$eval("#live-chart circle.pt", (cs) => cs.map((c) => c.dataset.key));
     assert.equal(new Set(keys).size, keys.length, "a point drawn twice");
     const its = (await allEvents(server.base, sub.id)).filter((e) => e.event === "iteration" && e.data.phase !== "feasibility");
