@@ -194,7 +194,7 @@ export async function studyPage(params = new URLSearchParams()) {
     for (const [n, pair] of Object.entries(bounds)) pair.forEach((inp, i) => (inp.value = job.bounds?.[n]?.[i] ?? ""));
     for (const [n, inp] of Object.entries(optimizer)) inp.value = job.optimizer?.[n] ?? "";
     delete extra.bounds;
-    // The optimiser fields the form has no place for (share_k, the tunneling knobs) are sent as uploaded;
+    // The optimiser fields the form has no place for (share_k, or any it does not know) are sent as uploaded;
     // those it shows are sent as the fields say (an emptied field: the server's default).
     extra.optimizer = Object.fromEntries(Object.entries(job.optimizer || {}).filter(([n]) => !(n in optimizer)));
   };
