@@ -24,6 +24,33 @@ fn core(c: &mut Criterion) {
     for (label, robot) in forms() {
         chain_benches(c, label, &robot);
     }
+    first_sample_benches(c);
+}
+
+/// Experiment 2's SCARA where the first sample's IK from q0 stops short (issue 12): a placement whose path
+/// begins from another start, and one whose first target (above the arm) no start reaches although it
+/// lies within the reach ball, so that all eight are tried.
+fn first_sample_benches(c: &mut Criterion) {
+    let problem = JobSpec::from_json(include_str!("../examples/experiment2.json"))
+        .unwrap()
+        .problem()
+        .unwrap();
+    let mut ws = Workspace::new(&problem);
+    let behind = Placement::from([
+        2.0980784040333074,
+        -0.4257164345671996,
+        -0.35104266439366183,
+        0.09187901356127404,
+    ]);
+    assert!(problem.evaluate(&behind, &mut ws).feasible);
+    c.bench_function("scara/experiment2_evaluate_from_another_start_n54", |b| {
+        b.iter(|| problem.evaluate(black_box(&behind), &mut ws))
+    });
+    let above = Placement::from([-std::f64::consts::PI, 0.0, -0.1, 0.4]);
+    assert_eq!(problem.evaluate_until_miss(&above, &mut ws).unwrap_err().sample, 0);
+    c.bench_function("scara/experiment2_until_miss_no_start_reaches_n54", |b| {
+        b.iter(|| problem.evaluate_until_miss(black_box(&above), &mut ws).is_ok())
+    });
 }
 
 fn chain_benches(c: &mut Criterion, label: &str, robot: &Robot) {

@@ -10,10 +10,13 @@
 //!   restarts, independent k values), written on main at 6384f2f before issue 14, regenerated at 4058e69
 //!   for the per-k evaluation counts only (a failed line search is no longer repeated), and again when
 //!   the minimisation phase got its step along kinks and the gradient probes their IK start from the
-//!   base point's path (issue 12): every k's f3 moved by −4.4e-4 to +3.8e-5 (relative).
+//!   base point's path (issue 12): every k's f3 moved by −4.4e-4 to +3.8e-5 (relative); and again when
+//!   the first sample's IK got more starts where q0 does not reach (issue 12): experiment 2's k = 0.4 to
+//!   0.9 moved by −5.9e-2 to −2.0e-2, every other k's f3 is bit for bit what it was.
 //! - `tests/fixtures/default_results.json`: the job defaults (2 directions, 4 restarts, shared k values;
 //!   issue 12), written when they became the defaults, regenerated with the paper's fixture (f3 moved by
-//!   −1.1e-5 to +1.9e-5).
+//!   −1.1e-5 to +1.9e-5; with the first sample's starts, experiment 2's k = 0 to 0.9 by −2.3e-1 to
+//!   −1.8e-2, experiment 1's k = 0.3 by +1.0e-6, the others not at all).
 //!
 //! Regenerate them only for a change that is meant to move the paper's numbers, and say so.
 

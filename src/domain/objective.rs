@@ -9,7 +9,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::dynamics::{DynamicsModel, inverse_dynamics_trig};
-use super::ik::{IkOptions, IkScratch, PoseTarget, solve_pose, solve_position, tool_axis};
+use super::ik::{IkOptions, IkScratch, PoseSolution, PoseTarget, solve_pose, solve_position, tool_axis};
 use super::kinematics::{Jacobian, JointTrig, ManipulabilityKind, axis_task_manipulability, forward, manipulability};
 use super::robot::{Chain, MAX_JOINTS};
 use super::spline::{ClampedKnots, TaskSpline, clamped_knot_derivatives};
@@ -204,6 +204,43 @@ impl Miss {
     }
 }
 
+/// How many more starts the first sample's IK tries, in order, where it does not reach its target (within
+/// ε, and the required orientation within its tolerance) from q0 and the target is within the arm's
+/// reach: the first start that reaches begins the path, and where none does the miss from q0 stands
+/// (beyond METHOD §4, which starts from q0 alone; issue 12). Later samples start from their predecessor,
+/// a few millimetres away, as before, so wherever q0 reaches the first target the evaluation is the same
+/// bit for bit.
+///
+/// From q0 a target far from the arm's posture is a global problem for a local IK: the SCARA of the
+/// paper's experiments 1 and 2 drives both arm joints into their limits (±160°) on its way to a point
+/// behind it and stops there, 0.3 m short, although the point and the whole path can be reached. Over the
+/// 21,296 placements of the whole box (`tests/global_optimality.rs`'s grid) 474 of experiment 1's and 774
+/// of experiment 2's (15 % and 19 % more than were feasible) were counted infeasible for that alone, and
+/// 54 of experiment 3's (the Puma, 2.5 %); none is lost. Eight is not tuned: it is the count those figures
+/// were measured with.
+pub const FIRST_SAMPLE_STARTS: usize = 8;
+
+/// Start `s` (1, 2, …) of the first sample's IK after q0: point `s` of the Halton sequence (bases 2, 3,
+/// 5, …, one per joint) mapped onto the joints' limits ([−π, π] for a continuous joint): spread over the
+/// joint space, deterministic, and the same for every placement.
+pub fn first_sample_start(chain: &Chain, s: usize, q: &mut [f64]) {
+    const BASES: [usize; MAX_JOINTS] = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37];
+    for ((qj, link), &base) in q.iter_mut().zip(&chain.links).zip(&BASES) {
+        let (lower, upper) = if link.lower.is_finite() && link.upper.is_finite() {
+            (link.lower, link.upper)
+        } else {
+            (-std::f64::consts::PI, std::f64::consts::PI)
+        };
+        let (mut i, mut f, mut h) = (s, 1.0, 0.0);
+        while i > 0 {
+            f /= base as f64;
+            h += f * (i % base) as f64;
+            i /= base;
+        }
+        *qj = lower + (upper - lower) * h;
+    }
+}
+
 /// A sample's contribution to s_E (Eq. 7): its miss distance when it is ε or more, else 0. A NaN
 /// distance (IK that did not produce a number) is a miss too, of infinite size: `NaN >= ε` is false, and
 /// it must never pass for "within ε".
@@ -347,7 +384,16 @@ impl PlacementProblem {
                 a.predict_at(i, &target, &mut q[..n]);
             }
             ws.targets[i] = target;
-            let sol = solve_position(&self.chain, &target, &mut q[..n], &self.ik, &mut trig, &mut scratch);
+            let mut sol = solve_position(&self.chain, &target, &mut q[..n], &self.ik, &mut trig, &mut scratch);
+            if i == 0 && anchor.is_none() && miss(sol.error, self.epsilon) > 0.0 && self.within_reach(&target) {
+                let found = self.first_sample_elsewhere(
+                    |q, trig, scratch| solve_position(&self.chain, &target, q, &self.ik, trig, scratch),
+                    |sol| miss(sol.error, self.epsilon) == 0.0,
+                );
+                if let Some(found) = found {
+                    (q, trig, scratch, sol) = found;
+                }
+            }
             ws.linear_jacobian[i * n..(i + 1) * n].copy_from_slice(&scratch.jacobian.linear[..n]);
             ws.trig[i] = trig;
             for j in 0..n {
@@ -401,7 +447,7 @@ impl PlacementProblem {
                 Required::Axes(a) => PoseTarget::Axis(rot * a[i]),
                 Required::Rotations(r) => PoseTarget::Rotation(turn * r[i]),
             };
-            let sol = solve_pose(
+            let mut sol = solve_pose(
                 &self.chain,
                 &target,
                 &required,
@@ -411,6 +457,17 @@ impl PlacementProblem {
                 &mut trig,
                 &mut scratch,
             );
+            let reached =
+                |sol: &PoseSolution| miss(sol.error, self.epsilon) == 0.0 && miss(sol.angle, o.tolerance) == 0.0;
+            if i == 0 && anchor.is_none() && !reached(&sol) && self.within_reach(&target) {
+                let found = self.first_sample_elsewhere(
+                    |q, trig, scratch| solve_pose(&self.chain, &target, &required, weight, q, &self.ik, trig, scratch),
+                    reached,
+                );
+                if let Some(found) = found {
+                    (q, trig, scratch, sol) = found;
+                }
+            }
             ws.trig[i] = trig;
             for j in 0..n {
                 ws.q[j * s + i] = q[j];
@@ -432,6 +489,31 @@ impl PlacementProblem {
             }
         }
         None
+    }
+
+    /// The first sample's IK from the starts after q0 ([`FIRST_SAMPLE_STARTS`], beyond METHOD §4): the
+    /// joints, trigonometry, scratch and outcome of the first start whose outcome `reached`, if any.
+    fn first_sample_elsewhere<S>(
+        &self,
+        mut solve: impl FnMut(&mut [f64], &mut JointTrig, &mut IkScratch) -> S,
+        reached: impl Fn(&S) -> bool,
+    ) -> Option<([f64; MAX_JOINTS], JointTrig, IkScratch, S)> {
+        let n = self.chain.dof();
+        (1..=FIRST_SAMPLE_STARTS).find_map(|s| {
+            let (mut q, mut trig, mut scratch) = ([0.0; MAX_JOINTS], JointTrig::new(), IkScratch::new());
+            first_sample_start(&self.chain, s, &mut q[..n]);
+            let sol = solve(&mut q[..n], &mut trig, &mut scratch);
+            reached(&sol).then_some((q, trig, scratch, sol))
+        })
+    }
+
+    /// Whether `target` may be reachable at all: within ε of the ball of [`Chain::reach`] about frame 0's
+    /// origin. Beyond it no start of the IK can reach it, so the first sample tries no other start there.
+    /// The ball is loose (for the SCARA, whose quill only reaches down, a target above the arm is inside
+    /// it), so many infeasible placements still try all the starts.
+    #[inline]
+    fn within_reach(&self, target: &Vector3<f64>) -> bool {
+        (target - self.chain.base_frame.pos).norm() <= self.chain.reach() + self.epsilon
     }
 
     /// f1's measure at one sample of a task with an orientation requirement: `task` is
@@ -541,6 +623,106 @@ mod tests {
 
     fn at_initial(p: &PlacementProblem) -> Evaluation {
         p.evaluate(&Placement::default(), &mut Workspace::new(p))
+    }
+
+    #[test]
+    fn the_first_sample_tries_other_starts_where_q0_stops_short() {
+        // Experiment 2's SCARA at a placement behind it (found by the search): from q0 the first sample's
+        // IK drives both arm joints into their limits and stops 0.3 m short, although the point, and the
+        // whole path, can be reached. The evaluation is feasible, and that is checked on forward
+        // kinematics of the joints it reports, not on the IK's own residuals.
+        let p = JobSpec::from_json(include_str!("../../examples/experiment2.json"))
+            .unwrap()
+            .problem()
+            .unwrap();
+        let x = Placement::from([
+            2.0980784040333074,
+            -0.4257164345671996,
+            -0.35104266439366183,
+            0.09187901356127404,
+        ]);
+        let n = p.chain.dof();
+        let mut q = p.q0;
+        let from_q0 = solve_position(
+            &p.chain,
+            &x.apply(&p.task.points[0]),
+            &mut q[..n],
+            &p.ik,
+            &mut JointTrig::new(),
+            &mut IkScratch::new(),
+        );
+        assert!(from_q0.error > 0.1, "from q0: {}", from_q0.error);
+        let (e, details) = p.evaluate_detailed(&x, &mut Workspace::new(&p));
+        assert!(e.feasible && e.s_e == 0.0, "{e:?}");
+        for (i, d) in details.iter().enumerate() {
+            let reached = crate::domain::kinematics::tool_point(&p.chain, &d.q);
+            assert!((reached - Vector3::from(d.target)).norm() < p.epsilon, "sample {i}");
+            for (qj, l) in d.q.iter().zip(&p.chain.links) {
+                assert!(*qj >= l.lower && *qj <= l.upper, "sample {i}");
+            }
+        }
+        // The first start of the list that reaches the first target is the one the path starts from.
+        let reaching = (1..=FIRST_SAMPLE_STARTS)
+            .find_map(|s| {
+                let mut start = [0.0; MAX_JOINTS];
+                first_sample_start(&p.chain, s, &mut start[..n]);
+                let sol = solve_position(
+                    &p.chain,
+                    &x.apply(&p.task.points[0]),
+                    &mut start[..n],
+                    &p.ik,
+                    &mut JointTrig::new(),
+                    &mut IkScratch::new(),
+                );
+                (sol.error < p.epsilon).then_some(start)
+            })
+            .unwrap();
+        assert_eq!(details[0].q, reaching[..n]);
+        // Evaluated again, bit for bit the same (a function of the placement alone).
+        assert_eq!(p.evaluate(&x, &mut Workspace::new(&p)), e);
+    }
+
+    #[test]
+    fn the_first_sample_starts_lie_within_the_limits_and_spread() {
+        for name in ["scara", "puma560", "ur5e", "panda"] {
+            let mut chain = crate::domain::robot::Robot::builtin(name).unwrap().validate().unwrap();
+            // A continuous joint has no limits: its starts lie in [−π, π].
+            chain.links[0].lower = f64::NEG_INFINITY;
+            chain.links[0].upper = f64::INFINITY;
+            let n = chain.dof();
+            let starts: Vec<Vec<f64>> = (1..=FIRST_SAMPLE_STARTS)
+                .map(|s| {
+                    let mut q = vec![0.0; n];
+                    first_sample_start(&chain, s, &mut q);
+                    q
+                })
+                .collect();
+            for q in &starts {
+                assert!(q[0].abs() <= std::f64::consts::PI, "{name}: {q:?}");
+                for (qj, l) in q.iter().zip(&chain.links).skip(1) {
+                    assert!(*qj >= l.lower && *qj <= l.upper, "{name}: {q:?}");
+                }
+            }
+            // Every joint takes FIRST_SAMPLE_STARTS different values, none at a limit; the first six (Halton
+            // bases 2 to 13, the joints that place the tool point) in both halves of their range.
+            for j in 0..n {
+                let (lo, hi) = if j == 0 {
+                    (-std::f64::consts::PI, std::f64::consts::PI)
+                } else {
+                    (chain.links[j].lower, chain.links[j].upper)
+                };
+                let mut v: Vec<f64> = starts.iter().map(|q| q[j]).collect();
+                v.sort_by(f64::total_cmp);
+                v.dedup();
+                assert_eq!(v.len(), FIRST_SAMPLE_STARTS, "{name} joint {j}");
+                assert!(v[0] > lo && v[v.len() - 1] < hi, "{name} joint {j}: {v:?}");
+                let mid = 0.5 * (lo + hi);
+                assert!(
+                    j >= 6 || (v[0] < mid && v[v.len() - 1] > mid),
+                    "{name} joint {j}: {v:?}"
+                );
+            }
+        }
     }
 
     #[test]
