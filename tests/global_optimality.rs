@@ -358,28 +358,24 @@ fn experiment_3_is_global() {
     check(2);
 }
 
-/// How far experiment 2's best f4 may move with the seed, and how close two of its k values' f4 are a tie
-/// (relative; the others: 1e-4): a little above the 2.2e-4 measured at seed 1.
-const ANSWER_SPREAD_EXPERIMENT_2: f64 = 3e-4;
-
 /// The k values whose optimum depends on the seed at the seeds of [`the_answer_does_not_depend_on_the_seed`]
 /// (issue 12, measured with `cargo run --release --example seeds`): the search finds their best basin at
 /// some seeds only. (experiment, k). With the paper's method (12 start directions, no restarts,
 /// independent k values) there were five: also experiment 1's k = 0 and experiment 2's k = 0.8 and 1.
-/// Experiment 3's k = 0.1 spreads by 1e-3. Since the first sample's IK tries more starts where q0 does not
-/// reach, the SCARA of experiment 2 reaches a region it could not before, whose basins the seeds find
-/// unevenly: its k = 0.2, 0.3, 0.5, 0.6 and 0.9 spread by 2e-4 to 5e-3 over these three seeds, and
-/// experiment 3's k = 0.9 by 2e-4 (over 32 seeds, 1,055 of the 1,056 k-runs of the three experiments end
-/// as low as before, within 1e-4, or lower; README, "The first sample from more starts").
-const SEED_DEPENDENT: [(usize, f64); 7] = [(2, 0.2), (2, 0.3), (2, 0.5), (2, 0.6), (2, 0.9), (3, 0.1), (3, 0.9)];
+/// Since the local phase models f3's pieces (README, "Minimax steps on f3's pieces"), two are left of the
+/// seven before: experiment 2's k = 0.9, whose default seed misses the basin Nelder–Mead finds
+/// ([`KNOWN_MISSES`]; 5.9e-3 over these three seeds), and experiment 3's k = 0.8, which seed 1 ends in a
+/// basin 3.0e-4 lower than the other two (and than the grid and Nelder–Mead see). Experiment 2's
+/// k = 0.2, 0.3, 0.5 and 0.6 and experiment 3's k = 0.1 and 0.9 spread by 1e-7 or less now.
+const SEED_DEPENDENT: [(usize, f64); 2] = [(2, 0.9), (3, 0.8)];
 
 /// Another seed changes only the tunneling phase's start directions. The answer (the k of least f4, and
 /// its f4) must not move, and no k outside [`SEED_DEPENDENT`] may move by more than 1e-4 (relative): a
 /// change to the search that makes another k depend on its luck fails here. Two k values whose f4 at the
-/// default seed are that close are one answer. Experiment 2's best f4 spreads by 2.2e-4 over these seeds
-/// since its SCARA reaches more placements (above), and its k = 0.3, 0.4 and 0.5 have f4 within 3e-4 of
-/// each other (0.5713, 0.5711, 0.5712 at the default seed), so they may trade places: its bound is
-/// [`ANSWER_SPREAD_EXPERIMENT_2`].
+/// default seed are that close are one answer. (Experiment 2's k = 0.3, 0.4 and 0.5 have f4 within 3e-4 of
+/// each other, 0.5713, 0.5711 and 0.5710 at the default seed; before the local phase modelled f3's pieces
+/// its best f4 spread by 2.2e-4 over these seeds and needed a bound of its own. Now it is k = 0.5 at all
+/// three, to 3e-10.)
 #[test]
 fn the_answer_does_not_depend_on_the_seed() {
     for (index, text) in EXPERIMENTS.iter().enumerate() {
@@ -394,11 +390,7 @@ fn the_answer_does_not_depend_on_the_seed() {
             })
             .collect();
         let (_, first) = &runs[0];
-        let bound = if experiment == 2 {
-            ANSWER_SPREAD_EXPERIMENT_2
-        } else {
-            1e-4
-        };
+        let bound = 1e-4;
         for (seed, r) in &runs[1..] {
             let tied = first.per_k[r.best.optimum.k_index].f4 <= first.best.optimum.f4 * (1.0 + bound);
             assert!(

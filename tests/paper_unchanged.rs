@@ -12,11 +12,18 @@
 //!   the minimisation phase got its step along kinks and the gradient probes their IK start from the
 //!   base point's path (issue 12): every k's f3 moved by −4.4e-4 to +3.8e-5 (relative); and again when
 //!   the first sample's IK got more starts where q0 does not reach (issue 12): experiment 2's k = 0.4 to
-//!   0.9 moved by −5.9e-2 to −2.0e-2, every other k's f3 is bit for bit what it was.
+//!   0.9 moved by −5.9e-2 to −2.0e-2, every other k's f3 is bit for bit what it was; and again when the
+//!   minimisation phase modelled f3's pieces (issue 12): k = 0 bit for bit (f3 is smooth there), every
+//!   other k by −1.5e-2 to +4.6e-2, experiment 2's k = 0.4, 0.6 and 0.7 ending higher (+2.6e-2, +7.4e-3,
+//!   +4.6e-2: other basins at this seed; over 16 seeds the method ends as far above the best as before)
+//!   and every k of experiments 1 and 3 lower or within 2e-13; experiment 2's best k moved from 0.4 to
+//!   0.5; 19 % fewer evaluations.
 //! - `tests/fixtures/default_results.json`: the job defaults (2 directions, 4 restarts, shared k values;
 //!   issue 12), written when they became the defaults, regenerated with the paper's fixture (f3 moved by
 //!   −1.1e-5 to +1.9e-5; with the first sample's starts, experiment 2's k = 0 to 0.9 by −2.3e-1 to
-//!   −1.8e-2, experiment 1's k = 0.3 by +1.0e-6, the others not at all).
+//!   −1.8e-2, experiment 1's k = 0.3 by +1.0e-6, the others not at all; with f3's pieces, every k > 0 by
+//!   −3.9e-4 to +1.6e-11, k = 0 within 2.4e-11, experiment 2's best k from 0.4 to 0.5, and half the
+//!   evaluations).
 //!
 //! Regenerate them only for a change that is meant to move the paper's numbers, and say so.
 

@@ -60,6 +60,11 @@ pub struct Workspace {
 }
 
 impl Workspace {
+    /// The manipulability at each sample of the path evaluated last (the kind f1 takes the least of).
+    pub fn manipulability(&self) -> &[f64] {
+        &self.manip[..self.samples]
+    }
+
     pub fn new(problem: &PlacementProblem) -> Self {
         let (n, s) = (problem.chain.dof(), problem.task.len());
         Workspace {
@@ -139,6 +144,18 @@ pub struct Reference {
     pub f2: f64,
 }
 
+impl Reference {
+    /// f3 = k·f1⁰/f1 + (1 − k)·f2/f2⁰ (Eq. 10) of a path's f1 and f2, or of one sample's manipulability
+    /// in place of f1: f3 is the largest of these pieces, one per sample, since f1 is their least
+    /// manipulability (Eq. 2).
+    #[inline]
+    pub fn f3(&self, k: f64, f1: f64, f2: f64) -> f64 {
+        let manip = if k == 0.0 { 0.0 } else { k * self.f1 / f1 };
+        let power = if k == 1.0 { 0.0 } else { (1.0 - k) * f2 / self.f2 };
+        manip + power
+    }
+}
+
 impl Evaluation {
     /// The constraint violation the optimiser drives to zero, s_E + s_O + s_V + s_T: zero iff the
     /// placement is feasible (s_E alone for the paper's tasks, bit for bit, the others being 0). It adds
@@ -152,9 +169,7 @@ impl Evaluation {
     /// f3 = k·f1⁰/f1 + (1 − k)·f2/f2⁰ (Eq. 10). Infinite where f1 = 0 (a singular path) unless k = 0.
     #[inline]
     pub fn f3(&self, k: f64, r: &Reference) -> f64 {
-        let manip = if k == 0.0 { 0.0 } else { k * r.f1 / self.f1 };
-        let power = if k == 1.0 { 0.0 } else { (1.0 - k) * self.f2 / r.f2 };
-        manip + power
+        r.f3(k, self.f1, self.f2)
     }
 
     /// f4 = f1⁰/f1 + f2/f2⁰ (Eq. 15): 2 at the reference; compares optima across k.

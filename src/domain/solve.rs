@@ -638,6 +638,7 @@ impl KRun<'_> {
             ws: Workspace::new(self.problem),
             probe_ws: Workspace::new(self.problem),
             anchor: None,
+            last: None,
             feasible,
         }
     }
@@ -774,7 +775,27 @@ struct SearchObjective<'a, F> {
     probe_ws: Workspace,
     /// The placement whose solved path `ws` holds, where it was feasible.
     anchor: Option<[f64; 4]>,
+    /// The point evaluated last, where it was feasible: its f3's pieces.
+    last: Option<Last>,
     feasible: F,
+}
+
+/// A feasible point a search objective evaluated last, whose samples' manipulabilities are in `ws` (a
+/// sample) or `probe_ws` (a probe).
+#[derive(Debug, Clone, Copy)]
+struct Last {
+    x: [f64; 4],
+    probe: bool,
+    f2: f64,
+}
+
+impl<F> SearchObjective<'_, F> {
+    /// The samples' manipulabilities and f2 at `x` where it is the feasible point evaluated last.
+    fn last_at(&self, x: &[f64; 4]) -> Option<(&[f64], f64)> {
+        let last = self.last.filter(|l| l.x == *x)?;
+        let ws = if last.probe { &self.probe_ws } else { &self.ws };
+        Some((ws.manipulability(), last.f2))
+    }
 }
 
 impl<F: FnMut(&Placement, &Evaluation, f64)> Objective<4> for SearchObjective<'_, F> {
@@ -782,6 +803,11 @@ impl<F: FnMut(&Placement, &Evaluation, f64)> Objective<4> for SearchObjective<'_
         let p = Placement::from(*x);
         let (sample, feasible) = self.run.sample(&p, self.k, &mut self.ws, self.stop_at_miss);
         self.anchor = (feasible.is_some() && self.run.problem.can_anchor(&self.ws)).then_some(*x);
+        self.last = feasible.map(|e| Last {
+            x: *x,
+            probe: false,
+            f2: e.f2,
+        });
         if let Some(e) = feasible {
             (self.feasible)(&p, &e, sample.value);
         }
@@ -796,7 +822,48 @@ impl<F: FnMut(&Placement, &Evaluation, f64)> Objective<4> for SearchObjective<'_
             .run
             .problem
             .evaluate_near(&Placement::from(*x), &self.ws, &mut self.probe_ws);
-        Some(self.run.score(e, self.k).0)
+        let (sample, feasible) = self.run.score(e, self.k);
+        self.last = feasible.map(|e| Last {
+            x: *x,
+            probe: true,
+            f2: e.f2,
+        });
+        Some(sample)
+    }
+
+    /// f3's pieces are the samples' (Eq. 2 and 10), the largest those of least manipulability; none for
+    /// k = 0, where f3 is f2's alone and smooth.
+    fn largest_pieces(&self, x: &[f64; 4], index: &mut [usize]) -> usize {
+        let Some((manip, _)) = self.last_at(x).filter(|_| self.k > 0.0) else {
+            return 0;
+        };
+        // Insertion into the sorted `index[..n]`, least manipulability first (ties by sample order).
+        let mut n = 0;
+        for (i, &m) in manip.iter().enumerate() {
+            let at = (0..n).find(|&a| m < manip[index[a]]).unwrap_or(n);
+            if at == index.len() {
+                continue;
+            }
+            n = (n + 1).min(index.len());
+            for a in (at + 1..n).rev() {
+                index[a] = index[a - 1];
+            }
+            index[at] = i;
+        }
+        n
+    }
+
+    fn piece_values(&self, x: &[f64; 4], index: &[usize], value: &mut [f64]) -> bool {
+        let Some((manip, f2)) = self.last_at(x) else {
+            return false;
+        };
+        for (v, &i) in value.iter_mut().zip(index) {
+            let Some(&m) = manip.get(i) else {
+                return false;
+            };
+            *v = self.run.r.f3(self.k, m, f2);
+        }
+        true
     }
 }
 

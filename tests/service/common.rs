@@ -73,13 +73,23 @@ pub fn paper_method(mut optimizer: Value) -> Value {
     optimizer
 }
 
-/// Experiment 3 with every k and many cycles: a job that runs long enough to be cancelled. With the
-/// paper's tunneling (12 start directions, no restarts, independent k values): the job defaults end each
-/// k's search in about 30 % fewer evaluations, and `rest::cancelling_a_running_job` failed with them: its
-/// dev-profile k values ended before the cancellation reached them.
+/// Experiment 3 with every k and many cycles, with the paper's tunneling (12 start directions, no
+/// restarts, independent k values), which takes more evaluations than the job defaults. A running k
+/// that must still run when a request reaches it needs [`long_running_job`].
 pub fn big_job() -> Value {
     let mut v = example("experiment3");
     v["optimizer"] = paper_method(json!({"max_cycles": 10000, "patience": 1000, "seed": 1}));
+    v
+}
+
+/// [`big_job`] with ten times the samples (N = 540), so ten times the work per evaluation: each k runs
+/// for a second or more in the dev profile, whatever the searches' own speed. For the tests that cancel
+/// a running k: since the minimisation phase models f3's pieces (issue 12), [`big_job`]'s k values end in
+/// about 100 ms, and `rest::cancelling_a_running_job` saw two of them end before the cancellation
+/// reached them and none cut by it.
+pub fn long_running_job() -> Value {
+    let mut v = big_job();
+    v["task"]["samples"] = json!(540);
     v
 }
 

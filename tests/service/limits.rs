@@ -154,10 +154,8 @@ async fn a_job_past_its_wall_clock_limit_fails_with_timeout_and_keeps_its_best()
     let mut c = config(&dir.path().join("t.db"));
     c.jobs.limits.job_timeout = Some(Duration::from_millis(1500));
     let s = start(c).await;
-    // Ten times the samples: about ten seconds of work on two idle cores, whatever the k searches do.
-    let mut job = big_job();
-    job["task"]["samples"] = json!(540);
-    let id = submit_ok(&s.base, &job).await;
+    // Ten times the samples: seconds of work on two idle cores, whatever the k searches do.
+    let id = submit_ok(&s.base, &long_running_job()).await;
     let v = wait_finished(&s.base, &id).await;
     assert_eq!(v["status"], "failed", "{v}");
     let err = &v["error"];

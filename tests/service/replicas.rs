@@ -70,9 +70,12 @@ impl Replicas {
 }
 
 /// Experiment 3 over `n` values of k: seconds of computing on one worker, so that a replica is killed,
-/// paused or cut off in the middle of it.
+/// paused or cut off in the middle of it. With twice the samples (N = 108): since the minimisation phase
+/// models f3's pieces (issue 12) a k's search takes half the evaluations it took, and this keeps a k's
+/// time, the window these tests act in, what it was.
 fn long_job(n: usize, seed: u64) -> Value {
     let mut v = big_job();
+    v["task"]["samples"] = json!(108);
     v["k"] = json!((0..n).map(|i| i as f64 / (n - 1) as f64).collect::<Vec<_>>());
     v["optimizer"] = json!({"max_cycles": 30, "seed": seed});
     v
@@ -106,7 +109,7 @@ async fn three_replicas_serve_one_queue_and_survive_a_kill() {
     let mut r = Replicas::start(&db, 3, "2s").await;
 
     // Live across replicas, and a cancel through a third one.
-    let target = submit_ok(r.base(0), &big_job()).await;
+    let target = submit_ok(r.base(0), &long_running_job()).await;
     let b = r.holder(&target, 1).await;
     let (a, c) = ((b + 1) % 3, (b + 2) % 3);
     let stream = events(r.base(a), &target, None).await;

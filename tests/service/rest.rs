@@ -457,7 +457,7 @@ async fn cancelling_a_queued_job_is_idempotent() {
 async fn cancelling_a_running_job() {
     let dir = tmp();
     let s = start(config(&dir.path().join("t.db"))).await;
-    let id = submit_ok(&s.base, &big_job()).await;
+    let id = submit_ok(&s.base, &long_running_job()).await;
     let seen = read_sse_until(events(&s.base, &id, None).await, |e| e.event == "iteration").await;
     assert_eq!(seen.last().unwrap().event, "iteration", "the job runs: {seen:?}");
     let r = http().delete(format!("{}/v1/jobs/{id}", s.base)).send().await.unwrap();

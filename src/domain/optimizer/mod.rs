@@ -48,6 +48,21 @@ pub trait Objective<const D: usize> {
     fn sample_near(&mut self, _x: &[f64; D], _base: &[f64; D]) -> Option<Sample> {
         None
     }
+
+    /// Where the value is the largest of smooth pieces (f3 is: f1 is the least manipulability over the
+    /// path's samples, Eq. 2), the indices of the `index.len()` largest pieces at `x`, largest first,
+    /// into `index`, provided `x` is the point this objective evaluated last (sampled or probed) and it
+    /// was feasible; how many it wrote. 0 (the default) where the value has no such pieces: a local
+    /// phase then models the value as one smooth function.
+    fn largest_pieces(&self, _x: &[f64; D], _index: &mut [usize]) -> usize {
+        0
+    }
+
+    /// The values at `x`, the point this objective evaluated last (as in [`Self::largest_pieces`]), of
+    /// the pieces `index` (found there or at another point), into `value`; false where it has none.
+    fn piece_values(&self, _x: &[f64; D], _index: &[usize], _value: &mut [f64]) -> bool {
+        false
+    }
 }
 
 impl<const D: usize, F: FnMut(&[f64; D]) -> Sample> Objective<D> for F {
@@ -164,6 +179,16 @@ impl<'a, const D: usize, O: Objective<D>> Counted<'a, D, O> {
     /// Which coordinates can move at all (a zero-width bound fixes one).
     pub fn free(&self) -> [bool; D] {
         std::array::from_fn(|i| self.bounds.width(i) > 0.0)
+    }
+
+    /// [`Objective::largest_pieces`] at `u`, the point evaluated last.
+    pub fn largest_pieces(&self, u: &Point<D>, index: &mut [usize]) -> usize {
+        self.objective.largest_pieces(&self.to_user(u), index)
+    }
+
+    /// [`Objective::piece_values`] at `u`, the point evaluated last.
+    pub fn piece_values(&self, u: &Point<D>, index: &[usize], value: &mut [f64]) -> bool {
+        self.objective.piece_values(&self.to_user(u), index, value)
     }
 
     /// Evaluate, and end the phase at once where `mode` says the point ends the search.
