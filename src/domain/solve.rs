@@ -962,6 +962,43 @@ mod tests {
     }
 
     #[test]
+    fn f3s_pieces_are_the_samples_least_manipulability_first_and_the_largest_is_f3() {
+        let p = prepare(&job(|_| {}), &NoObserver).unwrap();
+        let run = p.k_run(&NoObserver);
+        let x = <[f64; 4]>::from(p.reference.placement);
+        let probe = [x[0], x[1] + 1e-6, x[2], x[3]];
+        // k = 0: f3 is f2's alone, one smooth piece.
+        let mut o = run.objective(0.0, |_, _, _| {});
+        assert!(o.sample(&x).feasible());
+        assert_eq!(o.largest_pieces(&x, &mut [0; 5]), 0);
+        let mut o = run.objective(0.5, |_, _, _| {});
+        let s = o.sample(&x);
+        assert!(s.feasible());
+        // Against a sort of the samples' manipulabilities (stable: ties by sample order).
+        let manip = o.ws.manipulability().to_vec();
+        let mut order: Vec<usize> = (0..manip.len()).collect();
+        order.sort_by(|&a, &b| manip[a].total_cmp(&manip[b]));
+        let mut index = [0; 5];
+        assert_eq!(o.largest_pieces(&x, &mut index), 5);
+        assert_eq!(index[..], order[..5]);
+        let mut value = [0.0; 5];
+        assert!(o.piece_values(&x, &index, &mut value));
+        assert_eq!(value[0], s.value, "the largest piece is f3, bit for bit");
+        assert!(value.windows(2).all(|w| w[0] >= w[1]), "{value:?}");
+        // Of a point not evaluated last, nothing.
+        assert_eq!(o.largest_pieces(&probe, &mut index), 0);
+        assert!(!o.piece_values(&probe, &index, &mut value));
+        // A probe's pieces are its own path's: 1e-6 away the least manipulability is at one of the same
+        // five samples, so the largest of these pieces is the probe's value. The sample's are gone.
+        let sp = o.sample_near(&probe, &x).expect("a probe from the anchor's path");
+        let mut at_probe = [0.0; 5];
+        assert!(o.piece_values(&probe, &index, &mut at_probe));
+        assert_eq!(at_probe.iter().copied().fold(f64::NEG_INFINITY, f64::max), sp.value);
+        assert_ne!(at_probe, value);
+        assert!(!o.piece_values(&x, &index, &mut value));
+    }
+
+    #[test]
     fn an_interrupted_k_is_its_best_placement_evaluated_again() {
         let p = prepare(&job(|_| {}), &NoObserver).unwrap();
         let full = p.run_k(1, &NoObserver).unwrap().optimum;
