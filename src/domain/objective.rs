@@ -657,15 +657,20 @@ mod tests {
             0.09187901356127404,
         ]);
         let n = p.chain.dof();
+        // The first target's IK from the start `q`, on its own.
+        let first = |q: &mut [f64]| {
+            let target = x.apply(&p.task.points[0]);
+            solve_position(
+                &p.chain,
+                &target,
+                q,
+                &p.ik,
+                &mut JointTrig::new(),
+                &mut IkScratch::new(),
+            )
+        };
         let mut q = p.q0;
-        let from_q0 = solve_position(
-            &p.chain,
-            &x.apply(&p.task.points[0]),
-            &mut q[..n],
-            &p.ik,
-            &mut JointTrig::new(),
-            &mut IkScratch::new(),
-        );
+        let from_q0 = first(&mut q[..n]);
         assert!(from_q0.error > 0.1, "from q0: {}", from_q0.error);
         let (e, details) = p.evaluate_detailed(&x, &mut Workspace::new(&p));
         assert!(e.feasible && e.s_e == 0.0, "{e:?}");
@@ -681,15 +686,7 @@ mod tests {
             .find_map(|s| {
                 let mut start = [0.0; MAX_JOINTS];
                 first_sample_start(&p.chain, s, &mut start[..n]);
-                let sol = solve_position(
-                    &p.chain,
-                    &x.apply(&p.task.points[0]),
-                    &mut start[..n],
-                    &p.ik,
-                    &mut JointTrig::new(),
-                    &mut IkScratch::new(),
-                );
-                (sol.error < p.epsilon).then_some(start)
+                (first(&mut start[..n]).error < p.epsilon).then_some(start)
             })
             .unwrap();
         assert_eq!(details[0].q, reaching[..n]);

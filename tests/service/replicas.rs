@@ -72,7 +72,8 @@ impl Replicas {
 /// Experiment 3 over `n` values of k: seconds of computing on one worker, so that a replica is killed,
 /// paused or cut off in the middle of it. With twice the samples (N = 108): since the minimisation phase
 /// models f3's pieces (issue 12) a k's search takes half the evaluations it took, and this keeps a k's
-/// time, the window these tests act in, what it was.
+/// time, the window these tests act in, about what it was (measured, release: 0.57 s of CPU for the 11
+/// k at N = 54 before, 0.48 s at N = 108 now).
 fn long_job(n: usize, seed: u64) -> Value {
     let mut v = big_job();
     v["task"]["samples"] = json!(108);
