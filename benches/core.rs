@@ -27,7 +27,7 @@ fn core(c: &mut Criterion) {
     first_sample_benches(c);
 }
 
-/// Experiment 2's SCARA where the first sample's IK from q0 stops short (issue 12): a placement whose path
+/// Experiment 2's SCARA where the first sample's IK from q0 stops short: a placement whose path
 /// begins from another start, and one whose first target (above the arm) no start reaches although it
 /// lies within the reach ball, so that all eight are tried.
 fn first_sample_benches(c: &mut Criterion) {
@@ -110,7 +110,7 @@ fn chain_benches(c: &mut Criterion, label: &str, robot: &Robot) {
         b.iter(|| problem.evaluate(black_box(&x), &mut ws))
     });
     // A forward-difference probe of that placement (1e-6 of the box in δx) as the search evaluates it:
-    // each sample's IK started from the placement's solved path (issue 12).
+    // each sample's IK started from the placement's solved path (docs/optimizer.md, "Gradient probes").
     let mut anchor = Workspace::new(&problem);
     assert!(problem.evaluate_until_miss(&x, &mut anchor).is_ok() && problem.can_anchor(&anchor));
     let probe = Placement::from([0.391, 0.101 + 1e-6, 0.169, 0.418]);

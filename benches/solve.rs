@@ -1,5 +1,5 @@
 //! The whole 11-k job of the paper's third experiment (Puma 560, N = 54) on the default rayon pool: with
-//! the job defaults (restarts and sharing across k, issue 12) and with the paper's method (12 tunneling
+//! the job defaults (restarts and sharing across k) and with the paper's method (12 tunneling
 //! start directions, no restarts, independent k values).
 
 use criterion::{Criterion, criterion_group, criterion_main};

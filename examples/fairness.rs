@@ -1,8 +1,8 @@
-//! Fair-compute figures for the service (issue 9): start the real `taskplace serve` as a child process on
+//! Fair-compute figures for the service: start the real `taskplace serve` as a child process on
 //! a loopback port with a temporary store and print
 //!
 //! 1. the latency p50/p99 of `POST /v1/evaluate` (experiment 3, N = `--evaluate-samples`) idle;
-//! 2. beside a saturating job (the issue's: experiment 3 with 101 k values and N = 200, computing on every
+//! 2. beside a saturating job (experiment 3 with 101 k values and N = 200, computing on every
 //!    worker), for several small jobs (experiment 1, one k, two tunneling cycles) one after the other: the
 //!    time from submission to the job's first `iteration` event, and to `succeeded`;
 //! 3. the latency of the same evaluations beside that job.
@@ -55,7 +55,7 @@ fn experiment3() -> Value {
     serde_json::from_str(include_str!("experiment3.json")).expect("experiment3.json")
 }
 
-/// The issue's large job: experiment 3 with 101 k values and N = 200.
+/// The large job: experiment 3 with 101 k values and N = 200.
 fn large_job() -> Value {
     let mut v = experiment3();
     v["k"] = json!((0..=100).map(|i| f64::from(i) / 100.0).collect::<Vec<_>>());

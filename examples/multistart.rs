@@ -1,5 +1,5 @@
-//! Where local searches from random feasible placements end, for one of the paper's experiments and one k
-//! (issue 12): the measurement behind the optimiser's restarts. It draws uniform random placements in the
+//! Where local searches from random feasible placements end, for one of the paper's experiments and one k:
+//! the measurement behind the optimiser's restarts. It draws uniform random placements in the
 //! job's box until `--starts` of them are feasible, runs one minimisation phase (the solver's own,
 //! `optimizer::local_minimum`, to convergence) from each, and prints the distinct end values, lowest first,
 //! with how many starts ended there (within 1e-4, relative) and one placement that did.

@@ -1,4 +1,4 @@
-//! Scale-out figures (issue 11): real `taskplace serve` processes as children on loopback ports, and print
+//! Scale-out figures: real `taskplace serve` processes as children on loopback ports, and print
 //!
 //! 1. **Throughput of small jobs** (experiment 1, one k, two tunneling cycles) through SQLite (one
 //!    process) and 1, 2 and 3 replicas on one fresh Postgres database each (created here and dropped at

@@ -1,5 +1,5 @@
 //! How much each k's optimum of the paper's three experiments depends on the seed of the tunneling start
-//! directions (issue 12): every experiment is solved with the default seed and with seeds 1, 2, …; per k
+//! directions: every experiment is solved with the default seed and with seeds 1, 2, …; per k
 //! it prints the best f3 any seed found, how far above it the default seed's result lies (relative), how
 //! many seeds end more than 1e-4 above it, and the worst seed's excess.
 //!

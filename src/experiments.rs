@@ -1,4 +1,4 @@
-//! The paper's three experiments (METHOD §8) and their comparison tables.
+//! The paper's three experiments (docs/method.md §8) and their comparison tables.
 
 use std::fmt::Write;
 use std::time::Duration;
@@ -12,7 +12,7 @@ pub const EXPERIMENTS: [&str; 3] = [
     include_str!("../examples/experiment3.json"),
 ];
 
-/// The paper's reported best k and its values (METHOD §8; Tables 1–3).
+/// The paper's reported best k and its values (docs/method.md §8; Tables 1–3).
 pub struct PaperResult {
     pub robot: &'static str,
     pub k: f64,

@@ -1,6 +1,6 @@
 //! taskplace: where to put a task (or the robot) so that a serial arm follows its path with the most
 //! manipulability and the least mechanical power — Santos, Steffen & Saramago (2010), as specified in
-//! `METHOD.md`.
+//! `docs/method.md`.
 //!
 //! Layers: [`domain`] (the numeric core, no I/O) ← [`jobs`] (the job service, over a [`store::Store`])
 //! ← [`api`] (REST and gRPC adapters) ← [`server`] (both on one port).

@@ -50,7 +50,7 @@ enum Command {
         #[arg(long, conflicts_with = "placements")]
         svg: Option<PathBuf>,
     },
-    /// Optimise a job's placement for every k (METHOD §6–§7); the result JSON goes to stdout, progress to
+    /// Optimise a job's placement for every k (docs/method.md §6–§7); the result JSON goes to stdout, progress to
     /// stderr.
     Solve {
         /// The job document (JSON).

@@ -1,6 +1,6 @@
 //! SVG plots of a solved job: f4 along the tunneling cycles per k (the paper's Figures 3, 9, 14) and the
 //! task path before and after placement in top and side views (Figures 5, 11, 16), its failing samples
-//! marked (issue 14).
+//! marked.
 
 use std::path::{Path, PathBuf};
 
@@ -10,7 +10,6 @@ use crate::domain::objective::{PlacementProblem, Workspace};
 use crate::domain::report::EvaluateReport;
 use crate::domain::solve::SolveResult;
 use crate::domain::task::Placement;
-use crate::domain::violations::sample_violations;
 
 fn err(e: impl std::fmt::Display) -> anyhow::Error {
     anyhow::anyhow!("plotting: {e}")
@@ -26,7 +25,7 @@ pub fn write_all(dir: &Path, problem: &PlacementProblem, r: &SolveResult) -> any
     let x = r.best.optimum.placement;
     let (_, samples) = problem.evaluate_detailed(&x, &mut Workspace::new(problem));
     let failing: Vec<usize> = (0..samples.len())
-        .filter(|&i| !sample_violations(problem, &samples[i]).is_empty())
+        .filter(|&i| !problem.sample_violations(&samples[i]).is_empty())
         .collect();
     paths(&p, problem, x, "optimal", &failing)?;
     Ok(vec![h, p])

@@ -1,4 +1,5 @@
-//! Independent evidence that each k's tunneling optimum is the global one (issue 12).
+//! Independent evidence that each k's tunneling optimum is the global one (docs/optimizer.md, "How we know
+//! it finds the global optimum").
 //!
 //! The check shares nothing with the solver but the objective itself:
 //! - a dense grid over the bounds with no point twice (β = −π and β = π are one placement, so a full-circle
@@ -25,15 +26,14 @@ const GRID: [usize; 4] = [16, 11, 11, 11];
 /// Basins refined per k, best grid value first. Basins ranked lower start more than the gap between the
 /// tunneling optimum and the grid's best value above it (checked in the log of every run).
 const BASINS: usize = 6;
-/// Tolerance of the comparison (issue 12: 1e-3 relative).
+/// Tolerance of the comparison: 1e-3 relative.
 const TOLERANCE: f64 = 1e-3;
 
 /// (experiment, k, bound): the k values whose optimum at the default seed the grid and Nelder–Mead beat by
-/// more than [`TOLERANCE`], each checked against its own bound instead, a little above the excess measured
-/// (issue 12, 2026-12-17). Since the first sample's IK tries more starts where q0 does not reach, the
-/// SCARA reaches placements that were counted infeasible before; for experiment 2's k = 0.9 Nelder–Mead
-/// finds 0.47580 near (−0.36, −0.50, −0.20, −0.19), which the default seed's search misses, ending at
-/// 0.47860 (5.9e-3 above; before, it ended at 0.48741, and the grid found nothing lower either).
+/// more than [`TOLERANCE`], each checked against its own bound instead, a little above the excess measured.
+/// For experiment 2's k = 0.9 Nelder–Mead finds 0.47580 near (−0.36, −0.50, −0.20, −0.19), a basin the
+/// SCARA reaches through the first sample's extra IK starts where q0 does not reach (docs/method.md §9.13);
+/// the default seed's search misses it, ending at 0.47860 (5.9e-3 above).
 const KNOWN_MISSES: [(usize, f64, f64); 1] = [(2, 0.9, 7e-3)];
 
 /// The grid's coordinates along design variable `d`, without a duplicated point.
@@ -359,23 +359,21 @@ fn experiment_3_is_global() {
 }
 
 /// The k values whose optimum depends on the seed at the seeds of [`the_answer_does_not_depend_on_the_seed`]
-/// (issue 12, measured with `cargo run --release --example seeds`): the search finds their best basin at
-/// some seeds only. (experiment, k). With the paper's method (12 start directions, no restarts,
-/// independent k values) there were five: also experiment 1's k = 0 and experiment 2's k = 0.8 and 1.
-/// Since the local phase models f3's pieces (README, "Minimax steps on f3's pieces"), two are left of the
-/// seven before: experiment 2's k = 0.9, whose default seed misses the basin Nelder–Mead finds
-/// ([`KNOWN_MISSES`]; 5.9e-3 over these three seeds), and experiment 3's k = 0.8, which seed 1 ends in a
-/// basin 3.0e-4 lower than the other two (and than the grid and Nelder–Mead see). Experiment 2's
-/// k = 0.2, 0.3, 0.5 and 0.6 and experiment 3's k = 0.1 and 0.9 spread by 1e-7 or less now.
+/// (measured with `cargo run --release --example seeds`): the search finds their best basin at some seeds
+/// only. (experiment, k). With the minimisation phase's steps on f3's pieces (docs/optimizer.md, "Minimax
+/// steps on f3's pieces") there are two: experiment 2's k = 0.9, whose default seed misses the basin
+/// Nelder–Mead finds ([`KNOWN_MISSES`]; 5.9e-3 over these three seeds), and experiment 3's k = 0.8, which
+/// seed 1 ends in a basin 3.0e-4 lower than the other two (and than the grid and Nelder–Mead see). Every
+/// other k spreads by 1e-7 or less, experiment 2's k = 0.2, 0.3, 0.5 and 0.6 and experiment 3's k = 0.1
+/// and 0.9 included.
 const SEED_DEPENDENT: [(usize, f64); 2] = [(2, 0.9), (3, 0.8)];
 
 /// Another seed changes only the tunneling phase's start directions. The answer (the k of least f4, and
 /// its f4) must not move, and no k outside [`SEED_DEPENDENT`] may move by more than 1e-4 (relative): a
 /// change to the search that makes another k depend on its luck fails here. Two k values whose f4 at the
 /// default seed are that close are one answer. (Experiment 2's k = 0.3, 0.4 and 0.5 have f4 within 3e-4 of
-/// each other, 0.5713, 0.5711 and 0.5710 at the default seed; before the local phase modelled f3's pieces
-/// its best f4 spread by 2.2e-4 over these seeds and needed a bound of its own. Now it is k = 0.5 at all
-/// three, to 3e-10.)
+/// each other, 0.5713, 0.5711 and 0.5710 at the default seed; its answer is k = 0.5 at all three seeds, to
+/// 3e-10.)
 #[test]
 fn the_answer_does_not_depend_on_the_seed() {
     for (index, text) in EXPERIMENTS.iter().enumerate() {

@@ -1,16 +1,17 @@
-//! Forward kinematics, frame Jacobians and RNEA torques against Pinocchio (issue 10, "How we know it is
-//! right"). `tests/golden/pinocchio.json` was written by `scripts/golden/make_golden.py` (Pinocchio 4.1.0,
-//! example-robot-data 6.0.0; run by hand, CI does not run Python) at random states that neither the
-//! importer nor the catalogue ever saw. The DH built-ins' Pinocchio models were built by that script from
-//! the DH tables themselves; the URDF robots' by Pinocchio's own URDF parser with the off-chain joints
-//! locked at zero (`buildReducedModel`), while here they go through taskplace's importer.
+//! Forward kinematics, frame Jacobians and RNEA torques against Pinocchio (docs/robots.md, "How we know
+//! the kinematics and dynamics are right"). `tests/golden/pinocchio.json` was written by
+//! `scripts/golden/make_golden.py` (Pinocchio 4.1.0, example-robot-data 6.0.0; run by hand, CI does not
+//! run Python) at random states that neither the importer nor the catalogue ever saw. The DH built-ins'
+//! Pinocchio models were built by that script from the DH tables themselves; the URDF robots' by
+//! Pinocchio's own URDF parser with the off-chain joints locked at zero (`buildReducedModel`), while here
+//! they go through taskplace's importer.
 //!
 //! Tolerance 1e-9 everywhere (positions in m, rotation entries, Jacobian entries in m/rad or 1,
 //! torques relative: |Δτ| ≤ 1e-9·(1 + |τ|)). The data are printed with 17 significant digits, so the
 //! differences left are the two libraries' rounding: at most a few 1e-6 of the tolerance used, on every
 //! robot, including the UR5, UR10 and SO-101 files, whose fixed joints turn by pitch ±π/2 (printed as
 //! 1.5708 or 1.57079632679): the importer writes a merged fixed transform as `rpy`, and the textbook
-//! extraction of roll and yaw there cost up to 1.3e-11 before `urdf::matrix_rpy` took yaw out of the
+//! extraction of roll and yaw there loses up to 1.3e-11, so `urdf::matrix_rpy` takes yaw out of the
 //! matrix first. A wrong frame, axis, inertia rotation or merged mass shows
 //! at 1e-3 or more. `-- --nocapture` prints the share of the tolerance each robot used.
 

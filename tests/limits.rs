@@ -1,6 +1,6 @@
-//! Joint speed and torque limits as constraints, and why a placement fails (issue 14), black-box on the
-//! library: hand computations on small cases, limits that bind and limits that do not, evaluate's
-//! violations against s_E, the `infeasible_everywhere` failure, and bad input.
+//! Joint speed and torque limits as constraints (docs/method.md §9.16), and why a placement fails,
+//! black-box on the library: hand computations on small cases, limits that bind and limits that do not,
+//! evaluate's violations against s_E, the `infeasible_everywhere` failure, and bad input.
 
 use serde_json::{Value, json};
 use taskplace::domain::DomainError;

@@ -1,7 +1,7 @@
-//! Tool orientation (issue 14, beyond the paper), black-box on the library: every claim about a reached
-//! pose is checked by a forward kinematics written here from the robot document (a chain of nalgebra
-//! isometries from the URDF origins and axes, or the DH rows), not by `kinematics::forward` or the IK's
-//! own residual.
+//! Tool orientation (docs/method.md §9.15, beyond the paper), black-box on the library: every claim about a
+//! reached pose is checked by a forward kinematics written here from the robot document (a chain of
+//! nalgebra isometries from the URDF origins and axes, or the DH rows), not by `kinematics::forward` or the
+//! IK's own residual.
 
 use std::f64::consts::PI;
 

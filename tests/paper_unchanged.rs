@@ -1,31 +1,17 @@
-//! The paper's three experiments stay bit for bit what they were: a job without the fields of issue 14
-//! (tool orientation, joint speed and torque limits) must take the same path through the code and give the
-//! same numbers, both with the paper's method and with the job defaults.
+//! The paper's three experiments give the committed fixtures bit for bit: a job without the fields beyond the
+//! paper (tool orientation, joint speed and torque limits) must take the same path through the code and give
+//! the same numbers, both with the paper's method and with the job defaults.
 //!
-//! The fixtures were written by this test (`UPDATE_PAPER_FIXTURE=1 cargo test --test paper_unchanged`) and
-//! are compared bit for bit: the reference, every k's optimum (placement, f1, f2, f3, f4, s_E, cycles,
-//! evaluations and the cycle history), and digests of the best trajectory and of the detailed evaluation at
-//! the initial placement.
+//! Each fixture holds, per experiment, the reference, every k's optimum (placement, f1, f2, f3, f4, s_E,
+//! cycles, evaluations and the cycle history), and digests of the best trajectory and of the detailed
+//! evaluation at the initial placement, all compared bit for bit:
 //! - `tests/fixtures/paper_results.json`: the paper's method (`optimizer`: 12 start directions, no
-//!   restarts, independent k values), written on main at 6384f2f before issue 14, regenerated at 4058e69
-//!   for the per-k evaluation counts only (a failed line search is no longer repeated), and again when
-//!   the minimisation phase got its step along kinks and the gradient probes their IK start from the
-//!   base point's path (issue 12): every k's f3 moved by −4.4e-4 to +3.8e-5 (relative); and again when
-//!   the first sample's IK got more starts where q0 does not reach (issue 12): experiment 2's k = 0.4 to
-//!   0.9 moved by −5.9e-2 to −2.0e-2, every other k's f3 is bit for bit what it was; and again when the
-//!   minimisation phase modelled f3's pieces (issue 12): k = 0 bit for bit (f3 is smooth there), every
-//!   other k by −1.5e-2 to +4.6e-2, experiment 2's k = 0.4, 0.6 and 0.7 ending higher (+2.6e-2, +7.4e-3,
-//!   +4.6e-2: other basins at this seed; over 16 seeds the method ends as far above the best as before)
-//!   and every k of experiments 1 and 3 lower or within 2e-13; experiment 2's best k moved from 0.4 to
-//!   0.5; 19 % fewer evaluations.
-//! - `tests/fixtures/default_results.json`: the job defaults (2 directions, 4 restarts, shared k values;
-//!   issue 12), written when they became the defaults, regenerated with the paper's fixture (f3 moved by
-//!   −1.1e-5 to +1.9e-5; with the first sample's starts, experiment 2's k = 0 to 0.9 by −2.3e-1 to
-//!   −1.8e-2, experiment 1's k = 0.3 by +1.0e-6, the others not at all; with f3's pieces, every k > 0 by
-//!   −3.9e-4 to +1.6e-11, k = 0 within 2.4e-11, experiment 2's best k from 0.4 to 0.5, and half the
-//!   evaluations).
+//!   restarts, independent k values);
+//! - `tests/fixtures/default_results.json`: the job defaults (2 directions, 4 restarts, shared k values).
 //!
-//! Regenerate them only for a change that is meant to move the paper's numbers, and say so.
+//! `UPDATE_PAPER_FIXTURE=1 cargo test --test paper_unchanged` writes both fixtures instead of comparing.
+//! Regenerate them only for a change that is meant to move the paper's numbers, and add an entry to
+//! CHANGELOG.md saying how each experiment's figures moved.
 
 use serde_json::{Value, json};
 use taskplace::domain::report::evaluate_report;

@@ -1,5 +1,5 @@
 //! Position-only IK of a 7-joint arm (the Panda) along a path: smooth joint paths, the 1e-10 m tolerance
-//! kept, and the null-space step toward `home` doing what it is for (issue 10).
+//! kept, and the null-space step toward `home` doing what it is for (docs/method.md §9.14).
 
 use nalgebra::Vector3;
 use taskplace::domain::ik::{IkOptions, IkScratch, solve_position};

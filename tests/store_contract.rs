@@ -160,6 +160,8 @@ async fn insert_get_list_and_events(b: &Backend) {
     // The document comes back exactly (key order and numbers included).
     assert_eq!(a.spec.to_string(), new_job("a", "", None).spec.to_string());
     assert_eq!(a.progress, progress(0));
+    // A row says which shape of documents it holds.
+    assert_eq!(a.schema_version, taskplace::jobs::model::SCHEMA_VERSION);
     assert!(s.get_job("nope").await.unwrap().is_none());
     let list = s
         .list_jobs(&JobFilter {

@@ -6,8 +6,8 @@ import { api } from "../api.js";
 import { download, h, num, placementText } from "../dom.js";
 import { colour, frame, legend, series, svg, svgBlob } from "../chart.js";
 
-// Why each k's search stopped (`termination`; `stopped`, with cycle_cap/evaluation_cap, in results stored
-// before issue 14).
+// Why each k's search stopped (`termination`; `stopped`, with cycle_cap/evaluation_cap, in results of
+// schema version 1).
 const TERMINATION = {
   patience: "no improvement for `patience` cycles",
   no_tunnel_point: "no tunnel point found",
@@ -50,7 +50,7 @@ function perKTable(r) {
             h("td", {}, `(${o.placement.map((v) => num(v, 3)).join(", ")})`),
             h("td", { class: "num" }, String(o.cycles)),
             h("td", { class: "num" }, String(o.evaluations)),
-            // Where the optimum continues from a point another k's search saw (share_k, issue 12).
+            // Where the optimum continues from a point another k's search saw (optimizer.share_k).
             h("td", { class: "num from-k" }, o.shared_from == null ? "" : String(o.shared_from)),
             h("td", { class: "why" }, TERMINATION[o.termination ?? o.stopped] || o.termination || o.stopped || ""),
           ),

@@ -6,7 +6,7 @@ import { api, ApiError } from "../api.js";
 import { clearFieldErrors, h, num, showFieldError } from "../dom.js";
 import { CUSTOM_ROBOT } from "./robots.js";
 
-// Why an evaluated placement fails, from the report's summary (issue 14): how many samples fail, on
+// Why an evaluated placement fails, from the report's summary: how many samples fail, on
 // which constraints.
 function whyItFails(r) {
   const s = r.summary;

@@ -1,4 +1,4 @@
-//! The web console (issue 13): the static files of `console/`, embedded in the binary at build time and
+//! The web console: the static files of `console/`, embedded in the binary at build time and
 //! served at `/console/`, with `/` redirecting there. It calls only the public REST API, so it needs no
 //! route of its own beyond its files, and no API key to load (its pages ask for one when the API does).
 

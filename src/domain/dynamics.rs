@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use super::kinematics::{Frame, JointTrig, link_transform, link_transform_trig};
 use super::robot::{Chain, Form, MAX_JOINTS, Motion};
 
-/// What the torque includes (METHOD §6).
+/// What the torque includes (docs/method.md §6).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum DynamicsModel {

@@ -1,5 +1,6 @@
-//! Errors of the numeric core. Every input error names the offending field (a JSON path such as
-//! `joints[2].inertia`) so that the transports can hand it to the caller unchanged.
+//! Input errors of the numeric core. Every input error names the offending field (a JSON path such as
+//! `joints[2].inertia`) so that the transports can hand it to the caller unchanged. The errors of a whole
+//! job are [`super::solve::DomainError`].
 
 use thiserror::Error;
 
@@ -34,28 +35,6 @@ impl SpecError {
         }
         self
     }
-}
-
-/// Everything that can go wrong in the domain layer.
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum DomainError {
-    #[error("invalid input: {0}")]
-    Spec(#[from] SpecError),
-    #[error("unknown robot `{0}`")]
-    UnknownRobot(String),
-    /// The reference placement gives a value the objective cannot be normalised by (Eq. 10).
-    #[error("degenerate reference: {0}")]
-    DegenerateReference(String),
-    /// No placement inside the bounds lets the robot follow the whole task (s_E > 0 everywhere searched).
-    #[error("infeasible task: {0}")]
-    Infeasible(String),
-    /// No placement inside the bounds meets every constraint (the reference's feasibility search found
-    /// none): where it got closest, which constraint was closest to being met there, and its first
-    /// failing sample (issue 14).
-    #[error("infeasible everywhere: {0}")]
-    InfeasibleEverywhere(Box<super::violations::InfeasibleEverywhere>),
-    #[error("cancelled")]
-    Cancelled,
 }
 
 /// Parse a JSON document into `T`, reporting the path of the first offending value.

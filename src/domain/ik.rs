@@ -1,11 +1,11 @@
-//! Position-only numerical inverse kinematics (METHOD §4, Eqs. 7–8).
+//! Position-only numerical inverse kinematics (docs/method.md §4, Eqs. 7–8).
 //!
 //! Levenberg–Marquardt on the tool point: Δq = Jvᵀ (Jv·Jvᵀ + λ²I)⁻¹ e, projected onto the joint limits.
 //! Joints that do not move the tool point have zero columns and keep their start values, so a 6-joint
 //! arm solving for 3 coordinates stays on the branch it starts on. The iteration count is bounded and the
 //! output is always finite, so an unreachable target costs a bounded time and gives its residual error.
 //!
-//! Redundant arms (7 joints or more, [`Chain::null_space_gain`] > 0; a departure from METHOD §4, which
+//! Redundant arms (7 joints or more, [`Chain::null_space_gain`] > 0; a departure from docs/method.md §4, which
 //! has only the minimum-norm steps) add a secondary term toward `home` in the null space of Jv, the
 //! classic damped-least-squares form Δq = d + Jvᵀ(Jv·Jvᵀ + λ²I)⁻¹(e − Jv·d) with d = k·(home − q): to
 //! first order d moves the arm along its self-motion manifold without moving the tool point, and the
@@ -17,8 +17,9 @@
 //! leaves the Gauss–Newton convergence as it was. Arms with fewer joints (the Puma, the SCARA, the URs, even though
 //! position-only IK is redundant for them too) skip it and give the same bits as before.
 
-use nalgebra::{Cholesky, Matrix3, Rotation3, SMatrix, SVector, UnitQuaternion, Vector3};
+use nalgebra::{Cholesky, Const, Matrix3, Rotation3, SMatrix, SVector, UnitQuaternion, Vector3};
 
+use super::geometry::perpendicular_basis;
 use super::kinematics::{Jacobian, JointTrig, Pose, forward_into};
 use super::robot::{Chain, MAX_JOINTS};
 
@@ -132,6 +133,42 @@ impl Damping {
     }
 }
 
+/// The damped least-squares (Levenberg–Marquardt) step of both IK iterations from `q` into `trial`, for
+/// the residual `e` (norm `err`) of R rows whose Jacobian has the columns `cols`, `chol` the Cholesky
+/// factor of J·Jᵀ + λ²I: Δq = Jᵀ(J·Jᵀ + λ²I)⁻¹e. For a redundant arm ([`Chain::null_space_gain`] > 0),
+/// Δq = d + Jᵀ(J·Jᵀ + λ²I)⁻¹(e − J·d): the step toward the target plus d = k·(home − q), k growing with
+/// the miss up to 1, less its component that would move the task's rows.
+#[inline]
+fn damped_step<const R: usize>(
+    chain: &Chain,
+    q: &[f64],
+    cols: &[SVector<f64, R>],
+    chol: &Cholesky<f64, Const<R>>,
+    e: &SVector<f64, R>,
+    err: f64,
+    trial: &mut [f64],
+) {
+    let n = q.len();
+    if chain.null_space_gain > 0.0 {
+        let k = (chain.null_space_gain * err).min(1.0);
+        let mut toward_home = [0.0; MAX_JOINTS];
+        let mut jd = SVector::<f64, R>::zeros();
+        for i in 0..n {
+            toward_home[i] = k * (chain.home[i] - q[i]);
+            jd += cols[i] * toward_home[i];
+        }
+        let y = chol.solve(&(e - jd));
+        for i in 0..n {
+            trial[i] = q[i] + toward_home[i] + cols[i].dot(&y);
+        }
+    } else {
+        let y = chol.solve(e);
+        for i in 0..n {
+            trial[i] = q[i] + cols[i].dot(&y);
+        }
+    }
+}
+
 #[inline]
 fn clamp_to_limits(chain: &Chain, q: &mut [f64]) {
     for (qi, l) in q.iter_mut().zip(&chain.links) {
@@ -150,60 +187,137 @@ pub fn solve_position(
     trig: &mut JointTrig,
     scratch: &mut IkScratch,
 ) -> IkSolution {
+    let (poses, current, jacobian) = begin(chain, q, trig, scratch);
+    let e = target - poses[*current].tool;
+    let mut rows = PositionRows {
+        target,
+        tolerance: opts.tolerance,
+        jacobian,
+        err: e.norm(),
+        e,
+        trial_e: Vector3::zeros(),
+    };
+    let iterations = iterate(chain, q, opts, trig, poses, current, &mut rows);
+    IkSolution {
+        error: rows.err,
+        iterations,
+    }
+}
+
+/// The rows of [`solve_position`]: the tool point's miss e = target − p(q), with the linear Jacobian's
+/// columns. The Jacobian is refreshed only where a step is accepted.
+struct PositionRows<'a> {
+    target: &'a Vector3<f64>,
+    tolerance: f64,
+    jacobian: &'a mut Jacobian,
+    e: Vector3<f64>,
+    err: f64,
+    trial_e: Vector3<f64>,
+}
+
+impl Rows<3> for PositionRows<'_> {
+    fn residual(&self) -> (&Vector3<f64>, f64) {
+        (&self.e, self.err)
+    }
+    fn columns(&self) -> &[Vector3<f64>] {
+        &self.jacobian.linear[..self.jacobian.n]
+    }
+    fn gram(&self) -> Matrix3<f64> {
+        self.jacobian.linear_gram()
+    }
+    fn converged(&self) -> bool {
+        // A NaN error ends the iteration too: no step can lower it.
+        self.err <= self.tolerance || self.err.is_nan()
+    }
+    fn trial(&mut self, _chain: &Chain, pose: &Pose) -> f64 {
+        self.trial_e = self.target - pose.tool;
+        self.trial_e.norm()
+    }
+    fn accept(&mut self, chain: &Chain, pose: &Pose, trial_err: f64) {
+        self.jacobian.fill(chain, pose);
+        self.e = self.trial_e;
+        self.err = trial_err;
+    }
+}
+
+/// The start of both IK solvers: `q` clamped to the joint limits, its trigonometry in `trig` and its pose
+/// and Jacobian in `scratch`, whose parts [`iterate`] and the rows work on are returned.
+fn begin<'s>(
+    chain: &Chain,
+    q: &mut [f64],
+    trig: &mut JointTrig,
+    scratch: &'s mut IkScratch,
+) -> (&'s mut [Pose; 2], &'s mut usize, &'s mut Jacobian) {
     let n = chain.dof();
     clamp_to_limits(chain, &mut q[..n]);
-    let mut cur = scratch.current;
-    forward_into(chain, q, trig, &mut scratch.poses[cur]);
-    let jac = &mut scratch.jacobian;
-    jac.fill(chain, &scratch.poses[cur]);
-    let mut e = target - scratch.poses[cur].tool;
-    let mut err = e.norm();
+    let IkScratch {
+        poses,
+        current,
+        jacobian,
+    } = scratch;
+    forward_into(chain, q, trig, &mut poses[*current]);
+    jacobian.fill(chain, &poses[*current]);
+    (poses, current, jacobian)
+}
+
+/// A least-squares IK problem of R residual rows as the damped iteration ([`iterate`]) sees it: the
+/// current point's residual and Jacobian columns, and a trial point's residual.
+trait Rows<const R: usize> {
+    /// The current point's residual e and its norm.
+    fn residual(&self) -> (&SVector<f64, R>, f64);
+    /// The rows' Jacobian columns at the current point, one per joint.
+    fn columns(&self) -> &[SVector<f64, R>];
+    /// J·Jᵀ at the current point.
+    fn gram(&self) -> SMatrix<f64, R, R>;
+    /// Whether the current point meets the tolerances.
+    fn converged(&self) -> bool;
+    /// Evaluate the rows at a trial configuration whose pose is `pose`; the norm of its residual.
+    fn trial(&mut self, chain: &Chain, pose: &Pose) -> f64;
+    /// The trial evaluated last becomes the current point.
+    fn accept(&mut self, chain: &Chain, pose: &Pose, trial_err: f64);
+}
+
+/// The damped least-squares (Levenberg–Marquardt) iteration of both IK solvers from `q` (overwritten),
+/// the pose of `q` in `poses[*current]` and `rows` evaluated there: steps by [`damped_step`], clamped to
+/// the joint limits, accepted where they lower the residual's norm, under the [`Damping`] schedule and
+/// its stall rule, until `rows` converge or `opts.max_iterations`. The two poses alternate so that the
+/// accepted one needs no copy; afterwards `poses[*current]` and `trig` are those of the returned `q`.
+/// Returns the iterations taken.
+fn iterate<const R: usize>(
+    chain: &Chain,
+    q: &mut [f64],
+    opts: &IkOptions,
+    trig: &mut JointTrig,
+    poses: &mut [Pose; 2],
+    current: &mut usize,
+    rows: &mut impl Rows<R>,
+) -> usize {
+    let n = chain.dof();
     // λ² is scaled by the Jacobian's size so that the damping means the same for a 0.3 m SCARA and a
     // 3 m arm; it starts small (Gauss–Newton) and only grows when a step fails to reduce the error.
-    let scale = jac.linear_gram().trace().max(1e-12);
+    let scale = rows.gram().trace().max(1e-12);
     let mut damping = Damping::new();
     let mut iterations = 0;
     let mut trial = [0.0; MAX_JOINTS];
-    let mut toward_home = [0.0; MAX_JOINTS];
     let mut trial_is_current = true;
-    while err > opts.tolerance && iterations < opts.max_iterations {
+    while !rows.converged() && iterations < opts.max_iterations {
         iterations += 1;
-        let gram = jac.linear_gram() + Matrix3::identity() * (damping.lambda * scale);
-        let Some(chol) = gram.cholesky() else {
+        let gram = rows.gram() + SMatrix::<f64, R, R>::identity() * (damping.lambda * scale);
+        let Some(chol) = Cholesky::new(gram) else {
             damping.singular();
             continue;
         };
-        if chain.null_space_gain > 0.0 {
-            // Δq = d + Jvᵀ(Jv·Jvᵀ + λ²I)⁻¹(e − Jv·d): the step toward the target plus d = k·(home − q)
-            // less its component that would move the tool point.
-            let k = (chain.null_space_gain * err).min(1.0);
-            let mut jd = Vector3::zeros();
-            for i in 0..n {
-                toward_home[i] = k * (chain.home[i] - q[i]);
-                jd += jac.linear[i] * toward_home[i];
-            }
-            let y = chol.solve(&(e - jd));
-            for i in 0..n {
-                trial[i] = q[i] + toward_home[i] + jac.linear[i].dot(&y);
-            }
-        } else {
-            let y = chol.solve(&e);
-            for i in 0..n {
-                trial[i] = q[i] + jac.linear[i].dot(&y);
-            }
-        }
+        let (e, err) = rows.residual();
+        damped_step(chain, &q[..n], rows.columns(), &chol, e, err, &mut trial[..n]);
         clamp_to_limits(chain, &mut trial[..n]);
-        let other = 1 - cur;
-        forward_into(chain, &trial[..n], trig, &mut scratch.poses[other]);
-        let trial_e = target - scratch.poses[other].tool;
-        let trial_err = trial_e.norm();
+        let other = 1 - *current;
+        forward_into(chain, &trial[..n], trig, &mut poses[other]);
+        let trial_err = rows.trial(chain, &poses[other]);
         if trial_err < err {
             let stop = damping.accepted(err, trial_err, opts.stall_above);
             q[..n].copy_from_slice(&trial[..n]);
-            cur = other;
-            jac.fill(chain, &scratch.poses[cur]);
-            e = trial_e;
-            err = trial_err;
+            *current = other;
+            rows.accept(chain, &poses[other], trial_err);
             trial_is_current = true;
             if stop {
                 break;
@@ -215,11 +329,10 @@ pub fn solve_position(
             }
         }
     }
-    scratch.current = cur;
     if !trial_is_current {
         trig.update(chain, q);
     }
-    IkSolution { error: err, iterations }
+    iterations
 }
 
 /// What [`solve_pose`] requires of the tool's orientation, in the world frame.
@@ -246,21 +359,6 @@ pub struct PoseSolution {
 #[inline]
 pub fn tool_axis(chain: &Chain, pose: &Pose) -> Vector3<f64> {
     pose.end_rot * chain.tool_axis
-}
-
-/// An orthonormal pair u, v spanning the plane perpendicular to unit `z` (the rows of the axis task).
-#[inline]
-pub fn perpendicular_basis(z: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
-    // Cross with the world axis least aligned with z: well conditioned for every z.
-    let helper = if z.x.abs() <= z.y.abs() && z.x.abs() <= z.z.abs() {
-        Vector3::x()
-    } else if z.y.abs() <= z.z.abs() {
-        Vector3::y()
-    } else {
-        Vector3::z()
-    };
-    let u = z.cross(&helper).normalize();
-    (u, z.cross(&u))
 }
 
 /// The stacked residual and Jacobian of a pose task at one configuration, angular rows weighed by `w`.
@@ -363,107 +461,99 @@ fn solve_pose_rows<const R: usize>(
     scratch: &mut IkScratch,
 ) -> PoseSolution {
     let n = chain.dof();
-    clamp_to_limits(chain, &mut q[..n]);
-    let mut cur = scratch.current;
-    forward_into(chain, q, trig, &mut scratch.poses[cur]);
-    scratch.jacobian.fill(chain, &scratch.poses[cur]);
-    let mut e = SVector::<f64, R>::zeros();
-    let mut cols = [SVector::<f64, R>::zeros(); MAX_JOINTS];
-    let (mut pos, mut angle) = pose_residual(
-        chain,
-        &scratch.poses[cur],
-        &scratch.jacobian,
+    let (poses, current, jacobian) = begin(chain, q, trig, scratch);
+    let mut rows = PoseRows::<R> {
         target,
         orientation,
         weight,
-        &mut e,
-        &mut cols,
+        opts,
+        jacobian,
+        e: SVector::zeros(),
+        cols: [SVector::zeros(); MAX_JOINTS],
+        err: 0.0,
+        pos: 0.0,
+        angle: 0.0,
+        trial_jacobian: Jacobian::new(n),
+        trial_e: SVector::zeros(),
+        trial_cols: [SVector::zeros(); MAX_JOINTS],
+        trial_pos: 0.0,
+        trial_angle: 0.0,
+    };
+    (rows.pos, rows.angle) = pose_residual(
+        chain,
+        &poses[*current],
+        rows.jacobian,
+        target,
+        orientation,
+        weight,
+        &mut rows.e,
+        &mut rows.cols,
     );
-    let gram_of = |cols: &[SVector<f64, R>; MAX_JOINTS]| {
+    rows.err = rows.e.norm();
+    let iterations = iterate(chain, q, opts, trig, poses, current, &mut rows);
+    PoseSolution {
+        error: rows.pos,
+        angle: rows.angle,
+        iterations,
+    }
+}
+
+/// The rows of [`solve_pose`]: the position miss and the weighted angular miss stacked (R = 5 or 6), with
+/// the stacked Jacobian's columns, evaluated with the Jacobian at every trial.
+struct PoseRows<'a, const R: usize> {
+    target: &'a Vector3<f64>,
+    orientation: &'a PoseTarget,
+    weight: f64,
+    opts: &'a IkOptions,
+    jacobian: &'a mut Jacobian,
+    e: SVector<f64, R>,
+    cols: [SVector<f64, R>; MAX_JOINTS],
+    err: f64,
+    pos: f64,
+    angle: f64,
+    trial_jacobian: Jacobian,
+    trial_e: SVector<f64, R>,
+    trial_cols: [SVector<f64, R>; MAX_JOINTS],
+    trial_pos: f64,
+    trial_angle: f64,
+}
+
+impl<const R: usize> Rows<R> for PoseRows<'_, R> {
+    fn residual(&self) -> (&SVector<f64, R>, f64) {
+        (&self.e, self.err)
+    }
+    fn columns(&self) -> &[SVector<f64, R>] {
+        &self.cols[..self.jacobian.n]
+    }
+    fn gram(&self) -> SMatrix<f64, R, R> {
         let mut g = SMatrix::<f64, R, R>::zeros();
-        for c in &cols[..n] {
+        for c in self.columns() {
             g += c * c.transpose();
         }
         g
-    };
-    let mut err = e.norm();
-    let scale = gram_of(&cols).trace().max(1e-12);
-    let mut damping = Damping::new();
-    let mut iterations = 0;
-    let mut trial = [0.0; MAX_JOINTS];
-    let mut toward_home = [0.0; MAX_JOINTS];
-    let mut trial_e = SVector::<f64, R>::zeros();
-    let mut trial_cols = [SVector::<f64, R>::zeros(); MAX_JOINTS];
-    let mut trial_jac = Jacobian::new(n);
-    let mut trial_is_current = true;
-    let converged = |pos: f64, angle: f64| pos <= opts.tolerance && angle <= opts.angle_tolerance;
-    while !converged(pos, angle) && iterations < opts.max_iterations {
-        iterations += 1;
-        let gram = gram_of(&cols) + SMatrix::<f64, R, R>::identity() * (damping.lambda * scale);
-        let Some(chol) = Cholesky::new(gram) else {
-            damping.singular();
-            continue;
-        };
-        if chain.null_space_gain > 0.0 {
-            // The same secondary step toward home as in solve_position, in the stacked task's null space.
-            let k = (chain.null_space_gain * err).min(1.0);
-            let mut jd = SVector::<f64, R>::zeros();
-            for i in 0..n {
-                toward_home[i] = k * (chain.home[i] - q[i]);
-                jd += cols[i] * toward_home[i];
-            }
-            let y = chol.solve(&(e - jd));
-            for i in 0..n {
-                trial[i] = q[i] + toward_home[i] + cols[i].dot(&y);
-            }
-        } else {
-            let y = chol.solve(&e);
-            for i in 0..n {
-                trial[i] = q[i] + cols[i].dot(&y);
-            }
-        }
-        clamp_to_limits(chain, &mut trial[..n]);
-        let other = 1 - cur;
-        forward_into(chain, &trial[..n], trig, &mut scratch.poses[other]);
-        trial_jac.fill(chain, &scratch.poses[other]);
-        let (trial_pos, trial_angle) = pose_residual(
+    }
+    fn converged(&self) -> bool {
+        self.pos <= self.opts.tolerance && self.angle <= self.opts.angle_tolerance
+    }
+    fn trial(&mut self, chain: &Chain, pose: &Pose) -> f64 {
+        self.trial_jacobian.fill(chain, pose);
+        (self.trial_pos, self.trial_angle) = pose_residual(
             chain,
-            &scratch.poses[other],
-            &trial_jac,
-            target,
-            orientation,
-            weight,
-            &mut trial_e,
-            &mut trial_cols,
+            pose,
+            &self.trial_jacobian,
+            self.target,
+            self.orientation,
+            self.weight,
+            &mut self.trial_e,
+            &mut self.trial_cols,
         );
-        let trial_err = trial_e.norm();
-        if trial_err < err {
-            let stop = damping.accepted(err, trial_err, opts.stall_above);
-            q[..n].copy_from_slice(&trial[..n]);
-            cur = other;
-            scratch.jacobian = trial_jac;
-            e = trial_e;
-            cols = trial_cols;
-            (err, pos, angle) = (trial_err, trial_pos, trial_angle);
-            trial_is_current = true;
-            if stop {
-                break;
-            }
-        } else {
-            trial_is_current = false;
-            if damping.rejected() {
-                break;
-            }
-        }
+        self.trial_e.norm()
     }
-    scratch.current = cur;
-    if !trial_is_current {
-        trig.update(chain, q);
-    }
-    PoseSolution {
-        error: pos,
-        angle,
-        iterations,
+    fn accept(&mut self, _chain: &Chain, _pose: &Pose, trial_err: f64) {
+        *self.jacobian = self.trial_jacobian;
+        self.e = self.trial_e;
+        self.cols = self.trial_cols;
+        (self.err, self.pos, self.angle) = (trial_err, self.trial_pos, self.trial_angle);
     }
 }
 
@@ -728,23 +818,6 @@ mod tests {
             );
             assert!(s.error.is_finite() && s.angle.is_finite() && q.iter().all(|v| v.is_finite()));
             assert!(s.error > 0.9 && s.iterations <= opts.max_iterations);
-        }
-    }
-
-    #[test]
-    fn perpendicular_basis_is_orthonormal() {
-        for z in [
-            Vector3::x(),
-            -Vector3::z(),
-            Vector3::new(0.3, -0.4, 0.5).normalize(),
-            Vector3::new(1e-9, 1.0, 0.0).normalize(),
-        ] {
-            let (u, v) = perpendicular_basis(&z);
-            for (a, b) in [(u, z), (v, z), (u, v)] {
-                assert!(a.dot(&b).abs() < 1e-15);
-            }
-            assert!((u.norm() - 1.0).abs() < 1e-15 && (v.norm() - 1.0).abs() < 1e-15);
-            assert!((u.cross(&v) - z).norm() < 1e-15);
         }
     }
 }

@@ -6,6 +6,7 @@
 use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3};
 use serde::{Deserialize, Serialize};
 
+use super::geometry::perpendicular_basis;
 use super::robot::{Chain, Form, Link, MAX_JOINTS, Motion};
 
 /// Rigid transform as rotation and translation (cheaper to compose than a 4×4 matrix).
@@ -292,7 +293,7 @@ impl Jacobian {
     }
 }
 
-/// Which Jacobian the manipulability measure uses (METHOD §6).
+/// Which Jacobian the manipulability measure uses (docs/method.md §6).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ManipulabilityKind {
@@ -323,7 +324,7 @@ pub fn manipulability(j: &Jacobian, kind: ManipulabilityKind) -> f64 {
 /// tool axis `z` (the rows ik::solve_pose drives, unweighted; the value does not depend on which u, v).
 #[inline]
 pub fn axis_task_manipulability(j: &Jacobian, z: &Vector3<f64>) -> f64 {
-    let (u, v) = super::ik::perpendicular_basis(z);
+    let (u, v) = perpendicular_basis(z);
     let mut g = SMatrix::<f64, 5, 5>::zeros();
     for i in 0..j.n {
         let a = j.angular[i];

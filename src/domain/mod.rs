@@ -3,6 +3,7 @@
 
 pub mod dynamics;
 pub mod error;
+pub mod geometry;
 pub mod ik;
 pub mod kinematics;
 pub mod objective;
@@ -15,4 +16,5 @@ pub mod spline;
 pub mod task;
 pub mod violations;
 
-pub use error::{DomainError, SpecError};
+pub use error::SpecError;
+pub use solve::DomainError;

@@ -10,7 +10,7 @@ use super::objective::{Evaluation, PlacementProblem, SampleDetail, Workspace};
 use super::spec::JobSpec;
 use super::spline::TaskSpline;
 use super::task::Placement;
-use super::violations::{Violation, ViolationKind, ViolationSummary, sample_violations, summary};
+use super::violations::{Violation, ViolationKind, ViolationSummary, summary};
 
 /// The reference placement's values, when another placement was evaluated.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -123,7 +123,7 @@ pub fn evaluate_report(spec: &JobSpec, placement: Option<Placement>) -> Result<E
     check_placement("placement", &x)?;
     let mut ws = Workspace::new(&problem);
     let (e, samples) = problem.evaluate_detailed(&x, &mut ws);
-    let violations: Vec<Vec<Violation>> = samples.iter().map(|s| sample_violations(&problem, s)).collect();
+    let violations: Vec<Vec<Violation>> = samples.iter().map(|s| problem.sample_violations(s)).collect();
     let summary = summary(&violations, &problem.task.times);
     let samples = samples
         .into_iter()

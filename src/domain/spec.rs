@@ -62,7 +62,7 @@ impl RobotRef {
     }
 }
 
-/// Search box of the design variables (METHOD §3).
+/// Search box of the design variables (docs/method.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct BoundsSpec {
@@ -103,7 +103,7 @@ impl BoundsSpec {
     }
 }
 
-/// Knobs of the tunneling optimiser (METHOD §7). Every field is optional.
+/// Knobs of the tunneling optimiser (docs/method.md §7). Every field is optional.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct OptimizerSpec {
@@ -122,8 +122,8 @@ pub struct OptimizerSpec {
     /// Pole strength η of Eq. 14 (> 1); raised automatically where the step away from x* does not descend.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eta: Option<f64>,
-    /// Number of start directions of each tunneling phase of the k searches (default 2, as ± pairs; 12, 3
-    /// per coordinate, before issue 12's restarts and sharing made the search reliable at less cost). The
+    /// Number of start directions of each tunneling phase of the k searches (default 2, as ± pairs; the
+    /// paper's 12, 3 per coordinate, with `restarts: 0` and `share_k: false`). The
     /// reference's feasibility search, where the initial placement is infeasible, keeps 12.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub directions: Option<u32>,
@@ -143,11 +143,9 @@ pub struct OptimizerSpec {
 }
 
 /// A job's optimiser defaults where they differ from the tunneling algorithm's own (the paper's
-/// method: 3 start directions per coordinate, no restarts, independent k values). Measured on the
-/// paper's three experiments at 8 seeds each (issue 12; `examples/seeds.rs`, README "Restarts and
-/// sharing"): the mean excess of a k's f3 over the best any run found falls from 5.9e-4 to 5.0e-6 (and
-/// for k = 0 from 6.0e-2 to 1.1e-2) with 30 % fewer evaluations; at the default seed no k ends higher
-/// than with the paper's defaults by more than 1e-4.
+/// method: 3 start directions per coordinate, no restarts, independent k values): more reliable at less
+/// cost on the paper's experiments. Their values: docs/performance.md, "Measurements behind tuned
+/// constants".
 pub const JOB_DIRECTIONS: u32 = 2;
 /// See [`JOB_DIRECTIONS`].
 pub const JOB_RESTARTS: u32 = 4;
@@ -156,8 +154,8 @@ pub const JOB_SHARE_K: bool = true;
 
 impl OptimizerSpec {
     /// The paper's method where the job defaults differ from it: 12 start directions (3 per design
-    /// variable), no restarts, independent k values. Such a job's search is bit for bit what it was
-    /// before issue 12 (`tests/paper_unchanged.rs`).
+    /// variable), no restarts, independent k values. Such a job's search is the paper's method bit for bit
+    /// (`tests/paper_unchanged.rs` holds its results fixed).
     pub fn paper_method() -> Self {
         OptimizerSpec {
             directions: Some(12),
@@ -255,7 +253,7 @@ pub struct JobSpec {
     pub q0: Option<Vec<f64>>,
     #[serde(default)]
     pub dynamics: DynamicsModel,
-    /// f1's measure (METHOD §6). Default: `translational`, or `task` for a task with an orientation
+    /// f1's measure (docs/method.md §6). Default: `translational`, or `task` for a task with an orientation
     /// requirement on an arm with at least as many joints as the task has rows (5 or 6).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub manipulability: Option<ManipulabilityKind>,

@@ -1,7 +1,7 @@
 //! Cubic interpolating splines in the second-derivative ("moment") form.
 //!
-//! Two users with different needs: the task path (METHOD §2, fitted once per job, may allocate) and the
-//! joint trajectories (METHOD §5, Eqs. 11–12, fitted for every joint at every evaluation of a placement,
+//! Two users with different needs: the task path (docs/method.md §2, fitted once per job, may allocate) and the
+//! joint trajectories (docs/method.md §5, Eqs. 11–12, fitted for every joint at every evaluation of a placement,
 //! so [`clamped_knot_derivatives`] solves with factors computed once for the task's knots and allocates
 //! nothing).
 
@@ -19,7 +19,7 @@ pub enum EndCondition {
     Clamped { start: f64, end: f64 },
 }
 
-/// How the task's reference points become a path (METHOD §2 and the rest-to-rest option of §5).
+/// How the task's reference points become a path (docs/method.md §2 and the rest-to-rest option of §5).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum TaskSpline {

@@ -1,5 +1,5 @@
 //! The task (Eq. 5): the tool-point path to follow, as N timed samples, and its placement (Eq. 6); and
-//! the tool orientation a task may require at every sample (beyond the paper; README "Tool orientation").
+//! the tool orientation a task may require at every sample (beyond the paper; docs/method.md §9.15).
 
 use nalgebra::{Isometry3, Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
@@ -100,7 +100,7 @@ impl Task {
     }
 
     /// Interpolate reference points `(t, x, y, z)` with a cubic spline per coordinate and sample it at
-    /// `n` equally spaced times (METHOD §2).
+    /// `n` equally spaced times (docs/method.md §2).
     pub fn from_points(points: &[[f64; 4]], n: usize, spline: TaskSpline) -> Task {
         let t: Vec<f64> = points.iter().map(|p| p[0]).collect();
         let fits: Vec<CubicSpline> = (1..4)
@@ -445,7 +445,7 @@ impl Placement {
     }
 
     /// The equivalent move of the robot base for a task that cannot move: the exact inverse transform,
-    /// Rz(−β) and −Rz(−β)·δ (METHOD §3; the paper's (−β, −δ) holds only for β = 0), for a robot whose
+    /// Rz(−β) and −Rz(−β)·δ (docs/method.md §3; the paper's (−β, −δ) holds only for β = 0), for a robot whose
     /// frame 0 is the world frame.
     pub fn base_pose(&self) -> BasePose {
         self.base_pose_from(None)

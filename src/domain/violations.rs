@@ -1,15 +1,15 @@
-//! Joint speed and torque limits as constraints, and why a placement fails (issue 14; beyond the paper).
+//! Joint speed and torque limits as constraints, and why a placement fails (beyond the paper; docs/method.md §9.16).
 //!
 //! The paper's only constraint is s_E (Eq. 8). A job may ask for two more: with `limits.velocity`,
 //! s_V = Σ_i Σ_j max(0, |q̇_j(t_i)| − v_j) over the samples, q̇ from the joint splines (Eqs. 11–12); with
 //! `limits.effort`, s_T = Σ_i Σ_j max(0, |τ_j(t_i)| − e_j), τ from Eq. 3. Both are summed inside
-//! [`PlacementProblem::evaluate`]'s loop over the samples (allocation-free); what each sample violates, for a
-//! person, is read afterwards from a detailed evaluation ([`sample_violations`], [`summary`]), so that the
+//! [`PlacementProblem::evaluate`](super::objective::PlacementProblem::evaluate)'s loop over the samples (allocation-free); what each sample violates, for a
+//! person, is read afterwards from a detailed evaluation
+//! ([`PlacementProblem::sample_violations`](super::objective::PlacementProblem::sample_violations), [`summary`]), so that the
 //! optimiser pays nothing for the explanations.
 
 use serde::{Deserialize, Serialize};
 
-use super::objective::{PlacementProblem, SampleDetail, miss};
 use super::robot::MAX_JOINTS;
 use super::task::Placement;
 
@@ -17,9 +17,9 @@ use super::task::Placement;
 /// unused). `None`: the constraint is off, and its sum is neither computed nor reported.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct RateLimits {
-    /// |q̇_j| ≤ velocity[j] (rad/s, or m/s for a prismatic joint).
+    /// |q̇_j| ≤ `velocity[j]` (rad/s, or m/s for a prismatic joint).
     pub velocity: Option<[f64; MAX_JOINTS]>,
-    /// |τ_j| ≤ effort[j] (N·m, or N for a prismatic joint).
+    /// |τ_j| ≤ `effort[j]` (N·m, or N for a prismatic joint).
     pub effort: Option<[f64; MAX_JOINTS]>,
 }
 
@@ -34,6 +34,20 @@ pub fn excess(x: f64, limit: f64) -> f64 {
         f64::INFINITY
     } else {
         a - limit
+    }
+}
+
+/// A sample's contribution to s_E (Eq. 7): its miss distance when it is ε or more, else 0. A NaN
+/// distance (IK that did not produce a number) is a miss too, of infinite size: `NaN >= ε` is false, and
+/// it must never pass for "within ε".
+#[inline]
+pub fn miss(error: f64, epsilon: f64) -> f64 {
+    if error < epsilon {
+        0.0
+    } else if error.is_nan() {
+        f64::INFINITY
+    } else {
+        error
     }
 }
 
@@ -148,66 +162,6 @@ impl std::fmt::Display for Violation {
             ),
         }
     }
-}
-
-/// A joint "sits at" a position limit within this (rad or m): the IK clamps a joint to its limit exactly.
-const AT_LIMIT: f64 = 1e-9;
-
-/// What one sample of a detailed evaluation violates, by the same rules (and the same functions) the
-/// constraint sums use: reach (Eq. 7), the required orientation (s_O's rule, angles in rad), then, at a
-/// sample missed either way, every joint at a position limit, then each joint's velocity and effort excess
-/// where the job asks for them. Empty for a sample that is fine.
-pub fn sample_violations(problem: &PlacementProblem, s: &SampleDetail) -> Vec<Violation> {
-    let mut out = Vec::new();
-    if miss(s.ik_error, problem.epsilon) > 0.0 {
-        out.push(Violation {
-            kind: ViolationKind::Reach,
-            joint: None,
-            value: s.ik_error,
-            limit: problem.epsilon,
-        });
-    }
-    if let (Some(angle), Some(o)) = (s.orientation_error, &problem.task.orientation)
-        && miss(angle, o.tolerance) > 0.0
-    {
-        out.push(Violation {
-            kind: ViolationKind::Orientation,
-            joint: None,
-            value: angle,
-            limit: o.tolerance,
-        });
-    }
-    if !out.is_empty() {
-        for (j, (q, l)) in s.q.iter().zip(&problem.chain.links).enumerate() {
-            for bound in [l.lower, l.upper] {
-                if (q - bound).abs() <= AT_LIMIT {
-                    out.push(Violation {
-                        kind: ViolationKind::JointLimit,
-                        joint: Some(j),
-                        value: *q,
-                        limit: bound,
-                    });
-                }
-            }
-        }
-    }
-    for (kind, limits, values) in [
-        (ViolationKind::Velocity, &problem.limits.velocity, &s.qd),
-        (ViolationKind::Effort, &problem.limits.effort, &s.tau),
-    ] {
-        let Some(limits) = limits else { continue };
-        for (j, v) in values.iter().enumerate() {
-            if excess(*v, limits[j]) > 0.0 {
-                out.push(Violation {
-                    kind,
-                    joint: Some(j),
-                    value: *v,
-                    limit: limits[j],
-                });
-            }
-        }
-    }
-    out
 }
 
 /// How many samples fail on each kind.
@@ -351,23 +305,6 @@ pub struct InfeasibleEverywhere {
     pub closest: Option<ClosestConstraint>,
 }
 
-impl InfeasibleEverywhere {
-    /// Explain the failure at `x`, the search's best point, from a detailed evaluation there.
-    pub fn at(problem: &PlacementProblem, x: Placement) -> Self {
-        let mut ws = super::objective::Workspace::new(problem);
-        let (e, samples) = problem.evaluate_detailed(&x, &mut ws);
-        let violations: Vec<Vec<Violation>> = samples.iter().map(|s| sample_violations(problem, s)).collect();
-        InfeasibleEverywhere {
-            placement: x,
-            s_e: e.s_e,
-            s_o: problem.task.orientation.as_ref().map(|_| e.s_o),
-            s_v: problem.limits.velocity.map(|_| e.s_v),
-            s_t: problem.limits.effort.map(|_| e.s_t),
-            closest: closest_constraint(&violations, &problem.task.times),
-        }
-    }
-}
-
 impl std::fmt::Display for InfeasibleEverywhere {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let x: [f64; 4] = self.placement.into();
@@ -406,6 +343,15 @@ impl std::fmt::Display for InfeasibleEverywhere {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_nan_ik_error_is_a_miss() {
+        assert_eq!(miss(0.0009, 0.001), 0.0);
+        assert_eq!(miss(0.001, 0.001), 0.001);
+        assert_eq!(miss(0.5, 0.001), 0.5);
+        assert_eq!(miss(f64::NAN, 0.001), f64::INFINITY);
+        assert_eq!(miss(f64::INFINITY, 0.001), f64::INFINITY);
+    }
 
     #[test]
     fn excess_is_the_part_beyond_the_limit_and_nan_is_infinite() {

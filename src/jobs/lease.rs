@@ -1,4 +1,4 @@
-//! Leases of running jobs (issue 11). A claim leases the job to this replica for `lease_ttl`; while it
+//! Leases of running jobs. A claim leases the job to this replica for `lease_ttl`; while it
 //! runs, a heartbeat renews the lease every third of the TTL, so two renewals can fail before it lapses.
 //! Every replica that runs jobs also reaps: running jobs whose lease expired (their replica died, was
 //! paused, or lost the database) are queued again, or end `abandoned` after `max_attempts` runs.

@@ -5,25 +5,27 @@
 //! - `submit` validates, then persists the job (`queued`) before returning; a full queue is
 //!   [`ServiceError::QueueFull`].
 //! - A dispatcher task claims the oldest queued job from the store whenever fewer than `max_running` run,
-//!   and, while its pool has room, the k values of any replica's running jobs ([`units`]): a job's
+//!   and, while its pool has room, the k values of any replica's running jobs (`units`): a job's
 //!   holder computes its reference, opens its k values to every replica, and ends it once each k has
 //!   ended. Units run on the scheduler's rayon pool, which gives every job its share of the workers;
 //!   the tokio runtime never computes. Progress comes back through a
 //!   channel, is recorded in batches, then fanned out live ([`hub`]).
 //! - Cancellation sets a per-job flag that the solver polls (`Observer::cancelled`); the store keeps the
 //!   request so that any replica's worker sees it.
-//! - A claimed job is leased to this replica and its lease renewed while it runs ([`lease`]); every
+//! - A claimed job is leased to this replica and its lease renewed while it runs (`lease`); every
 //!   replica that runs jobs takes back jobs whose lease expired (their replica died), so any number of
 //!   replicas can share one store. Shutdown stops the dispatcher and asks running solves to stop; their
 //!   jobs go back to `queued` at once. Results are deterministic, and the events an earlier attempt
 //!   recorded are not recorded twice.
 //! - Events recorded by another replica reach this one's subscribers through the store's notifications.
 
+mod failure;
 pub mod hub;
 mod lease;
 pub mod limits;
 pub mod metrics;
 pub mod model;
+mod record;
 mod run;
 pub mod scheduler;
 mod units;

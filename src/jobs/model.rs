@@ -134,7 +134,18 @@ pub struct JobRecord {
     pub owner: String,
     /// The submission's `Idempotency-Key`, if it had one.
     pub idempotency_key: Option<String>,
+    /// The shape of `result` and `error` ([`SCHEMA_VERSION`] for a row this version wrote).
+    pub schema_version: i64,
 }
+
+/// The shape of the JSON documents the store keeps for a job (`result`, `error`) and for each k value
+/// (its `KOutcome` or failure), recorded with every row written, so that code reading an older shape
+/// names the version it reads:
+/// - 1: rows written before versions were recorded. A k's termination is named `stopped` (with
+///   `cycle_cap` and `evaluation_cap` for today's `max_cycles` and `max_evaluations`), and a k value's
+///   outcome may be a bare `KOptimum`, with nothing seen for other k values.
+/// - 2: the current shape.
+pub const SCHEMA_VERSION: i64 = 2;
 
 /// The kinds of event of a job's log.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]

@@ -2,7 +2,7 @@
 //!
 //! A job is a set of units of work ([`Scheduler::run`]): [`prepare`](crate::domain::solve::prepare)
 //! (validation, reference placement), one [`run_k`](crate::domain::solve::Prepared::run_k) per k
-//! (claimed from the store, by this replica or another: [`super::units`]), then
+//! (claimed from the store, by this replica or another: `units`), then
 //! [`finish`](crate::domain::solve::Prepared::finish). The units of one job on this replica share a
 //! *lane*. The pool has `workers` *slots*: a unit computes only while it holds one. A free slot goes to
 //! the lane holding the fewest (the one served longest ago on a tie), so each of n running jobs gets
@@ -206,7 +206,7 @@ impl Shared {
             let _release = Release(&slot);
             // Units catch their own panics to report them; this only keeps a bug from aborting the process.
             if let Err(p) = catch_unwind(AssertUnwindSafe(|| unit(&slot))) {
-                tracing::error!(panic = %super::run::panic_message(&p), "a unit of work panicked outside its job");
+                tracing::error!(panic = %super::failure::panic_message(&p), "a unit of work panicked outside its job");
             }
         });
     }
@@ -348,7 +348,7 @@ impl EvaluateLane {
             Ok(Ok(r)) => Ok(r),
             Ok(Err(p)) => Err(ServiceError::Internal(format!(
                 "evaluation panicked: {}",
-                super::run::panic_message(&p)
+                super::failure::panic_message(&p)
             ))),
             Err(_) => Err(ServiceError::Internal(
                 "the evaluate pool dropped the evaluation".into(),
@@ -519,7 +519,7 @@ mod tests {
         }
         let spec = exp1(serde_json::json!([0.2, 0.5, 0.9]), serde_json::json!({"seed": 3}));
         let p = solve_units(&s, "panics", spec, Arc::new(Panics)).unwrap_err();
-        assert_eq!(super::super::run::panic_message(&p), "observer bug at k 1");
+        assert_eq!(super::super::failure::panic_message(&p), "observer bug at k 1");
         wait_idle(&s);
     }
 

@@ -1,7 +1,7 @@
-//! One big job across replicas (issue 11): a job's k values are units of work that any replica claims,
+//! One big job across replicas: a job's k values are units of work that any replica claims,
 //! leases and ends like a job, so that one job spreads over every replica's workers.
 //!
-//! The job's holder ([`super::run`]) computes the reference f1⁰, f2⁰ (METHOD §6), opens the k values in
+//! The job's holder ([`super::run`]) computes the reference f1⁰, f2⁰ (docs/method.md §6), opens the k values in
 //! the store and waits, following the log for the job's progress, until each has ended; it then ends the
 //! job from the k values' optima (Eq. 15) with [`Prepared::finish`]. A replica that claims a k value
 //! computes the reference again rather than reading it from the store: [`solve::prepare`] is
@@ -22,10 +22,11 @@ use std::time::Duration;
 use tokio::sync::{OwnedSemaphorePermit, mpsc, oneshot};
 
 use super::Inner;
+use super::failure::{failure, internal, panic_message, timeout_failure};
 use super::lease::{self, Held};
 use super::metrics as m;
 use super::model::{EventKind, JobProgress, NewEvent, Outcome};
-use super::run::{self, JobObserver, ProgressTracker};
+use super::record::{JobObserver, ProgressTracker, read_log, record_run, replay_log, to_json};
 use crate::domain::DomainError;
 use crate::domain::error::from_json_value;
 use crate::domain::solve::{self, KOutcome, NoObserver, Observer, Prepared, Progress, Termination};
@@ -93,7 +94,7 @@ pub(super) async fn run_unit(inner: Arc<Inner>, claimed: ClaimedUnit, _permit: O
     let spec = match from_json_value::<JobSpec>(rec.spec.clone()) {
         Ok(spec) => spec,
         Err(e) => {
-            let failure = run::failure(&DomainError::Spec(e));
+            let failure = failure(&DomainError::Spec(e));
             return end_unit(&inner, &held, UnitOutcome::Failed(failure)).await;
         }
     };
@@ -101,7 +102,7 @@ pub(super) async fn run_unit(inner: Arc<Inner>, claimed: ClaimedUnit, _permit: O
     let mut tracker = ProgressTracker::default();
     if held.lease.attempt > 1 {
         // An earlier run of this k recorded some of its events: do not record them twice.
-        run::replay_log(&inner, &rec.id, &mut tracker).await;
+        replay_log(&inner, &rec.id, &mut tracker).await;
     }
     let cancel = Arc::new(AtomicBool::new(rec.cancel_requested));
     let never = Arc::new(AtomicBool::new(false));
@@ -117,9 +118,9 @@ pub(super) async fn run_unit(inner: Arc<Inner>, claimed: ClaimedUnit, _permit: O
         },
     );
     // The job's wall-clock limit is its holder's to enforce.
-    run::record_run(&inner, &held, &mut tracker, &mut rx, &cancel, &never, None).await;
+    record_run(&inner, &held, &mut tracker, &mut rx, &cancel, &never, None).await;
     let outcome = match done_rx.await {
-        Ok(Ok(Ok(opt))) => UnitOutcome::Done(run::to_json(&opt)),
+        Ok(Ok(Ok(opt))) => UnitOutcome::Done(to_json(&opt)),
         Ok(Ok(Err(DomainError::Cancelled))) => {
             // Stopped (cancelled, shutting down, lease lost): the job's holder ends a cancelled job, and a
             // k given back runs elsewhere.
@@ -134,12 +135,12 @@ pub(super) async fn run_unit(inner: Arc<Inner>, claimed: ClaimedUnit, _permit: O
             inner.wake.notify_one();
             return;
         }
-        Ok(Ok(Err(e))) => UnitOutcome::Failed(run::failure(&e)),
-        Ok(Err(p)) => UnitOutcome::Failed(run::internal(format!(
+        Ok(Ok(Err(e))) => UnitOutcome::Failed(failure(&e)),
+        Ok(Err(p)) => UnitOutcome::Failed(internal(format!(
             "the solver panicked at k index {k_index}: {}",
-            run::panic_message(&p)
+            panic_message(&p)
         ))),
-        Err(_) => UnitOutcome::Failed(run::internal("the worker pool dropped a k value".into())),
+        Err(_) => UnitOutcome::Failed(internal("the worker pool dropped a k value".into())),
     };
     end_unit(&inner, &held, outcome).await;
 }
@@ -216,13 +217,15 @@ async fn interrupt_units(
     };
     // A k that ended on its own meanwhile keeps its own end (and one that ends between this read and the
     // record below keeps it too: see `ProgressTracker::ingest`).
-    read_log(inner, &id, after, log).await;
+    if let Err(e) = read_log(inner, &id, after, log).await {
+        tracing::warn!(job = %id, error = %e, "cannot read the job's events before recording its interrupted k values");
+    }
     let events: Vec<NewEvent> = optima
         .into_iter()
         .filter(|k| log.ingest(&Progress::KDone(k.clone())))
         .map(|k| NewEvent {
             kind: EventKind::KDone,
-            data: run::to_json(&k),
+            data: to_json(&k),
         })
         .collect();
     let batch = uuid::Uuid::new_v4().simple().to_string();
@@ -234,17 +237,6 @@ async fn interrupt_units(
         Ok(Some(stored)) => stored.iter().for_each(|e| inner.hub.publish(e)),
         Ok(None) => held.mark_lost(),
         Err(e) => tracing::warn!(job = %id, error = %e, "cannot record the ends of the interrupted k values"),
-    }
-}
-
-/// Read the job's log after event `after` into `log`.
-async fn read_log(inner: &Inner, id: &str, after: &mut u64, log: &mut ProgressTracker) {
-    while let Ok(batch) = inner.store.events_after(id, *after, 1000).await {
-        *after = batch.last().map_or(*after, |e| e.seq);
-        batch.iter().for_each(|e| log.replay(e));
-        if batch.len() < 1000 {
-            break;
-        }
     }
 }
 
@@ -323,7 +315,9 @@ pub(super) async fn await_units(
             }
         };
         // Every replica's events of this job, for its progress.
-        read_log(inner, &id, &mut after, &mut log).await;
+        if let Err(e) = read_log(inner, &id, &mut after, &mut log).await {
+            tracing::warn!(job = %id, error = %e, "cannot read the job's events; will retry");
+        }
         if written.as_ref() != Some(&log.progress) {
             match inner.store.append_events(&held.lease, "", &[], &log.progress).await {
                 Ok(Some(_)) => written = Some(log.progress.clone()),
@@ -342,7 +336,7 @@ pub(super) async fn await_units(
         if timed_out.load(Ordering::Relaxed) {
             tracing::warn!(job = %id, timeout = ?timeout, "the job reached its wall-clock limit");
             interrupt_units(inner, held, prep, &mut log, &mut after, Termination::Timeout).await;
-            return Some(run::timeout_failure(timeout, &log));
+            return Some(timeout_failure(timeout, &log));
         }
         if let Some(o) = ended
             && written.as_ref() == Some(&log.progress)
@@ -358,9 +352,7 @@ pub(super) async fn await_units(
             UnitOutcome::Done(v) => match serde_json::from_value::<KOutcome>(v) {
                 Ok(k) => per_k.push(k),
                 Err(e) => {
-                    return Some(Outcome::Failed(run::internal(format!(
-                        "a k value's stored optimum: {e}"
-                    ))));
+                    return Some(Outcome::Failed(internal(format!("a k value's stored optimum: {e}"))));
                 }
             },
         }
@@ -377,12 +369,9 @@ pub(super) async fn await_units(
         },
     );
     Some(match done_rx.await {
-        Ok(Ok(Ok(result))) => Outcome::Succeeded(run::to_json(&result)),
-        Ok(Ok(Err(e))) => Outcome::Failed(run::failure(&e)),
-        Ok(Err(p)) => Outcome::Failed(run::internal(format!(
-            "the solver panicked: {}",
-            run::panic_message(&p)
-        ))),
-        Err(_) => Outcome::Failed(run::internal("the worker pool dropped the job".into())),
+        Ok(Ok(Ok(result))) => Outcome::Succeeded(to_json(&result)),
+        Ok(Ok(Err(e))) => Outcome::Failed(failure(&e)),
+        Ok(Err(p)) => Outcome::Failed(internal(format!("the solver panicked: {}", panic_message(&p)))),
+        Err(_) => Outcome::Failed(internal("the worker pool dropped the job".into())),
     })
 }

@@ -2,7 +2,7 @@
 //! transaction; what must not happen twice across replicas is decided by the database:
 //!
 //! - claims take the oldest queued job with `FOR UPDATE SKIP LOCKED` (two replicas never take the same);
-//! - inserts hold a transaction-scoped advisory lock ([`INSERT_LOCK`]) while they check the idempotency
+//! - inserts hold a transaction-scoped advisory lock (`INSERT_LOCK`) while they check the idempotency
 //!   key and the queue caps, so the caps and keys hold across replicas;
 //! - every writer of a job's log first locks the job's row, so MAX(seq) + 1 is never taken twice, and
 //!   fenced writes check the lease under that lock;
@@ -27,7 +27,8 @@ use super::{
     Store, StoreError, StoreOptions, UnitOutcome, expired_lease,
 };
 use crate::jobs::model::{
-    JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StatusCounts, StoredEvent, now_rfc3339,
+    JobProgress, JobRecord, JobStatus, NewEvent, Outcome, SCHEMA_VERSION, StatusChange, StatusCounts, StoredEvent,
+    now_rfc3339,
 };
 
 /// The advisory lock key inserts hold (`pg_advisory_xact_lock`): the bytes of "taskplac", an arbitrary
@@ -44,7 +45,7 @@ const MAX_CONNECTIONS: u32 = 16;
 const NOTIFY_BUFFER: usize = 4096;
 
 const JOB_COLUMNS: &str = "seq, id, status, spec, created_at, started_at, finished_at, progress, result, error, \
-                           cancel_requested::int4::int8 AS cancel_requested, attempts, owner, idempotency_key";
+                           cancel_requested::int4::int8 AS cancel_requested, attempts, owner, idempotency_key, schema_version";
 
 /// The rows a lease may write: its job, still running, still claimed by this replica for this attempt.
 const HELD: &str = "id = $1 AND status = 'running' AND lease_owner = $2 AND attempts = $3";
@@ -256,13 +257,14 @@ async fn end_job(
     let end = EndColumns::of(outcome);
     sqlx::query(
         "UPDATE jobs SET status = $1, result = $2, error = $3, finished_at = $4, lease_owner = NULL, \
-         lease_expires_at = NULL WHERE id = $5",
+         lease_expires_at = NULL, schema_version = $6 WHERE id = $5",
     )
     .bind(end.status.as_str())
     .bind(end.result)
     .bind(end.error)
     .bind(now_rfc3339())
     .bind(job_id)
+    .bind(SCHEMA_VERSION)
     .execute(&mut **tx)
     .await
     .map_err(unavailable)?;
@@ -388,8 +390,8 @@ impl Store for PostgresStore {
             return Ok(Inserted::OwnerQueueFull);
         }
         let sql = format!(
-            "INSERT INTO jobs (id, status, spec, created_at, progress, owner, idempotency_key) \
-             VALUES ($1, 'queued', $2, $3, $4, $5, $6) RETURNING {JOB_COLUMNS}"
+            "INSERT INTO jobs (id, status, spec, created_at, progress, owner, idempotency_key, schema_version) \
+             VALUES ($1, 'queued', $2, $3, $4, $5, $6, $7) RETURNING {JOB_COLUMNS}"
         );
         let row = sqlx::query(sqlx::AssertSqlSafe(sql))
             .bind(&job.id)
@@ -398,6 +400,7 @@ impl Store for PostgresStore {
             .bind(super::initial_progress(job.k_total))
             .bind(&job.owner)
             .bind(&job.idempotency_key)
+            .bind(SCHEMA_VERSION)
             .fetch_one(&mut *tx)
             .await
             .map_err(unavailable)?;
@@ -554,11 +557,12 @@ impl Store for PostgresStore {
             return Ok(false);
         }
         sqlx::query(
-            "INSERT INTO job_units (job_id, k_index, status) SELECT $1, k, 'queued' FROM generate_series(0, $2 - 1) AS k \
-             ON CONFLICT DO NOTHING",
+            "INSERT INTO job_units (job_id, k_index, status, schema_version) \
+             SELECT $1, k, 'queued', $3 FROM generate_series(0, $2 - 1) AS k ON CONFLICT DO NOTHING",
         )
         .bind(&lease.job_id)
         .bind(k_total as i64)
+        .bind(SCHEMA_VERSION)
         .execute(&mut *tx)
         .await
         .map_err(unavailable)?;
@@ -612,12 +616,13 @@ impl Store for PostgresStore {
         let (result, error) = super::unit_columns(outcome);
         sqlx::query(
             "UPDATE job_units SET status = 'done', result = $3, error = $4, lease_owner = NULL, \
-             lease_expires_at = NULL WHERE job_id = $1 AND k_index = $2",
+             lease_expires_at = NULL, schema_version = $5 WHERE job_id = $1 AND k_index = $2",
         )
         .bind(&lease.job_id)
         .bind(k as i64)
         .bind(result)
         .bind(error)
+        .bind(SCHEMA_VERSION)
         .execute(&mut *tx)
         .await
         .map_err(unavailable)?;

@@ -68,6 +68,7 @@ pub(crate) fn job<'r, R: Decodes<'r>>(row: &'r R) -> Result<JobRecord, StoreErro
         attempts: row.int("attempts")? as u32,
         owner: row.text("owner")?,
         idempotency_key: row.opt_text("idempotency_key")?,
+        schema_version: row.int("schema_version")?,
     })
 }
 

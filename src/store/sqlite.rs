@@ -22,7 +22,8 @@ use super::{
     StoreError, StoreOptions, UnitOutcome, expired_lease,
 };
 use crate::jobs::model::{
-    JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StatusCounts, StoredEvent, now_rfc3339,
+    JobProgress, JobRecord, JobStatus, NewEvent, Outcome, SCHEMA_VERSION, StatusChange, StatusCounts, StoredEvent,
+    now_rfc3339,
 };
 
 struct Pools {
@@ -78,7 +79,7 @@ fn file_id(path: &std::path::Path) -> Result<FileId, StoreError> {
 }
 
 const JOB_COLUMNS: &str = "seq, id, status, spec, created_at, started_at, finished_at, progress, result, error, \
-                           cancel_requested, attempts, owner, idempotency_key";
+                           cancel_requested, attempts, owner, idempotency_key, schema_version";
 
 async fn open_pools(options: &SqliteConnectOptions) -> Result<Pools, StoreError> {
     let writer = SqlitePoolOptions::new()
@@ -311,12 +312,13 @@ async fn end_job(tx: &mut Transaction<'_, Sqlite>, job_id: &str, outcome: &Outco
     let end = EndColumns::of(outcome);
     sqlx::query(
         "UPDATE jobs SET status = ?, result = ?, error = ?, finished_at = ?, lease_owner = NULL, \
-         lease_expires_at = NULL WHERE id = ?",
+         lease_expires_at = NULL, schema_version = ? WHERE id = ?",
     )
     .bind(end.status.as_str())
     .bind(end.result)
     .bind(end.error)
     .bind(now_rfc3339())
+    .bind(SCHEMA_VERSION)
     .bind(job_id)
     .execute(&mut **tx)
     .await
@@ -382,8 +384,8 @@ impl Store for SqliteStore {
             return Ok(Inserted::OwnerQueueFull);
         }
         sqlx::query(
-            "INSERT INTO jobs (id, status, spec, created_at, progress, owner, idempotency_key) \
-             VALUES (?, 'queued', ?, ?, ?, ?, ?)",
+            "INSERT INTO jobs (id, status, spec, created_at, progress, owner, idempotency_key, schema_version) \
+             VALUES (?, 'queued', ?, ?, ?, ?, ?, ?)",
         )
         .bind(&job.id)
         .bind(job.spec.to_string())
@@ -391,6 +393,7 @@ impl Store for SqliteStore {
         .bind(super::initial_progress(job.k_total))
         .bind(&job.owner)
         .bind(&job.idempotency_key)
+        .bind(SCHEMA_VERSION)
         .execute(&mut *tx)
         .await
         .map_err(unavailable)?;
@@ -545,10 +548,12 @@ impl Store for SqliteStore {
         }
         sqlx::query(
             "WITH RECURSIVE k(i) AS (SELECT 0 WHERE ?2 > 0 UNION ALL SELECT i + 1 FROM k WHERE i + 1 < ?2) \
-             INSERT OR IGNORE INTO job_units (job_id, k_index, status) SELECT ?1, i, 'queued' FROM k",
+             INSERT OR IGNORE INTO job_units (job_id, k_index, status, schema_version) \
+             SELECT ?1, i, 'queued', ?3 FROM k",
         )
         .bind(&lease.job_id)
         .bind(k_total as i64)
+        .bind(SCHEMA_VERSION)
         .execute(&mut *tx)
         .await
         .map_err(unavailable)?;
@@ -600,10 +605,11 @@ impl Store for SqliteStore {
         let (result, error) = super::unit_columns(outcome);
         sqlx::query(
             "UPDATE job_units SET status = 'done', result = ?, error = ?, lease_owner = NULL, \
-             lease_expires_at = NULL WHERE job_id = ? AND k_index = ?",
+             lease_expires_at = NULL, schema_version = ? WHERE job_id = ? AND k_index = ?",
         )
         .bind(result)
         .bind(error)
+        .bind(SCHEMA_VERSION)
         .bind(&lease.job_id)
         .bind(k as i64)
         .execute(&mut *tx)

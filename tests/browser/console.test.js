@@ -335,8 +335,8 @@ test("a pasted robot, pasted CSV and an uploaded JSON job each make the document
   assert.equal(await evaluated(), want.f1.toPrecision(4));
   assert.deepEqual((await sent).postDataJSON().optimizer, paper.optimizer);
 
-  // An uploaded job keeps what the form has no place for: the glue bead's nozzle-down requirement (issue
-  // 14) reaches the server, whose report the page shows — the task measure, s_O — and, at a placement
+  // An uploaded job keeps what the form has no place for: the glue bead's nozzle-down requirement
+  // reaches the server, whose report the page shows — the task measure, s_O — and, at a placement
   // where the path cannot be followed, why it fails, as the report's summary says.
   const glue = JSON.parse(readFileSync(join(ROOT, "examples/ur5e-glue-bead.json"), "utf8"));
   const glueReport = (await api(open.base, "POST", "/v1/evaluate", glue)).data;
@@ -449,8 +449,8 @@ test("a server restart and a reload during a running job resume the chart withou
   try {
     const exp3 = JSON.parse(readFileSync(join(ROOT, "examples/experiment3.json"), "utf8"));
     // Ten times the samples and 101 k values: the job lasts a minute or more (each k stops when no tunnel
-    // point is found, whatever the budget; since issue 12's cheaper probes 11 k values can end within
-    // the seconds a test needs, and cancelling a finished job is a 409).
+    // point is found, whatever the budget; 11 k values can end within the seconds a test needs, and
+    // cancelling a finished job is a 409).
     exp3.task.samples = 540;
     exp3.k = LONG_K;
     exp3.optimizer = { patience: 1000, max_cycles: 10000, seed: 5 };

@@ -309,7 +309,7 @@ async fn an_event_stream_ticket_opens_one_jobs_stream_without_a_header() {
     }
 }
 
-/// The rotation case: alice has two keys; a ticket asked for with the new one keeps opening its
+/// Key rotation: alice has two keys; a ticket asked for with the new one keeps opening its
 /// stream when the old key's line is removed, and a ticket asked for with the old one stops.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_ticket_survives_the_removal_of_another_key_of_its_owner() {

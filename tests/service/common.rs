@@ -84,10 +84,10 @@ pub fn big_job() -> Value {
 
 /// [`big_job`] with ten times the samples (N = 540), so ten times the work per evaluation: each k runs
 /// for well over half a second in the dev profile (measured: 7.2 s of CPU for the 11), ten times what
-/// [`big_job`]'s take whatever the searches' own speed. For the tests that cancel a running k: since the
-/// minimisation phase models f3's pieces (issue 12), [`big_job`]'s k values end in about 60 ms (0.69 s
-/// of CPU for the 11), and `rest::cancelling_a_running_job` saw two of them end before the cancellation
-/// reached them and none cut by it.
+/// [`big_job`]'s take whatever the searches' own speed. For the tests that cancel a running k:
+/// [`big_job`]'s k values end in about 60 ms (0.69 s of CPU for the 11), so that with it
+/// `rest::cancelling_a_running_job` can see k values end before the cancellation reaches them and none
+/// cut by it.
 pub fn long_running_job() -> Value {
     let mut v = big_job();
     v["task"]["samples"] = json!(540);

@@ -1,7 +1,7 @@
-//! Fair compute (issue 9): a large job must not stall the next job or Evaluate, and Evaluate is bounded.
+//! Fair compute: a large job must not stall the next job or Evaluate, and Evaluate is bounded.
 //!
 //! These tests measure waits, so they run one at a time (`SERIAL`) and allow [`PROMPT`], several times
-//! what an idle machine needs (tens of milliseconds, see the README's fairness figures) and far below
+//! what an idle machine needs (tens of milliseconds, see docs/performance.md, "The service") and far below
 //! what a wait behind the large job costs (its 101 k values take tens of seconds).
 
 use std::time::{Duration, Instant};
@@ -16,11 +16,11 @@ use crate::common::*;
 /// The timing tests must not compete with each other for the two cores.
 static SERIAL: Mutex<()> = Mutex::const_new(());
 
-/// What "at once" means on a loaded 2-core CI machine. The issue asks for 1 s; the large job alone
-/// takes about 40 s, which is what a small job or an evaluation waited before this scheduler.
+/// What "at once" means on a loaded 2-core CI machine. The aim is 1 s; the large job alone takes about
+/// 40 s, which is what a small job or an evaluation would wait behind it without a fair scheduler.
 const PROMPT: Duration = Duration::from_secs(3);
 
-/// The issue's large job: experiment 3 with 101 k values and N = 200.
+/// The large job: experiment 3 with 101 k values and N = 200.
 fn large_job() -> Value {
     let mut v = big_job();
     v["k"] = json!((0..=100).map(|i| f64::from(i) / 100.0).collect::<Vec<_>>());
@@ -29,7 +29,7 @@ fn large_job() -> Value {
     v
 }
 
-/// Experiment 3 as it is: what the issue evaluated.
+/// Experiment 3 as it is: what the tests evaluate beside the large job.
 fn evaluate_job() -> Value {
     let mut v = big_job();
     v.as_object_mut().unwrap().remove("optimizer");
@@ -82,7 +82,7 @@ async fn evaluate_grpc(s: &TestServer, job: &Value) -> Result<pb::EvaluateRespon
         .map(|r| r.into_inner())
 }
 
-/// Needs the optimiser: the issue's first case. With the large job computing on both workers, a small job
+/// Needs the optimiser. With the large job computing on both workers, a small job
 /// reports its first cycle at once and succeeds while the large one still runs.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_small_job_computes_at_once_beside_a_large_one() {
@@ -117,7 +117,7 @@ async fn a_small_job_computes_at_once_beside_a_large_one() {
     cancel_large(&s.base, &large).await;
 }
 
-/// The issue's second case: Evaluate, over REST and gRPC, answers at once beside the large job.
+/// Evaluate, over REST and gRPC, answers at once beside the large job.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn evaluate_answers_at_once_beside_a_large_job() {
     let _serial = SERIAL.lock().await;

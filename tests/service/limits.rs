@@ -167,7 +167,7 @@ async fn a_job_past_its_wall_clock_limit_fails_with_timeout_and_keeps_its_best()
     // The best is the lowest f4 the job recorded, and each finished k is in per_k once.
     assert_eq!(Some(f4), v["progress"]["best_f4"].as_f64(), "{v}");
     // Each finished k is in per_k once, and so is each k that was running at the limit, with the best
-    // placement it had reached and `termination: timeout` (issue 14).
+    // placement it had reached and `termination: timeout`.
     let per_k = best["per_k"].as_array().unwrap();
     let (cut, done): (Vec<&Value>, Vec<&Value>) = per_k.iter().partition(|k| k["termination"] == "timeout");
     assert_eq!(done.len() as u64, v["progress"]["k_done"].as_u64().unwrap());

@@ -1,4 +1,4 @@
-//! Several stateless replicas on one Postgres database (issue 11): real `taskplace serve` processes on a
+//! Several stateless replicas on one Postgres database: real `taskplace serve` processes on a
 //! fresh database each, killed (`kill -9`), paused (SIGSTOP) and cut off from the database
 //! (`pg_terminate_backend`) while they run jobs. Skipped, with the reason, where Postgres does not answer
 //! (never under `CI=true`).
@@ -70,10 +70,8 @@ impl Replicas {
 }
 
 /// Experiment 3 over `n` values of k: seconds of computing on one worker, so that a replica is killed,
-/// paused or cut off in the middle of it. With twice the samples (N = 108): since the minimisation phase
-/// models f3's pieces (issue 12) a k's search takes half the evaluations it took, and this keeps a k's
-/// time, the window these tests act in, about what it was (measured, release: 0.57 s of CPU for the 11
-/// k at N = 54 before, 0.48 s at N = 108 now).
+/// paused or cut off in the middle of it. Twice the samples (N = 108) give a k's search the time these
+/// tests act in (measured, release: 0.48 s of CPU for the 11 k).
 fn long_job(n: usize, seed: u64) -> Value {
     let mut v = big_job();
     v["task"]["samples"] = json!(108);
@@ -101,7 +99,7 @@ async fn until_k_done(base: &str, id: &str, k: usize) -> Vec<Sse> {
 /// Needs the optimiser. Three replicas, one queue: a subscriber on one replica follows live a job that
 /// another runs, and a cancel sent to the third stops it; then jobs submitted round-robin all succeed
 /// exactly once with the single-process results although the replica running the long one is
-/// `kill -9`ed in the middle of it (30 jobs, the issue's count).
+/// `kill -9`ed in the middle of it (30 jobs).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn three_replicas_serve_one_queue_and_survive_a_kill() {
     let Some(db) = PgDb::create().await else {

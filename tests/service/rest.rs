@@ -468,7 +468,7 @@ async fn cancelling_a_running_job() {
     assert_eq!(job["status"], "cancelled");
     assert_eq!(job["cancel_requested"], true);
     // The k values that were running end with the best placement they had found, saying why they
-    // stopped (issue 14), and do not count as done.
+    // stopped (`termination: cancelled`), and do not count as done.
     let all = read_sse(events(&s.base, &id, None).await).await;
     let cut: Vec<&Sse> = all
         .iter()

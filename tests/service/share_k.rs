@@ -1,4 +1,4 @@
-//! `optimizer.share_k` through the service (issue 12): submitted over gRPC, read over REST and gRPC.
+//! `optimizer.share_k` through the service: submitted over gRPC, read over REST and gRPC.
 
 use taskplace::api::grpc::pb;
 use taskplace::domain::spec::OptimizerSpec;

@@ -1,5 +1,5 @@
-//! Issue 14 through the service: evaluate's violations and summary over REST and gRPC, and a job that
-//! is infeasible everywhere failing with `infeasible_everywhere` (needs the optimiser).
+//! Why a placement fails, through the service: evaluate's violations and summary over REST and gRPC, and
+//! a job that is infeasible everywhere failing with `infeasible_everywhere` (needs the optimiser).
 
 use serde_json::{Value, json};
 use taskplace::api::grpc::pb;

@@ -29,7 +29,7 @@ fn edit(from: &str, to: &str) -> String {
     ARM3.replacen(from, to, 1)
 }
 
-/// Every malformed case of issue 10 but the oversized file (which each transport tests on its own).
+/// Every malformed URDF case but the oversized file (which each transport tests on its own).
 pub fn malformed() -> Vec<Case> {
     let mut long = String::from("<robot name=\"long\"><link name=\"l0\"/>");
     for i in 1..=13 {

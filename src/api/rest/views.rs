@@ -47,7 +47,7 @@ impl From<JobRecord> for JobView {
             started_at: r.started_at,
             finished_at: r.finished_at,
             progress: r.progress,
-            result: r.result.map(current_shape),
+            result: r.result.map(|v| current_shape(v, r.schema_version)),
             error: r.error,
             cancel_requested: r.cancel_requested,
             attempts: r.attempts,
@@ -56,15 +56,11 @@ impl From<JobRecord> for JobView {
     }
 }
 
-/// A result stored before issue 14 names each k's termination `stopped` (with `cycle_cap`,
+/// A result of schema version 1 names each k's termination `stopped` (with `cycle_cap`,
 /// `evaluation_cap`): it is shown in today's shape, read through the domain type, which takes both. Only
-/// such results are converted (one look at the first k), so a current one is passed on untouched.
-fn current_shape(v: serde_json::Value) -> serde_json::Value {
-    let old = v
-        .get("per_k")
-        .and_then(|p| p.get(0))
-        .is_some_and(|k| k.get("stopped").is_some());
-    if !old {
+/// such results are converted, so a current one is passed on untouched.
+fn current_shape(v: serde_json::Value, schema_version: i64) -> serde_json::Value {
+    if schema_version >= 2 {
         return v;
     }
     match serde_json::from_value::<SolveResult>(v.clone()) {
@@ -208,7 +204,16 @@ mod tests {
             o.remove("termination");
             o.insert("stopped".into(), serde_json::json!("cycle_cap"));
         }
-        assert_eq!(current_shape(before), now);
-        assert_eq!(current_shape(now.clone()), now);
+        assert_eq!(current_shape(before.clone(), 1), now);
+        assert_eq!(
+            current_shape(now.clone(), 1),
+            now,
+            "a version 1 row in today's shape reads the same"
+        );
+        assert_eq!(
+            current_shape(before.clone(), 2),
+            before,
+            "a current row is passed on untouched"
+        );
     }
 }

@@ -1,23 +1,24 @@
-//! The minimisation phase (METHOD §7.1): a local minimum of the value among feasible points of the box.
+//! The minimisation phase (docs/method.md §7): a local minimum of the value among feasible points of the box.
 //!
 //! Projected BFGS in the spirit of the method of feasible directions: the search direction is the
 //! quasi-Newton one restricted to the coordinates not held by an active bound, every trial point is
 //! projected onto the box, and the backtracking (Armijo) line search treats an infeasible trial point as
 //! a failed one, so the iterates stay feasible. Gradients are forward differences (D evaluations), their
-//! probes sampled with [`Objective::sample_near`]. Beyond plain BFGS (issue 12):
+//! probes sampled with [`Objective::sample_near`]. Beyond plain BFGS (docs/method.md §9.8):
 //! - where the objective says its value is the largest of smooth pieces ([`Objective::largest_pieces`]:
 //!   f3 for k > 0, one piece per sample of the path), the same probes give each piece's gradient, and the
 //!   step is the minimax one (`minimax_direction`): the least of the largest piece's linearisation plus
 //!   the quasi-Newton model, whose BFGS update learns the curvature of the pieces' Lagrangian. Plain BFGS
 //!   on such a value zigzags across the kinks where the largest piece changes, and the optima of k > 0
-//!   lie on them; the minimax step runs along them (halving a solve's evaluations; README, "Minimax steps
-//!   on f3's pieces");
+//!   lie on them; the minimax step runs along them (halving a solve's evaluations; docs/optimizer.md,
+//!   "Minimax steps on f3's pieces");
 //! - elsewhere, where the steepest descent fails at once on a kink, a step along the kink from the
 //!   gradients of its two sides (`kink_step`).
 
+use super::bfgs::{ARMIJO, active_set, backtrack, bfgs_update, fd_gradient, identity, quasi_newton_direction};
 use super::{
-    Bounds, Counted, Flow, Interrupt, Mode, Objective, OptimizeError, Point, Sample, SearchPhase, bfgs_update,
-    clamp_unit, dot, fd_gradient, identity, norm_inf,
+    Bounds, Counted, Flow, Interrupt, Mode, Objective, OptimizeError, Point, Sample, SearchPhase, clamp_unit, dot,
+    norm_inf,
 };
 
 /// Knobs of the minimisation phase (all in unit-box coordinates).
@@ -36,6 +37,10 @@ pub struct LocalOptions {
     pub max_step: f64,
 }
 
+/// Most trial points of one line search of the minimisation phase: 16 halvings reach 1.5e-5 of the first
+/// trial step, far below the finite-difference noise of a step that still descends.
+const MAX_BACKTRACKS: u32 = 16;
+
 impl Default for LocalOptions {
     fn default() -> Self {
         Self {
@@ -45,42 +50,6 @@ impl Default for LocalOptions {
             value_tolerance: 1e-10,
             max_step: 0.25,
         }
-    }
-}
-
-const ARMIJO: f64 = 1e-4;
-const MAX_BACKTRACKS: u32 = 16;
-
-/// Coordinates held by a bound: at the lower bound with the gradient pushing down, or at the upper
-/// bound with it pushing up (or fixed by a zero-width bound).
-pub(crate) fn active_set<const D: usize>(u: &Point<D>, g: &Point<D>, free: &[bool; D]) -> [bool; D] {
-    std::array::from_fn(|i| !free[i] || (u[i] <= 0.0 && g[i] > 0.0) || (u[i] >= 1.0 && g[i] < 0.0))
-}
-
-/// d = −H·g on the free coordinates, falling back to steepest descent where H's direction does not
-/// descend. Returns whether the fallback was taken.
-pub(crate) fn quasi_newton_direction<const D: usize>(
-    h: &mut [[f64; D]; D],
-    g: &Point<D>,
-    active: &[bool; D],
-) -> (Point<D>, bool) {
-    let mut pg = *g;
-    for i in 0..D {
-        if active[i] {
-            pg[i] = 0.0;
-        }
-    }
-    let mut d = [0.0; D];
-    for i in 0..D {
-        if !active[i] {
-            d[i] = -dot(&h[i], &pg);
-        }
-    }
-    if dot(&d, &pg) < 0.0 {
-        (d, false)
-    } else {
-        *h = identity();
-        (pg.map(|v| -v), true)
     }
 }
 
@@ -131,24 +100,15 @@ pub(crate) fn minimize<const D: usize, O: Objective<D>>(
             Some(p) => p.linear_model(step) - f,
             None => dot(&g, step),
         };
-        let mut alpha = (opts.max_step / norm_inf(&d)).min(1.0);
-        let mut accepted = None;
-        for _ in 0..MAX_BACKTRACKS {
-            let mut t: Point<D> = std::array::from_fn(|i| u[i] + alpha * d[i]);
-            clamp_unit(&mut t);
-            if t == u {
-                break;
-            }
-            let st = c.probe(&t, mode)?;
-            if let Some(ft) = mode.local_score(&st) {
-                let step: Point<D> = std::array::from_fn(|i| t[i] - u[i]);
-                if ft <= f + ARMIJO * predicted(&step) {
-                    accepted = Some((t, st, ft));
-                    break;
-                }
-            }
-            alpha *= 0.5;
-        }
+        let alpha = (opts.max_step / norm_inf(&d)).min(1.0);
+        let accepted = backtrack(&u, &d, alpha, MAX_BACKTRACKS, |t, step, _| {
+            let st = c.probe(t, mode)?;
+            Ok::<_, Flow<D>>(
+                mode.local_score(&st)
+                    .filter(|&ft| ft <= f + ARMIJO * predicted(step))
+                    .map(|ft| (*t, st, ft)),
+            )
+        })?;
         let Some((t, st, ft)) = accepted else {
             if pieces.is_some() {
                 if h == identity() {
@@ -215,19 +175,17 @@ pub(crate) fn minimize<const D: usize, O: Objective<D>>(
 }
 
 /// Most pieces a local phase models at a point: [`NEW_PIECES`] found there and those the step that led
-/// there leant on (the paper's three experiments' steps lean on one to three: measured, 30 %, 58 % and
-/// 12 % of the 2,131 minimax directions their default-seed solves took).
+/// there leant on, which are one to three on the paper's experiments (docs/performance.md, "Measurements
+/// behind tuned constants").
 const MAX_PIECES: usize = 8;
 
-/// The largest pieces a local phase picks at each point: f3's pieces of least manipulability. Measured
-/// at 32 seeds of the three experiments against 2 and 8: 2 took 3.6 % more evaluations, 8 2.1 % fewer,
-/// and neither moved the k-runs' excess over the best beyond the seeds' noise (mean 8.5e-4, 8.5e-4 and
-/// 8.4e-4 for 5, 2 and 8).
+/// The largest pieces a local phase picks at each point: f3's pieces of least manipulability. Its value:
+/// docs/performance.md, "Measurements behind tuned constants".
 const NEW_PIECES: usize = 5;
 
 /// The smooth pieces of a value that is their maximum (f3: f1 is the least manipulability over the path,
 /// Eq. 2), at a point: which they are, their values, and their forward-difference gradients from the
-/// probes of the value's own gradient (issue 12). The largest piece is the value itself.
+/// probes of the value's own gradient. The largest piece is the value itself.
 #[derive(Debug, Clone, Copy)]
 struct Pieces<const D: usize> {
     n: usize,
@@ -342,7 +300,7 @@ fn gradient<const D: usize, O: Objective<D>>(
     Ok((g, pieces))
 }
 
-/// The minimax step (issue 12): the step d that minimises the largest piece's linearisation plus
+/// The minimax step: the step d that minimises the largest piece's linearisation plus
 /// ½·dᵀBd (B the inverse of the quasi-Newton model `h`) on the coordinates not held by a bound, from
 /// its dual (a concave quadratic over the simplex of the pieces' multipliers λ): d = −H·Σ λ_p ∇φ_p.
 /// Where the value is one smooth piece this is the quasi-Newton step; on a kink it runs along it
@@ -533,22 +491,15 @@ fn kink_step<const D: usize, O: Objective<D>>(
     if norm_inf(&m) <= opts.gradient_tolerance || dot(&m, pg) <= 0.0 {
         return Ok(None);
     }
-    let mut alpha = (opts.max_step / norm_inf(&m)).min(1.0);
-    for _ in 0..MAX_BACKTRACKS {
-        let mut t: Point<D> = std::array::from_fn(|i| u[i] - alpha * m[i]);
-        clamp_unit(&mut t);
-        if t == *u {
-            break;
-        }
-        let st = c.probe(&t, mode)?;
-        if let Some(ft) = mode.local_score(&st) {
-            if ft <= f - ARMIJO * alpha * mm {
-                return Ok(Some((t, st, ft)));
-            }
-        }
-        alpha *= 0.5;
-    }
-    Ok(None)
+    let alpha = (opts.max_step / norm_inf(&m)).min(1.0);
+    let down: Point<D> = m.map(|v| -v);
+    backtrack(u, &down, alpha, MAX_BACKTRACKS, |t, _, alpha| {
+        let st = c.probe(t, mode)?;
+        Ok(mode
+            .local_score(&st)
+            .filter(|&ft| ft <= f - ARMIJO * alpha * mm)
+            .map(|ft| (*t, st, ft)))
+    })
 }
 
 /// One minimisation phase from `start` on its own: a local minimum of the value subject to

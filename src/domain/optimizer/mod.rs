@@ -1,4 +1,4 @@
-//! Box- and feasibility-constrained global minimisation by the tunneling algorithm (Levy; METHOD §7).
+//! Box- and feasibility-constrained global minimisation by the tunneling algorithm (Levy; docs/method.md §7).
 //!
 //! Generic over the dimension `D`; points are fixed-size arrays, so no evaluation allocates.
 //!
@@ -11,6 +11,7 @@
 //! sizes, finite-difference steps and the tunneling start offset ε mean the same for an angle in [−π, π]
 //! and a translation in [−0.5, 0.5] m.
 
+mod bfgs;
 pub mod local;
 pub mod tunneling;
 
@@ -43,7 +44,7 @@ pub trait Objective<const D: usize> {
     /// A cheaper sample of `x`, a finite-difference neighbour of `base` (a point this objective sampled
     /// before), where the objective has one; `None` (the default) where it has not, and `x` is then
     /// sampled as any point. Its value may differ from [`Self::sample`]'s by the objective's own numerical
-    /// noise, so a search uses it for a gradient only, never as a point it found (issue 12: the placement
+    /// noise, so a search uses it for a gradient only, never as a point it found (the placement
     /// problem starts each probe's IK from the base point's joint path).
     fn sample_near(&mut self, _x: &[f64; D], _base: &[f64; D]) -> Option<Sample> {
         None
@@ -289,7 +290,7 @@ pub(crate) enum Mode {
     /// value + penalty·violation (the paper's tunneling is unconstrained; an infinite penalty rejects
     /// infeasible points there too) but accepts only feasible points.
     Constrained { penalty: f64 },
-    /// Minimise the violation; reaching 0 ends the search (METHOD §6 Decision).
+    /// Minimise the violation; reaching 0 ends the search (docs/method.md §9.6).
     Violation,
 }
 
@@ -372,70 +373,6 @@ pub(crate) fn dot<const D: usize>(a: &Point<D>, b: &Point<D>) -> f64 {
 #[inline]
 pub(crate) fn dist2<const D: usize>(a: &Point<D>, b: &Point<D>) -> f64 {
     (0..D).map(|i| (a[i] - b[i]) * (a[i] - b[i])).sum()
-}
-
-/// Forward-difference gradient of `h` at `u` (value `h0`), stepping backwards at the upper bound or where
-/// the forward point is rejected (`None`, e.g. infeasible). D evaluations: the cheapest gradient there is,
-/// which matters because the whole budget per k is a few thousand evaluations.
-pub(crate) fn fd_gradient<const D: usize, E>(
-    u: &Point<D>,
-    h0: f64,
-    step: f64,
-    free: &[bool; D],
-    mut h: impl FnMut(&Point<D>) -> Result<Option<f64>, E>,
-) -> Result<Point<D>, E> {
-    let mut g = [0.0; D];
-    for i in 0..D {
-        if !free[i] {
-            continue;
-        }
-        let forward_first = u[i] + step <= 1.0;
-        let mut done = false;
-        for &sign in if forward_first { &[1.0, -1.0] } else { &[-1.0, 1.0] } {
-            let mut t = *u;
-            t[i] += sign * step;
-            if !(0.0..=1.0).contains(&t[i]) {
-                continue;
-            }
-            if let Some(v) = h(&t)? {
-                g[i] = sign * (v - h0) / step;
-                done = true;
-                break;
-            }
-        }
-        if !done {
-            // Both neighbours rejected: this coordinate cannot be moved, so it does not pull.
-            g[i] = 0.0;
-        }
-    }
-    Ok(g)
-}
-
-/// Inverse-Hessian BFGS update H ← (I − ρ s yᵀ) H (I − ρ y sᵀ) + ρ s sᵀ, skipped unless sᵀy > 0.
-pub(crate) fn bfgs_update<const D: usize>(h: &mut [[f64; D]; D], s: &Point<D>, y: &Point<D>) {
-    let sy = dot(s, y);
-    if sy.is_nan() || sy <= 1e-14 {
-        return;
-    }
-    let rho = 1.0 / sy;
-    let mut hy = [0.0; D];
-    for i in 0..D {
-        hy[i] = dot(&h[i], y);
-    }
-    let yhy = dot(y, &hy);
-    for i in 0..D {
-        for j in 0..D {
-            h[i][j] += -rho * (hy[i] * s[j] + s[i] * hy[j]) + (rho * rho * yhy + rho) * s[i] * s[j];
-        }
-    }
-}
-
-pub(crate) fn identity<const D: usize>() -> [[f64; D]; D] {
-    let mut h = [[0.0; D]; D];
-    for (i, row) in h.iter_mut().enumerate() {
-        row[i] = 1.0;
-    }
-    h
 }
 
 #[cfg(test)]

@@ -1,4 +1,4 @@
-//! The tunneling algorithm (Levy; METHOD §7): cycles of a minimisation phase and a tunneling phase.
+//! The tunneling algorithm (Levy; docs/method.md §7): cycles of a minimisation phase and a tunneling phase.
 //!
 //! The tunneling phase looks for a point other than the last minimum x* that is at least as good, by
 //! minimising the auxiliary function of Eq. 14 with BFGS from x* + ε·r̂ for several unit directions r̂.
@@ -7,10 +7,10 @@
 
 use rand::Rng;
 
-use super::local::{LocalOptions, active_set, minimize, quasi_newton_direction};
+use super::bfgs::{ARMIJO, active_set, backtrack, bfgs_update, fd_gradient, identity, quasi_newton_direction};
+use super::local::{LocalOptions, minimize};
 use super::{
-    Bounds, Counted, Flow, Interrupt, Mode, Objective, OptimizeError, Point, Sample, bfgs_update, clamp_unit, dist2,
-    dot, fd_gradient, identity, norm_inf,
+    Bounds, Counted, Flow, Interrupt, Mode, Objective, OptimizeError, Point, Sample, clamp_unit, dist2, dot, norm_inf,
 };
 
 /// The phase of a cycle a step belongs to.
@@ -66,7 +66,7 @@ pub struct TunnelingOptions {
     /// Movable poles per start direction.
     pub movable_poles: u32,
     /// Local searches from random feasible points once a tunneling phase finds nothing (0: the paper's
-    /// tunneling alone). See [`restart`].
+    /// tunneling alone). See `restart`.
     pub restarts: u32,
     /// Weight of the violation in the tunneling phase; infinite (the default) rejects infeasible points
     /// there as the minimisation phase does. For the placement problem an infeasible point costs about ten
@@ -185,6 +185,10 @@ fn unit_direction<const D: usize, R: Rng + ?Sized>(rng: &mut R, free: &[bool; D]
     })
 }
 
+/// Most trial points of one line search on F: half the minimisation phase's, since a tunneling descent
+/// that needs more is better given up for the next start point.
+const TUNNEL_BACKTRACKS: u32 = 8;
+
 /// How far a start direction leans off its coordinate axis.
 const AXIS_TILT: f64 = 0.3;
 
@@ -249,24 +253,14 @@ impl<const D: usize> Tunnel<'_, D> {
                 }
                 // F is a power law in r = |x − x*|: steps that grow with r cross far basins in a few iterations.
                 let cap = opts.tunnel_step.max(0.5 * dist2(&u, &self.u_star).sqrt());
-                let mut alpha = (cap / norm_inf(&d)).min(if reset { f64::INFINITY } else { 1.0 });
-                let mut accepted = None;
-                for _ in 0..8 {
-                    let mut t: Point<D> = std::array::from_fn(|i| u[i] + alpha * d[i]);
-                    clamp_unit(&mut t);
-                    if t == u {
-                        break;
-                    }
-                    if let Some(ht) = self.probe(c, &t)? {
-                        let (ft, _) = auxiliary_function(&t, ht, &gh, &self.u_star, self.level, &poles[..n_poles], eta);
-                        let step: Point<D> = std::array::from_fn(|i| t[i] - u[i]);
-                        if ft <= fv + 1e-4 * dot(&gf, &step) {
-                            accepted = Some((t, ht));
-                            break;
-                        }
-                    }
-                    alpha *= 0.5;
-                }
+                let alpha = (cap / norm_inf(&d)).min(if reset { f64::INFINITY } else { 1.0 });
+                let accepted = backtrack(&u, &d, alpha, TUNNEL_BACKTRACKS, |t, step, _| {
+                    let Some(ht) = self.probe(c, t)? else {
+                        return Ok::<_, Flow<D>>(None);
+                    };
+                    let (ft, _) = auxiliary_function(t, ht, &gh, &self.u_star, self.level, &poles[..n_poles], eta);
+                    Ok((ft <= fv + ARMIJO * dot(&gf, step)).then_some((*t, ht)))
+                })?;
                 let Some((t, ht)) = accepted else {
                     if reset || hess == identity() {
                         // Along the steepest descent already: a repeat would fail on the same points.
@@ -434,7 +428,7 @@ fn feasibility<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
     Ok(s.feasible().then_some((u, s)))
 }
 
-/// The restart stage (beyond the paper; issue 12): once a tunneling phase has found nothing, local
+/// The restart stage (beyond the paper; docs/method.md §9.9): once a tunneling phase has found nothing, local
 /// minimisations from `opts.restarts` random feasible points of the box, one after another; the first
 /// that ends lower than `level` (by more than `improvement`) starts the next cycle. Ok(None) when none
 /// does: the search then ends as the paper's does. The local searches' steps are reported as steps of the
@@ -445,8 +439,8 @@ fn feasibility<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
 /// near-singular placements) is found only by chance. A local search from anywhere in its wide part
 /// slides into it: from uniform random feasible starts, 39 of 100 local searches reach experiment 1's
 /// k = 0 optimum, which the paper's tunneling finds at 17 of 32 seeds. Random starts beat the best of
-/// several random points by value, which lean away from such basins (measured: README, "Restarts and
-/// sharing").
+/// several random points by value, which lean away from such basins (docs/optimizer.md,
+/// "Restarts").
 fn restart<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
     c: &mut Counted<'_, D, O>,
     mode: Mode,
@@ -498,10 +492,8 @@ fn restart<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
 const RESTART_DRAWS: u32 = 64;
 
 /// Iteration cap of a restart's local search: a restart only has to get below the best so far, and the
-/// next cycle's minimisation phase converges from there. Measured on the paper's three experiments at 8
-/// seeds (2 start directions, 4 restarts, k values shared): 20 instead of the phase's 40 saves 19 % of
-/// the evaluations with the mean excess over the best known f3 at 5e-6 instead of 2e-6; 10 saves 43 % but
-/// lets 8 k-runs end above the best by more than 1e-4 (README, "Restarts and sharing").
+/// next cycle's minimisation phase converges from there. Its value: docs/performance.md, "Measurements
+/// behind tuned constants".
 const RESTART_ITERATIONS: u32 = 20;
 
 fn interrupt_error<const D: usize, O: Objective<D>>(c: &Counted<'_, D, O>, i: Interrupt) -> OptimizeError {
@@ -514,7 +506,7 @@ fn interrupt_error<const D: usize, O: Objective<D>>(c: &Counted<'_, D, O>, i: In
     }
 }
 
-/// Find a feasible point from `start` by minimising the violation (METHOD §6 Decision). Returns it with
+/// Find a feasible point from `start` by minimising the violation (docs/method.md §9.6). Returns it with
 /// its sample and the evaluations used.
 pub fn feasibility_search<const D: usize, O: Objective<D>, R: Rng + ?Sized>(
     objective: &mut O,

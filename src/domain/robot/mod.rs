@@ -1,4 +1,4 @@
-//! The robot model (METHOD §1): a serial chain, as data. The chain is given either as Denavit–Hartenberg
+//! The robot model (docs/method.md §1): a serial chain, as data. The chain is given either as Denavit–Hartenberg
 //! rows (`dh.rs`) or as URDF-style joints (`"kinematics": "urdf"`, `urdf.rs`); `import.rs` builds the
 //! latter from a URDF file, and `catalogue/` holds the built-in robots as JSON documents.
 //!
@@ -18,7 +18,7 @@ use std::f64::consts::PI;
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use super::error::{DomainError, SpecError, from_json_str};
+use super::error::{SpecError, from_json_str};
 use super::kinematics::Frame;
 
 /// Most joints a chain may have: fixed-size scratch arrays in the hot path are sized by it.
@@ -341,9 +341,14 @@ const UR16E_JSON: &str = include_str!("catalogue/ur16e.json");
 /// Written by scripts/catalogue/panda.py from franka_description's URDF.
 const PANDA_JSON: &str = include_str!("catalogue/panda.json");
 
+/// A robot name that is not in the catalogue.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("unknown robot `{0}`")]
+pub struct UnknownRobot(pub String);
+
 impl Robot {
     /// A built-in robot by name.
-    pub fn builtin(name: &str) -> Result<Robot, DomainError> {
+    pub fn builtin(name: &str) -> Result<Robot, UnknownRobot> {
         let text = match name {
             "puma560" => PUMA560_JSON,
             "scara" => SCARA_JSON,
@@ -352,7 +357,7 @@ impl Robot {
             "ur10e" => UR10E_JSON,
             "ur16e" => UR16E_JSON,
             "panda" => PANDA_JSON,
-            other => return Err(DomainError::UnknownRobot(other.to_string())),
+            other => return Err(UnknownRobot(other.to_string())),
         };
         Ok(from_json_str(text).expect("built-in robot documents are valid JSON models"))
     }
@@ -663,7 +668,7 @@ mod tests {
         }
         assert_eq!(Robot::builtin("puma560").unwrap().dof(), 6);
         assert_eq!(Robot::builtin("scara").unwrap().dof(), 4);
-        assert!(matches!(Robot::builtin("nope"), Err(DomainError::UnknownRobot(_))));
+        assert_eq!(Robot::builtin("nope").unwrap_err(), UnknownRobot("nope".into()));
     }
 
     fn puma() -> Robot {

@@ -4,17 +4,26 @@
 //!
 //! [`PlacementProblem`] is immutable and shared by all threads; each thread owns a [`Workspace`] sized
 //! once, after which [`PlacementProblem::evaluate`] allocates nothing.
+//!
+//! The parts: `path` solves the IK along the placed path (the joint path, reused by probes and the
+//! torques), `values` turns a solved path into the joint trajectories, torques and objectives, and
+//! `diagnosis` says, for a person, what each sample of a placement violates.
 
-use nalgebra::{UnitQuaternion, Vector3};
+mod diagnosis;
+mod path;
+mod values;
+
 use serde::{Deserialize, Serialize};
 
-use super::dynamics::{DynamicsModel, inverse_dynamics_trig};
-use super::ik::{IkOptions, IkScratch, PoseSolution, PoseTarget, solve_pose, solve_position, tool_axis};
-use super::kinematics::{Jacobian, JointTrig, ManipulabilityKind, axis_task_manipulability, forward, manipulability};
+use super::dynamics::DynamicsModel;
+use super::ik::{IkOptions, tool_axis};
+use super::kinematics::{ManipulabilityKind, forward};
 use super::robot::{Chain, MAX_JOINTS};
-use super::spline::{ClampedKnots, TaskSpline, clamped_knot_derivatives};
+use super::spline::TaskSpline;
 use super::task::{Placement, Required, Task};
-use super::violations::{RateLimits, excess};
+use super::violations::RateLimits;
+
+pub use path::{FIRST_SAMPLE_STARTS, Miss, Workspace, first_sample_start};
 
 /// Everything fixed about a placement problem: robot, task, tolerance and model options.
 #[derive(Debug, Clone)]
@@ -35,91 +44,10 @@ pub struct PlacementProblem {
     pub limits: RateLimits,
 }
 
-/// Per-thread scratch for [`PlacementProblem::evaluate`].
-#[derive(Debug, Clone)]
-pub struct Workspace {
-    n: usize,
-    samples: usize,
-    /// Joint-major: q[j * samples + i] is joint j at sample i.
-    q: Vec<f64>,
-    qd: Vec<f64>,
-    qdd: Vec<f64>,
-    manip: Vec<f64>,
-    ik_error: Vec<f64>,
-    /// The reached tool axis (world frame) and, with an orientation requirement, the angular miss (rad).
-    tool_axis: Vec<Vector3<f64>>,
-    angle_error: Vec<f64>,
-    targets: Vec<Vector3<f64>>,
-    /// The position Jacobian's columns at each sample's IK solution, sample-major (position-only tasks):
-    /// what a probe from this path predicts its first step with.
-    linear_jacobian: Vec<Vector3<f64>>,
-    /// Joint trigonometry at each sample's IK solution, reused by the torques.
-    trig: Vec<JointTrig>,
-    /// The joint splines' equations at the task's knots, factored once.
-    spline: ClampedKnots,
-}
-
-impl Workspace {
-    /// The manipulability at each sample of the path evaluated last (the kind f1 takes the least of).
-    pub fn manipulability(&self) -> &[f64] {
-        &self.manip[..self.samples]
-    }
-
-    pub fn new(problem: &PlacementProblem) -> Self {
-        let (n, s) = (problem.chain.dof(), problem.task.len());
-        Workspace {
-            n,
-            samples: s,
-            q: vec![0.0; n * s],
-            qd: vec![0.0; n * s],
-            qdd: vec![0.0; n * s],
-            manip: vec![0.0; s],
-            ik_error: vec![0.0; s],
-            tool_axis: vec![Vector3::zeros(); s],
-            angle_error: vec![0.0; s],
-            targets: vec![Vector3::zeros(); s],
-            linear_jacobian: vec![Vector3::zeros(); n * s],
-            trig: vec![JointTrig::new(); s],
-            spline: ClampedKnots::new(&problem.task.times),
-        }
-    }
-
-    /// The joint solution at sample `i` of the path this workspace last solved.
-    #[inline]
-    fn start_at(&self, i: usize, q: &mut [f64]) {
-        for (j, qj) in q.iter_mut().enumerate() {
-            *qj = self.q[j * self.samples + i];
-        }
-    }
-
-    /// The joint solution at sample `i` of the position-only path this workspace last solved, moved by
-    /// the least-norm first-order step toward `target`, Jvᵀ(Jv·Jvᵀ)⁻¹·(target − its target): a probe
-    /// 1e-6 of the box away then starts within about (1e-6)² of its solution, below the IK tolerance, and
-    /// its IK takes no step at all (the step is the one the IK's first Gauss–Newton iteration would take,
-    /// with the anchor's Jacobian).
-    #[inline]
-    fn predict_at(&self, i: usize, target: &Vector3<f64>, q: &mut [f64]) {
-        self.start_at(i, q);
-        let n = q.len();
-        let columns = &self.linear_jacobian[i * n..(i + 1) * n];
-        let mut gram = nalgebra::Matrix3::zeros();
-        for c in columns {
-            gram += c * c.transpose();
-        }
-        let Some(chol) = gram.cholesky() else {
-            return;
-        };
-        let y = chol.solve(&(target - self.targets[i]));
-        for (qj, c) in q.iter_mut().zip(columns) {
-            *qj += c.dot(&y);
-        }
-    }
-}
-
 /// The objectives of one placement.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Evaluation {
-    /// Minimal manipulability along the path (Eq. 2; METHOD §6).
+    /// Minimal manipulability along the path (Eq. 2; docs/method.md §6).
     pub f1: f64,
     /// Σ_j ∫ (τ_j·q̇_j)² dt, composite trapezoid over the samples (Eq. 4).
     pub f2: f64,
@@ -200,76 +128,6 @@ pub struct SampleDetail {
     pub orientation_error: Option<f64>,
 }
 
-/// The first sample of a path that misses its target (see [`PlacementProblem::evaluate_until_miss`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Miss {
-    /// Index of the sample.
-    pub sample: usize,
-    /// Its contribution to s_E (m; 0 where only its orientation misses): a lower bound of the path's s_E.
-    pub reach: f64,
-    /// Its contribution to s_O (rad; 0 without an orientation requirement): a lower bound of the path's s_O.
-    pub orientation: f64,
-}
-
-impl Miss {
-    /// Its contribution to the violation s_E + s_O (> 0): a lower bound of the whole path's violation.
-    #[inline]
-    pub fn violation(&self) -> f64 {
-        self.reach + self.orientation
-    }
-}
-
-/// How many more starts the first sample's IK tries, in order, where it does not reach its target (within
-/// ε, and the required orientation within its tolerance) from q0 and the target is within the arm's
-/// reach: the first start that reaches begins the path, and where none does the miss from q0 stands
-/// (beyond METHOD §4, which starts from q0 alone; issue 12). Later samples start from their predecessor,
-/// a few millimetres away, as before, so wherever q0 reaches the first target the evaluation is the same
-/// bit for bit.
-///
-/// From q0 a target far from the arm's posture is a global problem for a local IK: the SCARA of the
-/// paper's experiments 1 and 2 drives both arm joints into their limits (±160°) on its way to a point
-/// behind it and stops there, 0.3 m short, although the point and the whole path can be reached. Over the
-/// 21,296 placements of the whole box (`tests/global_optimality.rs`'s grid) 474 of experiment 1's and 774
-/// of experiment 2's (15 % and 19 % more than were feasible) were counted infeasible for that alone, and
-/// 54 of experiment 3's (the Puma, 2.5 %); none is lost. Eight is not tuned: it is the count those figures
-/// were measured with.
-pub const FIRST_SAMPLE_STARTS: usize = 8;
-
-/// Start `s` (1, 2, …) of the first sample's IK after q0: point `s` of the Halton sequence (bases 2, 3,
-/// 5, …, one per joint) mapped onto the joints' limits ([−π, π] for a continuous joint): spread over the
-/// joint space, deterministic, and the same for every placement.
-pub fn first_sample_start(chain: &Chain, s: usize, q: &mut [f64]) {
-    const BASES: [usize; MAX_JOINTS] = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37];
-    for ((qj, link), &base) in q.iter_mut().zip(&chain.links).zip(&BASES) {
-        let (lower, upper) = if link.lower.is_finite() && link.upper.is_finite() {
-            (link.lower, link.upper)
-        } else {
-            (-std::f64::consts::PI, std::f64::consts::PI)
-        };
-        let (mut i, mut f, mut h) = (s, 1.0, 0.0);
-        while i > 0 {
-            f /= base as f64;
-            h += f * (i % base) as f64;
-            i /= base;
-        }
-        *qj = lower + (upper - lower) * h;
-    }
-}
-
-/// A sample's contribution to s_E (Eq. 7): its miss distance when it is ε or more, else 0. A NaN
-/// distance (IK that did not produce a number) is a miss too, of infinite size: `NaN >= ε` is false, and
-/// it must never pass for "within ε".
-#[inline]
-pub fn miss(error: f64, epsilon: f64) -> f64 {
-    if error < epsilon {
-        0.0
-    } else if error.is_nan() {
-        f64::INFINITY
-    } else {
-        error
-    }
-}
-
 impl PlacementProblem {
     /// Evaluate a placement: allocation-free after the workspace is built, deterministic, and safe to call
     /// from many threads at once (each with its own workspace).
@@ -327,7 +185,7 @@ impl PlacementProblem {
     /// [`Self::evaluate_until_miss`] for a placement `x` next to one whose whole path `anchor` holds
     /// solved (its last evaluation, feasible, [`Self::can_anchor`]): each sample's IK starts from the
     /// anchor's solution at that sample instead of the previous sample's, which is what a
-    /// finite-difference probe needs (issue 12). For a position-only task the start is moved by the
+    /// finite-difference probe needs (docs/method.md §9.12). For a position-only task the start is moved by the
     /// first-order step toward the probe's target, so the IK takes no step where the path's warm start
     /// takes three or four; with an orientation requirement the anchor's solution, 1e-6 of the box from the
     /// probe's, takes one. The IK stops at the same tolerance either way, so the evaluation agrees with
@@ -374,257 +232,16 @@ impl PlacementProblem {
             .collect();
         (eval, details)
     }
-
-    /// IK at every placed sample, warm-started along the path (METHOD §4) or, with an `anchor`, from the
-    /// anchor's solution at each sample ([`Self::evaluate_near`]); with `stop_at_miss`, only up to the
-    /// first sample that misses (returned), leaving the later samples' buffers stale.
-    fn solve_path(
-        &self,
-        x: &Placement,
-        ws: &mut Workspace,
-        anchor: Option<&Workspace>,
-        stop_at_miss: bool,
-    ) -> Option<Miss> {
-        if self.task.orientation.is_some() {
-            return self.solve_pose_path(x, ws, anchor, stop_at_miss);
-        }
-        let (n, s) = (ws.n, ws.samples);
-        let rot = x.rotation();
-        let mut q = self.q0;
-        let mut trig = JointTrig::new();
-        let mut scratch = IkScratch::new();
-        for i in 0..s {
-            let target = rot * self.task.points[i] + x.delta;
-            if let Some(a) = anchor {
-                a.predict_at(i, &target, &mut q[..n]);
-            }
-            ws.targets[i] = target;
-            let mut sol = solve_position(&self.chain, &target, &mut q[..n], &self.ik, &mut trig, &mut scratch);
-            if i == 0 && anchor.is_none() && miss(sol.error, self.epsilon) > 0.0 && self.within_reach(&target) {
-                let found = self.first_sample_elsewhere(
-                    |q, trig, scratch| solve_position(&self.chain, &target, q, &self.ik, trig, scratch),
-                    |sol| miss(sol.error, self.epsilon) == 0.0,
-                );
-                if let Some(found) = found {
-                    (q, trig, scratch, sol) = found;
-                }
-            }
-            ws.linear_jacobian[i * n..(i + 1) * n].copy_from_slice(&scratch.jacobian.linear[..n]);
-            ws.trig[i] = trig;
-            for j in 0..n {
-                ws.q[j * s + i] = q[j];
-            }
-            ws.manip[i] = manipulability(&scratch.jacobian, self.manipulability);
-            ws.ik_error[i] = sol.error;
-            if stop_at_miss {
-                let reach = miss(sol.error, self.epsilon);
-                if reach > 0.0 {
-                    return Some(Miss {
-                        sample: i,
-                        reach,
-                        orientation: 0.0,
-                    });
-                }
-            }
-        }
-        None
-    }
-
-    /// [`Self::solve_path`] for a task with an orientation requirement: the pose IK at every sample, the
-    /// required axis or rotation turned by Rz(β) like the points (Eq. 6).
-    fn solve_pose_path(
-        &self,
-        x: &Placement,
-        ws: &mut Workspace,
-        anchor: Option<&Workspace>,
-        stop_at_miss: bool,
-    ) -> Option<Miss> {
-        let (n, s) = (ws.n, ws.samples);
-        let o = self
-            .task
-            .orientation
-            .as_ref()
-            .expect("called with an orientation requirement");
-        // Angular rows in units of the tolerance, like the position rows in units of ε (ik::solve_pose).
-        let weight = self.epsilon / o.tolerance;
-        let rot = x.rotation();
-        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), x.beta);
-        let mut q = self.q0;
-        let mut trig = JointTrig::new();
-        let mut scratch = IkScratch::new();
-        for i in 0..s {
-            let target = rot * self.task.points[i] + x.delta;
-            if let Some(a) = anchor {
-                a.start_at(i, &mut q[..n]);
-            }
-            ws.targets[i] = target;
-            let required = match &o.required {
-                Required::Axes(a) => PoseTarget::Axis(rot * a[i]),
-                Required::Rotations(r) => PoseTarget::Rotation(turn * r[i]),
-            };
-            let mut sol = solve_pose(
-                &self.chain,
-                &target,
-                &required,
-                weight,
-                &mut q[..n],
-                &self.ik,
-                &mut trig,
-                &mut scratch,
-            );
-            let reached =
-                |sol: &PoseSolution| miss(sol.error, self.epsilon) == 0.0 && miss(sol.angle, o.tolerance) == 0.0;
-            if i == 0 && anchor.is_none() && !reached(&sol) && self.within_reach(&target) {
-                let found = self.first_sample_elsewhere(
-                    |q, trig, scratch| solve_pose(&self.chain, &target, &required, weight, q, &self.ik, trig, scratch),
-                    reached,
-                );
-                if let Some(found) = found {
-                    (q, trig, scratch, sol) = found;
-                }
-            }
-            ws.trig[i] = trig;
-            for j in 0..n {
-                ws.q[j * s + i] = q[j];
-            }
-            let axis = tool_axis(&self.chain, scratch.pose());
-            ws.manip[i] = self.pose_task_manipulability(&scratch.jacobian, &axis, &required);
-            ws.ik_error[i] = sol.error;
-            ws.angle_error[i] = sol.angle;
-            ws.tool_axis[i] = axis;
-            if stop_at_miss {
-                let (reach, orientation) = (miss(sol.error, self.epsilon), miss(sol.angle, o.tolerance));
-                if reach > 0.0 || orientation > 0.0 {
-                    return Some(Miss {
-                        sample: i,
-                        reach,
-                        orientation,
-                    });
-                }
-            }
-        }
-        None
-    }
-
-    /// The first sample's IK from the starts after q0 ([`FIRST_SAMPLE_STARTS`], beyond METHOD §4): the
-    /// joints, trigonometry, scratch and outcome of the first start whose outcome `reached`, if any.
-    fn first_sample_elsewhere<S>(
-        &self,
-        mut solve: impl FnMut(&mut [f64], &mut JointTrig, &mut IkScratch) -> S,
-        reached: impl Fn(&S) -> bool,
-    ) -> Option<([f64; MAX_JOINTS], JointTrig, IkScratch, S)> {
-        let n = self.chain.dof();
-        (1..=FIRST_SAMPLE_STARTS).find_map(|s| {
-            let (mut q, mut trig, mut scratch) = ([0.0; MAX_JOINTS], JointTrig::new(), IkScratch::new());
-            first_sample_start(&self.chain, s, &mut q[..n]);
-            let sol = solve(&mut q[..n], &mut trig, &mut scratch);
-            reached(&sol).then_some((q, trig, scratch, sol))
-        })
-    }
-
-    /// Whether `target` may be reachable at all: within ε of the ball of [`Chain::reach`] about frame 0's
-    /// origin. Beyond it no start of the IK can reach it, so the first sample tries no other start there.
-    /// The ball is loose (for the SCARA, whose quill only reaches down, a target above the arm is inside
-    /// it), so many infeasible placements still try all the starts.
-    #[inline]
-    fn within_reach(&self, target: &Vector3<f64>) -> bool {
-        (target - self.chain.base_frame.pos).norm() <= self.chain.reach() + self.epsilon
-    }
-
-    /// f1's measure at one sample of a task with an orientation requirement: `task` is
-    /// sqrt(det(Jt·Jtᵀ)) of the task's rows (5 for an axis, 6 for a full rotation).
-    #[inline]
-    fn pose_task_manipulability(&self, j: &Jacobian, axis: &Vector3<f64>, required: &PoseTarget) -> f64 {
-        match (self.manipulability, required) {
-            (ManipulabilityKind::Task, PoseTarget::Axis(_)) => axis_task_manipulability(j, axis),
-            (ManipulabilityKind::Task, PoseTarget::Rotation(_)) => manipulability(j, ManipulabilityKind::Full),
-            (kind, _) => manipulability(j, kind),
-        }
-    }
-
-    /// Joint splines (Eqs. 11–12), torques (Eq. 3) and the objectives from a solved path.
-    fn objectives(&self, ws: &mut Workspace, mut on_sample: impl FnMut(usize, &[f64; MAX_JOINTS], f64)) -> Evaluation {
-        let (n, s) = (ws.n, ws.samples);
-        let t = &self.task.times;
-        let mut s_e = 0.0;
-        let mut s_o = 0.0;
-        let mut f1 = f64::INFINITY;
-        for i in 0..s {
-            s_e += miss(ws.ik_error[i], self.epsilon);
-            f1 = f1.min(ws.manip[i]);
-        }
-        if let Some(o) = &self.task.orientation {
-            for i in 0..s {
-                s_o += miss(ws.angle_error[i], o.tolerance);
-            }
-        }
-        for j in 0..n {
-            let r = j * s..(j + 1) * s;
-            clamped_knot_derivatives(t, &ws.q[r.clone()], &ws.spline, &mut ws.qd[r.clone()], &mut ws.qdd[r]);
-        }
-        let (mut q, mut qd, mut qdd) = ([0.0; MAX_JOINTS], [0.0; MAX_JOINTS], [0.0; MAX_JOINTS]);
-        let mut f2 = 0.0;
-        let (mut s_v, mut s_t) = (0.0, 0.0);
-        let mut prev_power = 0.0;
-        for i in 0..s {
-            for j in 0..n {
-                q[j] = ws.q[j * s + i];
-                qd[j] = ws.qd[j * s + i];
-                qdd[j] = ws.qdd[j * s + i];
-            }
-            let tau = inverse_dynamics_trig(
-                &self.chain,
-                &q[..n],
-                &qd[..n],
-                &qdd[..n],
-                self.dynamics,
-                &mut ws.trig[i],
-            );
-            // The integrand of Eq. 4: Σ_j (τ_j·q̇_j)².
-            let power: f64 = (0..n).map(|j| (tau[j] * qd[j]) * (tau[j] * qd[j])).sum();
-            if i > 0 {
-                f2 += 0.5 * (t[i] - t[i - 1]) * (power + prev_power);
-            }
-            prev_power = power;
-            // The joint limits the job counts (skipped entirely where it counts none, as in the paper).
-            if let Some(v) = &self.limits.velocity {
-                for j in 0..n {
-                    s_v += excess(qd[j], v[j]);
-                }
-            }
-            if let Some(e) = &self.limits.effort {
-                for j in 0..n {
-                    s_t += excess(tau[j], e[j]);
-                }
-            }
-            on_sample(i, &tau, power);
-        }
-        Evaluation {
-            f1,
-            f2,
-            s_e,
-            s_o,
-            s_v,
-            s_t,
-            feasible: s_e == 0.0 && s_o == 0.0 && s_v == 0.0 && s_t == 0.0,
-        }
-    }
 }
 
 #[cfg(test)]
 mod tests {
 
-    #[test]
-    fn a_nan_ik_error_is_a_miss() {
-        assert_eq!(miss(0.0009, 0.001), 0.0);
-        assert_eq!(miss(0.001, 0.001), 0.001);
-        assert_eq!(miss(0.5, 0.001), 0.5);
-        assert_eq!(miss(f64::NAN, 0.001), f64::INFINITY);
-        assert_eq!(miss(f64::INFINITY, 0.001), f64::INFINITY);
-    }
-
     use super::*;
+    use crate::domain::ik::{IkScratch, solve_position};
+    use crate::domain::kinematics::JointTrig;
     use crate::domain::spec::JobSpec;
+    use nalgebra::Vector3;
     use rayon::prelude::*;
 
     fn experiment(text: &str, samples: usize, spline: TaskSpline) -> PlacementProblem {
@@ -634,7 +251,7 @@ mod tests {
         job.problem().unwrap()
     }
 
-    const EXP3: &str = include_str!("../../examples/experiment3.json");
+    const EXP3: &str = include_str!("../../../examples/experiment3.json");
 
     fn at_initial(p: &PlacementProblem) -> Evaluation {
         p.evaluate(&Placement::default(), &mut Workspace::new(p))
@@ -646,7 +263,7 @@ mod tests {
         // IK drives both arm joints into their limits and stops 0.3 m short, although the point, and the
         // whole path, can be reached. The evaluation is feasible, and that is checked on forward
         // kinematics of the joints it reports, not on the IK's own residuals.
-        let p = JobSpec::from_json(include_str!("../../examples/experiment2.json"))
+        let p = JobSpec::from_json(include_str!("../../../examples/experiment2.json"))
             .unwrap()
             .problem()
             .unwrap();
@@ -739,7 +356,7 @@ mod tests {
 
     #[test]
     fn experiment3_reference_matches_the_independent_computation() {
-        // METHOD §1 and §5: f1⁰ = 0.0537 (paper: 0.053) and, with the paper's end conditions, f2 grows with
+        // docs/method.md §1 and §5: f1⁰ = 0.0537 (paper: 0.053) and, with the paper's end conditions, f2 grows with
         // N as 3.05e3, 3.16e3, 3.48e3, 4.11e3 for N = 27, 54, 108, 200 (measured independently).
         for (n, f2_want) in [(27, 3.05e3), (54, 3.16e3), (108, 3.48e3), (200, 4.11e3)] {
             let e = at_initial(&experiment(EXP3, n, TaskSpline::NotAKnot));
@@ -776,7 +393,7 @@ mod tests {
     #[test]
     fn a_task_out_of_reach_is_infeasible_with_its_error_sum() {
         let p = experiment(
-            include_str!("../../examples/experiment1.json"),
+            include_str!("../../../examples/experiment1.json"),
             27,
             TaskSpline::NotAKnot,
         );
@@ -812,7 +429,8 @@ mod tests {
         // same feasibility; their differences from the anchor, the gradient, must match a central
         // difference of the full evaluation 100 times wider. (An anchor whose path is not exactly solved
         // is never used: `can_anchor`.)
-        let ur5e: serde_json::Value = serde_json::from_str(include_str!("../../examples/ur5e-glue-bead.json")).unwrap();
+        let ur5e: serde_json::Value =
+            serde_json::from_str(include_str!("../../../examples/ur5e-glue-bead.json")).unwrap();
         let with_orientation = |o: Option<serde_json::Value>| {
             let mut v = ur5e.clone();
             match o {
@@ -828,7 +446,7 @@ mod tests {
         // (job, anchor placement, whether the task is not redundant for the arm)
         let cases = [
             (
-                include_str!("../../examples/experiment1.json").to_string(),
+                include_str!("../../../examples/experiment1.json").to_string(),
                 [0.0, 0.0, 0.0, 0.0],
                 true,
             ),
