@@ -263,7 +263,30 @@ fn parse_placement(s: &str) -> Result<Placement> {
 }
 
 fn main() -> Result<()> {
-    let cli = Cli::parse();
+    match run(Cli::parse()) {
+        // A reader that stops early (`taskplace robots show ur5e | head`) closes stdout: what it wanted
+        // it has, so the command ends quietly rather than with an error.
+        Err(e) if closed_stdout(&e) => Ok(()),
+        other => other,
+    }
+}
+
+/// Whether `e` is a write to a stdout whose reader has gone.
+fn closed_stdout(e: &anyhow::Error) -> bool {
+    e.chain().any(|cause| {
+        cause
+            .downcast_ref::<std::io::Error>()
+            .map(std::io::Error::kind)
+            .or_else(|| {
+                cause
+                    .downcast_ref::<serde_json::Error>()
+                    .and_then(serde_json::Error::io_error_kind)
+            })
+            == Some(std::io::ErrorKind::BrokenPipe)
+    })
+}
+
+fn run(cli: Cli) -> Result<()> {
     let cli = match cli.command {
         Command::Serve(args) => return serve(*args),
         Command::Healthcheck { addr } => {

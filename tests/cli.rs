@@ -29,6 +29,33 @@ fn robots_lists_and_shows_the_builtins() {
 }
 
 #[test]
+fn a_reader_that_stops_early_ends_the_command_quietly() {
+    // As `taskplace robots show ur5e | head -1` once head has gone: a pipe without a reader, so every
+    // write to stdout fails with a broken pipe.
+    for args in [
+        &["robots", "show", "ur5e"][..],
+        &["robots"],
+        &["evaluate", "examples/experiment1.json"],
+    ] {
+        let (reader, writer) = std::io::pipe().unwrap();
+        drop(reader);
+        let out = Command::new(env!("CARGO_BIN_EXE_taskplace"))
+            .args(args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .stdout(writer)
+            .stderr(std::process::Stdio::piped())
+            .output()
+            .unwrap();
+        let err = String::from_utf8(out.stderr).unwrap();
+        assert!(
+            out.status.success() && err.is_empty(),
+            "{args:?}: {:?} {err}",
+            out.status
+        );
+    }
+}
+
+#[test]
 fn evaluate_prints_objectives_and_samples() {
     let (ok, out, err) = taskplace(&["evaluate", "examples/experiment3.json"]);
     assert!(ok, "{err}");

@@ -10,32 +10,11 @@ use super::objective::{Evaluation, PlacementProblem, SampleDetail, Workspace};
 use super::spec::JobSpec;
 use super::spline::TaskSpline;
 use super::task::Placement;
-use super::violations::{Violation, ViolationKind, ViolationSummary, summary};
+use super::violations::{RateLimits, Violation, ViolationKind, ViolationSummary, summary};
 
-/// The reference placement's values, when another placement was evaluated.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
-pub struct ReferenceReport {
-    pub placement: Placement,
-    pub f1: f64,
-    pub f2: f64,
-    pub s_e: f64,
-    /// The orientation constraint's sum s_O (rad; 0 without an orientation requirement).
-    pub s_o: f64,
-    /// s_V, where the job counts velocity limits.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub s_v: Option<f64>,
-    /// s_T, where the job counts effort limits.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub s_t: Option<f64>,
-    pub feasible: bool,
-    /// f4 of the evaluated placement against this reference (Eq. 15); absent if the reference is infeasible.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub f4: Option<f64>,
-}
-
-/// One evaluated placement with every sample.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
-pub struct EvaluateReport {
+/// A placement's objectives and constraint sums, as the evaluation reports give them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct PlacementValues {
     pub placement: Placement,
     pub f1: f64,
     pub f2: f64,
@@ -50,6 +29,40 @@ pub struct EvaluateReport {
     pub s_t: Option<f64>,
     /// s_E = 0 and s_O = 0 (and s_V = s_T = 0 where counted).
     pub feasible: bool,
+}
+
+impl PlacementValues {
+    /// The values of `e`, the evaluation of `placement`, for a problem that counts the limits `limits`
+    /// asks for (s_V and s_T are reported only where counted).
+    fn of(placement: Placement, e: &Evaluation, limits: &RateLimits) -> Self {
+        PlacementValues {
+            placement,
+            f1: e.f1,
+            f2: e.f2,
+            s_e: e.s_e,
+            s_o: e.s_o,
+            s_v: limits.velocity.map(|_| e.s_v),
+            s_t: limits.effort.map(|_| e.s_t),
+            feasible: e.feasible,
+        }
+    }
+}
+
+/// The reference placement's values, when another placement was evaluated.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ReferenceReport {
+    #[serde(flatten)]
+    pub values: PlacementValues,
+    /// f4 of the evaluated placement against this reference (Eq. 15); absent if the reference is infeasible.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub f4: Option<f64>,
+}
+
+/// One evaluated placement with every sample.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct EvaluateReport {
+    #[serde(flatten)]
+    pub values: PlacementValues,
     pub dynamics: DynamicsModel,
     /// The manipulability measure f1 used (the job's, or the default for its task).
     pub manipulability: ManipulabilityKind,
@@ -107,6 +120,22 @@ pub struct ScanLine {
     pub fails: Option<ViolationKind>,
 }
 
+/// The report's values read as its own fields (`report.f1`), as they are in its JSON.
+impl std::ops::Deref for EvaluateReport {
+    type Target = PlacementValues;
+    fn deref(&self) -> &PlacementValues {
+        &self.values
+    }
+}
+
+/// See [`EvaluateReport`]'s.
+impl std::ops::Deref for ReferenceReport {
+    type Target = PlacementValues;
+    fn deref(&self) -> &PlacementValues {
+        &self.values
+    }
+}
+
 impl std::ops::Deref for EvaluatedSample {
     type Target = SampleDetail;
     fn deref(&self) -> &SampleDetail {
@@ -130,32 +159,17 @@ pub fn evaluate_report(spec: &JobSpec, placement: Option<Placement>) -> Result<E
         .zip(violations)
         .map(|(detail, violations)| EvaluatedSample { detail, violations })
         .collect();
-    let (velocity, effort) = (problem.limits.velocity.is_some(), problem.limits.effort.is_some());
     let reference = (x != initial).then(|| {
         let r = problem.evaluate(&initial, &mut ws);
         ReferenceReport {
-            placement: initial,
-            f1: r.f1,
-            f2: r.f2,
-            s_e: r.s_e,
-            s_o: r.s_o,
-            s_v: velocity.then_some(r.s_v),
-            s_t: effort.then_some(r.s_t),
-            feasible: r.feasible,
+            values: PlacementValues::of(initial, &r, &problem.limits),
             f4: r
                 .feasible
                 .then(|| e.f4(&super::objective::Reference { f1: r.f1, f2: r.f2 })),
         }
     });
     Ok(EvaluateReport {
-        placement: x,
-        f1: e.f1,
-        f2: e.f2,
-        s_e: e.s_e,
-        s_o: e.s_o,
-        s_v: velocity.then_some(e.s_v),
-        s_t: effort.then_some(e.s_t),
-        feasible: e.feasible,
+        values: PlacementValues::of(x, &e, &problem.limits),
         dynamics: problem.dynamics,
         manipulability: problem.manipulability,
         spline: problem.spline,

@@ -126,6 +126,22 @@ pub fn malformed() -> Vec<Case> {
         ),
         case("more than 12 movable joints", long, "tip"),
         case(
+            "revolute joint without <limit>",
+            edit(
+                "<limit lower=\"-3.14\" upper=\"3.14\" effort=\"150\" velocity=\"3.14\"/>",
+                "",
+            ),
+            "joint[elbow_joint].limit",
+        ),
+        case(
+            "<limit> without velocity",
+            edit(
+                "<limit lower=\"-3.14\" upper=\"3.14\" effort=\"150\" velocity=\"3.14\"/>",
+                "<limit lower=\"-3.14\" upper=\"3.14\" effort=\"150\"/>",
+            ),
+            "joint[elbow_joint].limit",
+        ),
+        case(
             "xacro",
             "<?xml version=\"1.0\"?><robot xmlns:xacro=\"http://www.ros.org/wiki/xacro\" name=\"ur\">\
              <xacro:include filename=\"ur_macro.xacro\"/></robot>"

@@ -8,26 +8,18 @@ use crate::domain::solve::SolveResult;
 use crate::domain::spec::JobSpec;
 use crate::jobs::model::{JobFailure, JobProgress, JobRecord, JobStatus};
 
-/// A job with its document, progress and, once finished, its result or failure.
+/// A job: its summary (status, progress, failure) with its document and, once it succeeded, its result.
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct JobView {
-    pub id: String,
-    pub status: JobStatus,
+    #[serde(flatten)]
+    pub summary: JobSummary,
     /// The job document as accepted.
     #[schema(value_type = JobSpec)]
     pub spec: serde_json::Value,
-    /// RFC 3339 UTC.
-    pub created_at: String,
-    pub started_at: Option<String>,
-    pub finished_at: Option<String>,
-    pub progress: JobProgress,
     /// The optimiser's result, for `succeeded`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<SolveResult>)]
     pub result: Option<serde_json::Value>,
-    /// Why it failed, for `failed`.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub error: Option<JobFailure>,
     /// A cancellation was asked for.
     pub cancel_requested: bool,
     /// Runs started (more than 1 after a restart interrupted it).
@@ -38,20 +30,17 @@ pub struct JobView {
 }
 
 impl From<JobRecord> for JobView {
-    fn from(r: JobRecord) -> Self {
+    fn from(mut r: JobRecord) -> Self {
+        let result = r.result.take().map(|v| current_shape(v, r.schema_version));
+        let spec = std::mem::take(&mut r.spec);
+        let (cancel_requested, attempts, idempotency_key) = (r.cancel_requested, r.attempts, r.idempotency_key.take());
         JobView {
-            id: r.id,
-            status: r.status,
-            spec: r.spec,
-            created_at: r.created_at,
-            started_at: r.started_at,
-            finished_at: r.finished_at,
-            progress: r.progress,
-            result: r.result.map(|v| current_shape(v, r.schema_version)),
-            error: r.error,
-            cancel_requested: r.cancel_requested,
-            attempts: r.attempts,
-            idempotency_key: r.idempotency_key,
+            summary: JobSummary::from(r),
+            spec,
+            result,
+            cancel_requested,
+            attempts,
+            idempotency_key,
         }
     }
 }
@@ -74,10 +63,12 @@ fn current_shape(v: serde_json::Value, schema_version: i64) -> serde_json::Value
 pub struct JobSummary {
     pub id: String,
     pub status: JobStatus,
+    /// RFC 3339 UTC.
     pub created_at: String,
     pub started_at: Option<String>,
     pub finished_at: Option<String>,
     pub progress: JobProgress,
+    /// Why it failed, for `failed`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<JobFailure>,
 }

@@ -43,16 +43,19 @@ pub fn rotation_symmetric(chain: &Chain) -> bool {
 ///
 /// Every orbit (β + γ, Rz(γ)·δ) of a full-circle β box has a member at the reference's β, so the k
 /// searches may hold β there and search δ alone: the optima are then points, not curves along which a
-/// search wanders, and each gradient costs three evaluations, not four. Only where joint 1 has no limits
-/// (a continuous joint), though: within limits an orbit's member at a fixed β may need joint 1 beyond
-/// them while other members do not (experiment 2's optimum for k = 1 lies at β = −3.07 and is
-/// infeasible at β = 0), and the Puma's and the SCARA's joint 1 turn ±160°. Their 4-D search stays; the
-/// family is reported all the same (docs/optimizer.md, The rotation symmetry).
+/// search wanders, and each gradient costs three evaluations, not four. That member's δ must be in the
+/// δ box too, for every orbit the box holds: so only where the box's δx and δy are both held at 0 (a
+/// turned δ of any other box may leave it, and the held search would then cover less than the box). And
+/// only where joint 1 has no limits (a continuous joint): within limits an orbit's member at a fixed β
+/// may need joint 1 beyond them while other members do not (experiment 2's optimum for k = 1 lies at
+/// β = −3.07 and is infeasible at β = 0), and the Puma's and the SCARA's joint 1 turn ±160°. Elsewhere
+/// the 4-D search stays; the family is reported all the same (docs/optimizer.md, The rotation symmetry).
 pub(super) fn search_bounds(chain: &Chain, symmetric: bool, bounds: Bounds<4>, beta: f64) -> Bounds<4> {
     let joint1 = &chain.links[0];
     let full_circle = bounds.upper[0] - bounds.lower[0] >= 2.0 * std::f64::consts::PI - 1e-9;
     let unlimited = joint1.lower == f64::NEG_INFINITY && joint1.upper == f64::INFINITY;
-    let fixed_beta = (symmetric && full_circle && unlimited).then_some(beta);
+    let turns_within = (1..3).all(|i| bounds.lower[i] == 0.0 && bounds.upper[i] == 0.0);
+    let fixed_beta = (symmetric && full_circle && unlimited && turns_within).then_some(beta);
     match fixed_beta {
         Some(beta) => {
             let (mut lower, mut upper) = (bounds.lower, bounds.upper);
@@ -144,7 +147,7 @@ mod tests {
     }
 
     #[test]
-    fn a_symmetric_robot_reports_the_family_and_keeps_beta_where_joint_1_turns_a_full_circle() {
+    fn a_symmetric_robot_reports_the_family_and_holds_beta_only_where_the_box_allows() {
         // The SCARA's joint 1 turns ±160°: the 4-D search, and each optimum's family.
         let spec = job(|_| {});
         let r = solve(&spec, &NoObserver).unwrap();
@@ -161,8 +164,8 @@ mod tests {
             assert!((lo + fam.gamma[0] - joint1.lower).abs() < 1e-12 || fam.gamma[0] == -std::f64::consts::PI);
             assert!((hi + fam.gamma[1] - joint1.upper).abs() < 1e-12 || fam.gamma[1] == std::f64::consts::PI);
         }
-        // With joint 1 continuous (no limits), β is held at the reference's and δ alone is searched; each
-        // optimum's family is then every turn.
+        // With joint 1 continuous (no limits), each optimum's family is every turn. β is searched as any
+        // coordinate wherever δ's box has room in x or y: a turned δ may leave the box.
         let pi = std::f64::consts::PI;
         let full = |v: &mut serde_json::Value| {
             let mut scara = serde_json::to_value(crate::domain::robot::Robot::builtin("scara").unwrap()).unwrap();
@@ -172,18 +175,54 @@ mod tests {
         };
         let r = solve(&job(full), &NoObserver).unwrap();
         for o in &r.per_k {
-            assert_eq!(o.placement.beta, r.reference.placement.beta);
             assert_eq!(o.rotations.unwrap().gamma, [-pi, pi]);
         }
-        // …but not with a β box short of the full circle.
+        assert!(r.per_k.iter().any(|o| o.placement.beta != r.reference.placement.beta));
+        // Where δ is held at 0 in x and y, every orbit's member at the reference's β is in the box: β is
+        // held there and δz alone searched.
         let r = solve(
             &job(|v| {
                 full(v);
-                v["bounds"] = serde_json::json!({"beta": [-1.0, 1.0]});
+                v["bounds"] = serde_json::json!({"dx": [0.0, 0.0], "dy": [0.0, 0.0]});
             }),
             &NoObserver,
         )
         .unwrap();
-        assert!(r.per_k.iter().any(|o| o.placement.beta != 0.0));
+        for o in &r.per_k {
+            assert_eq!(o.placement.beta, r.reference.placement.beta);
+        }
+    }
+
+    #[test]
+    fn beta_is_held_only_where_every_turned_placement_stays_in_the_box() {
+        let mut scara = crate::domain::robot::Robot::builtin("scara")
+            .unwrap()
+            .validate()
+            .unwrap();
+        (scara.links[0].lower, scara.links[0].upper) = (f64::NEG_INFINITY, f64::INFINITY);
+        let pi = std::f64::consts::PI;
+        let held = |lower: [f64; 4], upper: [f64; 4]| {
+            let b = search_bounds(&scara, true, Bounds::new(lower, upper), 0.25);
+            b.lower[0] == 0.25 && b.upper[0] == 0.25
+        };
+        assert!(held([-pi, 0.0, 0.0, -0.2], [pi, 0.0, 0.0, 0.2]));
+        // An off-centre δ box: the held search at β = 0.25 would miss every placement whose turned δ
+        // leaves it (here, most of them).
+        assert!(!held([-pi, 0.2, 0.1, -0.2], [pi, 0.4, 0.3, 0.2]));
+        // A box about the origin: its corners turned by 45° leave it.
+        assert!(!held([-pi, -0.2, -0.2, -0.2], [pi, 0.2, 0.2, 0.2]));
+        // A β box short of the full circle, or joint 1 within limits.
+        assert!(!held([-1.0, 0.0, 0.0, -0.2], [1.0, 0.0, 0.0, 0.2]));
+        let limited = crate::domain::robot::Robot::builtin("scara")
+            .unwrap()
+            .validate()
+            .unwrap();
+        let b = search_bounds(
+            &limited,
+            true,
+            Bounds::new([-pi, 0.0, 0.0, -0.2], [pi, 0.0, 0.0, 0.2]),
+            0.25,
+        );
+        assert_eq!(b.lower[0], -pi);
     }
 }

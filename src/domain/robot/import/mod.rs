@@ -83,6 +83,12 @@ pub enum UrdfError {
     ZeroAxis(String),
     #[error("joint `{joint}`: lower limit {lower} exceeds upper limit {upper}")]
     BadLimits { joint: String, lower: f64, upper: f64 },
+    #[error(
+        "joint `{0}` is revolute or prismatic but has no <limit>: URDF requires its lower and upper position limits"
+    )]
+    NoLimit(String),
+    #[error("joint `{joint}`: <limit> has no `{attribute}`, which URDF requires before version 1.2")]
+    LimitAttribute { joint: String, attribute: &'static str },
 }
 
 impl UrdfError {
@@ -98,7 +104,8 @@ impl UrdfError {
             UndefinedLink { joint, .. } => format!("joint[{joint}]"),
             UndefinedJoint { joint, .. } => format!("joint[{joint}].mimic"),
             UnsupportedJoint { joint, .. } => format!("joint[{joint}].type"),
-            BadLimits { joint, .. } => format!("joint[{joint}].limit"),
+            BadLimits { joint, .. } | LimitAttribute { joint, .. } => format!("joint[{joint}].limit"),
+            NoLimit(joint) => format!("joint[{joint}].limit"),
             UnknownBase(_) => "base".into(),
             UnknownTip(_) | TipNotBelowBase { .. } | NoTip(_) | SeveralTips(_) | TooManyJoints { .. } => "tip".into(),
             NoMovableJoint { .. } => "tip".into(),
@@ -331,6 +338,92 @@ mod tests {
     const TWO: &str = r#"<robot name="two"><link name="base"/><link name="l1"/><link name="l2"/>
       <joint name="j1" type="continuous"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/></joint>
       <joint name="j2" type="continuous"><parent link="l1"/><child link="l2"/><axis xyz="0 1 0"/></joint></robot>"#;
+
+    /// A one-joint arm whose joint is `joint` (the elements inside `<joint>` after parent and child).
+    fn one_joint(version: &str, ty: &str, joint: &str) -> String {
+        format!(
+            r#"<?xml version="1.0"?><robot name="one"{version}><link name="base"/>
+            <link name="l1"><inertial><mass value="1"/><inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+            <joint name="j1" type="{ty}"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>{joint}</joint></robot>"#
+        )
+    }
+
+    #[test]
+    fn an_absent_limit_is_absent_not_zero() {
+        let imported = |version: &str, ty: &str, joint: &str| {
+            import(&one_joint(version, ty, joint), &opts()).map(|i| {
+                let j = &i.robot.joints[0];
+                (j.limits, j.velocity, j.effort)
+            })
+        };
+        // A continuous joint without <limit>: no speed or torque limit (urdf-rs reads zeros).
+        assert_eq!(imported("", "continuous", ""), Ok((None, None, None)));
+        assert_eq!(
+            imported("", "continuous", r#"<limit effort="30" velocity="2"/>"#),
+            Ok((None, Some(2.0), Some(30.0)))
+        );
+        // From URDF 1.2 on the rates may be left out, meaning no limit (urdf-rs reads ±∞).
+        assert_eq!(
+            imported(r#" version="1.2""#, "revolute", r#"<limit lower="-1" upper="1"/>"#),
+            Ok((Some([-1.0, 1.0]), None, None))
+        );
+        assert_eq!(
+            imported(
+                r#" version="1.2""#,
+                "revolute",
+                r#"<limit lower="-1" upper="1" velocity="3"/>"#
+            ),
+            Ok((Some([-1.0, 1.0]), Some(3.0), None))
+        );
+        // Before 1.2 a <limit> must give both, and a revolute or prismatic joint must have one: refused,
+        // naming the joint, never a joint frozen at [0, 0].
+        for (version, ty, joint, error) in [
+            (
+                "",
+                "revolute",
+                r#"<limit lower="-1" upper="1" velocity="3"/>"#,
+                UrdfError::LimitAttribute {
+                    joint: "j1".into(),
+                    attribute: "effort",
+                },
+            ),
+            (
+                "",
+                "revolute",
+                r#"<limit lower="-1" upper="1" effort="3"/>"#,
+                UrdfError::LimitAttribute {
+                    joint: "j1".into(),
+                    attribute: "velocity",
+                },
+            ),
+            ("", "revolute", "", UrdfError::NoLimit("j1".into())),
+            ("", "prismatic", "", UrdfError::NoLimit("j1".into())),
+            (r#" version="1.2""#, "revolute", "", UrdfError::NoLimit("j1".into())),
+        ] {
+            let e = imported(version, ty, joint).unwrap_err();
+            assert_eq!((&e, e.element().as_str()), (&error, "joint[j1].limit"), "{ty} {joint}");
+        }
+    }
+
+    #[test]
+    fn xacro_is_found_in_the_markup_never_in_comments() {
+        // xacro's output can keep `${…}` in comments (as xArm's URDF does): that is plain URDF.
+        let commented = one_joint("", "continuous", "<!-- ${prefix}joint1, $(arg limited) -->");
+        assert!(import(&commented, &opts()).is_ok());
+        for unexpanded in [
+            one_joint("", "continuous", r#"<limit effort="${effort}" velocity="2"/>"#),
+            one_joint("", "continuous", r#"<origin xyz="$(arg x) 0 0"/>"#),
+            one_joint(
+                r#" xmlns:xacro="http://www.ros.org/wiki/xacro""#,
+                "continuous",
+                r#"<xacro:property name="x" value="1"/>"#,
+            ),
+            // A macro element without the namespace declared.
+            one_joint("", "continuous", r#"<xacro:insert_block name="origin"/>"#),
+        ] {
+            assert_eq!(err(&unexpanded, opts()), UrdfError::Xacro, "{unexpanded}");
+        }
+    }
 
     #[test]
     fn malformed_documents_are_refused_naming_the_element() {

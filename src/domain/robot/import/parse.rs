@@ -115,8 +115,9 @@ pub(super) struct UJoint {
     pub(super) axis: Vector3<f64>,
     pub(super) lower: f64,
     pub(super) upper: f64,
-    pub(super) velocity: f64,
-    pub(super) effort: f64,
+    /// Absent where the document gives none (no `<limit>`, or a URDF 1.2 `<limit>` without it).
+    pub(super) velocity: Option<f64>,
+    pub(super) effort: Option<f64>,
     pub(super) mimic: Option<String>,
 }
 
@@ -135,18 +136,11 @@ pub(super) fn parse(text: &str, max_bytes: usize) -> Result<(String, Vec<ULink>,
             limit: max_bytes,
         });
     }
-    // xacro's own output keeps the `xmlns:xacro` declaration on <robot> (example-robot-data's UR and
-    // Panda files do): only macro elements and unexpanded `${…}` properties mean xacro was not run.
-    if text.contains("<xacro:") || text.contains("${") {
-        return Err(UrdfError::Xacro);
-    }
     let trimmed = text.trim_start_matches('\u{feff}').trim_start();
     if !trimmed.starts_with('<') {
         return Err(UrdfError::NotXml);
     }
-    if !text.contains("<robot") {
-        return Err(UrdfError::NoRobot);
-    }
+    let limits = read_document(trimmed)?;
     let doc = urdf_rs::read_from_string(text).map_err(|e| UrdfError::Parse(e.to_string()))?;
     let mut links = Vec::with_capacity(doc.links.len());
     for l in &doc.links {
@@ -191,7 +185,19 @@ pub(super) fn parse(text: &str, max_bytes: usize) -> Result<(String, Vec<ULink>,
         finite(el("origin.rpy"), &rpy)?;
         finite(el("axis"), &axis)?;
         let lim = &j.limit;
-        finite(el("limit"), &[lim.lower, lim.upper, lim.velocity, lim.effort])?;
+        let given = limits.get(&j.name).copied().unwrap_or_default();
+        let velocity = given.velocity.then_some(lim.velocity);
+        let effort = given.effort.then_some(lim.effort);
+        let present: Vec<f64> = [
+            given.element.then_some(lim.lower),
+            given.element.then_some(lim.upper),
+            velocity,
+            effort,
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        finite(el("limit"), &present)?;
         let kind = match j.joint_type {
             urdf_rs::JointType::Revolute => Kind::Revolute,
             urdf_rs::JointType::Continuous => Kind::Continuous,
@@ -204,6 +210,9 @@ pub(super) fn parse(text: &str, max_bytes: usize) -> Result<(String, Vec<ULink>,
         let axis = Vector3::from(axis);
         if kind.movable() && axis.norm() < 1e-12 {
             return Err(UrdfError::ZeroAxis(j.name.clone()));
+        }
+        if matches!(kind, Kind::Revolute | Kind::Prismatic) && !given.element {
+            return Err(UrdfError::NoLimit(j.name.clone()));
         }
         if matches!(kind, Kind::Revolute | Kind::Prismatic) && lim.lower > lim.upper {
             return Err(UrdfError::BadLimits {
@@ -221,10 +230,82 @@ pub(super) fn parse(text: &str, max_bytes: usize) -> Result<(String, Vec<ULink>,
             axis: if kind.movable() { axis.normalize() } else { axis },
             lower: lim.lower,
             upper: lim.upper,
-            velocity: lim.velocity,
-            effort: lim.effort,
+            velocity,
+            effort,
             mimic: j.mimic.as_ref().map(|m| m.joint.clone()),
         });
     }
     Ok((doc.name.clone(), links, joints))
+}
+
+/// What a joint's `<limit>` gives, read from the document itself: urdf-rs fills an absent element or
+/// attribute with a default (0, or ±∞ from URDF 1.2 on), which must not pass for a limit.
+#[derive(Debug, Clone, Copy, Default)]
+struct GivenLimit {
+    element: bool,
+    velocity: bool,
+    effort: bool,
+}
+
+/// Check the document as XML before urdf-rs reads it: a `<robot>` root, no xacro markup (its macro
+/// elements, or `${…}` and `$(…)` substitutions in attribute values and text; a comment may mention
+/// them), and, for each joint by name, what its `<limit>` gives. Up to URDF 1.1 a `<limit>` must give
+/// `velocity` and `effort`; from 1.2 on each may be left out, meaning no limit.
+fn read_document(text: &str) -> Result<std::collections::HashMap<String, GivenLimit>, UrdfError> {
+    // A DOCTYPE is allowed, as urdf-rs allows it; roxmltree bounds what its entities expand to.
+    let options = roxmltree::ParsingOptions {
+        allow_dtd: true,
+        ..Default::default()
+    };
+    let doc = roxmltree::Document::parse_with_options(text, options).map_err(|e| match e {
+        roxmltree::Error::UnknownNamespace(prefix, _) if prefix == "xacro" => UrdfError::Xacro,
+        e => UrdfError::Parse(e.to_string()),
+    })?;
+    let robot = doc.root_element();
+    if robot.tag_name().name() != "robot" {
+        return Err(UrdfError::NoRobot);
+    }
+    let unexpanded = |s: &str| s.contains("${") || s.contains("$(");
+    for node in robot.descendants() {
+        // xacro has been declared under several URIs (ros.org/wiki/xacro, wiki.ros.org/xacro).
+        let xacro_element = node.is_element() && node.tag_name().namespace().is_some_and(|ns| ns.contains("xacro"));
+        let substitution =
+            (node.is_text() && node.text().is_some_and(unexpanded)) || node.attributes().any(|a| unexpanded(a.value()));
+        if xacro_element || substitution {
+            return Err(UrdfError::Xacro);
+        }
+    }
+    // urdf-rs's reading of the version attribute: 1.0 where it is absent.
+    let optional_rates = robot
+        .attribute("version")
+        .and_then(|v| {
+            let (major, minor) = v.trim().split_once('.')?;
+            Some((major.parse::<u32>().ok()?, minor.parse::<u32>().ok()?))
+        })
+        .is_some_and(|version| version >= (1, 2));
+    let mut limits = std::collections::HashMap::new();
+    for joint in robot.children().filter(|n| n.has_tag_name("joint")) {
+        let name = joint.attribute("name").unwrap_or_default();
+        let Some(limit) = joint.children().find(|n| n.has_tag_name("limit")) else {
+            limits.insert(name.to_string(), GivenLimit::default());
+            continue;
+        };
+        for attribute in ["velocity", "effort"] {
+            if !optional_rates && !limit.has_attribute(attribute) {
+                return Err(UrdfError::LimitAttribute {
+                    joint: name.to_string(),
+                    attribute,
+                });
+            }
+        }
+        limits.insert(
+            name.to_string(),
+            GivenLimit {
+                element: true,
+                velocity: limit.has_attribute("velocity"),
+                effort: limit.has_attribute("effort"),
+            },
+        );
+    }
+    Ok(limits)
 }
