@@ -33,7 +33,9 @@ experiments=$(median_wall 3 "$bin" experiments)
 cpu=$(grep -m1 'model name' /proc/cpuinfo | sed 's/.*: //')
 table=$(mktemp)
 {
-    echo "Machine: $(nproc) cores, $cpu; commit $(git rev-parse --short HEAD); $(date -u +%Y-%m-%d)."
+    timing="criterion's default timing"
+    if [ -n "${QUICK:-}" ]; then timing="criterion with 1 s warm-up and 3 s measurement (QUICK=1)"; fi
+    echo "Machine: $(nproc) cores, $cpu; commit $(git rev-parse --short HEAD); $(date -u +%Y-%m-%d); $timing."
     echo
     echo "| benchmark | median |"
     echo "|---|---|"
