@@ -375,6 +375,11 @@ mod tests {
             ),
             Ok((Some([-1.0, 1.0]), Some(3.0), None))
         );
+        // A continuous joint needs no position limits, whatever the version.
+        assert_eq!(
+            imported(r#" version="1.2""#, "continuous", r#"<limit velocity="3"/>"#),
+            Ok((None, Some(3.0), None))
+        );
         // Before 1.2 a <limit> must give both, and a revolute or prismatic joint must have one: refused,
         // naming the joint, never a joint frozen at [0, 0].
         for (version, ty, joint, error) in [

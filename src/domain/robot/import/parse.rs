@@ -185,19 +185,6 @@ pub(super) fn parse(text: &str, max_bytes: usize) -> Result<(String, Vec<ULink>,
         finite(el("origin.rpy"), &rpy)?;
         finite(el("axis"), &axis)?;
         let lim = &j.limit;
-        let given = limits.get(&j.name).copied().unwrap_or_default();
-        let velocity = given.velocity.then_some(lim.velocity);
-        let effort = given.effort.then_some(lim.effort);
-        let present: Vec<f64> = [
-            given.element.then_some(lim.lower),
-            given.element.then_some(lim.upper),
-            velocity,
-            effort,
-        ]
-        .into_iter()
-        .flatten()
-        .collect();
-        finite(el("limit"), &present)?;
         let kind = match j.joint_type {
             urdf_rs::JointType::Revolute => Kind::Revolute,
             urdf_rs::JointType::Continuous => Kind::Continuous,
@@ -207,14 +194,27 @@ pub(super) fn parse(text: &str, max_bytes: usize) -> Result<(String, Vec<ULink>,
             urdf_rs::JointType::Planar => Kind::Other("planar"),
             urdf_rs::JointType::Spherical => Kind::Other("spherical"),
         };
+        // Position limits matter for a revolute or prismatic joint only (a continuous one may leave them
+        // out, which urdf-rs reads as ±∞ from URDF 1.2 on); the rates wherever the document gives them.
+        let positioned = matches!(kind, Kind::Revolute | Kind::Prismatic);
+        let given = limits.get(&j.name).copied().unwrap_or_default();
+        let velocity = given.velocity.then_some(lim.velocity);
+        let effort = given.effort.then_some(lim.effort);
+        let positions = if positioned && given.element {
+            [lim.lower, lim.upper]
+        } else {
+            [0.0; 2]
+        };
+        finite(el("limit"), &positions)?;
+        finite(el("limit"), &[velocity, effort].map(|v| v.unwrap_or(0.0)))?;
         let axis = Vector3::from(axis);
         if kind.movable() && axis.norm() < 1e-12 {
             return Err(UrdfError::ZeroAxis(j.name.clone()));
         }
-        if matches!(kind, Kind::Revolute | Kind::Prismatic) && !given.element {
+        if positioned && !given.element {
             return Err(UrdfError::NoLimit(j.name.clone()));
         }
-        if matches!(kind, Kind::Revolute | Kind::Prismatic) && lim.lower > lim.upper {
+        if positioned && lim.lower > lim.upper {
             return Err(UrdfError::BadLimits {
                 joint: j.name.clone(),
                 lower: lim.lower,
