@@ -219,6 +219,14 @@ impl Server {
                 source,
             })?;
         let local_addr = listener.local_addr().map_err(ServerError::Serve)?;
+        // Without TCP_NODELAY, an event written while the previous one waits for its ACK is held back
+        // by Nagle's algorithm until the client's delayed ACK (40 ms on Linux): every live event of a
+        // stream, and the answer after it, would be that late.
+        let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
+            if let Err(e) = tcp.set_nodelay(true) {
+                tracing::warn!(error = %e, "cannot set TCP_NODELAY on a connection");
+            }
+        });
         let t = token.clone();
         let task = tokio::spawn(async move {
             axum::serve(listener, app)

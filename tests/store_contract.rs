@@ -14,7 +14,10 @@ use serde_json::json;
 use taskplace::jobs::model::{
     EventKind, JobFailure, JobProgress, JobStatus, NewEvent, Outcome, StatusChange, StoredEvent,
 };
-use taskplace::store::{CancelOutcome, Inserted, JobFilter, Lease, NewJob, QueueCaps, Store, StoreError, UnitOutcome};
+use taskplace::store::{
+    CancelOutcome, Inserted, JobFilter, Lease, NewJob, Opened, QueueCaps, RunState, Signal, Store, StoreError,
+    UnitOutcome,
+};
 
 /// A bound on any single wait, so that a bug fails instead of hanging.
 const GUARD: Duration = Duration::from_secs(60);
@@ -94,6 +97,7 @@ contract!(
     events_page_in_order,
     a_retried_batch_is_recorded_once,
     k_values_are_claimed_leased_and_ended_like_jobs,
+    the_holder_claims_its_share_as_it_opens_the_k_values,
     expired_k_values_are_requeued_then_abandon_their_job,
 );
 
@@ -234,29 +238,51 @@ async fn idempotency_keys_and_caps(b: &Backend) {
     assert_eq!(owned.iter().map(|j| j.id.as_str()).collect::<Vec<_>>(), ["k1"]);
 }
 
-/// Two replicas submitting at once: the cap admits exactly its number, one idempotency key makes one job.
+/// Two replicas submitting at once: an owner's cap admits exactly its number, the queue's capacity admits
+/// at least its number and never more than one more per submission in flight, and one idempotency key
+/// makes one job.
 async fn concurrent_inserts_hold_caps_and_keys(b: &Backend) {
     let stores = [b.store.clone(), b.open().await];
-    let caps = QueueCaps {
-        total: 10,
-        per_owner: 1000,
-    };
-    let tasks: Vec<_> = (0..24)
-        .map(|i| {
-            let s = stores[i % 2].clone();
-            tokio::spawn(async move { s.insert_job(&new_job(&format!("c{i}"), "", None), caps).await.unwrap() })
-        })
-        .collect();
-    let mut new = 0;
-    for t in tasks {
-        match tokio::time::timeout(GUARD, t).await.unwrap().unwrap() {
-            Inserted::New(..) => new += 1,
-            Inserted::QueueFull => {}
-            other => panic!("{other:?}"),
+    let burst = |prefix: &'static str, owner: &'static str, caps: QueueCaps| {
+        let tasks: Vec<_> = (0..24)
+            .map(|i| {
+                let s = stores[i % 2].clone();
+                tokio::spawn(async move {
+                    s.insert_job(&new_job(&format!("{prefix}{i}"), owner, None), caps)
+                        .await
+                        .unwrap()
+                })
+            })
+            .collect();
+        async move {
+            let mut new = 0;
+            for t in tasks {
+                match tokio::time::timeout(GUARD, t).await.unwrap().unwrap() {
+                    Inserted::New(..) => new += 1,
+                    Inserted::QueueFull | Inserted::OwnerQueueFull => {}
+                    other => panic!("{other:?}"),
+                }
+            }
+            new
         }
-    }
-    assert_eq!(new, 10);
-    assert_eq!(b.store.counts().await.unwrap().queued, 10);
+    };
+    let per_owner = QueueCaps {
+        total: 1000,
+        per_owner: 10,
+    };
+    assert_eq!(burst("o", "olga", per_owner).await, 10);
+    let total = QueueCaps {
+        total: 20,
+        per_owner: u64::MAX,
+    };
+    // 10 queued already: the capacity has 10 places left.
+    let new = burst("c", "", total).await;
+    assert!((10..=24).contains(&new), "{new} of 24 admitted");
+    // Once the burst is in, the capacity holds exactly.
+    assert!(matches!(
+        b.store.insert_job(&new_job("late", "", None), total).await.unwrap(),
+        Inserted::QueueFull
+    ));
 
     let tasks: Vec<_> = (0..8)
         .map(|i| {
@@ -474,19 +500,30 @@ async fn cancellation(b: &Backend) {
     insert(s, "run").await;
     let short = Duration::from_millis(50);
     s.claim_next("r", short).await.unwrap().unwrap();
-    assert!(!s.cancel_requested("run").await.unwrap());
+    let state = |c| {
+        Some(RunState {
+            status: JobStatus::Running,
+            cancel_requested: c,
+        })
+    };
+    assert_eq!(s.run_state("run").await.unwrap(), state(false));
+    assert_eq!(s.run_state("none").await.unwrap(), None);
     // Requested through another replica.
     assert!(matches!(
         b.open().await.cancel("run").await.unwrap(),
         CancelOutcome::Requested(_)
     ));
-    assert!(s.cancel_requested("run").await.unwrap());
+    assert_eq!(s.run_state("run").await.unwrap(), state(true));
     // Its holder died before it stopped: the reaper ends it as cancelled instead of running it again.
     tokio::time::sleep(short * 4).await;
     let reaped = s.reap_expired(3).await.unwrap();
     assert_eq!(reaped.len(), 1);
     assert_eq!(reaped[0].status(), Some(JobStatus::Cancelled));
     assert_eq!(s.get_job("run").await.unwrap().unwrap().status, JobStatus::Cancelled);
+    assert_eq!(
+        s.run_state("run").await.unwrap().map(|r| r.status),
+        Some(JobStatus::Cancelled)
+    );
 }
 
 async fn events_page_in_order(b: &Backend) {
@@ -567,6 +604,42 @@ async fn claim_k(store: &dyn Store, replica: &str, ttl: Duration, per_job: u32) 
     store.claim_unit(replica, ttl, per_job).await.unwrap().map(|c| c.lease)
 }
 
+/// Opening claims the first `claim` queued k values for the holder's replica, leased like any claim; the
+/// rest stay for other replicas, and a later holder (the first died) claims only k values still queued.
+async fn the_holder_claims_its_share_as_it_opens_the_k_values(b: &Backend) {
+    let s = &*b.store;
+    insert(s, "h").await;
+    let job = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
+    let opened = s.open_units(&job, 4, 2, TTL).await.unwrap().unwrap();
+    assert!(opened.unclaimed);
+    let ks: Vec<_> = opened
+        .claimed
+        .iter()
+        .map(|l| (l.unit, l.attempt, l.replica.as_str()))
+        .collect();
+    assert_eq!(ks, [(Some(0), 1, "r0"), (Some(1), 1, "r0")]);
+    assert!(
+        s.renew(&opened.claimed[1], TTL).await.unwrap(),
+        "a lease like any claim's"
+    );
+    // Another replica claims the others.
+    let k2 = claim_k(&*b.open().await, "r1", TTL, 5).await.unwrap();
+    assert_eq!(k2.unit, Some(2));
+    assert!(
+        s.finish_unit(&opened.claimed[0], &UnitOutcome::Done(json!({})))
+            .await
+            .unwrap()
+    );
+    assert!(s.release_unit(&opened.claimed[1]).await.unwrap());
+    // A second opening (a later holder) claims what is queued, k 1 (given back) and 3, never k 0 (done)
+    // nor k 2 (running elsewhere).
+    let again = s.open_units(&job, 4, 5, TTL).await.unwrap().unwrap();
+    let ks: Vec<_> = again.claimed.iter().map(|l| (l.unit, l.attempt)).collect();
+    assert_eq!(ks, [(Some(1), 2), (Some(3), 1)]);
+    assert!(!again.unclaimed);
+    assert!(claim_k(s, "r2", TTL, 5).await.is_none(), "every k is taken");
+}
+
 /// The k values of a running job, opened by its holder, are claimed one by one by any replica (at most
 /// `per_job` of one job per replica, never one twice), their writes fenced by their own lease, their
 /// outcomes kept in k order; they end with their job.
@@ -576,8 +649,16 @@ async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
     insert(s, "u").await;
     let job = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
     assert!(claim_k(s, "r1", TTL, 5).await.is_none(), "none open yet");
-    assert!(s.open_units(&job, 3).await.unwrap());
-    assert!(s.open_units(&job, 3).await.unwrap(), "opening again changes nothing");
+    let none_claimed = Opened {
+        claimed: vec![],
+        unclaimed: true,
+    };
+    assert_eq!(s.open_units(&job, 3, 0, TTL).await.unwrap(), Some(none_claimed.clone()));
+    assert_eq!(
+        s.open_units(&job, 3, 0, TTL).await.unwrap(),
+        Some(none_claimed),
+        "opening again changes nothing"
+    );
     let k0 = claim_k(s, "r1", TTL, 1).await.unwrap();
     assert_eq!((k0.unit, k0.attempt, k0.replica.as_str()), (Some(0), 1, "r1"));
     assert!(
@@ -619,7 +700,7 @@ async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
             .unwrap()
             .is_none()
     );
-    assert!(!s.open_units(&k0, 3).await.unwrap());
+    assert_eq!(s.open_units(&k0, 3, 0, TTL).await.unwrap(), None);
 
     assert!(s.finish_unit(&k0, &done).await.unwrap());
     assert!(!s.finish_unit(&k0, &done).await.unwrap(), "ended once");
@@ -657,7 +738,7 @@ async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
     // A job that ends takes its k values' leases with it; its queued k values are claimed no more.
     insert(s, "w").await;
     let job_w = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
-    assert!(s.open_units(&job_w, 2).await.unwrap());
+    assert!(s.open_units(&job_w, 2, 0, TTL).await.unwrap().is_some());
     let w0 = claim_k(s, "r1", TTL, 5).await.unwrap();
     assert_eq!(w0.job_id, "w");
     assert!(s.finish(&job_w, &Outcome::Cancelled).await.unwrap().is_some());
@@ -675,7 +756,7 @@ async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
     // Nor those of a job whose cancellation was requested.
     insert(s, "c").await;
     let job_c = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
-    assert!(s.open_units(&job_c, 2).await.unwrap());
+    assert!(s.open_units(&job_c, 2, 0, TTL).await.unwrap().is_some());
     assert!(matches!(s.cancel("c").await.unwrap(), CancelOutcome::Requested(_)));
     assert!(claim_k(s, "r1", TTL, 5).await.is_none());
 }
@@ -688,7 +769,7 @@ async fn expired_k_values_are_requeued_then_abandon_their_job(b: &Backend) {
     let short = Duration::from_millis(50);
     insert(s, "v").await;
     let job = s.claim_next("holder", TTL).await.unwrap().unwrap().lease;
-    assert!(s.open_units(&job, 2).await.unwrap());
+    assert!(s.open_units(&job, 2, 0, TTL).await.unwrap().is_some());
     let live = claim_k(s, "alive", TTL, 1).await.unwrap();
     let first = claim_k(s, "dies", short, 1).await.unwrap();
     assert_eq!((live.unit, first.unit), (Some(0), Some(1)));
@@ -777,36 +858,47 @@ async fn postgres_replicas_starting_at_once_migrate_safely() {
     assert_eq!(applied as usize, files);
 }
 
-/// Postgres: an append on one replica notifies the others with the job and its last sequence number.
+/// Postgres: what one replica does signals the others: recorded events (with the job's last sequence
+/// number), work to claim, a k value's end, a cancellation and a job's end.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn postgres_notifies_other_replicas_of_recorded_events() {
+async fn postgres_signals_other_replicas() {
     let Some(b) = Backend::postgres().await else {
         return;
     };
     let other = b.open().await;
-    let mut rx = other.notifications().expect("Postgres notifies");
+    let mut rx = other.signals().expect("Postgres signals");
+    let mut next = async || {
+        tokio::time::timeout(GUARD, rx.recv())
+            .await
+            .expect("a signal arrives")
+            .unwrap()
+    };
+    let recorded = |seq| Signal::Recorded {
+        job_id: "n".into(),
+        seq,
+    };
     insert(&*b.store, "n").await;
+    assert_eq!([next().await, next().await], [recorded(1), Signal::JobQueued]);
     let lease = b.store.claim_next("r", TTL).await.unwrap().unwrap().lease;
+    assert_eq!(next().await, recorded(2));
     b.store
         .append_events(&lease, "b7", &[iteration(0), iteration(1)], &progress(0))
         .await
         .unwrap()
         .unwrap();
-    let mut seen = Vec::new();
-    let wait = async {
-        loop {
-            let n = rx.recv().await.unwrap();
-            seen.push((n.job_id.clone(), n.seq));
-            if n.seq == 4 {
-                return;
-            }
-        }
-    };
-    tokio::time::timeout(GUARD, wait)
-        .await
-        .expect("the notification arrives");
-    // Insert (1), claim (2), then the batch of two (through 4), in commit order.
-    assert_eq!(seen, [("n".to_string(), 1), ("n".into(), 2), ("n".into(), 4)]);
+    assert_eq!(next().await, recorded(4), "one signal for the batch of two");
+    assert!(b.store.open_units(&lease, 1, 0, TTL).await.unwrap().is_some());
+    assert_eq!(next().await, Signal::UnitsQueued);
+    let k = claim_k(&*b.store, "r", TTL, 4).await.unwrap();
+    b.store.finish_unit(&k, &UnitOutcome::Done(json!({}))).await.unwrap();
+    assert_eq!(next().await, Signal::UnitEnded { job_id: "n".into() });
+    b.store.cancel("n").await.unwrap();
+    assert_eq!(next().await, Signal::CancelRequested { job_id: "n".into() });
+    b.store.finish(&lease, &Outcome::Cancelled).await.unwrap().unwrap();
+    assert_eq!(
+        [next().await, next().await],
+        [Signal::Ended { job_id: "n".into() }, recorded(5)]
+    );
 }
 
 #[tokio::test]

@@ -109,12 +109,13 @@ pub(super) async fn reap(inner: Arc<Inner>) {
                         "took back a job whose lease expired");
                     ::metrics::counter!(m::LEASES_EXPIRED, "then" => status).increment(1);
                     if ev.is_terminal() {
+                        inner.preps.ended(&ev.job_id);
                         ::metrics::counter!(m::FINISHED, "status" => status).increment(1);
                     }
                     inner.hub.publish(ev);
                 }
                 if !events.is_empty() {
-                    inner.wake.notify_one();
+                    inner.wake.all();
                 }
             }
             Err(e) => {

@@ -17,7 +17,10 @@
 //!   replicas can share one store. Shutdown stops the dispatcher and asks running solves to stop; their
 //!   jobs go back to `queued` at once. Results are deterministic, and the events an earlier attempt
 //!   recorded are not recorded twice.
-//! - Events recorded by another replica reach this one's subscribers through the store's notifications.
+//! - Waiting is for events, not polls: a submission, a k value's end, a cancellation or a job's end wakes
+//!   whoever waits for it, in this process directly and on other replicas through the store's
+//!   [`Signal`]s (Postgres LISTEN/NOTIFY), which also bring other replicas' events to this one's
+//!   subscribers. Slow polls stay only as a safety net for a lost signal.
 
 mod failure;
 pub mod hub;
@@ -29,13 +32,12 @@ mod record;
 mod run;
 pub mod scheduler;
 mod units;
+mod wake;
 
-use std::collections::HashMap;
-use std::sync::atomic::AtomicBool;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Duration;
 
-use tokio::sync::{Notify, broadcast, mpsc};
+use tokio::sync::{Semaphore, broadcast, mpsc};
 use tokio_stream::wrappers::ReceiverStream;
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
@@ -44,7 +46,7 @@ use crate::domain::report::{EvaluateReport, check_placement, evaluate_report};
 use crate::domain::spec::JobSpec;
 use crate::domain::task::Placement;
 use crate::error::ServiceError;
-use crate::store::{CancelOutcome, Inserted, JobFilter, NewJob, QueueCaps, Store};
+use crate::store::{CancelOutcome, Inserted, JobFilter, NewJob, QueueCaps, Signal, Store};
 use hub::Live;
 pub use limits::Limits;
 use model::{JobRecord, JobStatus, StoredEvent};
@@ -204,11 +206,14 @@ struct Inner {
     scheduler: scheduler::Scheduler,
     evaluate_lane: scheduler::EvaluateLane,
     config: JobsConfig,
-    wake: Notify,
+    /// Wakes the dispatcher.
+    wake: wake::Wake,
+    /// Jobs this replica runs at once (`max_running`): a permit per job it holds.
+    job_slots: Arc<Semaphore>,
+    /// k values this replica runs at once (`workers × max_running`, the pool's threads): a permit each.
+    unit_slots: Arc<Semaphore>,
     hub: hub::Hub,
-    /// Cancel flags of the jobs this process is running.
-    live: Mutex<HashMap<String, Arc<AtomicBool>>>,
-    /// The references of the jobs whose units run here.
+    /// The jobs this replica holds or runs k values of: their references, flags and wake-ups.
     preps: units::Preps,
     shutdown: CancellationToken,
     tasks: TaskTracker,
@@ -224,27 +229,31 @@ impl JobService {
         metrics::init();
         let scheduler = scheduler::Scheduler::new(config.workers, config.max_running)?;
         let evaluate_lane = scheduler::EvaluateLane::new(config.max_evaluates, EVALUATE_RETRY_AFTER_SECS)?;
+        let max_running = config.max_running.max(1);
+        let max_units = config.workers.max(1) * max_running;
         let inner = Arc::new(Inner {
             store,
             scheduler,
             evaluate_lane,
             config,
-            wake: Notify::new(),
+            wake: wake::Wake::default(),
+            job_slots: Arc::new(Semaphore::new(max_running)),
+            unit_slots: Arc::new(Semaphore::new(max_units)),
             hub: hub::Hub::default(),
-            live: Mutex::new(HashMap::new()),
             preps: units::Preps::default(),
             shutdown,
             tasks: TaskTracker::new(),
         });
-        if let Some(mut notified) = inner.store.notifications() {
-            // Events recorded by other replicas (and this one's, which subscribers skip as seen).
+        if let Some(mut signals) = inner.store.signals() {
+            // What other replicas did (and this one, which the handlers take in their stride).
             let i = inner.clone();
             inner.tasks.spawn(async move {
                 loop {
                     tokio::select! {
-                        r = notified.recv() => match r {
-                            Ok(n) => i.hub.notify(&n.job_id, n.seq),
-                            Err(broadcast::error::RecvError::Lagged(_)) => {}
+                        r = signals.recv() => match r {
+                            Ok(s) => i.on_signal(s),
+                            // Missed signals: whoever waited for one polls (and the dispatcher looks now).
+                            Err(broadcast::error::RecvError::Lagged(_)) => i.wake.all(),
                             Err(broadcast::error::RecvError::Closed) => return,
                         },
                         _ = i.shutdown.cancelled() => return,
@@ -306,7 +315,7 @@ impl JobService {
             Inserted::New(rec, ev) => {
                 ::metrics::counter!(metrics::SUBMITTED).increment(1);
                 self.inner.hub.publish(&ev);
-                self.inner.wake.notify_one();
+                self.inner.wake.jobs();
                 Ok(Submission {
                     job: rec,
                     replayed: false,
@@ -387,14 +396,14 @@ impl JobService {
         match self.inner.store.cancel(id).await? {
             CancelOutcome::NotFound => Err(ServiceError::not_found("job", id)),
             CancelOutcome::CancelledQueued(rec, ev) => {
+                // Queued again after its holder died, it may have k values running here: they stop.
+                self.inner.preps.ended(id);
                 self.inner.hub.publish(&ev);
                 ::metrics::counter!(metrics::FINISHED, "status" => "cancelled").increment(1);
                 Ok(Cancelled::Done(rec))
             }
             CancelOutcome::Requested(rec) => {
-                if let Some(flag) = self.inner.live.lock().expect("live lock").get(id) {
-                    flag.store(true, std::sync::atomic::Ordering::Relaxed);
-                }
+                self.inner.preps.cancel(id);
                 Ok(Cancelled::Requested(rec))
             }
             CancelOutcome::AlreadyFinished(rec) if rec.status == JobStatus::Cancelled => Ok(Cancelled::Done(rec)),
@@ -476,6 +485,20 @@ impl JobService {
         self.inner.hub.close_all();
         self.inner.tasks.close();
         self.inner.tasks.wait().await;
+    }
+}
+
+impl Inner {
+    /// Wake whoever here waits for what another replica did.
+    fn on_signal(&self, signal: Signal) {
+        match signal {
+            Signal::Recorded { job_id, seq } => self.hub.notify(&job_id, seq),
+            Signal::JobQueued => self.wake.jobs(),
+            Signal::UnitsQueued => self.wake.units(),
+            Signal::UnitEnded { job_id } => self.preps.unit_ended(&job_id),
+            Signal::CancelRequested { job_id } => self.preps.cancel(&job_id),
+            Signal::Ended { job_id } => self.preps.ended(&job_id),
+        }
     }
 }
 

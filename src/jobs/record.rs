@@ -15,6 +15,7 @@ use super::Inner;
 use super::lease::Held;
 use super::metrics as m;
 use super::model::{BestPlacement, BestSoFar, EventKind, JobProgress, NewEvent, StoredEvent};
+use super::units::JobPrep;
 use crate::domain::solve::{CycleRecord, KOptimum, Observer, Phase, Progress, Termination};
 
 /// Tracks a job's progress from its events (including those of an earlier, interrupted attempt).
@@ -244,14 +245,15 @@ impl Observer for JobObserver {
     }
 }
 
-/// Record what a unit of work reports until it has ended (its observer dropped the channel), polling
-/// for a cancellation requested through another replica and marking the run timed out at `deadline`.
+/// Record what a unit of work reports until it has ended (its observer dropped the channel), marking the
+/// run timed out at `deadline`. It also looks at the job in the store now and then, for a cancellation or
+/// an end that no signal brought (see [`STATE_POLL`]).
 pub(super) async fn record_run(
     inner: &Arc<Inner>,
     held: &Held,
     tracker: &mut ProgressTracker,
     rx: &mut mpsc::Receiver<Progress>,
-    cancel: &AtomicBool,
+    local: &JobPrep,
     timed_out: &AtomicBool,
     deadline: Option<tokio::time::Instant>,
 ) {
@@ -265,7 +267,8 @@ pub(super) async fn record_run(
     tokio::pin!(limit);
     let mut buf = Vec::with_capacity(256);
     let mut pending = Pending::default();
-    let mut poll = tokio::time::interval(Duration::from_millis(500));
+    // The first look after a period: a run of milliseconds never needs one.
+    let mut poll = tokio::time::interval_at(tokio::time::Instant::now() + STATE_POLL, STATE_POLL);
     loop {
         tokio::select! {
             n = rx.recv_many(&mut buf, 256) => {
@@ -290,9 +293,17 @@ pub(super) async fn record_run(
                 timed_out.store(true, Ordering::Relaxed);
             }
             _ = poll.tick() => {
-                // A cancellation requested through another replica.
-                if let Ok(true) = inner.store.cancel_requested(id).await {
-                    cancel.store(true, Ordering::Relaxed);
+                match inner.store.run_state(id).await {
+                    Ok(Some(state)) => {
+                        if state.cancel_requested {
+                            local.cancel.store(true, Ordering::Relaxed);
+                        }
+                        if state.status.is_terminal() {
+                            local.ended.store(true, Ordering::Relaxed);
+                        }
+                    }
+                    Ok(None) => local.ended.store(true, Ordering::Relaxed),
+                    Err(_) => {}
                 }
                 if !pending.is_empty() {
                     record(inner, held, &mut pending, &tracker.progress).await;
@@ -313,6 +324,10 @@ pub(super) async fn record_run(
         }
     }
 }
+
+/// How often a run looks at its job in the store: the longest a run goes on after its job was cancelled or
+/// ended when no signal told it (a second process on one SQLite file, a lost notification).
+const STATE_POLL: Duration = Duration::from_millis(500);
 
 /// Events not yet known to be recorded. They go to the store in batches whose id and content are fixed
 /// from their first attempt on, one batch in flight at a time: when a commit succeeded but its answer was

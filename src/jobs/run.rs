@@ -5,7 +5,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc, oneshot};
+use tokio::sync::{OwnedSemaphorePermit, mpsc, oneshot};
 
 use super::Inner;
 use super::failure::{failure, internal, panic_message, timeout_failure};
@@ -13,6 +13,7 @@ use super::lease::{self, Held};
 use super::metrics as m;
 use super::model::{JobRecord, JobStatus, Outcome, StatusChange};
 use super::record::{JobObserver, ProgressTracker, record_run, replay_log};
+use super::units::JobPrep;
 use crate::domain::DomainError;
 use crate::domain::error::from_json_value;
 use crate::domain::solve::Progress;
@@ -22,74 +23,94 @@ use crate::store::Claimed;
 /// Claim queued jobs while fewer than `max_running` run, and k values of open jobs (any replica's)
 /// while this replica's pool has room: at most `workers` of one job (a share of its slots, so that one
 /// job's k values spread over the replicas) and `workers × max_running` in all (the pool's threads).
+/// It looks only for what it was told may be there ([`super::wake`]), and for both now and then.
 pub(super) async fn dispatch(inner: Arc<Inner>) {
     let workers = inner.config.workers.max(1);
-    let max_running = inner.config.max_running.max(1);
-    let jobs = Arc::new(Semaphore::new(max_running));
-    let units = Arc::new(Semaphore::new(workers * max_running));
     let (replica, ttl) = (&inner.config.replica_id, inner.config.lease_ttl);
+    let (mut jobs, mut units) = (true, true);
     loop {
         if inner.shutdown.is_cancelled() {
             return;
         }
-        let mut claimed = false;
-        if let Ok(permit) = jobs.clone().try_acquire_owned() {
-            match inner.store.claim_next(replica, ttl).await {
-                Ok(Some(c)) => {
-                    claimed = true;
-                    inner.tasks.spawn(run_job(inner.clone(), c, permit));
-                }
-                Ok(None) => {}
-                Err(e) => {
-                    ::metrics::counter!(m::STORE_ERRORS, "op" => "claim").increment(1);
-                    tracing::warn!(error = %e, "cannot claim a job");
-                }
-            }
-        }
-        if let Ok(permit) = units.clone().try_acquire_owned() {
-            match inner.store.claim_unit(replica, ttl, workers as u32).await {
-                Ok(Some(u)) => {
-                    claimed = true;
-                    inner.tasks.spawn(super::units::run_unit(inner.clone(), u, permit));
-                }
-                Ok(None) => {}
-                Err(e) => {
-                    ::metrics::counter!(m::STORE_ERRORS, "op" => "claim_unit").increment(1);
-                    tracing::warn!(error = %e, "cannot claim a k value");
+        let (j, u) = inner.wake.take();
+        jobs |= j;
+        units |= u;
+        if jobs {
+            // No slot free: a run's end says so. Nothing queued, or the store away: the next wake-up
+            // or poll says when to look again.
+            jobs = false;
+            if let Ok(permit) = inner.job_slots.clone().try_acquire_owned() {
+                match inner.store.claim_next(replica, ttl).await {
+                    Ok(Some(c)) => {
+                        jobs = true;
+                        inner.tasks.spawn(run_job(inner.clone(), c, permit));
+                    }
+                    Ok(None) => {}
+                    Err(e) => {
+                        ::metrics::counter!(m::STORE_ERRORS, "op" => "claim").increment(1);
+                        tracing::warn!(error = %e, "cannot claim a job");
+                    }
                 }
             }
         }
-        if claimed {
+        if units {
+            units = false;
+            if let Ok(permit) = inner.unit_slots.clone().try_acquire_owned() {
+                match inner.store.claim_unit(replica, ttl, workers as u32).await {
+                    Ok(Some(u)) => {
+                        units = true;
+                        inner.tasks.spawn(super::units::run_unit(inner.clone(), u, permit));
+                    }
+                    Ok(None) => {}
+                    Err(e) => {
+                        ::metrics::counter!(m::STORE_ERRORS, "op" => "claim_unit").increment(1);
+                        tracing::warn!(error = %e, "cannot claim a k value");
+                    }
+                }
+            }
+        }
+        if jobs || units {
+            // Claimed one: there may be more.
             continue;
         }
-        // Woken by a submission, a job's k values opening or a run ending here; the timeout picks up
-        // jobs and k values of other replicas.
+        // Woken by a submission, a job's k values opening or given back, or a run ending, here or (by the
+        // store's signal) on another replica; the poll covers a signal that never came.
         tokio::select! {
             _ = inner.wake.notified() => {}
-            _ = tokio::time::sleep(CLAIM_POLL) => {}
+            _ = tokio::time::sleep(CLAIM_POLL) => (jobs, units) = (true, true),
             _ = inner.shutdown.cancelled() => return,
         }
     }
 }
 
-/// How often an idle replica looks for work that another replica queued or opened: the delay before a
-/// replica joins another's job.
-const CLAIM_POLL: Duration = Duration::from_millis(250);
+/// How often an idle replica looks for work without being told of any: the longest a job or k value
+/// waits when its signal is lost (a listener reconnecting), or comes from a second process on one SQLite
+/// file, which cannot signal.
+const CLAIM_POLL: Duration = Duration::from_secs(1);
 
-async fn run_job(inner: Arc<Inner>, claimed: Claimed, _slot: OwnedSemaphorePermit) {
+async fn run_job(inner: Arc<Inner>, claimed: Claimed, slot: OwnedSemaphorePermit) {
+    run_job_in_slot(&inner, claimed).await;
+    // The slot is free before the dispatcher is told, so that it finds it free.
+    drop(slot);
+    inner.wake.jobs();
+}
+
+async fn run_job_in_slot(inner: &Arc<Inner>, claimed: Claimed) {
     inner.hub.publish(&claimed.event);
     let rec = claimed.job;
-    let held = Arc::new(lease::hold(&inner, claimed.lease));
+    let held = Arc::new(lease::hold(inner, claimed.lease));
     let id = rec.id.clone();
     let started = Instant::now();
-    let cancel = Arc::new(AtomicBool::new(rec.cancel_requested));
-    inner.live.lock().expect("live lock").insert(id.clone(), cancel.clone());
-
     let outcome = match from_json_value::<JobSpec>(rec.spec.clone()) {
         Err(e) => Some(Outcome::Failed(failure(&DomainError::Spec(e)))),
-        Ok(spec) => solve_and_record(&inner, &rec, spec, &cancel, &held).await,
+        Ok(spec) => {
+            let local = inner.preps.get(&id, spec);
+            if rec.cancel_requested {
+                local.cancel.store(true, Ordering::Relaxed);
+            }
+            solve_and_record(inner, &rec, &local, &held).await
+        }
     };
-    inner.live.lock().expect("live lock").remove(&id);
     if held.is_lost() {
         // Another replica runs it now; this run's end is not ours to record.
         return;
@@ -120,6 +141,9 @@ async fn run_job(inner: Arc<Inner>, claimed: Claimed, _slot: OwnedSemaphorePermi
         match inner.store.finish(&held.lease, &outcome).await {
             Ok(Some(ev)) => {
                 held.release();
+                // The k values still running here stop now; those elsewhere when the store's signal or
+                // their next look at the job tells them.
+                inner.preps.ended(&id);
                 inner.hub.publish(&ev);
                 ::metrics::counter!(m::FINISHED, "status" => status.as_str()).increment(1);
                 ::metrics::histogram!(m::DURATION, "status" => status.as_str()).record(started.elapsed().as_secs_f64());
@@ -142,8 +166,6 @@ async fn run_job(inner: Arc<Inner>, claimed: Claimed, _slot: OwnedSemaphorePermi
         }
         break;
     }
-    // Wake the dispatcher in case jobs wait for this slot (the permit is released on return).
-    inner.wake.notify_one();
 }
 
 /// Run the job as its holder: its reference on this replica, then its k values as units that any
@@ -152,8 +174,7 @@ async fn run_job(inner: Arc<Inner>, claimed: Claimed, _slot: OwnedSemaphorePermi
 async fn solve_and_record(
     inner: &Arc<Inner>,
     rec: &JobRecord,
-    spec: JobSpec,
-    cancel: &Arc<AtomicBool>,
+    prep: &Arc<JobPrep>,
     held: &Arc<Held>,
 ) -> Option<Outcome> {
     let id = &rec.id;
@@ -168,7 +189,7 @@ async fn solve_and_record(
     // One deadline for the whole run (none with --job-timeout off).
     let deadline = timeout.map(|t| tokio::time::Instant::now() + t);
     let timed_out = Arc::new(AtomicBool::new(false));
-    let prep = inner.preps.get(id, spec);
+    let cancel = &prep.cancel;
 
     // The reference (docs/method.md §6), with this replica's share of the workers; its search's steps are
     // recorded as a single process records them.
@@ -190,7 +211,7 @@ async fn solve_and_record(
             let _ = done_tx.send(r);
         },
     );
-    record_run(inner, held, &mut tracker, &mut rx, cancel, &timed_out, deadline).await;
+    record_run(inner, held, &mut tracker, &mut rx, prep, &timed_out, deadline).await;
     let k_count = match done_rx.await {
         Ok(Ok(Ok(n))) => n,
         Ok(Ok(Err(e))) => return stopped_or_failed(inner, &e, cancel, &timed_out, timeout, &tracker),
@@ -202,7 +223,7 @@ async fn solve_and_record(
         }
         Err(_) => return Some(Outcome::Failed(internal("the worker pool dropped the job".into()))),
     };
-    super::units::await_units(inner, held, &prep, k_count, cancel, &timed_out, deadline, timeout).await
+    super::units::await_units(inner, rec, held, prep, k_count, &timed_out, deadline, timeout).await
 }
 
 /// What a run that stopped with `e` ends with: cancelled, timed out, failed, or `None` (the shutdown

@@ -19,13 +19,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, Weak};
 use std::time::Duration;
 
-use tokio::sync::{OwnedSemaphorePermit, mpsc, oneshot};
+use tokio::sync::{Notify, OwnedSemaphorePermit, mpsc, oneshot};
 
 use super::Inner;
 use super::failure::{failure, internal, panic_message, timeout_failure};
 use super::lease::{self, Held};
 use super::metrics as m;
-use super::model::{EventKind, JobProgress, NewEvent, Outcome};
+use super::model::{EventKind, JobProgress, JobRecord, NewEvent, Outcome};
 use super::record::{JobObserver, ProgressTracker, read_log, record_run, replay_log, to_json};
 use crate::domain::DomainError;
 use crate::domain::error::from_json_value;
@@ -33,10 +33,17 @@ use crate::domain::solve::{self, KOutcome, NoObserver, Observer, Prepared, Progr
 use crate::domain::spec::JobSpec;
 use crate::store::{ClaimedUnit, UnitOutcome};
 
-/// A job's reference on this replica, computed once for all the units of the job that run here.
+/// What this replica keeps of a job while it holds the job or runs one of its k values: the reference,
+/// computed once for all of them, and the flags and wake-up they share.
 pub(super) struct JobPrep {
     spec: JobSpec,
     prepared: Mutex<Option<Arc<Prepared>>>,
+    /// Cancellation was requested (here or through another replica): the runs here stop.
+    pub(super) cancel: Arc<AtomicBool>,
+    /// The job has ended (here or on another replica): its k values still running here stop.
+    pub(super) ended: Arc<AtomicBool>,
+    /// Wakes the job's holder, if it is here: a k value ended, or cancellation was requested.
+    pub(super) changed: Notify,
 }
 
 impl JobPrep {
@@ -68,9 +75,43 @@ impl Preps {
         let p = Arc::new(JobPrep {
             spec,
             prepared: Mutex::new(None),
+            cancel: Arc::new(AtomicBool::new(false)),
+            ended: Arc::new(AtomicBool::new(false)),
+            changed: Notify::new(),
         });
         map.insert(job_id.to_string(), Arc::downgrade(&p));
         p
+    }
+
+    /// The job, if this replica holds it or runs one of its k values.
+    pub(super) fn find(&self, job_id: &str) -> Option<Arc<JobPrep>> {
+        self.0
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(job_id)
+            .and_then(Weak::upgrade)
+    }
+
+    /// Cancellation of the job was requested: its runs here stop, its holder (if here) ends it.
+    pub(super) fn cancel(&self, job_id: &str) {
+        if let Some(p) = self.find(job_id) {
+            p.cancel.store(true, Ordering::Relaxed);
+            p.changed.notify_one();
+        }
+    }
+
+    /// A k value of the job ended: its holder (if here) looks at its k values again.
+    pub(super) fn unit_ended(&self, job_id: &str) {
+        if let Some(p) = self.find(job_id) {
+            p.changed.notify_one();
+        }
+    }
+
+    /// The job ended: its k values still running here stop.
+    pub(super) fn ended(&self, job_id: &str) {
+        if let Some(p) = self.find(job_id) {
+            p.ended.store(true, Ordering::Relaxed);
+        }
     }
 }
 
@@ -87,38 +128,54 @@ impl Observer for Quiet<'_> {
 
 /// Run one claimed k value: compute it with this replica's fair share of the workers, record its events
 /// under its lease, then its outcome.
-pub(super) async fn run_unit(inner: Arc<Inner>, claimed: ClaimedUnit, _permit: OwnedSemaphorePermit) {
+pub(super) async fn run_unit(inner: Arc<Inner>, claimed: ClaimedUnit, slot: OwnedSemaphorePermit) {
+    run_unit_in_slot(&inner, claimed).await;
+    // The slot is free before the dispatcher is told, so that it finds it free.
+    drop(slot);
+    inner.wake.units();
+}
+
+async fn run_unit_in_slot(inner: &Arc<Inner>, claimed: ClaimedUnit) {
     let rec = claimed.job;
     let k_index = claimed.lease.unit.expect("a k value's lease") as usize;
-    let held = Arc::new(lease::hold(&inner, claimed.lease));
+    let held = Arc::new(lease::hold(inner, claimed.lease));
     let spec = match from_json_value::<JobSpec>(rec.spec.clone()) {
         Ok(spec) => spec,
         Err(e) => {
             let failure = failure(&DomainError::Spec(e));
-            return end_unit(&inner, &held, UnitOutcome::Failed(failure)).await;
+            return end_unit(inner, &held, UnitOutcome::Failed(failure)).await;
         }
     };
     let prep = inner.preps.get(&rec.id, spec);
+    if rec.cancel_requested {
+        prep.cancel.store(true, Ordering::Relaxed);
+    }
     let mut tracker = ProgressTracker::default();
     if held.lease.attempt > 1 {
         // An earlier run of this k recorded some of its events: do not record them twice.
-        replay_log(&inner, &rec.id, &mut tracker).await;
+        replay_log(inner, &rec.id, &mut tracker).await;
     }
-    let cancel = Arc::new(AtomicBool::new(rec.cancel_requested));
-    let never = Arc::new(AtomicBool::new(false));
     let (tx, mut rx) = mpsc::channel::<Progress>(1024);
     let (done_tx, done_rx) = oneshot::channel();
-    let observer = JobObserver::new(tx, cancel.clone(), held.clone(), never.clone(), inner.shutdown.clone());
+    // A unit stops when the job is cancelled or has ended (a timeout or a failure at another k).
+    let observer = JobObserver::new(
+        tx,
+        prep.cancel.clone(),
+        held.clone(),
+        prep.ended.clone(),
+        inner.shutdown.clone(),
+    );
+    let p = prep.clone();
     inner.scheduler.run(
         &rec.id,
         Arc::new(observer),
-        move |obs| prep.prepared(&Quiet(obs))?.run_k(k_index, obs),
+        move |obs| p.prepared(&Quiet(obs))?.run_k(k_index, obs),
         move |r| {
             let _ = done_tx.send(r);
         },
     );
     // The job's wall-clock limit is its holder's to enforce.
-    record_run(&inner, &held, &mut tracker, &mut rx, &cancel, &never, None).await;
+    record_run(inner, &held, &mut tracker, &mut rx, &prep, &prep.ended, None).await;
     let outcome = match done_rx.await {
         Ok(Ok(Ok(opt))) => UnitOutcome::Done(to_json(&opt)),
         Ok(Ok(Err(DomainError::Cancelled))) => {
@@ -132,7 +189,6 @@ pub(super) async fn run_unit(inner: Arc<Inner>, claimed: ClaimedUnit, _permit: O
                     }
                 }
             }
-            inner.wake.notify_one();
             return;
         }
         Ok(Ok(Err(e))) => UnitOutcome::Failed(failure(&e)),
@@ -142,7 +198,9 @@ pub(super) async fn run_unit(inner: Arc<Inner>, claimed: ClaimedUnit, _permit: O
         ))),
         Err(_) => UnitOutcome::Failed(internal("the worker pool dropped a k value".into())),
     };
-    end_unit(&inner, &held, outcome).await;
+    end_unit(inner, &held, outcome).await;
+    // The holder of the job, if it is here; one elsewhere hears of it from the store's signal.
+    prep.changed.notify_one();
 }
 
 /// Record a k value's outcome, retrying while the store is down (the k stays leased meanwhile; if the
@@ -167,7 +225,6 @@ async fn end_unit(inner: &Arc<Inner>, held: &Held, outcome: UnitOutcome) {
             }
         }
     }
-    inner.wake.notify_one();
 }
 
 /// Before a cancelled or timed-out job ends, the k values still running end too, each with the best
@@ -240,33 +297,61 @@ async fn interrupt_units(
     }
 }
 
-/// How often the job's holder looks at its k values and its log while they run.
-const FOLLOW_PERIOD: Duration = Duration::from_millis(200);
+/// How often the job's holder looks at its k values and its log while they run, besides when it is told
+/// that one ended or that cancellation was requested (the signal of a replica that stopped before
+/// sending it, or of a second process on one SQLite file, comes no other way); also the job's progress
+/// in its record is this fresh (its events, which a client follows, are live).
+const FOLLOW_POLL: Duration = Duration::from_secs(1);
 
-/// The job holder's second half: open the `k_count` k values to claims, follow the log (for the job's
-/// progress, and `best_so_far` on a timeout) until each k has ended, then end the job. `None` when the
-/// shutdown stopped it (or the lease was lost: the caller checks).
+/// How long the holder waits before trying again to open the k values when the store is away.
+const OPEN_RETRY: Duration = Duration::from_millis(200);
+
+/// The job holder's second half: open the `k_count` k values to claims, taking this replica's share of
+/// them at once, follow the log (for the job's progress, and `best_so_far` on a timeout) until each k has
+/// ended, then end the job. `None` when the shutdown stopped it (or the lease was lost: the caller
+/// checks).
 #[allow(clippy::too_many_arguments)]
 pub(super) async fn await_units(
     inner: &Arc<Inner>,
+    rec: &JobRecord,
     held: &Arc<Held>,
     prep: &Arc<JobPrep>,
     k_count: usize,
-    cancel: &AtomicBool,
     timed_out: &AtomicBool,
     deadline: Option<tokio::time::Instant>,
     timeout: Option<Duration>,
 ) -> Option<Outcome> {
     let id = held.lease.job_id.clone();
+    let cancel = &*prep.cancel;
+    // This replica's share of the k values (as many as a claim by its dispatcher could take, while its
+    // pool has room) is claimed with the opening: the holder runs them without a claim of their own.
+    let share = k_count.min(inner.config.workers.max(1));
+    let mut slots: Vec<_> = std::iter::from_fn(|| inner.unit_slots.clone().try_acquire_owned().ok())
+        .take(share)
+        .collect();
     // A store that is away (locked, cut off) is waited for while the lease holds: giving up here would
     // leave the job to lapse and run again from the start a lease TTL later.
     loop {
-        match inner.store.open_units(&held.lease, k_count as u32).await {
-            Ok(true) => {
-                inner.wake.notify_one();
+        let (ttl, claim) = (inner.config.lease_ttl, slots.len() as u32);
+        match inner.store.open_units(&held.lease, k_count as u32, claim, ttl).await {
+            Ok(Some(opened)) => {
+                for lease in opened.claimed {
+                    let slot = slots.pop().expect("no more k values claimed than slots taken");
+                    let unit = ClaimedUnit {
+                        job: rec.clone(),
+                        lease,
+                    };
+                    inner.tasks.spawn(run_unit(inner.clone(), unit, slot));
+                }
+                // Slots not used are free again; the k values left are any replica's to claim.
+                let spare = !slots.is_empty();
+                slots.clear();
+                if opened.unclaimed || spare {
+                    inner.wake.units();
+                }
                 break;
             }
-            Ok(false) => {
+            Ok(None) => {
                 held.mark_lost();
                 return None;
             }
@@ -274,7 +359,7 @@ pub(super) async fn await_units(
                 ::metrics::counter!(m::STORE_ERRORS, "op" => "open_units").increment(1);
                 tracing::warn!(job = %id, error = %e, "cannot open the k values of a job; will retry");
                 tokio::select! {
-                    _ = tokio::time::sleep(FOLLOW_PERIOD) => {}
+                    _ = tokio::time::sleep(OPEN_RETRY) => {}
                     _ = inner.shutdown.cancelled() => return None,
                 }
                 if held.is_lost() {
@@ -293,15 +378,23 @@ pub(super) async fn await_units(
                 None => std::future::pending().await,
             }
         };
-        tokio::select! {
-            _ = tokio::time::sleep(FOLLOW_PERIOD) => {}
-            _ = limit, if !timed_out.load(Ordering::Relaxed) => timed_out.store(true, Ordering::Relaxed),
+        let polled = tokio::select! {
+            _ = prep.changed.notified() => false,
+            _ = tokio::time::sleep(FOLLOW_POLL) => true,
+            _ = limit, if !timed_out.load(Ordering::Relaxed) => {
+                timed_out.store(true, Ordering::Relaxed);
+                false
+            }
             _ = inner.shutdown.cancelled() => return None,
-        }
+        };
         if held.is_lost() {
             return None;
         }
-        if let Ok(true) = inner.store.cancel_requested(&id).await {
+        // A cancellation whose signal never came (a cancellation told reaches `cancel` directly).
+        if polled
+            && let Ok(Some(state)) = inner.store.run_state(&id).await
+            && state.cancel_requested
+        {
             cancel.store(true, Ordering::Relaxed);
         }
         // Whether every k has ended, asked before reading the log: a k's events are recorded before its

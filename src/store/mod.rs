@@ -162,6 +162,15 @@ pub enum UnitOutcome {
     Failed(JobFailure),
 }
 
+/// What [`Store::open_units`] did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Opened {
+    /// The leases of the k values claimed for the holder's replica, in k order.
+    pub claimed: Vec<Lease>,
+    /// Some k values are left queued, for any replica to claim.
+    pub unclaimed: bool,
+}
+
 /// A claimed job: its record (now `running`), its `running` status event, and the lease.
 #[derive(Debug, Clone)]
 pub struct Claimed {
@@ -170,12 +179,30 @@ pub struct Claimed {
     pub lease: Lease,
 }
 
-/// Events of a job were recorded, up to `seq` (possibly by another replica). Subscribers then read them
-/// from the store: the notification carries no event, so a lost one costs only a delay.
+/// Something a process did on the database that another may be waiting for. A signal carries no data
+/// the receiver needs: it reads the store. A lost one (a listener reconnecting) costs only a delay,
+/// since every waiter also looks at the store now and then.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Recorded {
-    pub job_id: String,
-    pub seq: u64,
+pub enum Signal {
+    /// Events of a job were recorded, up to `seq`.
+    Recorded { job_id: String, seq: u64 },
+    /// A job was queued (or queued again): there may be a job to claim.
+    JobQueued,
+    /// k values were opened or given back: there may be k values to claim.
+    UnitsQueued,
+    /// A k value of the job ended (its holder may end the job now).
+    UnitEnded { job_id: String },
+    /// Cancellation of the running job was requested.
+    CancelRequested { job_id: String },
+    /// The job ended (its k values still running anywhere stop).
+    Ended { job_id: String },
+}
+
+/// Where a job stands, for a run that checks whether it should go on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RunState {
+    pub status: JobStatus,
+    pub cancel_requested: bool,
 }
 
 #[async_trait]
@@ -221,9 +248,17 @@ pub trait Store: Send + Sync + 'static {
     async fn finish(&self, lease: &Lease, outcome: &Outcome) -> Result<Option<StoredEvent>, StoreError>;
 
     /// Open the k values `0..k_total` of the job `lease` holds to claims by any replica
-    /// ([`Store::claim_unit`]). Idempotent: a later holder of the job (after its first one died) opens
-    /// none again, and keeps the k values that ended. False if the lease is no longer held.
-    async fn open_units(&self, lease: &Lease, k_total: u32) -> Result<bool, StoreError>;
+    /// ([`Store::claim_unit`]), and claim the first `claim` of those still queued for the holder's replica
+    /// with a lease of `ttl` (attempt + 1 for each, as `claim_unit` does), so that the holder's own share
+    /// starts without a claim of its own. Idempotent: a later holder of the job (after its first one died)
+    /// opens none again, and keeps the k values that ended. `None` if the lease is no longer held.
+    async fn open_units(
+        &self,
+        lease: &Lease,
+        k_total: u32,
+        claim: u32,
+        ttl: Duration,
+    ) -> Result<Option<Opened>, StoreError>;
 
     /// Take the first queued k value of the oldest open job (running, or queued again until a new holder
     /// takes it; not one whose cancellation was requested) of which `replica` holds fewer than `per_job`
@@ -242,8 +277,9 @@ pub trait Store: Send + Sync + 'static {
     /// Cancel a job: a queued one at once, a running one by request.
     async fn cancel(&self, job_id: &str) -> Result<CancelOutcome, StoreError>;
 
-    /// Has cancellation of this job been requested (by any replica)?
-    async fn cancel_requested(&self, job_id: &str) -> Result<bool, StoreError>;
+    /// The job's status and whether its cancellation was requested (by any replica); `None` if there is
+    /// no such job.
+    async fn run_state(&self, job_id: &str) -> Result<Option<RunState>, StoreError>;
 
     /// Put a running job back in the queue (its holder shuts down) with a `status` event. `None` if
     /// the lease is no longer held.
@@ -260,9 +296,10 @@ pub trait Store: Send + Sync + 'static {
 
     async fn counts(&self) -> Result<StatusCounts, StoreError>;
 
-    /// Notifications of events recorded by other processes on the same database. `None` when the store
-    /// is one process's own (SQLite): the job service's in-process fan-out then sees every event.
-    fn notifications(&self) -> Option<tokio::sync::broadcast::Receiver<Recorded>> {
+    /// Signals of what other processes on the same database did ([`Signal`]). `None` when the store is
+    /// one process's own (SQLite): the job service then knows of everything as it happens here, and
+    /// only polls, slowly, for a second process on the same file.
+    fn signals(&self) -> Option<tokio::sync::broadcast::Receiver<Signal>> {
         None
     }
 
@@ -397,6 +434,20 @@ pub(crate) fn recorded_batch(
             recorded.len(),
             events.len()
         )))
+    }
+}
+
+/// What `open_units` did, from the `(k_index, attempts)` of the k values it claimed, in k order.
+pub(crate) fn opened(lease: &Lease, claimed: Vec<(i64, i64)>, unclaimed: bool) -> Opened {
+    Opened {
+        claimed: claimed
+            .into_iter()
+            .map(|(k, attempts)| Lease {
+                unit: Some(k as u32),
+                ..Lease::job(&lease.job_id, &lease.replica, attempts as u32)
+            })
+            .collect(),
+        unclaimed,
     }
 }
 

@@ -2,15 +2,21 @@
 //! transaction; what must not happen twice across replicas is decided by the database:
 //!
 //! - claims take the oldest queued job with `FOR UPDATE SKIP LOCKED` (two replicas never take the same);
-//! - inserts hold a transaction-scoped advisory lock (`INSERT_LOCK`) while they check the idempotency
-//!   key and the queue caps, so the caps and keys hold across replicas;
+//! - an idempotency key makes one job: a unique index decides between concurrent inserts;
+//! - a per-owner cap holds exactly: inserts of one owner with a cap take that owner's transaction-scoped
+//!   advisory lock while they count and insert. No lock is common to every insert: the total capacity
+//!   is counted without one, so submissions in flight at once on several replicas may pass it by as
+//!   many (it bounds the queue's growth; a quota is the per-owner cap);
 //! - every writer of a job's log first locks the job's row, so MAX(seq) + 1 is never taken twice, and
 //!   fenced writes check the lease under that lock;
 //! - lease expiry is the database's clock (`now()`), the same for every replica.
 //!
-//! Each append also sends `NOTIFY taskplace_events, '<job id> <seq>'` (delivered at commit); every
-//! replica LISTENs and hands the notifications to its subscribers, which then read the events from the
-//! table. The migrations (`migrations/postgres/`) run under sqlx's session advisory lock, so replicas
+//! Each append also sends `NOTIFY taskplace_events, '<job id> <seq>'`, and what other replicas wait for
+//! sends `NOTIFY taskplace_signals` (`queued`, `units`, `unit <job id>`, `cancel <job id>`, `ended <job
+//! id>`, each after the sending store's mark), all
+//! delivered at commit; every replica LISTENs and turns them into [`Signal`]s, on which its waiters then
+//! read the store. NOTIFY is not durable: a listener that reconnects misses what was sent meanwhile, and
+//! the waiters' slow polls cover that. The migrations (`migrations/postgres/`) run under sqlx's session advisory lock, so replicas
 //! starting at once apply them once.
 
 use std::str::FromStr;
@@ -23,20 +29,24 @@ use tokio::sync::broadcast;
 
 use super::rows::{self, corrupt};
 use super::{
-    CancelOutcome, Claimed, ClaimedUnit, EndColumns, Expired, Inserted, JobFilter, Lease, NewJob, QueueCaps, Recorded,
-    Store, StoreError, StoreOptions, UnitOutcome, expired_lease,
+    CancelOutcome, Claimed, ClaimedUnit, EndColumns, Expired, Inserted, JobFilter, Lease, NewJob, Opened, QueueCaps,
+    RunState, Signal, Store, StoreError, StoreOptions, UnitOutcome, expired_lease,
 };
 use crate::jobs::model::{
     JobProgress, JobRecord, JobStatus, NewEvent, Outcome, SCHEMA_VERSION, StatusChange, StatusCounts, StoredEvent,
     now_rfc3339,
 };
 
-/// The advisory lock key inserts hold (`pg_advisory_xact_lock`): the bytes of "taskplac", an arbitrary
-/// key that other applications on the database are unlikely to use.
-const INSERT_LOCK: i64 = 0x7461_736b_706c_6163;
+/// The first key of the per-owner advisory locks (`pg_advisory_xact_lock(int4, int4)`, the second key
+/// being the owner's hash): the bytes of "tplq", an arbitrary class that other applications on the
+/// database are unlikely to use.
+const OWNER_LOCK_CLASS: i32 = 0x7470_6c71;
 
 /// The NOTIFY channel of recorded events.
 const CHANNEL: &str = "taskplace_events";
+
+/// The NOTIFY channel of the other [`Signal`]s.
+const SIGNALS: &str = "taskplace_signals";
 
 /// Connections per replica: the request handlers, the running jobs' recorders, and the listener's one.
 const MAX_CONNECTIONS: u32 = 16;
@@ -52,7 +62,10 @@ const HELD: &str = "id = $1 AND status = 'running' AND lease_owner = $2 AND atte
 
 pub struct PostgresStore {
     pool: PgPool,
-    notified: broadcast::Sender<Recorded>,
+    notified: broadcast::Sender<Signal>,
+    /// This store's mark on the signals it sends: its own come back to it, and are dropped, since the
+    /// job service woke its own waiters already.
+    origin: String,
 }
 
 fn unavailable(e: sqlx::Error) -> StoreError {
@@ -92,35 +105,83 @@ impl PostgresStore {
             .map_err(|e| StoreError::Unavailable(format!("migrations: {e}")))?;
         let (notified, _) = broadcast::channel(NOTIFY_BUFFER);
         let mut listener = PgListener::connect_with(&pool).await.map_err(unavailable)?;
-        listener.listen(CHANNEL).await.map_err(unavailable)?;
-        tokio::spawn(listen(listener, notified.clone()));
-        Ok(PostgresStore { pool, notified })
+        listener.listen_all([CHANNEL, SIGNALS]).await.map_err(unavailable)?;
+        let origin = uuid::Uuid::new_v4().simple().to_string()[..12].to_string();
+        tokio::spawn(listen(listener, notified.clone(), origin.clone()));
+        Ok(PostgresStore { pool, notified, origin })
     }
 }
 
-/// Forward NOTIFYs to the subscribers until the pool closes. `recv` reconnects (and LISTENs again) by
-/// itself after a lost connection; notifications sent meanwhile are lost, which the followers' polling
-/// covers.
-async fn listen(mut listener: PgListener, out: broadcast::Sender<Recorded>) {
+/// Forward NOTIFYs as signals until the pool closes. `recv` reconnects (and LISTENs again) by itself
+/// after a lost connection; notifications sent meanwhile are lost, which the waiters' polling covers.
+async fn listen(mut listener: PgListener, out: broadcast::Sender<Signal>, origin: String) {
     loop {
         match listener.recv().await {
             Ok(n) => {
-                if let Some((job, seq)) = n.payload().split_once(' ')
-                    && let Ok(seq) = seq.parse()
-                {
-                    let _ = out.send(Recorded {
-                        job_id: job.to_string(),
-                        seq,
-                    });
+                if let Some(signal) = parse_signal(n.channel(), n.payload(), &origin) {
+                    let _ = out.send(signal);
                 }
             }
             Err(sqlx::Error::PoolClosed) => return,
             Err(e) => {
-                tracing::warn!(error = %e, "listening for event notifications; retrying");
+                tracing::warn!(error = %e, "listening for notifications; retrying");
                 tokio::time::sleep(Duration::from_secs(1)).await;
             }
         }
     }
+}
+
+/// The signal a notification carries: `<job id> <seq>` on [`CHANNEL`], `<origin> <what> [<job id>]` on
+/// [`SIGNALS`]; `None` for one of this store's own, or one this version does not know (sent by a newer
+/// one).
+fn parse_signal(channel: &str, payload: &str, own: &str) -> Option<Signal> {
+    match channel {
+        CHANNEL => {
+            let (job_id, seq) = payload.split_once(' ')?;
+            Some(Signal::Recorded {
+                job_id: job_id.to_string(),
+                seq: seq.parse().ok()?,
+            })
+        }
+        SIGNALS => {
+            let mut words = payload.splitn(3, ' ');
+            let (origin, what) = (words.next()?, words.next()?);
+            let job_id = words.next().unwrap_or("").to_string();
+            if origin == own {
+                return None;
+            }
+            match what {
+                "queued" => Some(Signal::JobQueued),
+                "units" => Some(Signal::UnitsQueued),
+                "unit" => Some(Signal::UnitEnded { job_id }),
+                "cancel" => Some(Signal::CancelRequested { job_id }),
+                "ended" => Some(Signal::Ended { job_id }),
+                _ => None,
+            }
+        }
+        _ => None,
+    }
+}
+
+/// Send a signal to every replica when `tx` commits (`NOTIFY` of the same payload twice in one
+/// transaction is delivered once).
+async fn notify(
+    tx: &mut Transaction<'_, Postgres>,
+    origin: &str,
+    what: &str,
+    job_id: Option<&str>,
+) -> Result<(), StoreError> {
+    let payload = match job_id {
+        Some(id) => format!("{origin} {what} {id}"),
+        None => format!("{origin} {what}"),
+    };
+    sqlx::query("SELECT pg_notify($1, $2)")
+        .bind(SIGNALS)
+        .bind(payload)
+        .execute(&mut **tx)
+        .await
+        .map_err(unavailable)?;
+    Ok(())
 }
 
 async fn fetch_job(conn: &mut sqlx::PgConnection, id: &str, for_update: bool) -> Result<Option<JobRecord>, StoreError> {
@@ -143,6 +204,10 @@ async fn recorded(
     batch: &str,
     events: &[NewEvent],
 ) -> Result<Option<Vec<StoredEvent>>, StoreError> {
+    if events.is_empty() {
+        // Nothing to append, nor to have appended before: only the progress is written.
+        return Ok(Some(Vec::new()));
+    }
     let rows = sqlx::query(
         "SELECT job_id, seq, kind, data, created_at FROM events WHERE job_id = $1 AND batch = $2 ORDER BY seq",
     )
@@ -167,34 +232,28 @@ async fn append(
     if events.is_empty() {
         return Ok(Vec::new());
     }
-    let last: i64 = sqlx::query_scalar("SELECT COALESCE(MAX(seq), 0)::int8 FROM events WHERE job_id = $1")
-        .bind(job_id)
-        .fetch_one(&mut **tx)
-        .await
-        .map_err(unavailable)?;
     let now = now_rfc3339();
     let kinds: Vec<&str> = events.iter().map(|e| e.kind.as_str()).collect();
     let data: Vec<String> = events.iter().map(|e| e.data.to_string()).collect();
-    sqlx::query(
-        "INSERT INTO events (job_id, seq, kind, data, created_at, batch) \
-         SELECT $1, $2 + t.n, t.kind, t.data, $5, $6 FROM UNNEST($3::text[], $4::text[]) WITH ORDINALITY AS t(kind, data, n)",
+    // One statement: number after the last event, insert, and notify with the last number (a
+    // data-modifying WITH runs to completion whether or not the outer query reads it).
+    let last: i64 = sqlx::query_scalar(
+        "WITH last AS (SELECT COALESCE(MAX(seq), 0)::int8 AS m FROM events WHERE job_id = $1), \
+         ins AS (INSERT INTO events (job_id, seq, kind, data, created_at, batch) \
+           SELECT $1, last.m + t.n, t.kind, t.data, $4, $5 \
+           FROM last, UNNEST($2::text[], $3::text[]) WITH ORDINALITY AS t(kind, data, n)) \
+         SELECT m FROM last, LATERAL (SELECT pg_notify($6, $1 || ' ' || (m + $7)::text)) AS n",
     )
     .bind(job_id)
-    .bind(last)
     .bind(&kinds)
     .bind(&data)
     .bind(&now)
     .bind(batch)
-    .execute(&mut **tx)
+    .bind(CHANNEL)
+    .bind(events.len() as i64)
+    .fetch_one(&mut **tx)
     .await
     .map_err(unavailable)?;
-    let through = last as u64 + events.len() as u64;
-    sqlx::query("SELECT pg_notify($1, $2)")
-        .bind(CHANNEL)
-        .bind(format!("{job_id} {through}"))
-        .execute(&mut **tx)
-        .await
-        .map_err(unavailable)?;
     Ok(events
         .iter()
         .enumerate()
@@ -251,6 +310,7 @@ async fn holds_unit(tx: &mut Transaction<'_, Postgres>, lease: &Lease, k_index: 
 /// End a job whose row `tx` has locked, with its terminal status event.
 async fn end_job(
     tx: &mut Transaction<'_, Postgres>,
+    origin: &str,
     job_id: &str,
     outcome: &Outcome,
 ) -> Result<StoredEvent, StoreError> {
@@ -268,6 +328,7 @@ async fn end_job(
     .execute(&mut **tx)
     .await
     .map_err(unavailable)?;
+    notify(tx, origin, "ended", Some(job_id)).await?;
     let ev = append(tx, job_id, None, &[NewEvent::status(&end.change)]).await?;
     Ok(ev.into_iter().next().expect("one event"))
 }
@@ -275,6 +336,7 @@ async fn end_job(
 /// Put a job whose row `tx` has locked back in the queue, with its status event.
 async fn requeue_job(
     tx: &mut Transaction<'_, Postgres>,
+    origin: &str,
     job_id: &str,
     change: &StatusChange,
 ) -> Result<StoredEvent, StoreError> {
@@ -286,6 +348,7 @@ async fn requeue_job(
     .execute(&mut **tx)
     .await
     .map_err(unavailable)?;
+    notify(tx, origin, "queued", None).await?;
     let ev = append(tx, job_id, None, &[NewEvent::status(change)]).await?;
     Ok(ev.into_iter().next().expect("one event"))
 }
@@ -295,13 +358,46 @@ fn millis(ttl: Duration) -> f64 {
 }
 
 impl PostgresStore {
+    /// A transaction whose commit does not wait for the WAL to reach the disk (`synchronous_commit =
+    /// off`), for the writes that a crash of the database may lose without losing anything accepted:
+    /// claims and k values (lost, they run again, deterministically), progress and events (a later
+    /// attempt records them again). The WAL keeps the order of commits, so such a loss is only of the
+    /// last ones (the server flushes within `wal_writer_delay`, 200 ms by default), and a later
+    /// synchronous commit — a submission, a job's end, a cancellation — makes every earlier one durable.
+    async fn begin_relaxed(&self) -> Result<Transaction<'static, Postgres>, StoreError> {
+        self.pool
+            .begin_with("BEGIN; SET LOCAL synchronous_commit = off")
+            .await
+            .map_err(unavailable)
+    }
+
+    /// The job the owner submitted with this job's idempotency key, if it has one and there is one.
+    async fn keyed_job(
+        &self,
+        tx: &mut Transaction<'_, Postgres>,
+        job: &NewJob,
+    ) -> Result<Option<JobRecord>, StoreError> {
+        let Some(key) = &job.idempotency_key else {
+            return Ok(None);
+        };
+        let sql = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE owner = $1 AND idempotency_key = $2");
+        sqlx::query(sqlx::AssertSqlSafe(sql))
+            .bind(&job.owner)
+            .bind(key)
+            .fetch_optional(&mut **tx)
+            .await
+            .map_err(unavailable)?
+            .map(|r| rows::job(&r))
+            .transpose()
+    }
+
     /// The k values whose lease expired: each in a transaction of its own that locks its job's row
     /// first (the order every writer of the job's log locks in), then the k's, skipping a k that another
     /// replica is reaping or that was renewed meanwhile.
     async fn reap_expired_units(&self, max_attempts: u32) -> Result<Vec<StoredEvent>, StoreError> {
         let expired: Vec<(String, i64)> = sqlx::query_as(
-            "SELECT job_id, k_index FROM job_units WHERE status = 'running' AND lease_expires_at < now() \
-             ORDER BY job_id, k_index",
+            "SELECT job_id, k_index FROM job_units WHERE status = 'running' \
+             AND (lease_expires_at IS NULL OR lease_expires_at < now()) ORDER BY job_id, k_index",
         )
         .fetch_all(&self.pool)
         .await
@@ -317,7 +413,8 @@ impl PostgresStore {
                     .map_err(unavailable)?;
             let unit: Option<(i64, Option<String>)> = sqlx::query_as(
                 "SELECT attempts, lease_owner FROM job_units WHERE job_id = $1 AND k_index = $2 \
-                 AND status = 'running' AND lease_expires_at < now() FOR UPDATE SKIP LOCKED",
+                 AND status = 'running' AND (lease_expires_at IS NULL OR lease_expires_at < now()) \
+                 FOR UPDATE SKIP LOCKED",
             )
             .bind(&job_id)
             .bind(k)
@@ -336,12 +433,13 @@ impl PostgresStore {
             .execute(&mut *tx)
             .await
             .map_err(unavailable)?;
+            notify(&mut tx, &self.origin, "units", None).await?;
             let open = status == "queued" || status == "running";
             if open
                 && !cancel
                 && let Some(end) = super::expired_unit(k as u32, attempts as u32, max_attempts, owner.as_deref())
             {
-                out.push(end_job(&mut tx, &job_id, &end).await?);
+                out.push(end_job(&mut tx, &self.origin, &job_id, &end).await?);
             }
             tx.commit().await.map_err(unavailable)?;
         }
@@ -358,24 +456,18 @@ impl Store for PostgresStore {
 
     async fn insert_job(&self, job: &NewJob, caps: QueueCaps) -> Result<Inserted, StoreError> {
         let mut tx = self.pool.begin().await.map_err(unavailable)?;
-        // One insert at a time across every replica, until this transaction ends: the checks below and
-        // the insert are then atomic, whatever the isolation level.
-        sqlx::query("SELECT pg_advisory_xact_lock($1)")
-            .bind(INSERT_LOCK)
-            .execute(&mut *tx)
-            .await
-            .map_err(unavailable)?;
-        if let Some(key) = &job.idempotency_key {
-            let sql = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE owner = $1 AND idempotency_key = $2");
-            let existing = sqlx::query(sqlx::AssertSqlSafe(sql))
+        if let Some(existing) = self.keyed_job(&mut tx, job).await? {
+            return Ok(Inserted::Existing(existing));
+        }
+        if caps.per_owner != u64::MAX {
+            // This owner's inserts one at a time until this transaction ends, so that its count below
+            // and the insert are atomic; other owners' inserts do not wait.
+            sqlx::query("SELECT pg_advisory_xact_lock($1, hashtext($2))")
+                .bind(OWNER_LOCK_CLASS)
                 .bind(&job.owner)
-                .bind(key)
-                .fetch_optional(&mut *tx)
+                .execute(&mut *tx)
                 .await
                 .map_err(unavailable)?;
-            if let Some(row) = existing {
-                return Ok(Inserted::Existing(rows::job(&row)?));
-            }
         }
         let (total, mine): (i64, i64) =
             sqlx::query_as("SELECT COUNT(*), COUNT(*) FILTER (WHERE owner = $1) FROM jobs WHERE status = 'queued'")
@@ -389,9 +481,13 @@ impl Store for PostgresStore {
         if mine as u64 >= caps.per_owner {
             return Ok(Inserted::OwnerQueueFull);
         }
+        // A concurrent insert of the same idempotency key: the unique index makes this one wait for it,
+        // then insert nothing; its job is the answer.
         let sql = format!(
             "INSERT INTO jobs (id, status, spec, created_at, progress, owner, idempotency_key, schema_version) \
-             VALUES ($1, 'queued', $2, $3, $4, $5, $6, $7) RETURNING {JOB_COLUMNS}"
+             VALUES ($1, 'queued', $2, $3, $4, $5, $6, $7) \
+             ON CONFLICT (owner, idempotency_key) WHERE idempotency_key IS NOT NULL DO NOTHING \
+             RETURNING {JOB_COLUMNS}"
         );
         let row = sqlx::query(sqlx::AssertSqlSafe(sql))
             .bind(&job.id)
@@ -401,9 +497,17 @@ impl Store for PostgresStore {
             .bind(&job.owner)
             .bind(&job.idempotency_key)
             .bind(SCHEMA_VERSION)
-            .fetch_one(&mut *tx)
+            .fetch_optional(&mut *tx)
             .await
             .map_err(unavailable)?;
+        let Some(row) = row else {
+            tx.rollback().await.map_err(unavailable)?;
+            let mut tx = self.pool.begin().await.map_err(unavailable)?;
+            return match self.keyed_job(&mut tx, job).await? {
+                Some(existing) => Ok(Inserted::Existing(existing)),
+                None => Err(corrupt("job", "an idempotency key conflicted with no job")),
+            };
+        };
         let rec = rows::job(&row)?;
         let ev = append(
             &mut tx,
@@ -412,6 +516,7 @@ impl Store for PostgresStore {
             &[NewEvent::status(&StatusChange::new(JobStatus::Queued))],
         )
         .await?;
+        notify(&mut tx, &self.origin, "queued", None).await?;
         tx.commit().await.map_err(unavailable)?;
         Ok(Inserted::New(rec, ev.into_iter().next().expect("one event")))
     }
@@ -438,7 +543,7 @@ impl Store for PostgresStore {
     }
 
     async fn claim_next(&self, replica: &str, ttl: Duration) -> Result<Option<Claimed>, StoreError> {
-        let mut tx = self.pool.begin().await.map_err(unavailable)?;
+        let mut tx = self.begin_relaxed().await?;
         let sql = format!(
             "UPDATE jobs SET status = 'running', started_at = $1, attempts = attempts + 1, lease_owner = $2, \
              lease_expires_at = now() + $3 * interval '1 millisecond' \
@@ -508,7 +613,7 @@ impl Store for PostgresStore {
         events: &[NewEvent],
         progress: &JobProgress,
     ) -> Result<Option<Vec<StoredEvent>>, StoreError> {
-        let mut tx = self.pool.begin().await.map_err(unavailable)?;
+        let mut tx = self.begin_relaxed().await?;
         if let Some(k) = lease.unit {
             if !holds_unit(&mut tx, lease, k).await? {
                 return Ok(None);
@@ -546,15 +651,21 @@ impl Store for PostgresStore {
         if lease.unit.is_some() || !holds(&mut tx, lease).await? {
             return Ok(None);
         }
-        let ev = end_job(&mut tx, &lease.job_id, outcome).await?;
+        let ev = end_job(&mut tx, &self.origin, &lease.job_id, outcome).await?;
         tx.commit().await.map_err(unavailable)?;
         Ok(Some(ev))
     }
 
-    async fn open_units(&self, lease: &Lease, k_total: u32) -> Result<bool, StoreError> {
-        let mut tx = self.pool.begin().await.map_err(unavailable)?;
+    async fn open_units(
+        &self,
+        lease: &Lease,
+        k_total: u32,
+        claim: u32,
+        ttl: Duration,
+    ) -> Result<Option<Opened>, StoreError> {
+        let mut tx = self.begin_relaxed().await?;
         if lease.unit.is_some() || !holds(&mut tx, lease).await? {
-            return Ok(false);
+            return Ok(None);
         }
         sqlx::query(
             "INSERT INTO job_units (job_id, k_index, status, schema_version) \
@@ -566,12 +677,36 @@ impl Store for PostgresStore {
         .execute(&mut *tx)
         .await
         .map_err(unavailable)?;
+        let mut claimed: Vec<(i64, i64)> = sqlx::query_as(
+            "UPDATE job_units SET status = 'running', attempts = attempts + 1, lease_owner = $2, \
+             lease_expires_at = now() + $4 * interval '1 millisecond' \
+             WHERE job_id = $1 AND k_index IN (SELECT k_index FROM job_units WHERE job_id = $1 AND status = 'queued' \
+               ORDER BY k_index LIMIT $3 FOR UPDATE SKIP LOCKED) \
+             RETURNING k_index, attempts",
+        )
+        .bind(&lease.job_id)
+        .bind(&lease.replica)
+        .bind(claim as i64)
+        .bind(millis(ttl))
+        .fetch_all(&mut *tx)
+        .await
+        .map_err(unavailable)?;
+        claimed.sort();
+        let unclaimed: bool =
+            sqlx::query_scalar("SELECT EXISTS (SELECT 1 FROM job_units WHERE job_id = $1 AND status = 'queued')")
+                .bind(&lease.job_id)
+                .fetch_one(&mut *tx)
+                .await
+                .map_err(unavailable)?;
+        if unclaimed {
+            notify(&mut tx, &self.origin, "units", None).await?;
+        }
         tx.commit().await.map_err(unavailable)?;
-        Ok(true)
+        Ok(Some(super::opened(lease, claimed, unclaimed)))
     }
 
     async fn claim_unit(&self, replica: &str, ttl: Duration, per_job: u32) -> Result<Option<ClaimedUnit>, StoreError> {
-        let mut tx = self.pool.begin().await.map_err(unavailable)?;
+        let mut tx = self.begin_relaxed().await?;
         // SKIP LOCKED: a k another replica is claiming (or whose holder is writing) is left to it.
         let row: Option<(String, i64, i64)> = sqlx::query_as(
             "UPDATE job_units SET status = 'running', attempts = attempts + 1, lease_owner = $1, \
@@ -609,7 +744,7 @@ impl Store for PostgresStore {
         let Some(k) = lease.unit else {
             return Ok(false);
         };
-        let mut tx = self.pool.begin().await.map_err(unavailable)?;
+        let mut tx = self.begin_relaxed().await?;
         if !holds_unit(&mut tx, lease, k).await? {
             return Ok(false);
         }
@@ -626,6 +761,7 @@ impl Store for PostgresStore {
         .execute(&mut *tx)
         .await
         .map_err(unavailable)?;
+        notify(&mut tx, &self.origin, "unit", Some(&lease.job_id)).await?;
         tx.commit().await.map_err(unavailable)?;
         Ok(true)
     }
@@ -634,6 +770,7 @@ impl Store for PostgresStore {
         let Some(k) = lease.unit else {
             return Ok(false);
         };
+        let mut tx = self.begin_relaxed().await?;
         let n = sqlx::query(
             "UPDATE job_units SET status = 'queued', lease_owner = NULL, lease_expires_at = NULL WHERE job_id = $1 \
              AND k_index = $2 AND status = 'running' AND lease_owner = $3 AND attempts = $4",
@@ -642,10 +779,14 @@ impl Store for PostgresStore {
         .bind(k as i64)
         .bind(&lease.replica)
         .bind(lease.attempt as i64)
-        .execute(&self.pool)
+        .execute(&mut *tx)
         .await
         .map_err(unavailable)?
         .rows_affected();
+        if n == 1 {
+            notify(&mut tx, &self.origin, "units", None).await?;
+        }
+        tx.commit().await.map_err(unavailable)?;
         Ok(n == 1)
     }
 
@@ -676,6 +817,8 @@ impl Store for PostgresStore {
                 .execute(&mut *tx)
                 .await
                 .map_err(unavailable)?;
+                // A job queued again (its holder died) may have k values running elsewhere: they stop.
+                notify(&mut tx, &self.origin, "ended", Some(job_id)).await?;
                 let change = StatusChange::new(JobStatus::Cancelled).with_reason("cancelled before it started");
                 let ev = append(&mut tx, job_id, None, &[NewEvent::status(&change)]).await?;
                 let rec = fetch_job(&mut tx, job_id, false)
@@ -689,6 +832,7 @@ impl Store for PostgresStore {
                     .execute(&mut *tx)
                     .await
                     .map_err(unavailable)?;
+                notify(&mut tx, &self.origin, "cancel", Some(job_id)).await?;
                 let rec = fetch_job(&mut tx, job_id, false)
                     .await?
                     .ok_or_else(|| corrupt("job", "vanished"))?;
@@ -700,13 +844,13 @@ impl Store for PostgresStore {
         Ok(out)
     }
 
-    async fn cancel_requested(&self, job_id: &str) -> Result<bool, StoreError> {
-        let v: Option<bool> = sqlx::query_scalar("SELECT cancel_requested FROM jobs WHERE id = $1")
+    async fn run_state(&self, job_id: &str) -> Result<Option<RunState>, StoreError> {
+        let row: Option<(String, bool)> = sqlx::query_as("SELECT status, cancel_requested FROM jobs WHERE id = $1")
             .bind(job_id)
             .fetch_optional(&self.pool)
             .await
             .map_err(unavailable)?;
-        Ok(v.unwrap_or(false))
+        row.map(|(status, cancel)| rows::run_state(&status, cancel)).transpose()
     }
 
     async fn requeue(&self, lease: &Lease, change: &StatusChange) -> Result<Option<StoredEvent>, StoreError> {
@@ -714,7 +858,7 @@ impl Store for PostgresStore {
         if lease.unit.is_some() || !holds(&mut tx, lease).await? {
             return Ok(None);
         }
-        let ev = requeue_job(&mut tx, &lease.job_id, change).await?;
+        let ev = requeue_job(&mut tx, &self.origin, &lease.job_id, change).await?;
         tx.commit().await.map_err(unavailable)?;
         Ok(Some(ev))
     }
@@ -733,8 +877,8 @@ impl Store for PostgresStore {
         for (id, attempts, cancel, owner) in expired {
             out.push(
                 match expired_lease(attempts as u32, cancel, max_attempts, owner.as_deref()) {
-                    Expired::Requeue(change) => requeue_job(&mut tx, &id, &change).await?,
-                    Expired::End(outcome) => end_job(&mut tx, &id, &outcome).await?,
+                    Expired::Requeue(change) => requeue_job(&mut tx, &self.origin, &id, &change).await?,
+                    Expired::End(outcome) => end_job(&mut tx, &self.origin, &id, &outcome).await?,
                 },
             );
         }
@@ -765,7 +909,7 @@ impl Store for PostgresStore {
         rows::counts(rows)
     }
 
-    fn notifications(&self) -> Option<broadcast::Receiver<Recorded>> {
+    fn signals(&self) -> Option<broadcast::Receiver<Signal>> {
         Some(self.notified.subscribe())
     }
 

@@ -3,7 +3,7 @@
 
 use sqlx::{ColumnIndex, Decode, Row, Type};
 
-use super::StoreError;
+use super::{RunState, StoreError};
 use crate::jobs::model::{EventKind, JobFailure, JobRecord, JobStatus, StatusCounts, StoredEvent};
 
 fn unavailable(e: sqlx::Error) -> StoreError {
@@ -81,6 +81,14 @@ pub(crate) fn event<'r, R: Decodes<'r>>(row: &'r R) -> Result<StoredEvent, Store
         kind: EventKind::parse(&kind).ok_or_else(|| corrupt("event kind", &kind))?,
         data: json("event data", &row.text("data")?)?,
         created_at: row.text("created_at")?,
+    })
+}
+
+/// A run state from its `status` and `cancel_requested` columns.
+pub(crate) fn run_state(status: &str, cancel_requested: bool) -> Result<RunState, StoreError> {
+    Ok(RunState {
+        status: JobStatus::parse(status).ok_or_else(|| corrupt("status", status))?,
+        cancel_requested,
     })
 }
 

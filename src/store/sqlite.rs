@@ -18,8 +18,8 @@ use sqlx::{Sqlite, Transaction};
 
 use super::rows::{self, corrupt};
 use super::{
-    CancelOutcome, Claimed, ClaimedUnit, EndColumns, Expired, Inserted, JobFilter, Lease, NewJob, QueueCaps, Store,
-    StoreError, StoreOptions, UnitOutcome, expired_lease,
+    CancelOutcome, Claimed, ClaimedUnit, EndColumns, Expired, Inserted, JobFilter, Lease, NewJob, Opened, QueueCaps,
+    RunState, Store, StoreError, StoreOptions, UnitOutcome, expired_lease,
 };
 use crate::jobs::model::{
     JobProgress, JobRecord, JobStatus, NewEvent, Outcome, SCHEMA_VERSION, StatusChange, StatusCounts, StoredEvent,
@@ -213,6 +213,10 @@ async fn recorded(
     batch: &str,
     events: &[NewEvent],
 ) -> Result<Option<Vec<StoredEvent>>, StoreError> {
+    if events.is_empty() {
+        // Nothing to append, nor to have appended before: only the progress is written.
+        return Ok(Some(Vec::new()));
+    }
     let rows = sqlx::query(
         "SELECT job_id, seq, kind, data, created_at FROM events WHERE job_id = ? AND batch = ? ORDER BY seq",
     )
@@ -541,10 +545,16 @@ impl Store for SqliteStore {
         Ok(Some(ev))
     }
 
-    async fn open_units(&self, lease: &Lease, k_total: u32) -> Result<bool, StoreError> {
+    async fn open_units(
+        &self,
+        lease: &Lease,
+        k_total: u32,
+        claim: u32,
+        ttl: Duration,
+    ) -> Result<Option<Opened>, StoreError> {
         let mut tx = self.write().await?;
         if lease.unit.is_some() || !holds(&mut tx, lease).await? {
-            return Ok(false);
+            return Ok(None);
         }
         sqlx::query(
             "WITH RECURSIVE k(i) AS (SELECT 0 WHERE ?2 > 0 UNION ALL SELECT i + 1 FROM k WHERE i + 1 < ?2) \
@@ -557,8 +567,28 @@ impl Store for SqliteStore {
         .execute(&mut *tx)
         .await
         .map_err(unavailable)?;
+        let mut claimed: Vec<(i64, i64)> = sqlx::query_as(
+            "UPDATE job_units SET status = 'running', attempts = attempts + 1, lease_owner = ?2, lease_expires_at = ?4 \
+             WHERE job_id = ?1 AND k_index IN (SELECT k_index FROM job_units WHERE job_id = ?1 AND status = 'queued' \
+               ORDER BY k_index LIMIT ?3) \
+             RETURNING k_index, attempts",
+        )
+        .bind(&lease.job_id)
+        .bind(&lease.replica)
+        .bind(claim as i64)
+        .bind(now_ms() + ttl.as_millis() as i64)
+        .fetch_all(&mut *tx)
+        .await
+        .map_err(unavailable)?;
+        claimed.sort();
+        let unclaimed: bool =
+            sqlx::query_scalar("SELECT EXISTS (SELECT 1 FROM job_units WHERE job_id = ? AND status = 'queued')")
+                .bind(&lease.job_id)
+                .fetch_one(&mut *tx)
+                .await
+                .map_err(unavailable)?;
         tx.commit().await.map_err(unavailable)?;
-        Ok(true)
+        Ok(Some(super::opened(lease, claimed, unclaimed)))
     }
 
     async fn claim_unit(&self, replica: &str, ttl: Duration, per_job: u32) -> Result<Option<ClaimedUnit>, StoreError> {
@@ -687,13 +717,14 @@ impl Store for SqliteStore {
         Ok(out)
     }
 
-    async fn cancel_requested(&self, job_id: &str) -> Result<bool, StoreError> {
-        let v: Option<i64> = sqlx::query_scalar("SELECT cancel_requested FROM jobs WHERE id = ?")
+    async fn run_state(&self, job_id: &str) -> Result<Option<RunState>, StoreError> {
+        let row: Option<(String, i64)> = sqlx::query_as("SELECT status, cancel_requested FROM jobs WHERE id = ?")
             .bind(job_id)
             .fetch_optional(&self.reader().await?)
             .await
             .map_err(unavailable)?;
-        Ok(v.unwrap_or(0) != 0)
+        row.map(|(status, cancel)| rows::run_state(&status, cancel != 0))
+            .transpose()
     }
 
     async fn requeue(&self, lease: &Lease, change: &StatusChange) -> Result<Option<StoredEvent>, StoreError> {
