@@ -129,6 +129,11 @@ struct ServeArgs {
     /// `timeout` and keeps its best-so-far.
     #[arg(long, env = "TASKPLACE_JOB_TIMEOUT", default_value = "1h")]
     job_timeout: String,
+    /// How long the events and k values of an ended job are kept (`30d`, `12h`; `off` to keep them for
+    /// ever); the job's record and result are kept regardless, and its event stream then replays only its
+    /// status.
+    #[arg(long, env = "TASKPLACE_RETENTION", default_value = "30d")]
+    retention: String,
     /// Most queued jobs of one API key (default: the queue capacity).
     #[arg(long, env = "TASKPLACE_MAX_QUEUED_PER_KEY")]
     max_queued_per_key: Option<u64>,
@@ -185,6 +190,15 @@ fn serve(args: ServeArgs) -> Result<()> {
     anyhow::ensure!(args.max_attempts > 0, "--max-attempts must be at least 1");
     jobs.max_attempts = args.max_attempts;
     jobs.replica_id = taskplace::jobs::replica_id(args.replica_id.as_deref());
+    jobs.retention = match args.retention.as_str() {
+        "off" | "none" => None,
+        t => {
+            let age =
+                humantime::parse_duration(t).with_context(|| format!("--retention `{t}` (e.g. 30d, 12h, off)"))?;
+            anyhow::ensure!(!age.is_zero(), "--retention must be longer than 0 (or `off`)");
+            Some(age)
+        }
+    };
     jobs.limits = Limits {
         max_points: args.max_points,
         max_samples: args.max_samples,

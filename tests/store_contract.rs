@@ -98,6 +98,7 @@ contract!(
     a_retried_batch_is_recorded_once,
     k_values_are_claimed_leased_and_ended_like_jobs,
     the_holder_claims_its_share_as_it_opens_the_k_values,
+    pruning_deletes_the_events_and_k_values_of_jobs_ended_before_a_time,
     expired_k_values_are_requeued_then_abandon_their_job,
 );
 
@@ -602,6 +603,69 @@ async fn a_retried_batch_is_recorded_once(b: &Backend) {
 
 async fn claim_k(store: &dyn Store, replica: &str, ttl: Duration, per_job: u32) -> Option<Lease> {
     store.claim_unit(replica, ttl, per_job).await.unwrap().map(|c| c.lease)
+}
+
+/// Pruning deletes the events and k values of the jobs that ended before the cutoff, oldest first and at
+/// most `limit` at a time, and keeps their records and results; running and queued jobs keep everything.
+async fn pruning_deletes_the_events_and_k_values_of_jobs_ended_before_a_time(b: &Backend) {
+    let s = &*b.store;
+    insert(s, "done").await;
+    let job = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
+    let opened = s.open_units(&job, 2, 2, TTL).await.unwrap().unwrap();
+    for k in &opened.claimed {
+        s.append_events(k, &format!("b{:?}", k.unit), &[iteration(0)], &progress(0))
+            .await
+            .unwrap()
+            .unwrap();
+        assert!(
+            s.finish_unit(k, &UnitOutcome::Done(json!({"k": k.unit})))
+                .await
+                .unwrap()
+        );
+    }
+    let result = json!({"best": {"f4": 0.25}});
+    s.finish(&job, &Outcome::Succeeded(result.clone()))
+        .await
+        .unwrap()
+        .unwrap();
+    // Ended a few milliseconds later (the stores keep milliseconds).
+    tokio::time::sleep(Duration::from_millis(5)).await;
+    insert(s, "cancelled").await;
+    s.cancel("cancelled").await.unwrap();
+    insert(s, "running").await;
+    let running = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
+    assert!(s.open_units(&running, 1, 0, TTL).await.unwrap().is_some());
+    insert(s, "queued").await;
+
+    let earlier = humantime::format_rfc3339_millis(std::time::SystemTime::now() - Duration::from_secs(3600));
+    assert_eq!(
+        s.prune(&earlier.to_string(), 10).await.unwrap(),
+        0,
+        "nothing ended an hour ago"
+    );
+    let later = humantime::format_rfc3339_millis(std::time::SystemTime::now() + Duration::from_secs(1)).to_string();
+    assert_eq!(s.prune(&later, 1).await.unwrap(), 1, "at most `limit`");
+    assert!(all_events(s, "done").await.is_empty(), "the oldest end first");
+    assert_eq!(all_events(s, "cancelled").await.len(), 2);
+    assert_eq!(s.prune(&later, 10).await.unwrap(), 1);
+    assert_eq!(s.prune(&later, 10).await.unwrap(), 0, "a job is pruned once");
+
+    for id in ["done", "cancelled"] {
+        assert!(all_events(s, id).await.is_empty());
+        assert!(s.unit_outcomes(id).await.unwrap().is_empty());
+    }
+    let done = s.get_job("done").await.unwrap().unwrap();
+    assert_eq!((done.status, done.result), (JobStatus::Succeeded, Some(result)));
+    assert_eq!(
+        s.get_job("cancelled").await.unwrap().unwrap().status,
+        JobStatus::Cancelled
+    );
+    assert_eq!(
+        statuses(&all_events(s, "running").await),
+        [JobStatus::Queued, JobStatus::Running]
+    );
+    assert_eq!(s.unit_outcomes("running").await.unwrap(), [None]);
+    assert_eq!(statuses(&all_events(s, "queued").await), [JobStatus::Queued]);
 }
 
 /// Opening claims the first `claim` queued k values for the holder's replica, leased like any claim; the

@@ -29,6 +29,7 @@ pub mod limits;
 pub mod metrics;
 pub mod model;
 mod record;
+mod retention;
 mod run;
 pub mod scheduler;
 mod units;
@@ -76,6 +77,9 @@ pub struct JobsConfig {
     pub lease_ttl: Duration,
     /// Runs a job may start before a lapsed lease ends it `abandoned` instead of queueing it again.
     pub max_attempts: u32,
+    /// How long the events and k values of an ended job are kept (`--retention`; `None`: for ever). The
+    /// job's record and result are kept regardless.
+    pub retention: Option<Duration>,
 }
 
 /// A replica id unique to this process: `NAME-` (or none) followed by a random suffix, so that two
@@ -106,6 +110,7 @@ impl Default for JobsConfig {
             replica_id: replica_id(None),
             lease_ttl: DEFAULT_LEASE_TTL,
             max_attempts: 3,
+            retention: Some(retention::DEFAULT_RETENTION),
         }
     }
 }
@@ -267,6 +272,9 @@ impl JobService {
             // false) touches no running job. The first reap also recovers the jobs a previous process
             // left running, once their lease has expired.
             svc.inner.tasks.spawn(lease::reap(svc.inner.clone()));
+            if let Some(age) = svc.inner.config.retention {
+                svc.inner.tasks.spawn(retention::prune(svc.inner.clone(), age));
+            }
             let d = svc.inner.clone();
             svc.inner.tasks.spawn(run::dispatch(d));
         }
@@ -506,12 +514,13 @@ impl Inner {
 async fn follow(inner: Arc<Inner>, id: String, mut after: u64, out: mpsc::Sender<Result<StoredEvent, ServiceError>>) {
     const PAGE: u32 = 500;
     let mut rx = inner.hub.subscribe(&id);
+    let mut recorded_any = false;
     'outer: loop {
         // A finished job records nothing more (its status and terminal event are recorded in one
         // transaction): once the recorded events are sent, the stream ends, also for a subscriber that
         // resumes after the terminal event, which would otherwise wait forever.
         let finished = match inner.store.get_job(&id).await {
-            Ok(job) => job.is_some_and(|j| j.status.is_terminal()),
+            Ok(job) => job.filter(|j| j.status.is_terminal()),
             Err(e) => {
                 let _ = out.send(Err(e.into())).await;
                 break 'outer;
@@ -527,6 +536,7 @@ async fn follow(inner: Arc<Inner>, id: String, mut after: u64, out: mpsc::Sender
                 }
             };
             let n = batch.len();
+            recorded_any |= n > 0;
             for ev in batch {
                 after = ev.seq;
                 let terminal = ev.is_terminal();
@@ -538,7 +548,15 @@ async fn follow(inner: Arc<Inner>, id: String, mut after: u64, out: mpsc::Sender
                 break;
             }
         }
-        if finished {
+        if let Some(job) = finished {
+            // Every job records at least two events: none left means retention deleted them.
+            if !recorded_any {
+                for ev in retention::pruned_log(&job).into_iter().filter(|e| e.seq > after) {
+                    if !send(&inner, &out, ev).await {
+                        break;
+                    }
+                }
+            }
             break 'outer;
         }
         // Follow live events until something calls for the store again.

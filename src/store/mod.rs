@@ -291,6 +291,12 @@ pub trait Store: Send + Sync + 'static {
     /// `abandoned` ([`expired_unit`]); a k's requeueing has no event (the job's status is unchanged).
     async fn reap_expired(&self, max_attempts: u32) -> Result<Vec<StoredEvent>, StoreError>;
 
+    /// Delete the events and k values of at most `limit` jobs that ended (succeeded, failed or
+    /// cancelled) before `ended_before` (an RFC 3339 timestamp, as the store writes them), oldest first,
+    /// keeping each job's record, document and result. The number of jobs pruned; a job already pruned
+    /// is not counted again.
+    async fn prune(&self, ended_before: &str, limit: u32) -> Result<u64, StoreError>;
+
     /// Events of a job with sequence number greater than `after`, in order, at most `limit`.
     async fn events_after(&self, job_id: &str, after: u64, limit: u32) -> Result<Vec<StoredEvent>, StoreError>;
 

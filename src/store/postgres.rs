@@ -887,6 +887,37 @@ impl Store for PostgresStore {
         Ok(out)
     }
 
+    async fn prune(&self, ended_before: &str, limit: u32) -> Result<u64, StoreError> {
+        let mut tx = self.pool.begin().await.map_err(unavailable)?;
+        // SKIP LOCKED: a job another replica is pruning is left to it.
+        let ids: Vec<String> = sqlx::query_scalar(
+            "SELECT id FROM jobs WHERE pruned_at IS NULL AND finished_at IS NOT NULL AND finished_at < $1 \
+             AND status IN ('succeeded', 'failed', 'cancelled') ORDER BY finished_at LIMIT $2 FOR UPDATE SKIP LOCKED",
+        )
+        .bind(ended_before)
+        .bind(limit as i64)
+        .fetch_all(&mut *tx)
+        .await
+        .map_err(unavailable)?;
+        sqlx::query("UPDATE jobs SET pruned_at = $2 WHERE id = ANY($1)")
+            .bind(&ids)
+            .bind(now_rfc3339())
+            .execute(&mut *tx)
+            .await
+            .map_err(unavailable)?;
+        for table in ["events", "job_units"] {
+            sqlx::query(sqlx::AssertSqlSafe(format!(
+                "DELETE FROM {table} WHERE job_id = ANY($1)"
+            )))
+            .bind(&ids)
+            .execute(&mut *tx)
+            .await
+            .map_err(unavailable)?;
+        }
+        tx.commit().await.map_err(unavailable)?;
+        Ok(ids.len() as u64)
+    }
+
     async fn events_after(&self, job_id: &str, after: u64, limit: u32) -> Result<Vec<StoredEvent>, StoreError> {
         let rows = sqlx::query(
             "SELECT job_id, seq, kind, data, created_at FROM events WHERE job_id = $1 AND seq > $2 \

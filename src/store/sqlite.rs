@@ -791,6 +791,37 @@ impl Store for SqliteStore {
         Ok(out)
     }
 
+    async fn prune(&self, ended_before: &str, limit: u32) -> Result<u64, StoreError> {
+        let mut tx = self.write().await?;
+        let ids: Vec<String> = sqlx::query_scalar(
+            "SELECT id FROM jobs WHERE pruned_at IS NULL AND finished_at IS NOT NULL AND finished_at < ? \
+             AND status IN ('succeeded', 'failed', 'cancelled') ORDER BY finished_at LIMIT ?",
+        )
+        .bind(ended_before)
+        .bind(limit as i64)
+        .fetch_all(&mut *tx)
+        .await
+        .map_err(unavailable)?;
+        let now = now_rfc3339();
+        for id in &ids {
+            sqlx::query("UPDATE jobs SET pruned_at = ? WHERE id = ?")
+                .bind(&now)
+                .bind(id)
+                .execute(&mut *tx)
+                .await
+                .map_err(unavailable)?;
+            for table in ["events", "job_units"] {
+                sqlx::query(sqlx::AssertSqlSafe(format!("DELETE FROM {table} WHERE job_id = ?")))
+                    .bind(id)
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(unavailable)?;
+            }
+        }
+        tx.commit().await.map_err(unavailable)?;
+        Ok(ids.len() as u64)
+    }
+
     async fn events_after(&self, job_id: &str, after: u64, limit: u32) -> Result<Vec<StoredEvent>, StoreError> {
         let rows = sqlx::query(
             "SELECT job_id, seq, kind, data, created_at FROM events WHERE job_id = ? AND seq > ? ORDER BY seq LIMIT ?",

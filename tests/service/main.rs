@@ -21,6 +21,7 @@ mod replicas;
 mod rest;
 mod restart;
 mod resume_finished;
+mod retention;
 mod share_k;
 mod store_faults;
 mod subscriber;
