@@ -1,5 +1,8 @@
 //! Evaluation reports: what `taskplace evaluate` and `POST /v1/evaluate` return.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -146,12 +149,25 @@ impl std::ops::Deref for EvaluatedSample {
 /// Evaluate `placement` (default: the job's initial placement). When a placement other than the initial
 /// one is given, the initial one is evaluated too and reported as the reference.
 pub fn evaluate_report(spec: &JobSpec, placement: Option<Placement>) -> Result<EvaluateReport, SpecError> {
+    let never = Arc::new(AtomicBool::new(false));
+    Ok(evaluate_report_until(spec, placement, &never)?.expect("an evaluation never told to stop ends"))
+}
+
+/// [`evaluate_report`] for a caller that may stop waiting (a dropped request, a passed deadline): once
+/// `stop` is set, the evaluation stops at the path's next sample, or before the reference, `None`.
+pub fn evaluate_report_until(
+    spec: &JobSpec,
+    placement: Option<Placement>,
+    stop: &Arc<AtomicBool>,
+) -> Result<Option<EvaluateReport>, SpecError> {
     let problem = spec.problem()?;
     let (initial, _) = spec.search_box()?;
     let x = placement.unwrap_or(initial);
     check_placement("placement", &x)?;
     let mut ws = Workspace::new(&problem);
-    let (e, samples) = problem.evaluate_detailed(&x, &mut ws);
+    let Some((e, samples)) = problem.evaluate_detailed_until(&x, &mut ws, stop) else {
+        return Ok(None);
+    };
     let violations: Vec<Vec<Violation>> = samples.iter().map(|s| problem.sample_violations(s)).collect();
     let summary = summary(&violations, &problem.task.times);
     let samples = samples
@@ -159,6 +175,9 @@ pub fn evaluate_report(spec: &JobSpec, placement: Option<Placement>) -> Result<E
         .zip(violations)
         .map(|(detail, violations)| EvaluatedSample { detail, violations })
         .collect();
+    if stop.load(Ordering::Relaxed) {
+        return Ok(None);
+    }
     let reference = (x != initial).then(|| {
         let r = problem.evaluate(&initial, &mut ws);
         ReferenceReport {
@@ -168,7 +187,7 @@ pub fn evaluate_report(spec: &JobSpec, placement: Option<Placement>) -> Result<E
                 .then(|| e.f4(&super::objective::Reference { f1: r.f1, f2: r.f2 })),
         }
     });
-    Ok(EvaluateReport {
+    Ok(Some(EvaluateReport {
         values: PlacementValues::of(x, &e, &problem.limits),
         dynamics: problem.dynamics,
         manipulability: problem.manipulability,
@@ -176,7 +195,7 @@ pub fn evaluate_report(spec: &JobSpec, placement: Option<Placement>) -> Result<E
         reference,
         summary,
         samples,
-    })
+    }))
 }
 
 /// Reject non-finite design vectors, naming the field.

@@ -11,6 +11,7 @@ pub const SUBMITTED: &str = "taskplace_jobs_submitted_total";
 pub const REJECTED: &str = "taskplace_jobs_rejected_total";
 pub const FINISHED: &str = "taskplace_jobs_finished_total";
 pub const EVALUATIONS: &str = "taskplace_evaluations_total";
+pub const EVALUATIONS_ABANDONED: &str = "taskplace_evaluations_abandoned_total";
 pub const DURATION: &str = "taskplace_job_duration_seconds";
 pub const JOBS: &str = "taskplace_jobs";
 pub const QUEUE_DEPTH: &str = "taskplace_queue_depth";
@@ -47,6 +48,10 @@ fn describe() {
     metrics::describe_counter!(REJECTED, "Jobs refused, by reason");
     metrics::describe_counter!(FINISHED, "Jobs that reached a terminal state, by status");
     metrics::describe_counter!(EVALUATIONS, "Objective evaluations of finished k values");
+    metrics::describe_counter!(
+        EVALUATIONS_ABANDONED,
+        "Evaluations (POST /v1/evaluate, Evaluate) stopped before their end because their caller had gone"
+    );
     metrics::describe_histogram!(DURATION, metrics::Unit::Seconds, "Run time of finished jobs, by status");
     metrics::describe_gauge!(JOBS, "Jobs in the store, by status");
     metrics::describe_gauge!(QUEUE_DEPTH, "Queued jobs");

@@ -43,7 +43,7 @@ use tokio_stream::wrappers::ReceiverStream;
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 
-use crate::domain::report::{EvaluateReport, check_placement, evaluate_report};
+use crate::domain::report::{EvaluateReport, check_placement, evaluate_report_until};
 use crate::domain::spec::JobSpec;
 use crate::domain::task::Placement;
 use crate::error::ServiceError;
@@ -449,9 +449,11 @@ impl JobService {
         }
         self.inner
             .evaluate_lane
-            .run(move || evaluate_report(&spec, placement))
+            .run(move |stop| evaluate_report_until(&spec, placement, stop))
             .await?
-            .map_err(ServiceError::Invalid)
+            .map_err(ServiceError::Invalid)?
+            // Stopped only once this call's future is dropped, so never seen here.
+            .ok_or_else(|| ServiceError::Internal("an evaluation stopped while its caller waited".into()))
     }
 
     /// Import a URDF document (`urdf`) as a robot, on the interactive lane of `evaluate` (parsing a large
@@ -463,7 +465,7 @@ impl JobService {
     ) -> Result<crate::domain::robot::import::Imported, ServiceError> {
         self.inner
             .evaluate_lane
-            .run(move || crate::domain::robot::import::import(&urdf, &opts))
+            .run(move |_| crate::domain::robot::import::import(&urdf, &opts))
             .await?
             .map_err(ServiceError::from)
     }

@@ -327,8 +327,14 @@ impl EvaluateLane {
         })
     }
 
-    /// Run `f` on the lane, or refuse at once with [`ServiceError::Busy`] when `max_evaluates` run.
-    pub async fn run<T: Send + 'static>(&self, f: impl FnOnce() -> T + Send + 'static) -> Result<T, ServiceError> {
+    /// Run `f` on the lane, or refuse at once with [`ServiceError::Busy`] when `max_evaluates` run. `f`
+    /// gets a flag that is set when the caller stops waiting (this future is dropped: a REST client that
+    /// went away, a passed gRPC deadline); its place on the lane is free at that moment, and `f` should
+    /// stop soon after (an evaluation checks the flag at every sample).
+    pub async fn run<T: Send + 'static>(
+        &self,
+        f: impl FnOnce(&Arc<AtomicBool>) -> T + Send + 'static,
+    ) -> Result<T, ServiceError> {
         let permit: OwnedSemaphorePermit = self.permits.clone().try_acquire_owned().map_err(|_| {
             ::metrics::counter!(super::metrics::REJECTED, "reason" => "evaluate_busy").increment(1);
             ServiceError::Busy {
@@ -338,13 +344,25 @@ impl EvaluateLane {
                 retry_after_secs: self.retry_after_secs,
             }
         })?;
+        let mut abandoned = StopOnDrop {
+            flag: Arc::new(AtomicBool::new(false)),
+            armed: true,
+            _permit: permit,
+        };
         let (tx, rx) = tokio::sync::oneshot::channel();
+        let flag = abandoned.flag.clone();
         self.pool.spawn(move || {
-            let r = catch_unwind(AssertUnwindSafe(f));
-            drop(permit);
+            let r = catch_unwind(AssertUnwindSafe(|| f(&flag)));
+            if flag.load(Ordering::Relaxed) {
+                ::metrics::counter!(super::metrics::EVALUATIONS_ABANDONED).increment(1);
+            }
             let _ = tx.send(r);
         });
-        match rx.await {
+        let r = rx.await;
+        // Answered: nothing to stop any more.
+        abandoned.armed = false;
+        drop(abandoned);
+        match r {
             Ok(Ok(r)) => Ok(r),
             Ok(Err(p)) => Err(ServiceError::Internal(format!(
                 "evaluation panicked: {}",
@@ -353,6 +371,22 @@ impl EvaluateLane {
             Err(_) => Err(ServiceError::Internal(
                 "the evaluate pool dropped the evaluation".into(),
             )),
+        }
+    }
+}
+
+/// An evaluation's place on the lane, held by its caller's future: dropped with that future before the
+/// evaluation answered (`armed`), it tells the evaluation to stop; either way the place is free at once.
+struct StopOnDrop {
+    flag: Arc<AtomicBool>,
+    armed: bool,
+    _permit: OwnedSemaphorePermit,
+}
+
+impl Drop for StopOnDrop {
+    fn drop(&mut self) {
+        if self.armed {
+            self.flag.store(true, Ordering::Relaxed);
         }
     }
 }
@@ -527,16 +561,39 @@ mod tests {
     async fn evaluations_over_the_cap_are_refused_at_once() {
         let lane = EvaluateLane::new(1, 1).unwrap();
         let (hold_tx, hold_rx) = mpsc::channel::<()>();
-        let first = lane.run(move || hold_rx.recv().is_ok());
+        let first = lane.run(move |_| hold_rx.recv().is_ok());
         tokio::pin!(first);
         // Poll the first once so that it holds the only permit.
         assert!(futures::poll!(&mut first).is_pending());
-        match lane.run(|| ()).await {
+        match lane.run(|_| ()).await {
             Err(ServiceError::Busy { limit: 1, .. }) => {}
             other => panic!("{other:?}"),
         }
         hold_tx.send(()).unwrap();
         assert!(first.await.unwrap());
-        assert_eq!(lane.run(|| 7).await.unwrap(), 7);
+        assert_eq!(lane.run(|_| 7).await.unwrap(), 7);
+    }
+
+    #[tokio::test]
+    async fn an_evaluation_whose_caller_has_gone_frees_its_place_at_once_and_is_told_to_stop() {
+        let lane = EvaluateLane::new(1, 1).unwrap();
+        let (stopped_tx, stopped_rx) = mpsc::channel::<()>();
+        let first = lane.run(move |stop| {
+            while !stop.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            let _ = stopped_tx.send(());
+        });
+        let mut first = Box::pin(first);
+        assert!(futures::poll!(&mut first).is_pending());
+        // The caller goes: its place is free before the evaluation has even seen the flag.
+        drop(first);
+        let mut second = Box::pin(lane.run(|_| 7));
+        // Taken at its first poll: refused as busy, it would be ready already.
+        assert!(futures::poll!(&mut second).is_pending());
+        stopped_rx
+            .recv_timeout(Duration::from_secs(60))
+            .expect("the abandoned evaluation was told to stop");
+        assert_eq!(second.await.unwrap(), 7);
     }
 }

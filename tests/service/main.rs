@@ -3,6 +3,7 @@
 //! Tests that need the optimiser (`domain::solve`) to produce results are marked in their doc comment
 //! "needs the optimiser"; everything else holds whatever the solver answers.
 
+mod abandoned;
 mod access;
 mod bad_input;
 mod common;

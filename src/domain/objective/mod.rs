@@ -13,6 +13,9 @@ mod diagnosis;
 mod path;
 mod values;
 
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
 use serde::{Deserialize, Serialize};
 
 use super::dynamics::DynamicsModel;
@@ -199,7 +202,30 @@ impl PlacementProblem {
 
     /// Evaluate a placement and return every sample's state.
     pub fn evaluate_detailed(&self, x: &Placement, ws: &mut Workspace) -> (Evaluation, Vec<SampleDetail>) {
+        ws.stop = None;
+        self.detailed(x, ws)
+            .expect("a workspace without a stop flag is never stopped")
+    }
+
+    /// [`Self::evaluate_detailed`] for a caller that may stop waiting: once `stop` is set, the path's IK
+    /// stops at its next sample and the evaluation ends there, `None`.
+    pub fn evaluate_detailed_until(
+        &self,
+        x: &Placement,
+        ws: &mut Workspace,
+        stop: &Arc<AtomicBool>,
+    ) -> Option<(Evaluation, Vec<SampleDetail>)> {
+        ws.stop = Some(stop.clone());
+        let r = self.detailed(x, ws);
+        ws.stop = None;
+        r
+    }
+
+    fn detailed(&self, x: &Placement, ws: &mut Workspace) -> Option<(Evaluation, Vec<SampleDetail>)> {
         self.solve_path(x, ws, None, false);
+        if ws.stopped() {
+            return None;
+        }
         if self.task.orientation.is_none() {
             // The reached tool axes of a position-only path, for the report alone: the search never needs
             // them, so its IK loop does not compute them.
@@ -230,7 +256,7 @@ impl PlacementProblem {
                 orientation_error: self.task.orientation.as_ref().map(|_| ws.angle_error[i]),
             })
             .collect();
-        (eval, details)
+        Some((eval, details))
     }
 }
 

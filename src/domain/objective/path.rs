@@ -1,6 +1,9 @@
 //! The joint path of a placement: the IK at every placed sample (Eq. 7), warm-started along the path, from
 //! an anchor's path for a probe, or, for the first sample, from more starts than q0.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use nalgebra::{UnitQuaternion, Vector3};
 
 use super::PlacementProblem;
@@ -33,6 +36,9 @@ pub struct Workspace {
     pub(super) trig: Vec<JointTrig>,
     /// The joint splines' equations at the task's knots, factored once.
     pub(super) spline: ClampedKnots,
+    /// Set by whoever asked for a report it no longer waits for: the path's IK stops at the next sample
+    /// ([`PlacementProblem::evaluate_detailed_until`]). Never set for a search.
+    pub(super) stop: Option<Arc<AtomicBool>>,
 }
 
 impl Workspace {
@@ -57,7 +63,14 @@ impl Workspace {
             linear_jacobian: vec![Vector3::zeros(); n * s],
             trig: vec![JointTrig::new(); s],
             spline: ClampedKnots::new(&problem.task.times),
+            stop: None,
         }
+    }
+
+    /// Was the evaluation using this workspace told to stop?
+    #[inline]
+    pub(super) fn stopped(&self) -> bool {
+        self.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed))
     }
 
     /// The joint solution at sample `i` of the path this workspace last solved.
@@ -151,7 +164,8 @@ pub fn first_sample_start(chain: &Chain, s: usize, q: &mut [f64]) {
 impl PlacementProblem {
     /// IK at every placed sample, warm-started along the path (docs/method.md §4) or, with an `anchor`, from the
     /// anchor's solution at each sample ([`Self::evaluate_near`]); with `stop_at_miss`, only up to the
-    /// first sample that misses (returned), leaving the later samples' buffers stale.
+    /// first sample that misses (returned), leaving the later samples' buffers stale, as a workspace told
+    /// to stop ([`Workspace::stopped`]) does.
     pub(super) fn solve_path(
         &self,
         x: &Placement,
@@ -168,6 +182,9 @@ impl PlacementProblem {
         let mut trig = JointTrig::new();
         let mut scratch = IkScratch::new();
         for i in 0..s {
+            if ws.stopped() {
+                break;
+            }
             let target = rot * self.task.points[i] + x.delta;
             if let Some(a) = anchor {
                 a.predict_at(i, &target, &mut q[..n]);
@@ -227,6 +244,9 @@ impl PlacementProblem {
         let mut trig = JointTrig::new();
         let mut scratch = IkScratch::new();
         for i in 0..s {
+            if ws.stopped() {
+                break;
+            }
             let target = rot * self.task.points[i] + x.delta;
             if let Some(a) = anchor {
                 a.start_at(i, &mut q[..n]);
