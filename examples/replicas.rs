@@ -37,7 +37,7 @@ use clap::Parser;
 use futures::StreamExt;
 use serde_json::{Value, json};
 use support::pg::PgDb;
-use support::{ServerProcess, ms, percentile, server_bin, small_job};
+use support::{ServerProcess, ms, percentile, server_bin, small_job, submit};
 
 #[derive(Parser)]
 #[command(about = "Measure job throughput over 1–3 taskplace replicas and the cross-replica event delay")]
@@ -83,14 +83,6 @@ async fn replicas(bin: &Path, database_url: Option<&str>, n: usize, args: &Args)
         async move { ServerProcess::start_on(bin, database_url, &flags).await }
     });
     futures::future::join_all(starts).await.into_iter().collect()
-}
-
-async fn submit(http: &reqwest::Client, base: &str, job: &Value) -> Result<String> {
-    let r = http.post(format!("{base}/v1/jobs")).json(job).send().await?;
-    let status = r.status();
-    let v: Value = r.json().await?;
-    ensure!(status == 202, "submission answered {status}: {v}");
-    Ok(v["id"].as_str().context("a job id")?.to_string())
 }
 
 fn time(v: &Value, field: &str) -> Result<SystemTime> {

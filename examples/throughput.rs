@@ -35,7 +35,7 @@ use clap::Parser;
 use futures::StreamExt;
 use serde_json::{Value, json};
 use support::pg::PgDb;
-use support::{ServerProcess, ms, percentile, server_bin};
+use support::{ServerProcess, ms, percentile, server_bin, submit};
 
 #[derive(Parser)]
 #[command(about = "Measure the queue's per-job latency and throughput on SQLite and on 1 and 3 Postgres replicas")]
@@ -96,14 +96,6 @@ async fn replicas(
         async move { ServerProcess::start_on(bin, database_url, &args).await }
     });
     futures::future::join_all(starts).await.into_iter().collect()
-}
-
-async fn submit(http: &reqwest::Client, base: &str, job: &Value) -> Result<String> {
-    let r = http.post(format!("{base}/v1/jobs")).json(job).send().await?;
-    let status = r.status();
-    let v: Value = r.json().await?;
-    ensure!(status == 202, "submission answered {status}: {v}");
-    Ok(v["id"].as_str().context("a job id")?.to_string())
 }
 
 /// Follow the job's event stream to its terminal status; that status.

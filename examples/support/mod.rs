@@ -109,6 +109,15 @@ pub fn small_job() -> Value {
     v
 }
 
+/// Submit a job; its id (the submission must be accepted).
+pub async fn submit(http: &reqwest::Client, base: &str, job: &Value) -> Result<String> {
+    let r = http.post(format!("{base}/v1/jobs")).json(job).send().await?;
+    let status = r.status();
+    let v: Value = r.json().await?;
+    anyhow::ensure!(status == 202, "submission answered {status}: {v}");
+    Ok(v["id"].as_str().context("a job id")?.to_string())
+}
+
 /// The p-th percentile (nearest rank) of sorted durations.
 pub fn percentile(sorted: &[Duration], p: f64) -> Duration {
     if sorted.is_empty() {
