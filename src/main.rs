@@ -125,8 +125,8 @@ struct ServeArgs {
     /// Largest `optimizer.max_evaluations` (per k) a job may ask for.
     #[arg(long, env = "TASKPLACE_MAX_EVALUATIONS", default_value_t = Limits::default().max_evaluations)]
     max_evaluations: u64,
-    /// Wall-clock limit of one run of a job (`90s`, `30m`, `2h`; `off` for none); the job then fails with
-    /// `timeout` and keeps its best-so-far.
+    /// Wall-clock limit of a job from its first start, across attempts (`90s`, `30m`, `2h`; `off` for
+    /// none); the job then fails with `timeout` and keeps its best-so-far.
     #[arg(long, env = "TASKPLACE_JOB_TIMEOUT", default_value = "1h")]
     job_timeout: String,
     /// How long the events and k values of an ended job are kept (`30d`, `12h`; `off` to keep them for

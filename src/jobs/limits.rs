@@ -28,8 +28,8 @@ pub struct Limits {
     /// Largest `optimizer.max_evaluations` (per k) a job may ask for (`--max-evaluations`), with the same
     /// rule for jobs that give none.
     pub max_evaluations: u64,
-    /// Wall-clock limit of one run of a job (`--job-timeout`): the job then fails with `timeout` and keeps
-    /// what it had found. `None`: no limit.
+    /// Wall-clock limit of a job from its first start, across attempts (`--job-timeout`): the job then
+    /// fails with `timeout` and keeps what it had found. `None`: no limit.
     pub job_timeout: Option<Duration>,
     /// Most queued jobs of one API key (`--max-queued-per-key`); `None`: only the queue's capacity.
     pub max_queued_per_key: Option<u64>,

@@ -6,7 +6,7 @@
 use std::collections::HashSet;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
@@ -14,7 +14,7 @@ use tokio_util::sync::CancellationToken;
 use super::Inner;
 use super::lease::Held;
 use super::metrics as m;
-use super::model::{BestPlacement, BestSoFar, EventKind, JobProgress, NewEvent, StoredEvent};
+use super::model::{BestPlacement, BestSoFar, EventKind, JobProgress, JobStatus, NewEvent, StoredEvent};
 use super::units::JobPrep;
 use crate::domain::solve::{CycleRecord, KOptimum, Observer, Phase, Progress, Termination};
 
@@ -34,6 +34,8 @@ pub(super) struct ProgressTracker {
     /// What each k's search had reached by its last recorded event, for a k still running when the job
     /// is cancelled or times out.
     reached: std::collections::BTreeMap<usize, Reached>,
+    /// When the job first started running (its first `running` event), as replayed from its log.
+    first_started: Option<SystemTime>,
 }
 
 /// Whether a k's `k_done` is the report of a search the job's end interrupted.
@@ -157,11 +159,24 @@ impl ProgressTracker {
         }
     }
 
+    /// How long ago the job first started, by its log's first `running` event (zero when none was
+    /// replayed: this is its first run). The wall-clock limit counts from there, across attempts.
+    pub(super) fn running_for(&self) -> Duration {
+        self.first_started
+            .and_then(|t| SystemTime::now().duration_since(t).ok())
+            .unwrap_or_default()
+    }
+
     pub(super) fn replay(&mut self, ev: &StoredEvent) {
         let p = match ev.kind {
             EventKind::Iteration => serde_json::from_value(ev.data.clone()).ok().map(Progress::Iteration),
             EventKind::KDone => serde_json::from_value(ev.data.clone()).ok().map(Progress::KDone),
-            EventKind::Status => None,
+            EventKind::Status => {
+                if self.first_started.is_none() && ev.status() == Some(JobStatus::Running) {
+                    self.first_started = humantime::parse_rfc3339(&ev.created_at).ok();
+                }
+                None
+            }
         };
         if let Some(p) = p {
             self.ingest(&p);

@@ -186,8 +186,16 @@ async fn solve_and_record(
         tracker.progress = rec.progress.clone();
     }
     let timeout = inner.config.limits.job_timeout;
-    // One deadline for the whole run (none with --job-timeout off).
-    let deadline = timeout.map(|t| tokio::time::Instant::now() + t);
+    // One deadline for the whole job (none with --job-timeout off), counted from its first start: a job
+    // queued again (its replica died or stopped) has what its earlier attempts left of it.
+    let ran = tracker.running_for();
+    if let Some(t) = timeout
+        && ran >= t
+    {
+        tracing::warn!(job = %id, timeout = ?t, "the job reached its wall-clock limit in earlier attempts");
+        return Some(timeout_failure(timeout, &tracker));
+    }
+    let deadline = timeout.map(|t| tokio::time::Instant::now() + (t - ran));
     let timed_out = Arc::new(AtomicBool::new(false));
     let cancel = &prep.cancel;
 

@@ -147,3 +147,52 @@ async fn running_job_resumes_after_a_graceful_restart() {
     assert_eq!(job["progress"]["k_done"], 11);
     b.server.shutdown().await.unwrap();
 }
+
+/// The wall-clock limit counts from a job's first start, across attempts: a job whose first attempt
+/// started longer ago than the limit fails with `timeout` as soon as it is taken back, without
+/// computing again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_wall_clock_limit_counts_from_the_first_attempt() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("t.db");
+    let url = format!("sqlite://{}", db.display());
+    let limit = std::time::Duration::from_secs(1);
+    {
+        // A crashed server's claim: its first attempt's `running` event is recorded now.
+        let store = SqliteStore::connect(&url).await.unwrap();
+        let job = NewJob {
+            id: "old-job".into(),
+            spec: long_running_job(),
+            k_total: 2,
+            created_at: taskplace::jobs::model::now_rfc3339(),
+            owner: String::new(),
+            idempotency_key: None,
+        };
+        let caps = taskplace::store::QueueCaps {
+            total: 10,
+            per_owner: 10,
+        };
+        store.insert_job(&job, caps).await.unwrap();
+        store.claim_next("crashed-replica", limit).await.unwrap().unwrap();
+        store.close().await;
+    }
+    // Past both the crashed claim's lease and the job's limit, whatever the machine's speed.
+    tokio::time::sleep(limit + std::time::Duration::from_millis(500)).await;
+    let mut cfg = config(&db);
+    cfg.jobs.limits.job_timeout = Some(limit);
+    let s = start(cfg).await;
+    let evs = follow(&s.base, "old-job").await;
+    let statuses: Vec<&str> = evs.iter().filter_map(status_of).collect();
+    assert_eq!(
+        statuses,
+        ["queued", "running", "queued", "running", "failed"],
+        "{evs:?}"
+    );
+    assert!(
+        evs.iter().all(|e| e.event == "status"),
+        "the second attempt computed: {evs:?}"
+    );
+    let job = get_job(&s.base, "old-job").await;
+    assert_eq!(job["error"]["code"], "timeout", "{job}");
+    s.server.shutdown().await.unwrap();
+}
