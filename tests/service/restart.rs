@@ -49,40 +49,40 @@ async fn queued_and_finished_jobs_survive_a_restart() {
     c.server.shutdown().await.unwrap();
 }
 
+/// What a crashed server leaves behind in the store at `db`: the job `id`, claimed (its first attempt)
+/// with a lease of `ttl` that nobody renews.
+async fn leave_claimed(db: &std::path::Path, id: &str, spec: Value, k_total: u32, ttl: std::time::Duration) {
+    let store = SqliteStore::connect(&format!("sqlite://{}", db.display()))
+        .await
+        .unwrap();
+    let job = NewJob {
+        id: id.into(),
+        spec,
+        k_total,
+        created_at: taskplace::jobs::model::now_rfc3339(),
+        owner: String::new(),
+        idempotency_key: None,
+    };
+    let caps = taskplace::store::QueueCaps {
+        total: 10,
+        per_owner: 10,
+    };
+    assert!(matches!(
+        store.insert_job(&job, caps).await.unwrap(),
+        taskplace::store::Inserted::New(..)
+    ));
+    let claimed = store.claim_next("crashed-replica", ttl).await.unwrap().unwrap();
+    assert_eq!(claimed.job.attempts, 1);
+    store.close().await;
+}
+
 /// A job left `running` by a process that died is queued again once its lease has expired, and finishes.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn interrupted_running_job_runs_again() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("t.db");
-    let url = format!("sqlite://{}", db.display());
-    {
-        // What a crashed server leaves behind: a claimed job.
-        let store = SqliteStore::connect(&url).await.unwrap();
-        let job = NewJob {
-            id: "crashed-job".into(),
-            spec: small_job(),
-            k_total: 1,
-            created_at: taskplace::jobs::model::now_rfc3339(),
-            owner: String::new(),
-            idempotency_key: None,
-        };
-        let caps = taskplace::store::QueueCaps {
-            total: 10,
-            per_owner: 10,
-        };
-        assert!(matches!(
-            store.insert_job(&job, caps).await.unwrap(),
-            taskplace::store::Inserted::New(..)
-        ));
-        // Its lease is short, as a crashed server's would be past by the time a new one starts.
-        let claimed = store
-            .claim_next("crashed-replica", std::time::Duration::from_secs(1))
-            .await
-            .unwrap()
-            .unwrap();
-        assert_eq!(claimed.job.attempts, 1);
-        store.close().await;
-    }
+    // Its lease is short, as a crashed server's would be past by the time a new one starts.
+    leave_claimed(&db, "crashed-job", small_job(), 1, std::time::Duration::from_secs(1)).await;
     // An API-only instance starting on the same store leaves a running job alone: it may be running
     // in the worker instance.
     let mut api_only = config(&db);
@@ -155,27 +155,9 @@ async fn running_job_resumes_after_a_graceful_restart() {
 async fn the_wall_clock_limit_counts_from_the_first_attempt() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("t.db");
-    let url = format!("sqlite://{}", db.display());
     let limit = std::time::Duration::from_secs(1);
-    {
-        // A crashed server's claim: its first attempt's `running` event is recorded now.
-        let store = SqliteStore::connect(&url).await.unwrap();
-        let job = NewJob {
-            id: "old-job".into(),
-            spec: long_running_job(),
-            k_total: 2,
-            created_at: taskplace::jobs::model::now_rfc3339(),
-            owner: String::new(),
-            idempotency_key: None,
-        };
-        let caps = taskplace::store::QueueCaps {
-            total: 10,
-            per_owner: 10,
-        };
-        store.insert_job(&job, caps).await.unwrap();
-        store.claim_next("crashed-replica", limit).await.unwrap().unwrap();
-        store.close().await;
-    }
+    // Its first attempt's `running` event is recorded now.
+    leave_claimed(&db, "old-job", long_running_job(), 2, limit).await;
     // Past both the crashed claim's lease and the job's limit, whatever the machine's speed.
     tokio::time::sleep(limit + std::time::Duration::from_millis(500)).await;
     let mut cfg = config(&db);
