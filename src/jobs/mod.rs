@@ -80,6 +80,10 @@ pub struct JobsConfig {
     /// How long the events and k values of an ended job are kept (`--retention`; `None`: for ever). The
     /// job's record and result are kept regardless.
     pub retention: Option<Duration>,
+    /// For tests only (no flag sets it; `None` in the service): the k value of this index, once
+    /// computed, holds back its end until its job stops (cancelled, timed out, ended elsewhere), so that
+    /// a test sees that k running for as long as it needs, whatever the machine's speed.
+    pub hold_k_end: Option<usize>,
 }
 
 /// A replica id unique to this process: `NAME-` (or none) followed by a random suffix, so that two
@@ -111,6 +115,7 @@ impl Default for JobsConfig {
             lease_ttl: DEFAULT_LEASE_TTL,
             max_attempts: 3,
             retention: Some(retention::DEFAULT_RETENTION),
+            hold_k_end: None,
         }
     }
 }

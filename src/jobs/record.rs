@@ -191,6 +191,8 @@ pub(super) struct JobObserver {
     held: Arc<Held>,
     timed_out: Arc<AtomicBool>,
     shutdown: CancellationToken,
+    /// Hold the `k_done` event back until the run stops (`JobsConfig::hold_k_end`).
+    hold_end: bool,
     /// When the last iteration event was passed on, in nanoseconds since `started`.
     last_iteration: AtomicU64,
     started: Instant,
@@ -210,6 +212,7 @@ impl JobObserver {
         held: Arc<Held>,
         timed_out: Arc<AtomicBool>,
         shutdown: CancellationToken,
+        hold_end: bool,
     ) -> JobObserver {
         JobObserver {
             tx,
@@ -217,6 +220,7 @@ impl JobObserver {
             held,
             timed_out,
             shutdown,
+            hold_end,
             last_iteration: AtomicU64::new(NONE_YET),
             started: Instant::now(),
         }
@@ -246,6 +250,12 @@ impl Observer for JobObserver {
     fn on_progress(&self, event: &Progress) {
         if !self.passes(event) {
             return;
+        }
+        if self.hold_end && matches!(event, Progress::KDone(_)) {
+            // A test's hold: this thread waits, the pool's others go on.
+            while !self.cancelled() {
+                std::thread::sleep(Duration::from_millis(10));
+            }
         }
         // Called on a rayon thread, never inside the runtime: blocking here is back-pressure from the
         // recorder, bounded by the channel.

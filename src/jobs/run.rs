@@ -209,6 +209,7 @@ async fn solve_and_record(
         held.clone(),
         timed_out.clone(),
         inner.shutdown.clone(),
+        false,
     );
     let p = prep.clone();
     inner.scheduler.run(

@@ -164,6 +164,7 @@ async fn run_unit_in_slot(inner: &Arc<Inner>, claimed: ClaimedUnit) {
         held.clone(),
         prep.ended.clone(),
         inner.shutdown.clone(),
+        inner.config.hold_k_end == Some(k_index),
     );
     let p = prep.clone();
     inner.scheduler.run(

@@ -153,9 +153,11 @@ async fn a_job_past_its_wall_clock_limit_fails_with_timeout_and_keeps_its_best()
     let dir = tempfile::tempdir().unwrap();
     let mut c = config(&dir.path().join("t.db"));
     c.jobs.limits.job_timeout = Some(Duration::from_millis(1500));
+    // The first k, once computed, holds back its end: it still runs at the limit however fast the
+    // machine, with the best placement its events had reached; the others may end before it.
+    c.jobs.hold_k_end = Some(0);
     let s = start(c).await;
-    // Ten times the samples: seconds of work on two idle cores, whatever the k searches do.
-    let id = submit_ok(&s.base, &long_running_job()).await;
+    let id = submit_ok(&s.base, &big_job()).await;
     let v = wait_finished(&s.base, &id).await;
     assert_eq!(v["status"], "failed", "{v}");
     let err = &v["error"];
@@ -172,7 +174,10 @@ async fn a_job_past_its_wall_clock_limit_fails_with_timeout_and_keeps_its_best()
     let (cut, done): (Vec<&Value>, Vec<&Value>) = per_k.iter().partition(|k| k["termination"] == "timeout");
     assert_eq!(done.len() as u64, v["progress"]["k_done"].as_u64().unwrap());
     assert!(done.len() < 11, "the job should not have finished within the limit");
-    assert!(!cut.is_empty(), "no k was running at the limit: {best}");
+    assert!(
+        cut.iter().any(|k| k["k_index"] == 0),
+        "the held k is not among those running at the limit: {best}"
+    );
     for k in &cut {
         assert_eq!(k["s_e"], 0.0, "{k}");
         assert!(k["f4"].as_f64().unwrap() >= f4, "{k}");
