@@ -25,6 +25,36 @@ fn core(c: &mut Criterion) {
         chain_benches(c, label, &robot);
     }
     first_sample_benches(c);
+    cell_benches(c);
+}
+
+#[path = "../tests/support/cell_robot.rs"]
+mod cell_robot;
+
+/// Experiment 3 in a cell: the Puma with 7 collision shapes (15 self-collision pairs checked), a post, a
+/// wall and the floor, a clearance and a base region; the same placement as `puma560/…`, which clears
+/// them all. Against `puma560/experiment3_evaluate_placement_n54`, the cost of the cell.
+fn cell_benches(c: &mut Criterion) {
+    let mut job: serde_json::Value = serde_json::from_str(include_str!("../examples/experiment3.json")).unwrap();
+    job["robot"] = cell_robot::puma_with_geometry();
+    job["cell"] = serde_json::json!({
+        "obstacles": [{"name": "post", "box": {"size": [0.1, 0.1, 0.6], "center": [0.9, 0.3, -0.2]}},
+                      {"name": "wall", "box": {"size": [0.05, 2.0, 1.5], "center": [-0.8, 0.0, 0.0]}},
+                      {"name": "floor", "halfspace": {"normal": [0, 0, 1], "offset": -1.2}}],
+        "clearance": 0.01,
+        "base_region": {"polygon": [[-0.6, -0.6], [0.6, -0.6], [0.6, 0.6], [-0.6, 0.6]]}
+    });
+    let problem = JobSpec::from_json(&job.to_string()).unwrap().problem().unwrap();
+    let mut ws = Workspace::new(&problem);
+    let x = Placement::from([0.391, 0.101, 0.169, 0.418]);
+    let e = problem.evaluate(&x, &mut ws);
+    assert!(e.feasible && e.s_c == 0.0, "{e:?}");
+    c.bench_function("puma560_cell/experiment3_evaluate_placement_n54", |b| {
+        b.iter(|| problem.evaluate(black_box(&x), &mut ws))
+    });
+    c.bench_function("puma560_cell/experiment3_until_miss_placement_n54", |b| {
+        b.iter(|| problem.evaluate_until_miss(black_box(&x), &mut ws).is_ok())
+    });
 }
 
 /// Experiment 2's SCARA where the first sample's IK from q0 stops short: a placement whose path
@@ -108,6 +138,9 @@ fn chain_benches(c: &mut Criterion, label: &str, robot: &Robot) {
     let x = Placement::from([0.391, 0.101, 0.169, 0.418]);
     c.bench_function(&format!("{label}/experiment3_evaluate_placement_n54"), |b| {
         b.iter(|| problem.evaluate(black_box(&x), &mut ws))
+    });
+    c.bench_function(&format!("{label}/experiment3_until_miss_placement_n54"), |b| {
+        b.iter(|| problem.evaluate_until_miss(black_box(&x), &mut ws).is_ok())
     });
     // A forward-difference probe of that placement (1e-6 of the box in δx) as the search evaluates it:
     // each sample's IK started from the placement's solved path (docs/optimizer.md, "Gradient probes").

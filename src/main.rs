@@ -119,6 +119,9 @@ struct ServeArgs {
     /// Most k values of a job.
     #[arg(long, env = "TASKPLACE_MAX_K_VALUES", default_value_t = Limits::default().max_k_values)]
     max_k_values: usize,
+    /// Most obstacles of a job's cell.
+    #[arg(long, env = "TASKPLACE_MAX_OBSTACLES", default_value_t = Limits::default().max_obstacles)]
+    max_obstacles: usize,
     /// Largest `optimizer.max_cycles` (per k) a job may ask for.
     #[arg(long, env = "TASKPLACE_MAX_CYCLES", default_value_t = Limits::default().max_cycles)]
     max_cycles: u32,
@@ -204,6 +207,7 @@ fn serve(args: ServeArgs) -> Result<()> {
         max_samples: args.max_samples,
         max_joints: args.max_joints,
         max_k_values: args.max_k_values,
+        max_obstacles: args.max_obstacles,
         max_cycles: args.max_cycles,
         max_evaluations: args.max_evaluations,
         job_timeout: match args.job_timeout.as_str() {

@@ -52,6 +52,63 @@ fn ur5e_glue_bead_with_rotations() -> String {
     v.to_string()
 }
 
+/// Experiment 3 in a cell: the Puma's upper arm and forearm as capsules on a column, the floor, a
+/// clearance and a base region, and `obstacle`.
+fn experiment3_in_a_cell(obstacle: serde_json::Value) -> String {
+    let mut v: serde_json::Value = serde_json::from_str(include_str!("../examples/experiment3.json")).unwrap();
+    let mut puma = serde_json::to_value(taskplace::domain::robot::Robot::builtin("puma560").unwrap()).unwrap();
+    puma["joints"][1]["collision"] =
+        serde_json::json!([{"capsule": {"from": [-0.4318, 0, 0], "to": [0, 0, 0], "radius": 0.06}}]);
+    puma["joints"][3]["collision"] =
+        serde_json::json!([{"capsule": {"from": [0, -0.4318, 0], "to": [0, 0, 0], "radius": 0.05}}]);
+    puma["joints"][5]["collision"] = serde_json::json!([{"sphere": {"center": [0, 0, 0], "radius": 0.04}}]);
+    puma["base_collision"] = serde_json::json!([{"cylinder": {"radius": 0.12, "length": 0.6, "center": [0, 0, -0.4]}}]);
+    v["robot"] = puma;
+    v["cell"] = serde_json::json!({
+        "obstacles": [obstacle, {"name": "floor", "halfspace": {"normal": [0, 0, 1], "offset": -0.9}}],
+        "clearance": 0.01,
+        "base_region": {"polygon": [[-0.3, -0.3], [0.3, -0.3], [0.3, 0.3], [-0.3, 0.3]]}
+    });
+    v.to_string()
+}
+
+#[test]
+fn evaluating_a_placement_in_a_cell_allocates_nothing() {
+    let problem = |obstacle| {
+        JobSpec::from_json(&experiment3_in_a_cell(obstacle))
+            .unwrap()
+            .problem()
+            .unwrap()
+    };
+    // A post away from the arm, and a box enclosing the whole task, which the tool is always inside.
+    let post =
+        problem(serde_json::json!({"name": "post", "box": {"size": [0.1, 0.1, 0.6], "center": [0.6, 0.3, -0.2]}}));
+    let enclosed = problem(
+        serde_json::json!({"name": "enclosure", "box": {"size": [2.0, 2.0, 2.0], "center": [0.4, -0.2, -0.2]}}),
+    );
+    let (mut ws, mut ws_enclosed) = (Workspace::new(&post), Workspace::new(&enclosed));
+    let clear = Placement::from([0.2, 0.05, -0.1, 0.1]);
+    let outside = Placement::from([0.0, 0.45, 0.0, 0.0]);
+    assert!(post.evaluate(&clear, &mut ws).feasible);
+    assert!(post.evaluate(&outside, &mut ws).s_b > 0.0);
+    let miss = enclosed.evaluate_until_miss(&clear, &mut ws_enclosed).unwrap_err();
+    assert!(miss.collision > 0.0 && miss.sample == 0, "{miss:?}");
+    let before = allocations();
+    let mut sum = post.evaluate(&clear, &mut ws).f2;
+    // The search's form, stopped at the first miss: none, at the base before any IK, at a collision.
+    for x in [&clear, &outside] {
+        sum += post.evaluate_until_miss(x, &mut ws).map_or(0.0, |e| e.f2);
+    }
+    sum += enclosed
+        .evaluate_until_miss(&clear, &mut ws_enclosed)
+        .map_or(0.0, |e| e.f2);
+    let after = allocations();
+    assert!(sum.is_finite());
+    assert_eq!(after - before, 0, "evaluate allocated {} times", after - before);
+    // A full evaluation measures how deep penetrating shapes overlap, which allocates (parry's EPA); a
+    // search with the default infinite penalty never asks for it.
+}
+
 #[test]
 fn evaluating_a_placement_allocates_nothing() {
     // The counter sees this thread's allocations.

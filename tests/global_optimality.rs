@@ -208,6 +208,8 @@ fn check(index: usize) {
                         s_o: 0.0,
                         s_v: 0.0,
                         s_t: 0.0,
+                        s_c: 0.0,
+                        s_b: 0.0,
                         feasible: true,
                     }
                     .f3(k, &reference),

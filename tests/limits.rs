@@ -70,7 +70,7 @@ fn the_velocity_sum_matches_a_hand_computation() {
     assert_eq!(v[0].value, r.samples[1].qd[2]);
     assert_eq!(r.summary.failing_samples, 1);
     assert_eq!(r.summary.by_kind.velocity, 1);
-    let w = r.summary.worst.unwrap();
+    let w = r.summary.worst.clone().unwrap();
     assert_eq!((w.sample, w.kind, w.joint), (1, ViolationKind::Velocity, Some(2)));
     assert!((w.relative_excess - 0.5).abs() < 1e-8, "{w:?}");
 
@@ -172,7 +172,7 @@ fn evaluate_at_an_infeasible_placement_says_why_and_adds_up_to_s_e() {
     assert_eq!(r.summary.by_kind.joint_limit, joint_limit_samples);
     assert!(reach_samples > 0);
     // The worst is the largest miss (all misses share ε).
-    let w = r.summary.worst.unwrap();
+    let w = r.summary.worst.clone().unwrap();
     let largest = r.samples.iter().map(|s| s.ik_error).fold(0.0, f64::max);
     assert_eq!((w.kind, w.value), (ViolationKind::Reach, largest));
     assert_eq!(w.t, r.samples[w.sample].t);
@@ -407,7 +407,7 @@ fn a_task_infeasible_everywhere_fails_naming_the_closest_constraint() {
     let DomainError::InfeasibleEverywhere(why) = &e else {
         panic!("{e:?}")
     };
-    let c = why.closest.expect("a closest constraint");
+    let c = why.closest.clone().expect("a closest constraint");
     assert_eq!(c.kind, ViolationKind::Reach);
     assert!(why.s_e > 0.0 && why.s_v.is_none() && why.s_t.is_none());
     // The reported point's numbers are those of an evaluation there.
@@ -435,7 +435,7 @@ fn a_task_infeasible_everywhere_fails_naming_the_closest_constraint() {
     let DomainError::InfeasibleEverywhere(why) = &e else {
         panic!("{e:?}")
     };
-    assert_eq!(why.closest.unwrap().kind, ViolationKind::Velocity, "{e}");
+    assert_eq!(why.closest.as_ref().unwrap().kind, ViolationKind::Velocity, "{e}");
     assert!(why.s_v.unwrap() > 0.0);
     assert!(e.to_string().contains("closest to being met: velocity"), "{e}");
 }

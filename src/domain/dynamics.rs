@@ -280,6 +280,8 @@ pub(crate) mod tests {
             ],
             tool_axis: None,
             enforce_triangle_inequality: true,
+            base_collision: Vec::new(),
+            collision_ignore: Vec::new(),
         }
     }
 
@@ -298,6 +300,8 @@ pub(crate) mod tests {
             joints: vec![joint(0.0, [LC1, 0.0, 0.0], M1, I1), joint(A1, [LC2, 0.0, 0.0], M2, I2)],
             tool_axis: None,
             enforce_triangle_inequality: true,
+            base_collision: Vec::new(),
+            collision_ignore: Vec::new(),
         }
     }
 

@@ -220,6 +220,20 @@ pub fn forward_into(chain: &Chain, q: &[f64], trig: &mut JointTrig, pose: &mut P
     };
 }
 
+/// The frame of every part at `q`: `frames[0]` is frame 0 (the base), `frames[i + 1]` link i's frame
+/// (the frame its joint's `com` and `collision` are given in).
+#[inline]
+pub fn link_frames(chain: &Chain, q: &[f64], trig: &mut JointTrig, frames: &mut [Frame]) {
+    trig.update(chain, q);
+    let mut t = chain.base_frame;
+    frames[0] = t;
+    for (i, link) in chain.links.iter().enumerate() {
+        let (st, ct) = trig.sin_cos(i);
+        t = t.then_link(chain.form, link, q[i], st, ct);
+        frames[i + 1] = t;
+    }
+}
+
 /// The tool point alone.
 #[inline]
 pub fn tool_point(chain: &Chain, q: &[f64]) -> Vector3<f64> {

@@ -1,6 +1,7 @@
 //! The domain: the robot model, kinematics, dynamics, the task, the paper's objective and its optimiser.
 //! Knows nothing of HTTP, gRPC or storage.
 
+pub mod cell;
 pub mod dynamics;
 pub mod error;
 pub mod geometry;

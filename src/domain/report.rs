@@ -13,7 +13,7 @@ use super::objective::{Evaluation, PlacementProblem, SampleDetail, Workspace};
 use super::spec::JobSpec;
 use super::spline::TaskSpline;
 use super::task::Placement;
-use super::violations::{RateLimits, Violation, ViolationKind, ViolationSummary, summary};
+use super::violations::{Violation, ViolationKind, ViolationSummary, summary};
 
 /// A placement's objectives and constraint sums, as the evaluation reports give them.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -30,15 +30,25 @@ pub struct PlacementValues {
     /// s_T = Σ_i Σ_j max(0, |τ_j(t_i)| − e_j), where the job counts effort limits (`limits.effort`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub s_t: Option<f64>,
-    /// s_E = 0 and s_O = 0 (and s_V = s_T = 0 where counted).
+    /// s_C = Σ_i max(0, clearance − d_i), where the job's cell checks distances.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_c: Option<f64>,
+    /// s_B, the base's distance outside the cell's base region, where it has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_b: Option<f64>,
+    /// s_E = 0 and s_O = 0 (and s_V = s_T = s_C = s_B = 0 where counted).
     pub feasible: bool,
 }
 
 impl PlacementValues {
     /// The values of `e`, the evaluation of `placement`, for a problem that counts the limits `limits`
     /// asks for (s_V and s_T are reported only where counted).
-    fn of(placement: Placement, e: &Evaluation, limits: &RateLimits) -> Self {
+    fn of(placement: Placement, e: &Evaluation, problem: &PlacementProblem) -> Self {
+        let limits = &problem.limits;
+        let (s_c, s_b) = problem.cell_sums(e);
         PlacementValues {
+            s_c,
+            s_b,
             placement,
             f1: e.f1,
             f2: e.f2,
@@ -168,7 +178,7 @@ pub fn evaluate_report_until(
     let Some((e, samples)) = problem.evaluate_detailed_until(&x, &mut ws, stop) else {
         return Ok(None);
     };
-    let violations: Vec<Vec<Violation>> = samples.iter().map(|s| problem.sample_violations(s)).collect();
+    let violations = problem.placement_violations(&x, &samples);
     let summary = summary(&violations, &problem.task.times);
     let samples = samples
         .into_iter()
@@ -181,14 +191,14 @@ pub fn evaluate_report_until(
     let reference = (x != initial).then(|| {
         let r = problem.evaluate(&initial, &mut ws);
         ReferenceReport {
-            values: PlacementValues::of(initial, &r, &problem.limits),
+            values: PlacementValues::of(initial, &r, &problem),
             f4: r
                 .feasible
                 .then(|| e.f4(&super::objective::Reference { f1: r.f1, f2: r.f2 })),
         }
     });
     Ok(Some(EvaluateReport {
-        values: PlacementValues::of(x, &e, &problem.limits),
+        values: PlacementValues::of(x, &e, &problem),
         dynamics: problem.dynamics,
         manipulability: problem.manipulability,
         spline: problem.spline,

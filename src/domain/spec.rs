@@ -2,9 +2,11 @@
 //! and `POST /v1/jobs`. Parsing is strict (unknown fields are refused) and validation names the field.
 
 use std::f64::consts::PI;
+use std::sync::Arc;
 
 use serde::{Deserialize, Deserializer, Serialize};
 
+use super::cell::{CellSpec, MAX_OBSTACLES};
 use super::dynamics::DynamicsModel;
 use super::error::{SpecError, from_json_str};
 use super::ik::IkOptions;
@@ -270,6 +272,10 @@ pub struct JobSpec {
     /// Joint speed and torque limits that count as constraints (default: none, as in the paper).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub limits: Option<LimitsSpec>,
+    /// The robot's cell: obstacles, a clearance and a base region (default: none, as in the paper;
+    /// docs/method.md §10).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cell: Option<CellSpec>,
 }
 
 /// A validated job.
@@ -310,6 +316,7 @@ impl JobSpec {
             ));
         }
         let n = chain.dof();
+        let chain_geometry = chain.geometry.clone();
         let mut q0 = [0.0; MAX_JOINTS];
         match &self.q0 {
             Some(v) => {
@@ -366,6 +373,10 @@ impl JobSpec {
                 ..Default::default()
             },
             limits,
+            cell: match &self.cell {
+                Some(c) => Some(Arc::new(c.validate(chain_geometry.as_ref(), MAX_OBSTACLES)?)),
+                None => None,
+            },
         })
     }
 

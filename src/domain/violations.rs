@@ -10,6 +10,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::cell::collision_term;
 use super::robot::MAX_JOINTS;
 use super::task::Placement;
 
@@ -67,6 +68,12 @@ pub enum ViolationKind {
     Velocity,
     /// |τ_j| > e_j: value = τ_j (N·m or N, signed), limit = e_j.
     Effort,
+    /// Two parts of the robot, or a part and an obstacle, closer than the cell's clearance (or touching):
+    /// value = d_i (m, negative when they penetrate), limit = the clearance; `link` and `other` name them.
+    Collision,
+    /// The base stands outside the cell's base region: value = its distance outside (m), limit = 0.
+    /// Reported at the path's first sample (it is the placement's, not a sample's).
+    BaseRegion,
 }
 
 impl ViolationKind {
@@ -78,6 +85,8 @@ impl ViolationKind {
             ViolationKind::Orientation => "s_O",
             ViolationKind::Velocity => "s_V",
             ViolationKind::Effort => "s_T",
+            ViolationKind::Collision => "s_C",
+            ViolationKind::BaseRegion => "s_B",
         }
     }
 
@@ -88,17 +97,29 @@ impl ViolationKind {
             ViolationKind::Orientation => "orientation",
             ViolationKind::Velocity => "velocity",
             ViolationKind::Effort => "effort",
+            ViolationKind::Collision => "collision",
+            ViolationKind::BaseRegion => "base_region",
         }
     }
 }
 
+/// What a collision's or the base region's excess is relative to where their limit is smaller (m): the
+/// paper's ε, the length a reach miss is measured against, so that the kinds compare.
+pub const LENGTH_SCALE: f64 = 1e-3;
+
 /// One thing a sample violates.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Violation {
     pub kind: ViolationKind,
     /// The joint (0-based), for `joint_limit`, `velocity` and `effort`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint: Option<usize>,
+    /// For `collision`: the robot part (`base` or a link's name) and what it comes too close to (an
+    /// obstacle's name, `base` or a link's name).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub other: Option<String>,
     /// The quantity (see [`ViolationKind`] for its unit); signed where it is a joint's.
     pub value: f64,
     /// What bounds it (ε, the tolerance, or the joint's limit, which bounds |value|).
@@ -112,15 +133,23 @@ impl Violation {
         match self.kind {
             ViolationKind::Reach | ViolationKind::Orientation => miss(self.value, self.limit),
             ViolationKind::Velocity | ViolationKind::Effort => excess(self.value, self.limit),
+            ViolationKind::Collision => collision_term(self.value, self.limit),
+            ViolationKind::BaseRegion => self.value,
             ViolationKind::JointLimit => 0.0,
         }
     }
 
     /// How far beyond its limit, relative to it: (|value| − limit)/limit (∞ for a zero limit or a NaN
-    /// value); 0 for `joint_limit`, which is a cause rather than an excess.
+    /// value; a collision's or the base region's excess over the larger of its limit and
+    /// [`LENGTH_SCALE`]); 0 for `joint_limit`, which is a cause rather than an excess.
     pub fn relative_excess(&self) -> f64 {
-        if self.kind == ViolationKind::JointLimit {
-            return 0.0;
+        match self.kind {
+            ViolationKind::JointLimit => return 0.0,
+            // Lengths whose limit may be 0: relative to the limit or to LENGTH_SCALE, whichever is larger.
+            ViolationKind::Collision | ViolationKind::BaseRegion => {
+                return self.excess() / self.limit.max(LENGTH_SCALE);
+            }
+            _ => {}
         }
         let a = self.value.abs();
         if a.is_nan() || self.limit <= 0.0 {
@@ -160,6 +189,15 @@ impl std::fmt::Display for Violation {
                 self.limit,
                 100.0 * self.relative_excess()
             ),
+            ViolationKind::Collision => write!(
+                f,
+                "collision: {} and {} are {:.6} m apart (clearance {} m)",
+                self.link.as_deref().unwrap_or("?"),
+                self.other.as_deref().unwrap_or("?"),
+                self.value,
+                self.limit
+            ),
+            ViolationKind::BaseRegion => write!(f, "base region: the base stands {:.6} m outside it", self.value),
         }
     }
 }
@@ -172,6 +210,14 @@ pub struct ViolationCounts {
     pub orientation: usize,
     pub velocity: usize,
     pub effort: usize,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub collision: usize,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub base_region: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl ViolationCounts {
@@ -182,12 +228,14 @@ impl ViolationCounts {
             ViolationKind::Orientation => &mut self.orientation,
             ViolationKind::Velocity => &mut self.velocity,
             ViolationKind::Effort => &mut self.effort,
+            ViolationKind::Collision => &mut self.collision,
+            ViolationKind::BaseRegion => &mut self.base_region,
         } += 1;
     }
 }
 
 /// The largest violation of a placement, relative to its limit.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct WorstViolation {
     /// The sample's index and time (s).
     pub sample: usize,
@@ -195,6 +243,11 @@ pub struct WorstViolation {
     pub kind: ViolationKind,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint: Option<usize>,
+    /// For `collision`, the two parts (see [`Violation`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub other: Option<String>,
     pub value: f64,
     pub limit: f64,
     /// (|value| − limit)/limit: 0.25 is 25 % beyond the limit.
@@ -202,7 +255,7 @@ pub struct WorstViolation {
 }
 
 /// Why a placement fails, in short.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ViolationSummary {
     /// Samples with at least one violation (0: the placement is feasible).
     pub failing_samples: usize,
@@ -221,18 +274,20 @@ pub fn summary(violations: &[Vec<Violation>], times: &[f64]) -> ViolationSummary
             continue;
         }
         out.failing_samples += 1;
-        let mut seen: [bool; 5] = [false; 5];
+        let mut seen = [false; 7];
         for v in vs {
             if !std::mem::replace(&mut seen[v.kind as usize], true) {
                 out.by_kind.count(v.kind);
             }
             let r = v.relative_excess();
-            if v.is_constraint() && out.worst.is_none_or(|w| r > w.relative_excess) {
+            if v.is_constraint() && out.worst.as_ref().is_none_or(|w| r > w.relative_excess) {
                 out.worst = Some(WorstViolation {
                     sample: i,
                     t: times[i],
                     kind: v.kind,
                     joint: v.joint,
+                    link: v.link.clone(),
+                    other: v.other.clone(),
                     value: v.value,
                     limit: v.limit,
                     relative_excess: r,
@@ -246,7 +301,7 @@ pub fn summary(violations: &[Vec<Violation>], times: &[f64]) -> ViolationSummary
 /// The constraint closest to being met at a placement that fails: the kind whose violations add up to
 /// the least relative to their limits (Σ (|value| − limit)/limit over its failing samples and joints),
 /// with its first failing sample.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ClosestConstraint {
     pub kind: ViolationKind,
     /// Σ (|value| − limit)/limit over this kind's violations.
@@ -265,6 +320,8 @@ pub fn closest_constraint(violations: &[Vec<Violation>], times: &[f64]) -> Optio
         ViolationKind::Orientation,
         ViolationKind::Velocity,
         ViolationKind::Effort,
+        ViolationKind::Collision,
+        ViolationKind::BaseRegion,
     ] {
         let mut this: Option<ClosestConstraint> = None;
         for (i, vs) in violations.iter().enumerate() {
@@ -274,13 +331,13 @@ pub fn closest_constraint(violations: &[Vec<Violation>], times: &[f64]) -> Optio
                     relative_total: 0.0,
                     sample: i,
                     t: times[i],
-                    first: *v,
+                    first: v.clone(),
                 });
                 c.relative_total += v.relative_excess();
             }
         }
         if let Some(c) = this {
-            if best.is_none_or(|b| c.relative_total < b.relative_total) {
+            if best.as_ref().is_none_or(|b| c.relative_total < b.relative_total) {
                 best = Some(c);
             }
         }
@@ -300,6 +357,9 @@ pub struct InfeasibleEverywhere {
     /// Present where the job asks for the limit.
     pub s_v: Option<f64>,
     pub s_t: Option<f64>,
+    /// Present where the job's cell counts them.
+    pub s_c: Option<f64>,
+    pub s_b: Option<f64>,
     /// `None` only where nothing could be said (no sample violates anything there, e.g. a non-finite
     /// objective).
     pub closest: Option<ClosestConstraint>,
@@ -322,6 +382,12 @@ impl std::fmt::Display for InfeasibleEverywhere {
         }
         if let Some(t) = self.s_t {
             write!(f, ", s_T = {t:.6} N·m")?;
+        }
+        if let Some(c) = self.s_c {
+            write!(f, ", s_C = {c:.6} m")?;
+        }
+        if let Some(b) = self.s_b {
+            write!(f, ", s_B = {b:.6} m")?;
         }
         if let Some(c) = &self.closest {
             write!(
@@ -368,6 +434,8 @@ mod tests {
         Violation {
             kind,
             joint,
+            link: None,
+            other: None,
             value,
             limit,
         }
@@ -391,7 +459,8 @@ mod tests {
                 joint_limit: 1,
                 orientation: 0,
                 velocity: 1,
-                effort: 1
+                effort: 1,
+                ..Default::default()
             }
         );
         // Reach 100 % beyond ε, velocity 50 %, effort 20 %: reach is the worst.

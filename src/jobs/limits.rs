@@ -4,6 +4,7 @@
 
 use std::time::Duration;
 
+use crate::domain::cell::MAX_OBSTACLES;
 use crate::domain::optimizer::TunnelingOptions;
 use crate::domain::robot::MAX_JOINTS;
 use crate::domain::spec::{JobSpec, MAX_K_VALUES, OptimizerSpec, ValidJob};
@@ -22,6 +23,8 @@ pub struct Limits {
     pub max_joints: usize,
     /// Length of the k grid (`--max-k-values`).
     pub max_k_values: usize,
+    /// Obstacles of the cell (`--max-obstacles`).
+    pub max_obstacles: usize,
     /// Largest `optimizer.max_cycles` a job may ask for (`--max-cycles`); a job that gives none gets the
     /// default, lowered to this cap when the cap is lower, and the stored job says so.
     pub max_cycles: u32,
@@ -42,6 +45,7 @@ impl Default for Limits {
             max_samples: 2_000,
             max_joints: MAX_JOINTS,
             max_k_values: MAX_K_VALUES,
+            max_obstacles: 256,
             max_cycles: 10_000,
             max_evaluations: 10_000_000,
             job_timeout: Some(Duration::from_secs(3600)),
@@ -51,11 +55,12 @@ impl Default for Limits {
 }
 
 /// The flags' upper bounds: the domain's own.
-pub const CEILINGS: [(&str, usize); 4] = [
+pub const CEILINGS: [(&str, usize); 5] = [
     ("--max-points", MAX_POINTS),
     ("--max-samples", MAX_SAMPLES),
     ("--max-joints", MAX_JOINTS),
     ("--max-k-values", MAX_K_VALUES),
+    ("--max-obstacles", MAX_OBSTACLES),
 ];
 
 fn exceeded(
@@ -108,6 +113,17 @@ impl Limits {
                 format!("{joints} joints"),
                 self.max_joints,
                 "--max-joints",
+            ));
+        }
+        if let Some(c) = &spec.cell
+            && c.obstacles.len() > self.max_obstacles
+        {
+            return Err(exceeded(
+                "cell.obstacles",
+                "has",
+                format!("{} obstacles", c.obstacles.len()),
+                self.max_obstacles,
+                "--max-obstacles",
             ));
         }
         Ok(())
@@ -167,7 +183,13 @@ impl Limits {
 
     /// The limits themselves, checked (a bad flag is a start-up error, not a surprise later).
     pub fn validate(&self) -> Result<(), String> {
-        let values = [self.max_points, self.max_samples, self.max_joints, self.max_k_values];
+        let values = [
+            self.max_points,
+            self.max_samples,
+            self.max_joints,
+            self.max_k_values,
+            self.max_obstacles,
+        ];
         for ((flag, ceiling), v) in CEILINGS.iter().zip(values) {
             if v == 0 || v > *ceiling {
                 return Err(format!("{flag} must be between 1 and {ceiling}, got {v}"));

@@ -323,6 +323,39 @@ fn rest_cases() -> Vec<RestCase> {
         job_422("unknown optimizer knob", "optimizer.speed", |v| {
             v["optimizer"] = json!({"speed": 2})
         }),
+        // The cell.
+        job_422("a box with a negative size", "cell.obstacles[0].box.size[1]", |v| {
+            v["cell"] = json!({"obstacles": [{"name": "fixture", "box": {"size": [0.1, -1.0, 0.1]}}]})
+        }),
+        job_422(
+            "a flat convex shape",
+            "cell.obstacles[0].convex.points",
+            |v| v["cell"] = json!({"obstacles": [{"name": "plate", "convex": {"points": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]]}}]}),
+        ),
+        job_422("two obstacles of one name", "cell.obstacles[1].name", |v| {
+            let post = json!({"name": "post", "sphere": {"center": [1, 0, 0], "radius": 0.1}});
+            v["cell"] = json!({"obstacles": [post, post]})
+        }),
+        job_422(
+            "obstacles for a robot without geometry",
+            "cell.obstacles",
+            |v| v["cell"] = json!({"obstacles": [{"name": "post", "sphere": {"center": [1, 0, 0], "radius": 0.1}}]}),
+        ),
+        job_422("a negative clearance", "cell.clearance", |v| {
+            v["cell"] = json!({"clearance": -0.01})
+        }),
+        job_422("a base contact that is no obstacle", "cell.base_contacts[0]", |v| {
+            v["cell"] = json!({"base_contacts": ["floor"]})
+        }),
+        job_422("a base region of two vertices", "cell.base_region.polygon", |v| {
+            v["cell"] = json!({"base_region": {"polygon": [[0, 0], [1, 0]]}})
+        }),
+        job_422("a base region with crossing edges", "cell.base_region.polygon", |v| {
+            v["cell"] = json!({"base_region": {"polygon": [[0, 0], [2, 2], [2, 0], [0, 1]]}})
+        }),
+        job_422("an unknown cell field", "cell.walls", |v| {
+            v["cell"] = json!({"walls": []})
+        }),
         // /v1/evaluate's placement query.
         post(
             "placement of 3 numbers",
@@ -727,6 +760,28 @@ fn grpc_cases() -> Vec<GrpcCase> {
             optimizer(|o| o.max_evaluations = Some(1)),
         ),
         submit_bad("eta NaN", "optimizer.eta", optimizer(|o| o.eta = Some(f64::NAN))),
+        submit_bad("an obstacle without a shape", "cell.obstacles[0].shape", |j| {
+            j.cell = Some(pb::Cell {
+                obstacles: vec![pb::Obstacle {
+                    name: "post".into(),
+                    shape: None,
+                }],
+                ..Default::default()
+            })
+        }),
+        submit_bad("a sphere of radius 0", "cell.obstacles[0].sphere.radius", |j| {
+            let sphere = pb::shape::Shape::Sphere(pb::Sphere {
+                center: None,
+                radius: 0.0,
+            });
+            j.cell = Some(pb::Cell {
+                obstacles: vec![pb::Obstacle {
+                    name: "post".into(),
+                    shape: Some(pb::Shape { shape: Some(sphere) }),
+                }],
+                ..Default::default()
+            })
+        }),
         submit_bad("eta 0.5", "optimizer.eta", optimizer(|o| o.eta = Some(0.5))),
         submit_bad(
             "directions 1000",

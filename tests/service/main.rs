@@ -6,6 +6,9 @@
 mod abandoned;
 mod access;
 mod bad_input;
+mod cell;
+#[path = "../support/cell_robot.rs"]
+mod cell_robot;
 mod common;
 mod crash;
 mod fairness;

@@ -5,6 +5,7 @@ use serde_json::{Map, Value, json};
 
 use super::pb;
 use crate::domain::SpecError;
+use crate::domain::cell::{CellSpec, Shape};
 use crate::domain::dynamics::DynamicsModel;
 use crate::domain::kinematics::ManipulabilityKind;
 use crate::domain::report::{EvaluateReport, ReferenceReport};
@@ -160,11 +161,98 @@ fn robot_json(r: &pb::Robot) -> Result<Value, SpecError> {
                 json!({"jm": num(a.jm), "g": num(a.g), "b": num(a.b), "tc": nums(&[a.tc_positive, a.tc_negative])}),
             );
         }
+        if let Some(l) = &j.link {
+            jm.insert("link".into(), json!(l));
+        }
+        if !j.collision.is_empty() {
+            jm.insert("collision".into(), shapes_json(&j.collision, &f("collision"))?);
+        }
         joints.push(Value::Object(jm));
     }
     m.insert("joints".into(), Value::Array(joints));
+    if !r.base_collision.is_empty() {
+        m.insert(
+            "base_collision".into(),
+            shapes_json(&r.base_collision, "base_collision")?,
+        );
+    }
+    if !r.collision_ignore.is_empty() {
+        let pairs = r.collision_ignore.iter().map(|p| json!([p.first, p.second])).collect();
+        m.insert("collision_ignore".into(), Value::Array(pairs));
+    }
     if let Some(e) = r.enforce_triangle_inequality {
         m.insert("enforce_triangle_inequality".into(), json!(e));
+    }
+    Ok(Value::Object(m))
+}
+
+/// A shape as the JSON document gives it (`field` names it in errors).
+fn shape_json(s: &pb::Shape, field: &str) -> Result<Value, SpecError> {
+    use pb::shape::Shape as S;
+    let zero = pb::Vec3::default();
+    let or_zero = |v: &Option<pb::Vec3>| vec3(v.as_ref().unwrap_or(&zero));
+    Ok(match &s.shape {
+        Some(S::Sphere(b)) => json!({"sphere": {"center": or_zero(&b.center), "radius": num(b.radius)}}),
+        Some(S::Capsule(c)) => {
+            json!({"capsule": {"from": or_zero(&c.from), "to": or_zero(&c.to), "radius": num(c.radius)}})
+        }
+        Some(S::Box(b)) => {
+            json!({"box": {"size": or_zero(&b.size), "center": or_zero(&b.center), "rpy": or_zero(&b.rpy)}})
+        }
+        Some(S::Cylinder(c)) => json!({"cylinder": {
+            "radius": num(c.radius), "length": num(c.length), "center": or_zero(&c.center), "rpy": or_zero(&c.rpy)
+        }}),
+        Some(S::Convex(c)) => json!({"convex": {"points": Value::Array(c.points.iter().map(vec3).collect())}}),
+        Some(S::Halfspace(h)) => json!({"halfspace": {"normal": or_zero(&h.normal), "offset": num(h.offset)}}),
+        None => {
+            return Err(SpecError::new(
+                field,
+                "required: one of sphere, capsule, box, cylinder, convex, halfspace",
+            ));
+        }
+    })
+}
+
+fn shapes_json(shapes: &[pb::Shape], field: &str) -> Result<Value, SpecError> {
+    let out: Result<Vec<Value>, SpecError> = shapes
+        .iter()
+        .enumerate()
+        .map(|(i, s)| shape_json(s, &format!("{field}[{i}]")))
+        .collect();
+    Ok(Value::Array(out?))
+}
+
+fn points2(ps: &[pb::Point2]) -> Value {
+    Value::Array(ps.iter().map(|p| nums(&[p.x, p.y])).collect())
+}
+
+fn cell_json(c: &pb::Cell) -> Result<Value, SpecError> {
+    let mut m = Map::new();
+    let mut obstacles = Vec::with_capacity(c.obstacles.len());
+    for (i, o) in c.obstacles.iter().enumerate() {
+        let field = format!("cell.obstacles[{i}]");
+        let shape = o
+            .shape
+            .as_ref()
+            .ok_or_else(|| SpecError::new(format!("{field}.shape"), "required"))?;
+        let mut v = shape_json(shape, &format!("{field}.shape"))?;
+        v["name"] = json!(o.name);
+        obstacles.push(v);
+    }
+    m.insert("obstacles".into(), Value::Array(obstacles));
+    m.insert("clearance".into(), num(c.clearance));
+    m.insert("base_contacts".into(), json!(c.base_contacts));
+    if let Some(r) = &c.base_region {
+        let mut rm = Map::new();
+        rm.insert("polygon".into(), points2(&r.polygon));
+        rm.insert(
+            "exclude".into(),
+            Value::Array(r.exclude.iter().map(|p| points2(&p.points)).collect()),
+        );
+        if let Some(z) = &r.z {
+            rm.insert("z".into(), range(z));
+        }
+        m.insert("base_region".into(), Value::Object(rm));
     }
     Ok(Value::Object(m))
 }
@@ -294,6 +382,9 @@ pub fn job_json(j: &pb::JobSpec) -> Result<Value, SpecError> {
     if let Some(l) = &j.limits {
         m.insert("limits".into(), json!({"velocity": l.velocity, "effort": l.effort}));
     }
+    if let Some(c) = &j.cell {
+        m.insert("cell".into(), cell_json(c)?);
+    }
     Ok(Value::Object(m))
 }
 
@@ -406,9 +497,88 @@ pub fn pb_robot(r: &Robot) -> pb::Robot {
                 velocity: j.velocity,
                 effort: j.effort,
                 inertia_rpy: j.inertia_rpy.map(pb_vec3),
+                link: j.link.clone(),
+                collision: j.collision.iter().map(pb_shape).collect(),
             })
             .collect(),
         enforce_triangle_inequality: Some(r.enforce_triangle_inequality),
+        base_collision: r.base_collision.iter().map(pb_shape).collect(),
+        collision_ignore: r
+            .collision_ignore
+            .iter()
+            .map(|[a, b]| pb::PartPair {
+                first: a.clone(),
+                second: b.clone(),
+            })
+            .collect(),
+    }
+}
+
+fn pb_shape(s: &Shape) -> pb::Shape {
+    use pb::shape::Shape as S;
+    pb::Shape {
+        shape: Some(match s {
+            Shape::Sphere { center, radius } => S::Sphere(pb::Sphere {
+                center: Some(pb_vec3(*center)),
+                radius: *radius,
+            }),
+            Shape::Capsule { from, to, radius } => S::Capsule(pb::Capsule {
+                from: Some(pb_vec3(*from)),
+                to: Some(pb_vec3(*to)),
+                radius: *radius,
+            }),
+            Shape::Box { size, center, rpy } => S::Box(pb::Box {
+                size: Some(pb_vec3(*size)),
+                center: Some(pb_vec3(*center)),
+                rpy: Some(pb_vec3(*rpy)),
+            }),
+            Shape::Cylinder {
+                radius,
+                length,
+                center,
+                rpy,
+            } => S::Cylinder(pb::Cylinder {
+                radius: *radius,
+                length: *length,
+                center: Some(pb_vec3(*center)),
+                rpy: Some(pb_vec3(*rpy)),
+            }),
+            Shape::Convex { points } => S::Convex(pb::Convex {
+                points: points.iter().map(|p| pb_vec3(*p)).collect(),
+            }),
+            Shape::Halfspace { normal, offset } => S::Halfspace(pb::Halfspace {
+                normal: Some(pb_vec3(*normal)),
+                offset: *offset,
+            }),
+        }),
+    }
+}
+
+fn pb_points2(ps: &[[f64; 2]]) -> Vec<pb::Point2> {
+    ps.iter().map(|p| pb::Point2 { x: p[0], y: p[1] }).collect()
+}
+
+fn pb_cell(c: &CellSpec) -> pb::Cell {
+    pb::Cell {
+        obstacles: c
+            .obstacles
+            .iter()
+            .map(|o| pb::Obstacle {
+                name: o.name.clone(),
+                shape: Some(pb_shape(&o.shape)),
+            })
+            .collect(),
+        clearance: c.clearance,
+        base_contacts: c.base_contacts.clone(),
+        base_region: c.base_region.as_ref().map(|r| pb::BaseRegion {
+            polygon: pb_points2(&r.polygon),
+            exclude: r
+                .exclude
+                .iter()
+                .map(|p| pb::Polygon { points: pb_points2(p) })
+                .collect(),
+            z: r.z.map(pb_range),
+        }),
     }
 }
 
@@ -491,6 +661,7 @@ pub fn pb_job_spec(s: &JobSpec) -> pb::JobSpec {
             velocity: l.velocity,
             effort: l.effort,
         }),
+        cell: s.cell.as_ref().map(pb_cell),
     }
 }
 
@@ -515,6 +686,8 @@ pub fn pb_k_optimum(k: &KOptimum) -> pb::KOptimum {
         s_o: k.s_o,
         s_v: k.s_v,
         s_t: k.s_t,
+        s_c: k.s_c,
+        s_b: k.s_b,
         cycles: k.cycles,
         evaluations: k.evaluations,
         history: k
@@ -594,9 +767,13 @@ pub fn pb_evaluate(r: &EvaluateReport) -> pb::EvaluateResponse {
             f4: x.f4,
             s_v: x.s_v,
             s_t: x.s_t,
+            s_c: x.s_c,
+            s_b: x.s_b,
         }),
         s_v: r.s_v,
         s_t: r.s_t,
+        s_c: r.s_c,
+        s_b: r.s_b,
         summary: Some(pb_summary(&r.summary)),
         samples: r
             .samples
@@ -613,6 +790,12 @@ pub fn pb_evaluate(r: &EvaluateReport) -> pb::EvaluateResponse {
                 tool_axis: Some(pb_vec3(s.tool_axis)),
                 orientation_error: s.orientation_error,
                 violations: s.violations.iter().map(pb_violation).collect(),
+                clearance: s.clearance,
+                closest: s.closest.as_ref().map(|c| pb::ClosestPair {
+                    link: c.link.clone(),
+                    other: c.other.clone(),
+                    distance: c.distance,
+                }),
             })
             .collect(),
     }
@@ -625,6 +808,8 @@ fn pb_violation_kind(k: ViolationKind) -> pb::ViolationKind {
         ViolationKind::Orientation => pb::ViolationKind::Orientation,
         ViolationKind::Velocity => pb::ViolationKind::Velocity,
         ViolationKind::Effort => pb::ViolationKind::Effort,
+        ViolationKind::Collision => pb::ViolationKind::Collision,
+        ViolationKind::BaseRegion => pb::ViolationKind::BaseRegion,
     }
 }
 
@@ -634,6 +819,8 @@ fn pb_violation(v: &Violation) -> pb::Violation {
         joint: v.joint.map(|j| j as u32),
         value: v.value,
         limit: v.limit,
+        link: v.link.clone(),
+        other: v.other.clone(),
     }
 }
 
@@ -647,8 +834,10 @@ fn pb_summary(s: &ViolationSummary) -> pb::ViolationSummary {
             orientation: c.orientation as u32,
             velocity: c.velocity as u32,
             effort: c.effort as u32,
+            collision: c.collision as u32,
+            base_region: c.base_region as u32,
         }),
-        worst: s.worst.map(|w| pb::WorstViolation {
+        worst: s.worst.as_ref().map(|w| pb::WorstViolation {
             sample: w.sample as u32,
             t: w.t,
             kind: pb_violation_kind(w.kind) as i32,
@@ -656,6 +845,8 @@ fn pb_summary(s: &ViolationSummary) -> pb::ViolationSummary {
             value: w.value,
             limit: w.limit,
             relative_excess: w.relative_excess,
+            link: w.link.clone(),
+            other: w.other.clone(),
         }),
     }
 }

@@ -4,6 +4,7 @@
 //! for the explanations.
 
 use super::{PlacementProblem, SampleDetail, Workspace};
+use crate::domain::cell::collides;
 use crate::domain::task::Placement;
 use crate::domain::violations::{InfeasibleEverywhere, Violation, ViolationKind, closest_constraint, excess, miss};
 
@@ -21,6 +22,8 @@ impl PlacementProblem {
             out.push(Violation {
                 kind: ViolationKind::Reach,
                 joint: None,
+                link: None,
+                other: None,
                 value: s.ik_error,
                 limit: self.epsilon,
             });
@@ -31,6 +34,8 @@ impl PlacementProblem {
             out.push(Violation {
                 kind: ViolationKind::Orientation,
                 joint: None,
+                link: None,
+                other: None,
                 value: angle,
                 limit: o.tolerance,
             });
@@ -42,6 +47,8 @@ impl PlacementProblem {
                         out.push(Violation {
                             kind: ViolationKind::JointLimit,
                             joint: Some(j),
+                            link: None,
+                            other: None,
                             value: *q,
                             limit: bound,
                         });
@@ -59,10 +66,49 @@ impl PlacementProblem {
                     out.push(Violation {
                         kind,
                         joint: Some(j),
+                        link: None,
+                        other: None,
                         value: *v,
                         limit: limits[j],
                     });
                 }
+            }
+        }
+        if let (Some(cell), Some(d)) = (&self.cell, s.clearance)
+            && collides(d, cell.clearance)
+        {
+            out.push(Violation {
+                kind: ViolationKind::Collision,
+                joint: None,
+                link: s.closest.as_ref().map(|c| c.link.clone()),
+                other: s.closest.as_ref().map(|c| c.other.clone()),
+                value: d,
+                limit: cell.clearance,
+            });
+        }
+        out
+    }
+
+    /// What each sample of placement `x`'s detailed evaluation violates ([`Self::sample_violations`]),
+    /// with the base region's violation, the placement's own, at the first sample.
+    pub fn placement_violations(&self, x: &Placement, samples: &[SampleDetail]) -> Vec<Vec<Violation>> {
+        let mut out: Vec<Vec<Violation>> = samples.iter().map(|s| self.sample_violations(s)).collect();
+        if let Some(cell) = &self.cell
+            && cell.base_region.is_some()
+        {
+            let b = x.base_pose_from(self.chain.base.as_ref()).translation;
+            let outside = cell.base_outside(&nalgebra::Vector3::from(b));
+            if outside > 0.0
+                && let Some(first) = out.first_mut()
+            {
+                first.push(Violation {
+                    kind: ViolationKind::BaseRegion,
+                    joint: None,
+                    link: None,
+                    other: None,
+                    value: outside,
+                    limit: 0.0,
+                });
             }
         }
         out
@@ -73,13 +119,15 @@ impl PlacementProblem {
     pub fn infeasible_everywhere(&self, x: Placement) -> InfeasibleEverywhere {
         let mut ws = Workspace::new(self);
         let (e, samples) = self.evaluate_detailed(&x, &mut ws);
-        let violations: Vec<Vec<Violation>> = samples.iter().map(|s| self.sample_violations(s)).collect();
+        let violations = self.placement_violations(&x, &samples);
         InfeasibleEverywhere {
             placement: x,
             s_e: e.s_e,
             s_o: self.task.orientation.as_ref().map(|_| e.s_o),
             s_v: self.limits.velocity.map(|_| e.s_v),
             s_t: self.limits.effort.map(|_| e.s_t),
+            s_c: self.cell_sums(&e).0,
+            s_b: self.cell_sums(&e).1,
             closest: closest_constraint(&violations, &self.task.times),
         }
     }

@@ -18,6 +18,7 @@ use std::sync::atomic::AtomicBool;
 
 use serde::{Deserialize, Serialize};
 
+use super::cell::{Cell, ClosestPair};
 use super::dynamics::DynamicsModel;
 use super::ik::{IkOptions, tool_axis};
 use super::kinematics::{ManipulabilityKind, forward};
@@ -26,7 +27,7 @@ use super::spline::TaskSpline;
 use super::task::{Placement, Required, Task};
 use super::violations::RateLimits;
 
-pub use path::{FIRST_SAMPLE_STARTS, Miss, Workspace, first_sample_start};
+pub use path::{BETWEEN_SAMPLES, FIRST_SAMPLE_STARTS, Miss, Workspace, first_sample_start};
 
 /// Everything fixed about a placement problem: robot, task, tolerance and model options.
 #[derive(Debug, Clone)]
@@ -45,6 +46,8 @@ pub struct PlacementProblem {
     pub ik: IkOptions,
     /// The joint speed and torque limits the job asks to count (beyond the paper; none by default).
     pub limits: RateLimits,
+    /// The robot's cell: obstacles, clearance, base region (beyond the paper; none by default).
+    pub cell: Option<Arc<Cell>>,
 }
 
 /// The objectives of one placement.
@@ -63,8 +66,15 @@ pub struct Evaluation {
     pub s_v: f64,
     /// s_T = Σ_i Σ_j max(0, |τ_j(t_i)| − e_j) where the job counts effort limits, else 0 (not computed).
     pub s_t: f64,
-    /// s_E = s_O = s_V = s_T = 0: the robot follows the whole path within ε, the required orientation
-    /// within its tolerance, and the joint limits the job counts.
+    /// s_C = Σ_i max(0, clearance − d_i) over the samples where the job has a cell (docs/method.md §10),
+    /// else 0.
+    #[serde(default)]
+    pub s_c: f64,
+    /// s_B, the distance of the base outside the cell's base region, else 0.
+    #[serde(default)]
+    pub s_b: f64,
+    /// s_E = s_O = s_V = s_T = s_C = s_B = 0: the robot follows the whole path within ε, the required
+    /// orientation within its tolerance, and the joint limits the job counts, clear of its cell.
     pub feasible: bool,
 }
 
@@ -88,13 +98,13 @@ impl Reference {
 }
 
 impl Evaluation {
-    /// The constraint violation the optimiser drives to zero, s_E + s_O + s_V + s_T: zero iff the
+    /// The constraint violation the optimiser drives to zero, s_E + s_O + s_V + s_T + s_C + s_B: zero iff the
     /// placement is feasible (s_E alone for the paper's tasks, bit for bit, the others being 0). It adds
     /// metres to radians, rad/s and N·m; with the default infinite penalty only whether it is zero
     /// matters (and, in the feasibility search for a reference, that it decreases toward zero).
     #[inline]
     pub fn violation(&self) -> f64 {
-        self.s_e + self.s_o + self.s_v + self.s_t
+        self.s_e + self.s_o + self.s_v + self.s_t + self.s_c + self.s_b
     }
 
     /// f3 = k·f1⁰/f1 + (1 − k)·f2/f2⁰ (Eq. 10). Infinite where f1 = 0 (a singular path) unless k = 0.
@@ -129,9 +139,28 @@ pub struct SampleDetail {
     /// required tool axis, or the rotation angle between the reached and the required tool frame.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub orientation_error: Option<f64>,
+    /// With a cell that checks distances: d_i, the least signed distance over the checked pairs (m,
+    /// negative when they penetrate).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clearance: Option<f64>,
+    /// The pair d_i was measured between.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub closest: Option<ClosestPair>,
 }
 
 impl PlacementProblem {
+    /// s_C and s_B of `e` as results report them: each present where the job's cell counts it (a cell
+    /// that checks distances; a base region).
+    pub fn cell_sums(&self, e: &Evaluation) -> (Option<f64>, Option<f64>) {
+        match &self.cell {
+            None => (None, None),
+            Some(c) => (
+                c.checks_distance().then_some(e.s_c),
+                c.base_region.as_ref().map(|_| e.s_b),
+            ),
+        }
+    }
+
     /// Evaluate a placement: allocation-free after the workspace is built, deterministic, and safe to call
     /// from many threads at once (each with its own workspace).
     pub fn evaluate(&self, x: &Placement, ws: &mut Workspace) -> Evaluation {
@@ -241,6 +270,7 @@ impl PlacementProblem {
         let mut taus = vec![[0.0; MAX_JOINTS]; ws.samples];
         let eval = self.objectives(ws, |i, tau, _| taus[i] = *tau);
         let (n, s) = (ws.n, ws.samples);
+        let cell = self.cell.as_deref().filter(|c| c.checks_distance());
         let col = |v: &[f64], i: usize| (0..n).map(|j| v[j * s + i]).collect::<Vec<_>>();
         let details = (0..s)
             .map(|i| SampleDetail {
@@ -254,6 +284,8 @@ impl PlacementProblem {
                 ik_error: ws.ik_error[i],
                 tool_axis: ws.tool_axis[i].into(),
                 orientation_error: self.task.orientation.as_ref().map(|_| ws.angle_error[i]),
+                clearance: cell.map(|_| ws.clearance[i]),
+                closest: cell.and_then(|c| c.describe(ws.closest[i], ws.clearance[i])),
             })
             .collect();
         Some((eval, details))

@@ -7,8 +7,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use nalgebra::{UnitQuaternion, Vector3};
 
 use super::PlacementProblem;
+use crate::domain::cell::{CellScratch, Closest, ClosestPair, collision_term};
 use crate::domain::ik::{IkScratch, PoseSolution, PoseTarget, solve_pose, solve_position, tool_axis};
-use crate::domain::kinematics::{Jacobian, JointTrig, ManipulabilityKind, axis_task_manipulability, manipulability};
+use crate::domain::kinematics::{
+    Frame, Jacobian, JointTrig, ManipulabilityKind, axis_task_manipulability, link_frames, manipulability,
+};
 use crate::domain::robot::{Chain, MAX_JOINTS};
 use crate::domain::spline::ClampedKnots;
 use crate::domain::task::{Placement, Required};
@@ -36,6 +39,13 @@ pub struct Workspace {
     pub(super) trig: Vec<JointTrig>,
     /// The joint splines' equations at the task's knots, factored once.
     pub(super) spline: ClampedKnots,
+    /// With a cell: d_i per sample (+∞ where a search measured nothing closer than the clearance) and
+    /// the pair it was measured between, the obstacles' and parts' poses, and s_B of the placement.
+    pub(super) clearance: Vec<f64>,
+    pub(super) closest: Vec<Closest>,
+    pub(super) cell: Option<CellScratch>,
+    pub(super) frames: [Frame; MAX_JOINTS + 1],
+    pub(super) s_b: f64,
     /// Set by whoever asked for a report it no longer waits for: the path's IK stops at the next sample
     /// ([`PlacementProblem::evaluate_detailed_until`]). Never set for a search.
     pub(super) stop: Option<Arc<AtomicBool>>,
@@ -63,6 +73,11 @@ impl Workspace {
             linear_jacobian: vec![Vector3::zeros(); n * s],
             trig: vec![JointTrig::new(); s],
             spline: ClampedKnots::new(&problem.task.times),
+            clearance: vec![f64::INFINITY; s],
+            closest: vec![Closest::None; s],
+            cell: problem.cell.as_deref().map(CellScratch::new),
+            frames: [Frame::identity(); MAX_JOINTS + 1],
+            s_b: 0.0,
             stop: None,
         }
     }
@@ -105,6 +120,10 @@ impl Workspace {
     }
 }
 
+/// How many times the sample density [`PlacementProblem::clearance_between_samples`] checks an optimum's
+/// path at: 8 points per interval, the samples among them.
+pub const BETWEEN_SAMPLES: usize = 8;
+
 /// The first sample of a path that misses its target (see [`PlacementProblem::evaluate_until_miss`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Miss {
@@ -114,13 +133,19 @@ pub struct Miss {
     pub reach: f64,
     /// Its contribution to s_O (rad; 0 without an orientation requirement): a lower bound of the path's s_O.
     pub orientation: f64,
+    /// Its contribution to s_C (m; 0 without a cell), at least the clearance less the distance of the
+    /// first colliding pair found (0 where they touch or penetrate): a lower bound of the path's s_C.
+    pub collision: f64,
+    /// s_B of the placement (m; 0 without a base region); a placement whose base stands outside its
+    /// region misses at sample 0 before any IK.
+    pub base: f64,
 }
 
 impl Miss {
     /// Its contribution to the violation s_E + s_O (> 0): a lower bound of the whole path's violation.
     #[inline]
     pub fn violation(&self) -> f64 {
-        self.reach + self.orientation
+        self.reach + self.orientation + self.collision + self.base
     }
 }
 
@@ -173,6 +198,9 @@ impl PlacementProblem {
         anchor: Option<&Workspace>,
         stop_at_miss: bool,
     ) -> Option<Miss> {
+        if let Some(m) = self.place_cell(x, ws, stop_at_miss) {
+            return Some(m);
+        }
         if self.task.orientation.is_some() {
             return self.solve_pose_path(x, ws, anchor, stop_at_miss);
         }
@@ -214,11 +242,100 @@ impl PlacementProblem {
                         sample: i,
                         reach,
                         orientation: 0.0,
+                        collision: 0.0,
+                        base: 0.0,
                     });
                 }
             }
+            if let Some(m) = self.check_clearance(i, &q[..n], ws, stop_at_miss) {
+                return Some(m);
+            }
         }
         None
+    }
+
+    /// With a cell: s_B of the placement (a miss at sample 0 where the search stops at one and the base
+    /// stands outside its region), and the obstacles placed with the task (Eq. 6).
+    #[inline]
+    fn place_cell(&self, x: &Placement, ws: &mut Workspace, stop_at_miss: bool) -> Option<Miss> {
+        let (Some(cell), Some(scratch)) = (&self.cell, &mut ws.cell) else {
+            return None;
+        };
+        if cell.base_region.is_some() {
+            let b = x.base_pose_from(self.chain.base.as_ref()).translation;
+            ws.s_b = cell.base_outside(&Vector3::from(b));
+            if stop_at_miss && ws.s_b > 0.0 {
+                return Some(Miss {
+                    sample: 0,
+                    reach: 0.0,
+                    orientation: 0.0,
+                    collision: 0.0,
+                    base: ws.s_b,
+                });
+            }
+        }
+        cell.place(x, scratch);
+        None
+    }
+
+    /// With a cell that checks distances, after a full evaluation in `ws`: the least signed distance over
+    /// the checked pairs at [`BETWEEN_SAMPLES`] times the sample density, the joint splines (Eqs. 11–12)
+    /// giving the configurations between samples, and the pair it was measured between.
+    pub fn clearance_between_samples(&self, ws: &mut Workspace) -> Option<(f64, ClosestPair)> {
+        let (Some(cell), Some(scratch)) = (&self.cell, &mut ws.cell) else {
+            return None;
+        };
+        if !cell.checks_distance() {
+            return None;
+        }
+        let (n, s) = (ws.n, ws.samples);
+        let t = &self.task.times;
+        let mut best = (f64::INFINITY, Closest::None);
+        let mut q = [0.0; MAX_JOINTS];
+        let mut trig = JointTrig::new();
+        for i in 0..s.saturating_sub(1) {
+            let h = t[i + 1] - t[i];
+            for step in 0..BETWEEN_SAMPLES {
+                let u = step as f64 / BETWEEN_SAMPLES as f64;
+                // The cubic between two knots from its values and slopes there (Hermite form).
+                let (h00, h10) = (2.0 * u * u * u - 3.0 * u * u + 1.0, u * u * u - 2.0 * u * u + u);
+                let (h01, h11) = (-2.0 * u * u * u + 3.0 * u * u, u * u * u - u * u);
+                for (j, qj) in q[..n].iter_mut().enumerate() {
+                    let (a, b) = (j * s + i, j * s + i + 1);
+                    *qj = h00 * ws.q[a] + h10 * h * ws.qd[a] + h01 * ws.q[b] + h11 * h * ws.qd[b];
+                }
+                link_frames(&self.chain, &q[..n], &mut trig, &mut ws.frames);
+                let (d, c) = cell.sample(&ws.frames[..=n], scratch, false);
+                if d < best.0 {
+                    best = (d, c);
+                }
+            }
+        }
+        cell.describe(best.1, best.0).map(|c| (best.0, c))
+    }
+
+    /// With a cell that checks distances: d_i of sample `i` at its joints `q` (ws.trig[i] their
+    /// trigonometry), and where the search stops at a miss, the miss of a colliding sample.
+    #[inline]
+    fn check_clearance(&self, i: usize, q: &[f64], ws: &mut Workspace, stop_at_miss: bool) -> Option<Miss> {
+        let (Some(cell), Some(scratch)) = (&self.cell, &mut ws.cell) else {
+            return None;
+        };
+        if !cell.checks_distance() {
+            return None;
+        }
+        link_frames(&self.chain, q, &mut ws.trig[i], &mut ws.frames);
+        let (d, closest) = cell.sample(&ws.frames[..=q.len()], scratch, stop_at_miss);
+        ws.clearance[i] = d;
+        ws.closest[i] = closest;
+        let collision = collision_term(d, cell.clearance);
+        (stop_at_miss && collision > 0.0).then_some(Miss {
+            sample: i,
+            reach: 0.0,
+            orientation: 0.0,
+            collision,
+            base: 0.0,
+        })
     }
 
     /// [`Self::solve_path`] for a task with an orientation requirement: the pose IK at every sample, the
@@ -293,8 +410,13 @@ impl PlacementProblem {
                         sample: i,
                         reach,
                         orientation,
+                        collision: 0.0,
+                        base: 0.0,
                     });
                 }
+            }
+            if let Some(m) = self.check_clearance(i, &q[..n], ws, stop_at_miss) {
+                return Some(m);
             }
         }
         None

@@ -1,7 +1,8 @@
 //! From a solved joint path to the objectives: the joint trajectories (Eqs. 11–12), the torques (Eq. 3),
-//! f1 (Eq. 2), f2 (Eq. 4), s_E (Eq. 8), s_O and the limits' sums s_V and s_T.
+//! f1 (Eq. 2), f2 (Eq. 4), s_E (Eq. 8), s_O, the limits' sums s_V and s_T, and the cell's s_C and s_B.
 
 use super::{Evaluation, PlacementProblem, Workspace};
+use crate::domain::cell::collision_term;
 use crate::domain::dynamics::inverse_dynamics_trig;
 use crate::domain::robot::MAX_JOINTS;
 use crate::domain::spline::clamped_knot_derivatives;
@@ -69,6 +70,16 @@ impl PlacementProblem {
             }
             on_sample(i, &tau, power);
         }
+        let (mut s_c, mut s_b) = (0.0, 0.0);
+        if let Some(cell) = &self.cell {
+            if cell.checks_distance() {
+                s_c = ws.clearance[..s]
+                    .iter()
+                    .map(|&d| collision_term(d, cell.clearance))
+                    .sum();
+            }
+            s_b = ws.s_b;
+        }
         Evaluation {
             f1,
             f2,
@@ -76,7 +87,9 @@ impl PlacementProblem {
             s_o,
             s_v,
             s_t,
-            feasible: s_e == 0.0 && s_o == 0.0 && s_v == 0.0 && s_t == 0.0,
+            s_c,
+            s_b,
+            feasible: s_e == 0.0 && s_o == 0.0 && s_v == 0.0 && s_t == 0.0 && s_c == 0.0 && s_b == 0.0,
         }
     }
 }

@@ -14,10 +14,12 @@ mod urdf;
 pub(crate) use urdf::tests as urdf_tests;
 
 use std::f64::consts::PI;
+use std::sync::Arc;
 
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
+use super::cell::{GeometrySpec, RobotGeometry, Shape};
 use super::error::{SpecError, from_json_str};
 use super::kinematics::Frame;
 
@@ -137,6 +139,14 @@ pub struct Joint {
     pub inertia_rpy: Option<[f64; 3]>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub actuator: Option<Actuator>,
+    /// The name of the link this joint moves, as results name it (`closest.link`) and `collision_ignore`
+    /// refers to it (default: the joint's `name`, else `link1`, `link2`, …).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link: Option<String>,
+    /// The link's collision shapes, in the frame its `com` is given in (docs/robots.md, "Collision
+    /// geometry"). Checked only in a job with a `cell`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub collision: Vec<Shape>,
 }
 
 impl Joint {
@@ -159,6 +169,8 @@ impl Joint {
             inertia: [0.0; 6],
             inertia_rpy: None,
             actuator: None,
+            link: None,
+            collision: Vec::new(),
         }
     }
 }
@@ -200,6 +212,13 @@ pub struct Robot {
     /// 10 % off — so a model may switch this off and say why in its description.
     #[serde(default = "yes", skip_serializing_if = "is_true")]
     pub enforce_triangle_inequality: bool,
+    /// The fixed base's collision shapes, in frame 0.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub base_collision: Vec<Shape>,
+    /// Pairs of parts (`base` or link names) never checked against each other, besides adjacent links
+    /// and the pairs already in contact at `home`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub collision_ignore: Vec<[String; 2]>,
 }
 
 fn yes() -> bool {
@@ -290,6 +309,8 @@ pub struct Chain {
     /// [`NULL_SPACE_GAIN`] for chains of at least [`REDUNDANT_DOF`] joints, 0 (no such step: the paper's
     /// minimum-norm iteration alone) for the others.
     pub null_space_gain: f64,
+    /// The robot's collision model (`None` without any shape): what a job's cell checks.
+    pub geometry: Option<Arc<RobotGeometry>>,
 }
 
 /// Chains with this many joints or more get the IK's null-space step toward `home`: 7-axis arms, whose
@@ -464,7 +485,7 @@ impl Robot {
             None => Frame::identity(),
         };
         let tool = Vector3::from(tool);
-        Ok(Chain {
+        let mut chain = Chain {
             name: self.name.clone(),
             form,
             gravity: Vector3::from(self.gravity),
@@ -478,7 +499,84 @@ impl Robot {
             home: self.home.clone(),
             null_space_gain: if n >= REDUNDANT_DOF { NULL_SPACE_GAIN } else { 0.0 },
             links,
-        })
+            geometry: None,
+        };
+        chain.geometry = self.geometry(&chain)?.map(Arc::new);
+        Ok(chain)
+    }
+
+    /// The name of part `p`: `base` (0), or link p's (its `link`, else its joint's `name`, else `link{p}`).
+    pub fn part_name(&self, p: usize) -> String {
+        if p == 0 {
+            return "base".into();
+        }
+        let j = &self.joints[p - 1];
+        j.link
+            .clone()
+            .or_else(|| j.name.clone())
+            .unwrap_or_else(|| format!("link{p}"))
+    }
+
+    /// The collision model of a validated chain: each part's shapes in its frame (a URDF joint's shapes,
+    /// given in its link's frame, turned into its joint frame as its inertial is), and the pairs checked.
+    fn geometry(&self, chain: &Chain) -> Result<Option<RobotGeometry>, SpecError> {
+        let n = self.joints.len();
+        let names: Vec<String> = (0..=n).map(|p| self.part_name(p)).collect();
+        for (p, name) in names.iter().enumerate() {
+            if names[..p].contains(name) {
+                let field = if p == 0 {
+                    "base".to_string()
+                } else {
+                    format!("joints[{}].link", p - 1)
+                };
+                return Err(SpecError::new(field, format!("`{name}` names two parts of the robot")));
+            }
+        }
+        let solids = |field: &str, shapes: &[Shape]| {
+            shapes
+                .iter()
+                .enumerate()
+                .map(|(k, s)| {
+                    if matches!(s, Shape::Halfspace { .. }) {
+                        return Err(SpecError::new(
+                            format!("{field}[{k}]"),
+                            "a robot's shape must be bounded",
+                        ));
+                    }
+                    s.solid().map_err(|e| e.within(&format!("{field}[{k}]")))
+                })
+                .collect::<Result<Vec<_>, _>>()
+        };
+        let mut shapes = vec![solids("base_collision", &self.base_collision)?];
+        for (i, j) in self.joints.iter().enumerate() {
+            let mut link = solids(&format!("joints[{i}].collision"), &j.collision)?;
+            if self.kinematics == Kinematics::Urdf
+                && let Some(u) = j.axis
+            {
+                let r = urdf::z_to(&Vector3::from(u).normalize());
+                link = link
+                    .iter()
+                    .map(|s| {
+                        s.moved(&Frame {
+                            rot: r.transpose(),
+                            pos: Vector3::zeros(),
+                        })
+                    })
+                    .collect();
+            }
+            shapes.push(link);
+        }
+        let mut frames = [Frame::identity(); MAX_JOINTS + 1];
+        let mut trig = crate::domain::kinematics::JointTrig::new();
+        crate::domain::kinematics::link_frames(chain, &chain.home, &mut trig, &mut frames);
+        RobotGeometry::new(
+            GeometrySpec {
+                names,
+                shapes,
+                ignore: &self.collision_ignore,
+            },
+            &frames[..=n],
+        )
     }
 }
 
@@ -791,6 +889,8 @@ mod tests {
             ],
             tool_axis: None,
             enforce_triangle_inequality: true,
+            base_collision: Vec::new(),
+            collision_ignore: Vec::new(),
         }
     }
 

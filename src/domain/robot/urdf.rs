@@ -158,6 +158,7 @@ pub(super) fn from_dh(robot: &Robot) -> Result<Robot, SpecError> {
         }
     };
     robot.validate()?;
+    let has_geometry = !robot.base_collision.is_empty() || robot.joints.iter().any(|j| !j.collision.is_empty());
     let row = |j: &Joint| {
         (
             j.a.unwrap_or(0.0),
@@ -203,6 +204,15 @@ pub(super) fn from_dh(robot: &Robot) -> Result<Robot, SpecError> {
             com: com.into(),
             inertia: inertia_entries(&inertia),
             actuator: j.actuator.clone(),
+            // The DH part's name, which the URDF joint's name would otherwise replace.
+            link: has_geometry.then(|| robot.part_name(i + 1)),
+            collision: {
+                let f = Frame {
+                    rot: post.0,
+                    pos: post.1,
+                };
+                j.collision.iter().map(|c| c.moved(&f)).collect()
+            },
             ..Joint::empty(j.joint_type)
         });
         prev_k = post;
@@ -349,6 +359,8 @@ pub(crate) mod tests {
             ],
             tool_axis: None,
             enforce_triangle_inequality: true,
+            base_collision: Vec::new(),
+            collision_ignore: Vec::new(),
         }
     }
 

@@ -3,6 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::domain::cell::ClosestPair;
+
 use crate::domain::dynamics::DynamicsModel;
 use crate::domain::kinematics::ManipulabilityKind;
 use crate::domain::optimizer;
@@ -50,6 +52,12 @@ pub struct KOptimum {
     /// s_T (0 at an optimum), present where the job counts effort limits.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub s_t: Option<f64>,
+    /// s_C (0 at an optimum), present where the job's cell checks distances.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_c: Option<f64>,
+    /// s_B (0 at an optimum), present where the job's cell has a base region.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub s_b: Option<f64>,
     pub cycles: u32,
     pub evaluations: u64,
     /// Why this k's search stopped (named `stopped` in stored results of schema version 1, which still read).
@@ -67,6 +75,14 @@ pub struct KOptimum {
     /// `evaluations` counts the refinement too).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shared_from: Option<f64>,
+    /// With a cell that checks distances: the least distance over the checked pairs along the whole
+    /// path, at 8 times the sample density (the joint splines between samples), and its pair.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clearance_between_samples: Option<ClosestPair>,
+    /// What a planner should know of this optimum: where the path between samples comes closer than the
+    /// clearance.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 /// Why a k's tunneling search stopped (docs/method.md §7): its own rules, a cap, or the job stopped around it.

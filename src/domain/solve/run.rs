@@ -128,6 +128,18 @@ impl KRun<'_> {
         let r = self.r;
         let placement = found.placement;
         let e = self.problem.evaluate(&placement, ws);
+        let between = self.problem.clearance_between_samples(ws);
+        let mut warnings = Vec::new();
+        if let (Some((d, pair)), Some(cell)) = (&between, &self.problem.cell)
+            && crate::domain::cell::collides(*d, cell.clearance)
+            && e.s_c == 0.0
+        {
+            warnings.push(format!(
+                "between samples {} and {} come {d:.4} m apart, less than the clearance {} m: with more \
+                 samples (task.samples) the search would see it",
+                pair.link, pair.other, cell.clearance
+            ));
+        }
         let rotations = self.symmetric.then(|| rotation_family(self.problem, &placement, ws));
         KOptimum {
             k_index,
@@ -141,6 +153,8 @@ impl KRun<'_> {
             s_o: e.s_o,
             s_v: self.problem.limits.velocity.map(|_| e.s_v),
             s_t: self.problem.limits.effort.map(|_| e.s_t),
+            s_c: self.problem.cell_sums(&e).0,
+            s_b: self.problem.cell_sums(&e).1,
             cycles: found.cycles,
             evaluations: found.evaluations,
             termination: found.termination,
@@ -148,6 +162,8 @@ impl KRun<'_> {
             base_pose: placement.base_pose_from(self.problem.chain.base.as_ref()),
             rotations,
             shared_from: None,
+            clearance_between_samples: between.map(|(_, pair)| pair),
+            warnings,
         }
     }
 }

@@ -37,6 +37,8 @@ impl KOutcome {
             s_o: o.s_o,
             s_v: o.s_v.unwrap_or(0.0),
             s_t: o.s_t.unwrap_or(0.0),
+            s_c: o.s_c.unwrap_or(0.0),
+            s_b: o.s_b.unwrap_or(0.0),
             feasible: true,
         };
         Some(Seen {

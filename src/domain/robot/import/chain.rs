@@ -184,6 +184,8 @@ pub(super) fn build(tree: &Tree, urdf_name: &str, opts: &ImportOptions) -> Resul
         joints: robot_joints,
         tool_axis: None,
         enforce_triangle_inequality: triangle,
+        base_collision: Vec::new(),
+        collision_ignore: Vec::new(),
     };
     Ok(Imported { robot, report })
 }

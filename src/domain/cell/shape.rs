@@ -1,0 +1,337 @@
+//! Collision shapes as a robot or a job gives them, validated and turned into parry's shapes.
+//!
+//! Every shape is given in the frame it moves with (a link's frame, the base's frame 0, the task frame).
+//! A box's and a cylinder's `center` and `rpy` place them in that frame; a cylinder's axis is its own z
+//! (parry's is y: [`Solid::new`] turns it).
+
+use nalgebra::{Rotation3, Vector3};
+use parry3d_f64::math::{Mat3, Pose, Rot3, Vector};
+use parry3d_f64::shape::{Ball, Capsule, ConvexPolyhedron, Cuboid, Cylinder, HalfSpace, SharedShape};
+use serde::{Deserialize, Serialize};
+
+use crate::domain::error::SpecError;
+
+/// One collision shape (m, rad).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum Shape {
+    Sphere {
+        center: [f64; 3],
+        radius: f64,
+    },
+    /// The points within `radius` of the segment `from`–`to`.
+    Capsule {
+        from: [f64; 3],
+        to: [f64; 3],
+        radius: f64,
+    },
+    /// Edge lengths `size`, centred at `center`, turned by roll–pitch–yaw `rpy` (URDF's convention).
+    Box {
+        size: [f64; 3],
+        #[serde(default, skip_serializing_if = "is_zero")]
+        center: [f64; 3],
+        #[serde(default, skip_serializing_if = "is_zero")]
+        rpy: [f64; 3],
+    },
+    /// Axis along the shape's own z, turned by `rpy` and centred at `center`.
+    Cylinder {
+        radius: f64,
+        length: f64,
+        #[serde(default, skip_serializing_if = "is_zero")]
+        center: [f64; 3],
+        #[serde(default, skip_serializing_if = "is_zero")]
+        rpy: [f64; 3],
+    },
+    /// The convex hull of at least 4 points not all in one plane.
+    Convex {
+        points: Vec<[f64; 3]>,
+    },
+    /// The solid side {p : normal·p ≤ offset} of a plane (the floor: normal [0, 0, 1], offset its height).
+    /// Obstacles only: a link's shape is bounded.
+    Halfspace {
+        normal: [f64; 3],
+        offset: f64,
+    },
+}
+
+fn is_zero(v: &[f64; 3]) -> bool {
+    *v == [0.0; 3]
+}
+
+/// Most points of one `convex` shape.
+pub const MAX_CONVEX_POINTS: usize = 4096;
+
+/// A validated shape placed in its frame, with a sphere enclosing it for the broad phase.
+#[derive(Clone)]
+pub struct Solid {
+    pub(super) shape: SharedShape,
+    /// The shape's pose in its frame.
+    pub(super) local: Pose,
+    /// Centre (in its frame) and radius of a sphere enclosing it; the radius is infinite for a half-space.
+    pub(super) center: Vector3<f64>,
+    pub(super) radius: f64,
+}
+
+impl std::fmt::Debug for Solid {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Solid")
+            .field("shape", &self.shape.shape_type())
+            .field("center", &self.center)
+            .field("radius", &self.radius)
+            .finish()
+    }
+}
+
+/// Largest coordinate or size of a shape (m): a cell is metres across, and the distance queries need
+/// numbers far from overflow.
+pub const MAX_EXTENT: f64 = 1000.0;
+
+fn finite3(field: &str, v: &[f64; 3]) -> Result<Vector3<f64>, SpecError> {
+    if v.iter().all(|x| x.is_finite() && x.abs() <= MAX_EXTENT) {
+        Ok(Vector3::from(*v))
+    } else {
+        Err(SpecError::new(
+            field,
+            format!("must be 3 finite numbers within ±{MAX_EXTENT}"),
+        ))
+    }
+}
+
+fn positive(field: &str, v: f64) -> Result<f64, SpecError> {
+    if v.is_finite() && v > 0.0 && v <= MAX_EXTENT {
+        Ok(v)
+    } else {
+        Err(SpecError::new(
+            field,
+            format!("must be a number in (0, {MAX_EXTENT}] m, got {v}"),
+        ))
+    }
+}
+
+#[inline]
+pub(super) fn vector(v: &Vector3<f64>) -> Vector {
+    Vector::new(v.x, v.y, v.z)
+}
+
+/// A rotation matrix as parry's rotation (a quaternion, in closed form).
+#[inline]
+pub(super) fn rotation(r: &nalgebra::Matrix3<f64>) -> Rot3 {
+    let col = |j: usize| Vector::new(r[(0, j)], r[(1, j)], r[(2, j)]);
+    Rot3::from_mat3(&Mat3::from_cols(col(0), col(1), col(2)))
+}
+
+fn pose(center: &Vector3<f64>, rpy: &[f64; 3]) -> Result<Pose, SpecError> {
+    let rpy = finite3("rpy", rpy)?;
+    let r = Rotation3::from_euler_angles(rpy.x, rpy.y, rpy.z);
+    Ok(Pose::from_parts(vector(center), rotation(r.matrix())))
+}
+
+impl Shape {
+    /// The shape's name, as its JSON key.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Shape::Sphere { .. } => "sphere",
+            Shape::Capsule { .. } => "capsule",
+            Shape::Box { .. } => "box",
+            Shape::Cylinder { .. } => "cylinder",
+            Shape::Convex { .. } => "convex",
+            Shape::Halfspace { .. } => "halfspace",
+        }
+    }
+
+    /// Validate, naming the offending field below the shape's key (`sphere.radius`).
+    pub fn solid(&self) -> Result<Solid, SpecError> {
+        self.solid_unprefixed().map_err(|e| e.within(self.kind()))
+    }
+
+    fn solid_unprefixed(&self) -> Result<Solid, SpecError> {
+        Ok(match self {
+            Shape::Sphere { center, radius } => {
+                let c = finite3("center", center)?;
+                let r = positive("radius", *radius)?;
+                Solid::new(SharedShape::new(Ball::new(r)), Pose::from_translation(vector(&c)))
+            }
+            Shape::Capsule { from, to, radius } => {
+                let (a, b) = (finite3("from", from)?, finite3("to", to)?);
+                let r = positive("radius", *radius)?;
+                Solid::new(
+                    SharedShape::new(Capsule::new(vector(&a), vector(&b), r)),
+                    Pose::IDENTITY,
+                )
+            }
+            Shape::Box { size, center, rpy } => {
+                let c = finite3("center", center)?;
+                let half = Vector3::new(
+                    positive("size[0]", size[0])?,
+                    positive("size[1]", size[1])?,
+                    positive("size[2]", size[2])?,
+                ) / 2.0;
+                Solid::new(SharedShape::new(Cuboid::new(vector(&half))), pose(&c, rpy)?)
+            }
+            Shape::Cylinder {
+                radius,
+                length,
+                center,
+                rpy,
+            } => {
+                let c = finite3("center", center)?;
+                let (r, l) = (positive("radius", *radius)?, positive("length", *length)?);
+                // parry's cylinder runs along its y axis: a quarter turn about x takes y onto z.
+                let y_to_z = Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2);
+                let placed = pose(&c, rpy)? * Pose::from_parts(Vector::ZERO, rotation(y_to_z.matrix()));
+                Solid::new(SharedShape::new(Cylinder::new(l / 2.0, r)), placed)
+            }
+            Shape::Convex { points } => {
+                if points.len() < 4 || points.len() > MAX_CONVEX_POINTS {
+                    return Err(SpecError::new(
+                        "points",
+                        format!(
+                            "a convex shape has 4 to {MAX_CONVEX_POINTS} points, got {}",
+                            points.len()
+                        ),
+                    ));
+                }
+                let mut ps = Vec::with_capacity(points.len());
+                for (i, p) in points.iter().enumerate() {
+                    ps.push(vector(&finite3(&format!("points[{i}]"), p)?));
+                }
+                if !spans_a_volume(points) {
+                    return Err(SpecError::new(
+                        "points",
+                        "all lie in one plane: their hull has no volume",
+                    ));
+                }
+                let hull = ConvexPolyhedron::from_convex_hull(&ps)
+                    .ok_or_else(|| SpecError::new("points", "have no convex hull with a volume"))?;
+                Solid::new(SharedShape::new(hull), Pose::IDENTITY)
+            }
+            Shape::Halfspace { normal, offset } => {
+                let n = finite3("normal", normal)?;
+                let len = n.norm();
+                if len < 1e-9 {
+                    return Err(SpecError::new("normal", "must not be zero"));
+                }
+                if !(offset.is_finite() && offset.abs() <= MAX_EXTENT) {
+                    return Err(SpecError::new(
+                        "offset",
+                        format!("must be a number within ±{MAX_EXTENT} m"),
+                    ));
+                }
+                let n = n / len;
+                Solid {
+                    shape: SharedShape::new(HalfSpace::new(vector(&n))),
+                    local: Pose::from_translation(vector(&(n * *offset))),
+                    center: n * *offset,
+                    radius: f64::INFINITY,
+                }
+            }
+        })
+    }
+}
+
+impl Shape {
+    /// The shape given in a frame F, written in the frame in which F is `f` (its numbers only: valid or
+    /// not, it stays so).
+    pub fn moved(&self, f: &crate::domain::kinematics::Frame) -> Shape {
+        let p = |v: &[f64; 3]| <[f64; 3]>::from(f.rot * Vector3::from(*v) + f.pos);
+        let turned = |rpy: &[f64; 3]| {
+            let r = f.rot * Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]).matrix();
+            let (roll, pitch, yaw) = Rotation3::from_matrix_unchecked(r).euler_angles();
+            [roll, pitch, yaw]
+        };
+        match self {
+            Shape::Sphere { center, radius } => Shape::Sphere {
+                center: p(center),
+                radius: *radius,
+            },
+            Shape::Capsule { from, to, radius } => Shape::Capsule {
+                from: p(from),
+                to: p(to),
+                radius: *radius,
+            },
+            Shape::Box { size, center, rpy } => Shape::Box {
+                size: *size,
+                center: p(center),
+                rpy: turned(rpy),
+            },
+            Shape::Cylinder {
+                radius,
+                length,
+                center,
+                rpy,
+            } => Shape::Cylinder {
+                radius: *radius,
+                length: *length,
+                center: p(center),
+                rpy: turned(rpy),
+            },
+            Shape::Convex { points } => Shape::Convex {
+                points: points.iter().map(p).collect(),
+            },
+            Shape::Halfspace { normal, offset } => {
+                let n = Vector3::from(*normal);
+                let n = if n.norm() > 0.0 { n.normalize() } else { n };
+                let m = f.rot * n;
+                Shape::Halfspace {
+                    normal: m.into(),
+                    offset: offset + m.dot(&f.pos),
+                }
+            }
+        }
+    }
+}
+
+/// Whether the points span a volume: some four of them form a tetrahedron of non-negligible volume
+/// relative to their extent.
+fn spans_a_volume(points: &[[f64; 3]]) -> bool {
+    let p: Vec<Vector3<f64>> = points.iter().map(|p| Vector3::from(*p)).collect();
+    let a = p[0];
+    let Some(b) = p
+        .iter()
+        .max_by(|x, y| (*x - a).norm().total_cmp(&(*y - a).norm()))
+        .copied()
+    else {
+        return false;
+    };
+    let ab = b - a;
+    let extent = ab.norm();
+    if extent == 0.0 {
+        return false;
+    }
+    let Some(c) = p
+        .iter()
+        .max_by(|x, y| ab.cross(&(*x - a)).norm().total_cmp(&ab.cross(&(*y - a)).norm()))
+        .copied()
+    else {
+        return false;
+    };
+    let n = ab.cross(&(c - a));
+    if n.norm() <= 1e-9 * extent * extent {
+        return false;
+    }
+    p.iter()
+        .any(|x| n.dot(&(x - a)).abs() > 1e-9 * extent * extent * extent)
+}
+
+impl Solid {
+    /// The solid given in a frame F, expressed in the frame in which F is `f`.
+    pub fn moved(&self, f: &crate::domain::kinematics::Frame) -> Solid {
+        Solid {
+            shape: self.shape.clone(),
+            local: Pose::from_parts(vector(&f.pos), rotation(&f.rot)) * self.local,
+            center: f.rot * self.center + f.pos,
+            radius: self.radius,
+        }
+    }
+
+    fn new(shape: SharedShape, local: Pose) -> Solid {
+        let sphere = shape.compute_bounding_sphere(&local);
+        let c = sphere.center();
+        Solid {
+            shape,
+            local,
+            center: Vector3::new(c.x, c.y, c.z),
+            radius: sphere.radius(),
+        }
+    }
+}
