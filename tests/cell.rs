@@ -179,6 +179,8 @@ fn a_box_where_the_free_optimum_s_forearm_passes_is_kept_clear_of() {
     let o = &solved.per_k[0];
     assert!(o.f3 >= free.per_k[0].f3, "{} < {}", o.f3, free.per_k[0].f3);
     assert_eq!((o.s_c, o.s_b), (Some(0.0), None));
+    // The Puma's rotation family holds in free space, not in a cell (its obstacles turn with the task).
+    assert!(free.per_k[0].rotations.is_some() && o.rotations.is_none());
     // Every sample keeps the clearance, by this file's kinematics and distances; the crate's d_i agree.
     let report = evaluate_report(&spec(&with_cell), Some(o.placement)).unwrap();
     // Between samples (8 times as dense, the samples among them) the path comes no closer than at them.
@@ -347,5 +349,62 @@ fn a_base_region_that_excludes_the_free_optimum_s_base_keeps_the_base_inside() {
             assert!(e.to_string().contains("s_B = "), "{e}");
         }
         other => panic!("expected infeasible everywhere, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_urdf_link_s_shapes_are_in_its_link_frame_whatever_its_axis() {
+    // One joint about y at (0, 0, 0.2) (its joint frame turned to put z along the axis), a sphere 0.3 m
+    // along the link's x, and an obstacle sphere 0.25 m beside where that sphere is at q = −π/2.
+    let robot = json!({
+        "name": "pendulum", "kinematics": "urdf", "home": [0.0],
+        "joints": [{"type": "revolute", "origin": {"xyz": [0, 0, 0.2], "rpy": [0, 0, 0]}, "axis": [0, 1, 0],
+                    "limits": [-3.0, 3.0], "mass": 1.0, "com": [0.3, 0, 0], "inertia": [0.01, 0.01, 0.01, 0, 0, 0],
+                    "link": "bob", "collision": [{"sphere": {"center": [0.3, 0, 0], "radius": 0.05}}]}]
+    });
+    let chain: taskplace::domain::robot::Robot = serde_json::from_value(robot).unwrap();
+    let chain = chain.validate().unwrap();
+    // Rot(y, q)·(0.3, 0, 0) = (0.3 cos q, 0, −0.3 sin q), 0.2 above the base: at q = −π/2, (0, 0, 0.5).
+    let q: f64 = -std::f64::consts::FRAC_PI_2;
+    let bob = Vector3::new(0.3 * q.cos(), 0.0, 0.2 - 0.3 * q.sin());
+    let target = bob + Vector3::new(0.0, 0.25, 0.0);
+    let cell: taskplace::domain::cell::CellSpec = serde_json::from_value(json!({
+        "obstacles": [{"name": "ball", "sphere": {"center": [target.x, target.y, target.z], "radius": 0.1}}]
+    }))
+    .unwrap();
+    let cell = cell.validate(chain.geometry.as_ref(), 16).unwrap();
+    let mut scratch = taskplace::domain::cell::CellScratch::new(&cell);
+    cell.place(&Placement::from([0.0; 4]), &mut scratch);
+    let mut frames = [taskplace::domain::kinematics::Frame::identity(); 2];
+    let mut trig = taskplace::domain::kinematics::JointTrig::new();
+    taskplace::domain::kinematics::link_frames(&chain, &[q], &mut trig, &mut frames);
+    let (d, closest) = cell.sample(&frames, &mut scratch, false);
+    // The centres are 0.25 m apart: 0.25 − 0.05 − 0.1.
+    assert!((d - 0.1).abs() < 1e-9, "{d}");
+    assert_eq!(cell.describe(closest, d).unwrap().link, "bob");
+}
+
+#[test]
+fn a_dh_robot_written_as_urdf_joints_has_the_same_clearances() {
+    let dh = puma_with_geometry();
+    let robot: taskplace::domain::robot::Robot = serde_json::from_value(dh).unwrap();
+    let urdf = serde_json::to_value(robot.to_urdf_form().unwrap()).unwrap();
+    let cell = json!({"obstacles": [box_obstacle("post", Vector3::new(0.4, 0.2, -0.2), 0.1)]});
+    let x = Placement::from([0.3, 0.05, 0.2, 0.4]);
+    let mut a = job(Some(cell.clone()), &[0.5]);
+    let mut b = a.clone();
+    b["robot"] = urdf;
+    a["cell"] = cell;
+    let (ra, rb) = (
+        evaluate_report(&spec(&a), Some(x)).unwrap(),
+        evaluate_report(&spec(&b), Some(x)).unwrap(),
+    );
+    for (sa, sb) in ra.samples.iter().zip(&rb.samples) {
+        let (da, db) = (sa.detail.clearance.unwrap(), sb.detail.clearance.unwrap());
+        assert!((da - db).abs() < 1e-9, "{da} vs {db}");
+        assert_eq!(
+            sa.detail.closest.as_ref().unwrap().link,
+            sb.detail.closest.as_ref().unwrap().link
+        );
     }
 }

@@ -7,22 +7,50 @@
 
 use nalgebra::Vector3;
 use parry3d_f64::math::Pose;
-use parry3d_f64::query;
+use parry3d_f64::query::{self, ClosestPoints};
 use serde::{Deserialize, Serialize};
 
 use super::Cell;
-use super::shape::{rotation, vector};
+use super::shape::{Solid, rotation, vector};
+use crate::domain::geometry::segment_distance;
 use crate::domain::kinematics::Frame;
 use crate::domain::task::Placement;
+
+/// A solid where it is: its world pose, the centre of its enclosing sphere and the segment of its
+/// enclosing capsule.
+#[derive(Debug, Clone, Copy)]
+struct Placed {
+    pose: Pose,
+    center: Vector3<f64>,
+    core: (Vector3<f64>, Vector3<f64>),
+}
+
+impl Placed {
+    const NONE: Placed = Placed {
+        pose: Pose::IDENTITY,
+        center: Vector3::new(0.0, 0.0, 0.0),
+        core: (Vector3::new(0.0, 0.0, 0.0), Vector3::new(0.0, 0.0, 0.0)),
+    };
+
+    #[inline]
+    fn of(s: &Solid, f: &Frame, fp: &Pose) -> Placed {
+        let at = |v: &Vector3<f64>| f.rot * v + f.pos;
+        Placed {
+            pose: fp * s.local,
+            center: at(&s.center),
+            core: (at(&s.bound.0), at(&s.bound.1)),
+        }
+    }
+}
 
 /// The world poses of a cell's solids at one sample, and of its obstacles at one placement.
 #[derive(Debug, Clone)]
 pub struct CellScratch {
-    /// Per robot solid (parts in order, each part's solids in order): world pose and enclosing centre.
-    robot: Vec<(Pose, Vector3<f64>)>,
+    /// Per robot solid (parts in order, each part's solids in order).
+    robot: Vec<Placed>,
     /// Index of each part's first solid in `robot`.
     first: Vec<usize>,
-    obstacles: Vec<(Pose, Vector3<f64>)>,
+    obstacles: Vec<Placed>,
     /// World normal and a point of each half-space obstacle (unused for the others).
     planes: Vec<(Vector3<f64>, Vector3<f64>)>,
 }
@@ -60,9 +88,9 @@ impl CellScratch {
             }
         }
         CellScratch {
-            robot: vec![(Pose::IDENTITY, Vector3::zeros()); count],
+            robot: vec![Placed::NONE; count],
             first,
-            obstacles: vec![(Pose::IDENTITY, Vector3::zeros()); cell.obstacles.len()],
+            obstacles: vec![Placed::NONE; cell.obstacles.len()],
             planes: vec![(Vector3::zeros(), Vector3::zeros()); cell.obstacles.len()],
         }
     }
@@ -83,12 +111,12 @@ impl Cell {
         };
         let pa = pose_of(&a);
         for (i, (_, s)) in self.obstacles.iter().enumerate() {
-            let center = a.rot * s.center + a.pos;
-            scratch.obstacles[i] = (pa * s.local, center);
+            let placed = Placed::of(s, &a, &pa);
+            scratch.obstacles[i] = placed;
             if s.radius.is_infinite() {
                 let n = s.shape.as_halfspace().expect("only a half-space is unbounded").normal;
                 let n: Vector3<f64> = Vector3::new(n.x, n.y, n.z);
-                scratch.planes[i] = (a.rot * n, center);
+                scratch.planes[i] = (a.rot * n, placed.center);
             }
         }
     }
@@ -105,72 +133,101 @@ impl Cell {
         for (p, part) in g.parts.iter().enumerate() {
             let (f, fp) = (&frames[p], pose_of(&frames[p]));
             for (k, s) in part.solids.iter().enumerate() {
-                scratch.robot[scratch.first[p] + k] = (fp * s.local, f.rot * s.center + f.pos);
+                scratch.robot[scratch.first[p] + k] = Placed::of(s, f, &fp);
             }
         }
-        let c = self.clearance;
-        let mut best = f64::INFINITY;
-        let mut closest = Closest::None;
-        // Whether a pair whose distance is at least `lower` needs measuring; whether its distance `d`
-        // is the answer (so far).
-        let wanted = |lower: f64, best: f64| {
-            if stop_at_collision {
-                collides(lower, c)
-            } else {
-                lower < best
+        let mut best = (f64::INFINITY, Closest::None);
+        let consider = |best: &mut (f64, Closest), d: Option<f64>, pair: Closest| match d {
+            Some(d) if !stop_at_collision && (d < best.0 || d.is_nan()) => {
+                *best = (if d.is_nan() { f64::NEG_INFINITY } else { d }, pair);
+                false
             }
-        };
-        let found = |d: f64, best: f64| {
-            if stop_at_collision {
-                collides(d, c)
-            } else {
-                d < best || d.is_nan()
+            Some(d) if stop_at_collision && collides(d, self.clearance) => {
+                *best = (if d.is_nan() { f64::NEG_INFINITY } else { d }, pair);
+                true
             }
+            _ => false,
         };
         for &[a, b] in &g.self_pairs {
             for (ka, sa) in g.parts[a].solids.iter().enumerate() {
-                let (pa, ca) = &scratch.robot[scratch.first[a] + ka];
+                let pa = &scratch.robot[scratch.first[a] + ka];
                 for (kb, sb) in g.parts[b].solids.iter().enumerate() {
-                    let (pb, cb) = &scratch.robot[scratch.first[b] + kb];
-                    if !wanted((ca - cb).norm() - sa.radius - sb.radius, best) {
-                        continue;
-                    }
-                    let d = signed(pa, sa, pb, sb, !stop_at_collision);
-                    if found(d, best) {
-                        best = if d.is_nan() { f64::NEG_INFINITY } else { d };
-                        closest = Closest::SelfPair(a, b);
-                        if stop_at_collision {
-                            return (best, closest);
-                        }
+                    let pb = &scratch.robot[scratch.first[b] + kb];
+                    let d = self.pair(sa, pa, sb, pb, None, stop_at_collision, best.0);
+                    if consider(&mut best, d, Closest::SelfPair(a, b)) {
+                        return best;
                     }
                 }
             }
         }
         for &[p, o] in &self.obstacle_pairs {
             let so = &self.obstacles[o].1;
-            let (po, co) = &scratch.obstacles[o];
+            let po = &scratch.obstacles[o];
+            let plane = so.radius.is_infinite().then_some(&scratch.planes[o]);
             for (k, sp) in g.parts[p].solids.iter().enumerate() {
-                let (pp, cp) = &scratch.robot[scratch.first[p] + k];
-                let lower = if so.radius.is_infinite() {
-                    let (n, at) = &scratch.planes[o];
-                    n.dot(&(cp - at)) - sp.radius
-                } else {
-                    (cp - co).norm() - sp.radius - so.radius
-                };
-                if !wanted(lower, best) {
-                    continue;
-                }
-                let d = signed(pp, sp, po, so, !stop_at_collision);
-                if found(d, best) {
-                    best = if d.is_nan() { f64::NEG_INFINITY } else { d };
-                    closest = Closest::Obstacle(p, o);
-                    if stop_at_collision {
-                        return (best, closest);
-                    }
+                let pp = &scratch.robot[scratch.first[p] + k];
+                let d = self.pair(sp, pp, so, po, plane, stop_at_collision, best.0);
+                if consider(&mut best, d, Closest::Obstacle(p, o)) {
+                    return best;
                 }
             }
         }
-        (best, closest)
+        best
+    }
+
+    /// The signed distance of two placed solids where it matters: `None` where it is known to be at least
+    /// the distance that matters (the clearance, with `stop_at_collision`; else `best`, the least so
+    /// far). Spheres and capsules against each other and against a half-space are closed-form; the
+    /// other pairs first compare the capsules enclosing them, then ask parry, within that distance.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn pair(
+        &self,
+        a: &Solid,
+        pa: &Placed,
+        b: &Solid,
+        pb: &Placed,
+        plane: Option<&(Vector3<f64>, Vector3<f64>)>,
+        stop_at_collision: bool,
+        best: f64,
+    ) -> Option<f64> {
+        let wanted = |lower: f64| {
+            if stop_at_collision {
+                collides(lower, self.clearance)
+            } else {
+                lower < best
+            }
+        };
+        // The distance of the enclosing capsules (of the solid's capsule to a half-space): exact where
+        // both solids are their capsules, else a lower bound.
+        let (ra, rb) = (a.bound.2, b.bound.2);
+        let capsules = match plane {
+            Some((n, at)) => n.dot(&(pa.core.0 - at)).min(n.dot(&(pa.core.1 - at))) - ra,
+            None => segment_distance(&pa.core.0, &pa.core.1, &pb.core.0, &pb.core.1) - ra - rb,
+        };
+        if a.exact && (b.exact || plane.is_some()) {
+            return wanted(capsules).then_some(capsules);
+        }
+        if !wanted(capsules) {
+            return None;
+        }
+        let margin = if stop_at_collision { self.clearance } else { best };
+        if margin.is_finite() {
+            // Within the margin only: GJK stops as soon as it proves the pair farther apart.
+            let (p1, g1, p2, g2) = if b.radius.is_infinite() {
+                (&pb.pose, &*b.shape, &pa.pose, &*a.shape)
+            } else {
+                (&pa.pose, &*a.shape, &pb.pose, &*b.shape)
+            };
+            match query::closest_points(p1, g1, p2, g2, margin.max(0.0)) {
+                Ok(ClosestPoints::Disjoint) => return None,
+                Ok(ClosestPoints::WithinMargin(x, y)) => return Some((x - y).length()),
+                Ok(ClosestPoints::Intersecting) if stop_at_collision => return Some(0.0),
+                Ok(ClosestPoints::Intersecting) => {}
+                Err(_) => return Some(f64::NAN),
+            }
+        }
+        Some(signed(&pa.pose, a, &pb.pose, b, !stop_at_collision))
     }
 
     /// The closest pair in a person's words.
@@ -209,7 +266,7 @@ pub fn collision_term(d: f64, c: f64) -> f64 {
 /// penetration depth. Without `depth` a penetration is 0: a search only asks whether a pair is closer
 /// than the clearance, and the depth query (EPA) allocates.
 #[inline]
-fn signed(pa: &Pose, a: &super::Solid, pb: &Pose, b: &super::Solid, depth: bool) -> f64 {
+fn signed(pa: &Pose, a: &Solid, pb: &Pose, b: &Solid, depth: bool) -> f64 {
     let d = query::distance(pa, &*a.shape, pb, &*b.shape).map_or(f64::NAN, |d| d.distance);
     if d > 0.0 || !depth {
         return d;

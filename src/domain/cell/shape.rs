@@ -70,6 +70,12 @@ pub struct Solid {
     /// Centre (in its frame) and radius of a sphere enclosing it; the radius is infinite for a half-space.
     pub(super) center: Vector3<f64>,
     pub(super) radius: f64,
+    /// A capsule enclosing it (in its frame): a segment and the radius about it. The axis of a cylinder,
+    /// a box's longest axis with the half-diagonal of its cross-section, a convex shape's enclosing
+    /// sphere (a segment of one point); a sphere or a capsule itself, `exact`ly: the distance of two
+    /// exact solids is closed-form, and of any two at least that of their capsules.
+    pub(super) bound: (Vector3<f64>, Vector3<f64>, f64),
+    pub(super) exact: bool,
 }
 
 impl std::fmt::Debug for Solid {
@@ -149,7 +155,7 @@ impl Shape {
             Shape::Sphere { center, radius } => {
                 let c = finite3("center", center)?;
                 let r = positive("radius", *radius)?;
-                Solid::new(SharedShape::new(Ball::new(r)), Pose::from_translation(vector(&c)))
+                Solid::new(SharedShape::new(Ball::new(r)), Pose::from_translation(vector(&c))).exact()
             }
             Shape::Capsule { from, to, radius } => {
                 let (a, b) = (finite3("from", from)?, finite3("to", to)?);
@@ -158,6 +164,7 @@ impl Shape {
                     SharedShape::new(Capsule::new(vector(&a), vector(&b), r)),
                     Pose::IDENTITY,
                 )
+                .exact()
             }
             Shape::Box { size, center, rpy } => {
                 let c = finite3("center", center)?;
@@ -223,6 +230,8 @@ impl Shape {
                     local: Pose::from_translation(vector(&(n * *offset))),
                     center: n * *offset,
                     radius: f64::INFINITY,
+                    bound: (n * *offset, n * *offset, f64::INFINITY),
+                    exact: false,
                 }
             }
         })
@@ -321,17 +330,52 @@ impl Solid {
             local: Pose::from_parts(vector(&f.pos), rotation(&f.rot)) * self.local,
             center: f.rot * self.center + f.pos,
             radius: self.radius,
+            bound: (f.rot * self.bound.0 + f.pos, f.rot * self.bound.1 + f.pos, self.bound.2),
+            exact: self.exact,
         }
+    }
+
+    /// The solid is its enclosing capsule (a sphere, a capsule).
+    fn exact(self) -> Solid {
+        Solid { exact: true, ..self }
     }
 
     fn new(shape: SharedShape, local: Pose) -> Solid {
         let sphere = shape.compute_bounding_sphere(&local);
         let c = sphere.center();
+        let center = Vector3::new(c.x, c.y, c.z);
+        let at = |v: Vector| {
+            let w = local * v;
+            Vector3::new(w.x, w.y, w.z)
+        };
+        let bound = if let Some(b) = shape.as_ball() {
+            (center, center, b.radius)
+        } else if let Some(c) = shape.as_capsule() {
+            (at(c.segment.a), at(c.segment.b), c.radius)
+        } else if let Some(c) = shape.as_cylinder() {
+            (
+                at(Vector::new(0.0, -c.half_height, 0.0)),
+                at(Vector::new(0.0, c.half_height, 0.0)),
+                c.radius,
+            )
+        } else if let Some(b) = shape.as_cuboid() {
+            let h = [b.half_extents.x, b.half_extents.y, b.half_extents.z];
+            let k = (0..3).max_by(|&i, &j| h[i].total_cmp(&h[j])).unwrap_or(0);
+            let mut end = [0.0; 3];
+            end[k] = h[k];
+            let across: f64 = (0..3).filter(|&i| i != k).map(|i| h[i] * h[i]).sum::<f64>().sqrt();
+            let e = Vector::new(end[0], end[1], end[2]);
+            (at(-e), at(e), across)
+        } else {
+            (center, center, sphere.radius())
+        };
         Solid {
             shape,
             local,
-            center: Vector3::new(c.x, c.y, c.z),
+            center,
             radius: sphere.radius(),
+            bound,
+            exact: false,
         }
     }
 }

@@ -68,7 +68,9 @@ pub fn prepare(spec: &JobSpec, observer: &dyn Observer) -> Result<Prepared, Doma
     } = spec.validate()?;
     let bounds = Bounds::new(bounds.lower(), bounds.upper());
     let reference = reference::reference(&problem, initial, bounds, &settings, observer, ks[0])?;
-    let symmetric = rotation_symmetric(&problem.chain);
+    // In a cell, turning the task turns its obstacles and its base position about the base axis while
+    // the base's own shapes stay: the turned placements are not equivalent (docs/method.md §9.19).
+    let symmetric = problem.cell.is_none() && rotation_symmetric(&problem.chain);
     let bounds = symmetry::search_bounds(&problem.chain, symmetric, bounds, reference.placement.beta);
     Ok(Prepared {
         problem,
