@@ -142,7 +142,8 @@ pub struct Miss {
 }
 
 impl Miss {
-    /// Its contribution to the violation s_E + s_O (> 0): a lower bound of the whole path's violation.
+    /// Its contribution to the violation s_E + s_O + s_C + s_B (> 0): a lower bound of the whole path's
+    /// violation.
     #[inline]
     pub fn violation(&self) -> f64 {
         self.reach + self.orientation + self.collision + self.base
@@ -290,10 +291,11 @@ impl PlacementProblem {
         }
         let (n, s) = (ws.n, ws.samples);
         let t = &self.task.times;
-        let mut best = (f64::INFINITY, Closest::None);
+        // The last sample as the full evaluation measured it; the others come first in their intervals.
+        let mut best = (ws.clearance[s - 1], ws.closest[s - 1]);
         let mut q = [0.0; MAX_JOINTS];
         let mut trig = JointTrig::new();
-        for i in 0..s.saturating_sub(1) {
+        for i in 0..s - 1 {
             let h = t[i + 1] - t[i];
             for step in 0..BETWEEN_SAMPLES {
                 let u = step as f64 / BETWEEN_SAMPLES as f64;
