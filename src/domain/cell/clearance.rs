@@ -1,7 +1,7 @@
 //! d_i of one sample: the least signed distance over the checked pairs at the sample's configuration.
 //!
 //! Each solid's world pose is its part's frame composed with its pose in that frame; a pair is measured
-//! only where the spheres enclosing its solids come closer than the distance that matters (the
+//! only where the capsules enclosing its solids come closer than the distance that matters (the
 //! clearance, for a search; the least distance found so far, for a report), so most pairs of a sample
 //! cost a subtraction. Allocation-free after [`CellScratch::new`].
 
@@ -16,19 +16,16 @@ use crate::domain::geometry::segment_distance;
 use crate::domain::kinematics::Frame;
 use crate::domain::task::Placement;
 
-/// A solid where it is: its world pose, the centre of its enclosing sphere and the segment of its
-/// enclosing capsule.
+/// A solid where it is: its world pose and the segment of its enclosing capsule.
 #[derive(Debug, Clone, Copy)]
 struct Placed {
     pose: Pose,
-    center: Vector3<f64>,
     core: (Vector3<f64>, Vector3<f64>),
 }
 
 impl Placed {
     const NONE: Placed = Placed {
         pose: Pose::IDENTITY,
-        center: Vector3::new(0.0, 0.0, 0.0),
         core: (Vector3::new(0.0, 0.0, 0.0), Vector3::new(0.0, 0.0, 0.0)),
     };
 
@@ -37,7 +34,6 @@ impl Placed {
         let at = |v: &Vector3<f64>| f.rot * v + f.pos;
         Placed {
             pose: fp * s.local,
-            center: at(&s.center),
             core: (at(&s.bound.0), at(&s.bound.1)),
         }
     }
@@ -113,10 +109,10 @@ impl Cell {
         for (i, (_, s)) in self.obstacles.iter().enumerate() {
             let placed = Placed::of(s, &a, &pa);
             scratch.obstacles[i] = placed;
-            if s.radius.is_infinite() {
+            if s.unbounded() {
                 let n = s.shape.as_halfspace().expect("only a half-space is unbounded").normal;
                 let n: Vector3<f64> = Vector3::new(n.x, n.y, n.z);
-                scratch.planes[i] = (a.rot * n, placed.center);
+                scratch.planes[i] = (a.rot * n, placed.core.0);
             }
         }
     }
@@ -163,7 +159,7 @@ impl Cell {
         for &[p, o] in &self.obstacle_pairs {
             let so = &self.obstacles[o].1;
             let po = &scratch.obstacles[o];
-            let plane = so.radius.is_infinite().then_some(&scratch.planes[o]);
+            let plane = so.unbounded().then_some(&scratch.planes[o]);
             for (k, sp) in g.parts[p].solids.iter().enumerate() {
                 let pp = &scratch.robot[scratch.first[p] + k];
                 let d = self.pair(sp, pp, so, po, plane, stop_at_collision, best.0);
@@ -214,7 +210,7 @@ impl Cell {
         let margin = if stop_at_collision { self.clearance } else { best };
         if margin.is_finite() {
             // Within the margin only: GJK stops as soon as it proves the pair farther apart.
-            let (p1, g1, p2, g2) = if b.radius.is_infinite() {
+            let (p1, g1, p2, g2) = if b.unbounded() {
                 (&pb.pose, &*b.shape, &pa.pose, &*a.shape)
             } else {
                 (&pa.pose, &*a.shape, &pb.pose, &*b.shape)
@@ -274,7 +270,7 @@ fn signed(pa: &Pose, a: &Solid, pb: &Pose, b: &Solid, depth: bool) -> f64 {
     // A half-space goes first: with a ball first and the half-space second, parry 0.31 reports the
     // depth plus the ball's radius (−0.15 for a 0.1 m ball sunk 0.05 m; −0.05 the other way round,
     // `distances_match_closed_forms`).
-    let contact = if b.radius.is_infinite() {
+    let contact = if b.unbounded() {
         query::contact(pb, &*b.shape, pa, &*a.shape, 0.0)
     } else {
         query::contact(pa, &*a.shape, pb, &*b.shape, 0.0)

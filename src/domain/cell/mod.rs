@@ -9,7 +9,7 @@
 //! robot's `home` and those its `collision_ignore` names. Shapes and distances are parry's.
 //!
 //! The parts: `shape` validates the shapes and turns them into parry's, `region` is the base region, and
-//! `clearance` measures a sample's d_i with a bounding-sphere broad phase, stopping at the first pair
+//! `clearance` measures a sample's d_i with an enclosing-capsule broad phase, stopping at the first pair
 //! closer than the clearance where a search needs no more.
 
 mod clearance;

@@ -61,19 +61,17 @@ fn is_zero(v: &[f64; 3]) -> bool {
 /// Most points of one `convex` shape.
 pub const MAX_CONVEX_POINTS: usize = 4096;
 
-/// A validated shape placed in its frame, with a sphere enclosing it for the broad phase.
+/// A validated shape placed in its frame, with a capsule enclosing it for the broad phase.
 #[derive(Clone)]
 pub struct Solid {
     pub(super) shape: SharedShape,
     /// The shape's pose in its frame.
     pub(super) local: Pose,
-    /// Centre (in its frame) and radius of a sphere enclosing it; the radius is infinite for a half-space.
-    pub(super) center: Vector3<f64>,
-    pub(super) radius: f64,
     /// A capsule enclosing it (in its frame): a segment and the radius about it. The axis of a cylinder,
     /// a box's longest axis with the half-diagonal of its cross-section, a convex shape's enclosing
     /// sphere (a segment of one point); a sphere or a capsule itself, `exact`ly: the distance of two
-    /// exact solids is closed-form, and of any two at least that of their capsules.
+    /// exact solids is closed-form, and of any two at least that of their capsules. A half-space's is its
+    /// plane's point n·offset with an infinite radius.
     pub(super) bound: (Vector3<f64>, Vector3<f64>, f64),
     pub(super) exact: bool,
 }
@@ -82,8 +80,7 @@ impl std::fmt::Debug for Solid {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Solid")
             .field("shape", &self.shape.shape_type())
-            .field("center", &self.center)
-            .field("radius", &self.radius)
+            .field("bound", &self.bound)
             .finish()
     }
 }
@@ -228,8 +225,6 @@ impl Shape {
                 Solid {
                     shape: SharedShape::new(HalfSpace::new(vector(&n))),
                     local: Pose::from_translation(vector(&(n * *offset))),
-                    center: n * *offset,
-                    radius: f64::INFINITY,
                     bound: (n * *offset, n * *offset, f64::INFINITY),
                     exact: false,
                 }
@@ -328,8 +323,6 @@ impl Solid {
         Solid {
             shape: self.shape.clone(),
             local: Pose::from_parts(vector(&f.pos), rotation(&f.rot)) * self.local,
-            center: f.rot * self.center + f.pos,
-            radius: self.radius,
             bound: (f.rot * self.bound.0 + f.pos, f.rot * self.bound.1 + f.pos, self.bound.2),
             exact: self.exact,
         }
@@ -372,10 +365,14 @@ impl Solid {
         Solid {
             shape,
             local,
-            center,
-            radius: sphere.radius(),
             bound,
             exact: false,
         }
+    }
+
+    /// Whether it is a half-space (unbounded).
+    #[inline]
+    pub(super) fn unbounded(&self) -> bool {
+        self.bound.2.is_infinite()
     }
 }

@@ -93,23 +93,18 @@ impl PlacementProblem {
     /// with the base region's violation, the placement's own, at the first sample.
     pub fn placement_violations(&self, x: &Placement, samples: &[SampleDetail]) -> Vec<Vec<Violation>> {
         let mut out: Vec<Vec<Violation>> = samples.iter().map(|s| self.sample_violations(s)).collect();
-        if let Some(cell) = &self.cell
-            && cell.base_region.is_some()
+        let outside = self.base_outside(x);
+        if outside > 0.0
+            && let Some(first) = out.first_mut()
         {
-            let b = x.base_pose_from(self.chain.base.as_ref()).translation;
-            let outside = cell.base_outside(&nalgebra::Vector3::from(b));
-            if outside > 0.0
-                && let Some(first) = out.first_mut()
-            {
-                first.push(Violation {
-                    kind: ViolationKind::BaseRegion,
-                    joint: None,
-                    link: None,
-                    other: None,
-                    value: outside,
-                    limit: 0.0,
-                });
-            }
+            first.push(Violation {
+                kind: ViolationKind::BaseRegion,
+                joint: None,
+                link: None,
+                other: None,
+                value: outside,
+                limit: 0.0,
+            });
         }
         out
     }
@@ -120,14 +115,15 @@ impl PlacementProblem {
         let mut ws = Workspace::new(self);
         let (e, samples) = self.evaluate_detailed(&x, &mut ws);
         let violations = self.placement_violations(&x, &samples);
+        let (s_c, s_b) = self.cell_sums(&e);
         InfeasibleEverywhere {
             placement: x,
             s_e: e.s_e,
             s_o: self.task.orientation.as_ref().map(|_| e.s_o),
             s_v: self.limits.velocity.map(|_| e.s_v),
             s_t: self.limits.effort.map(|_| e.s_t),
-            s_c: self.cell_sums(&e).0,
-            s_b: self.cell_sums(&e).1,
+            s_c,
+            s_b,
             closest: closest_constraint(&violations, &self.task.times),
         }
     }

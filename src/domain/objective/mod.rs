@@ -161,6 +161,19 @@ impl PlacementProblem {
         }
     }
 
+    /// s_B of placement `x`: how far its base position (the equivalent base pose's translation, task
+    /// frame) stands outside the cell's base region; 0 without one.
+    #[inline]
+    pub fn base_outside(&self, x: &Placement) -> f64 {
+        match &self.cell {
+            Some(c) if c.base_region.is_some() => {
+                let b = x.base_pose_from(self.chain.base.as_ref()).translation;
+                c.base_outside(&nalgebra::Vector3::from(b))
+            }
+            _ => 0.0,
+        }
+    }
+
     /// Evaluate a placement: allocation-free after the workspace is built, deterministic, and safe to call
     /// from many threads at once (each with its own workspace).
     pub fn evaluate(&self, x: &Placement, ws: &mut Workspace) -> Evaluation {

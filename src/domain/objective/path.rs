@@ -263,8 +263,7 @@ impl PlacementProblem {
             return None;
         };
         if cell.base_region.is_some() {
-            let b = x.base_pose_from(self.chain.base.as_ref()).translation;
-            ws.s_b = cell.base_outside(&Vector3::from(b));
+            ws.s_b = self.base_outside(x);
             if stop_at_miss && ws.s_b > 0.0 {
                 return Some(Miss {
                     sample: 0,

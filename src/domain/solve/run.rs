@@ -128,6 +128,7 @@ impl KRun<'_> {
         let r = self.r;
         let placement = found.placement;
         let e = self.problem.evaluate(&placement, ws);
+        let (s_c, s_b) = self.problem.cell_sums(&e);
         let between = self.problem.clearance_between_samples(ws);
         let mut warnings = Vec::new();
         if let (Some((d, pair)), Some(cell)) = (&between, &self.problem.cell)
@@ -153,8 +154,8 @@ impl KRun<'_> {
             s_o: e.s_o,
             s_v: self.problem.limits.velocity.map(|_| e.s_v),
             s_t: self.problem.limits.effort.map(|_| e.s_t),
-            s_c: self.problem.cell_sums(&e).0,
-            s_b: self.problem.cell_sums(&e).1,
+            s_c,
+            s_b,
             cycles: found.cycles,
             evaluations: found.evaluations,
             termination: found.termination,
