@@ -340,10 +340,12 @@ async fn main() -> Result<()> {
         let servers = replicas(&bin, None, 1, &args).await?;
         throughput("SQLite, 1 process", &servers, &args).await?;
     }
+    if let Err(e) = support::pg::answers().await {
+        println!("{e}: only SQLite measured");
+        return Ok(());
+    }
     for n in 1..=3 {
-        let Some(db) = PgDb::create().await else {
-            return Ok(());
-        };
+        let db = PgDb::create().await;
         let servers = replicas(&bin, Some(&db.url), n, &args).await?;
         throughput(
             &format!("Postgres, {n} replica{}", if n > 1 { "s" } else { "" }),
@@ -353,8 +355,6 @@ async fn main() -> Result<()> {
         .await?;
         drop(servers);
     }
-    let Some(db) = PgDb::create().await else {
-        return Ok(());
-    };
+    let db = PgDb::create().await;
     event_delay(&bin, &db, &args).await
 }

@@ -240,13 +240,13 @@ async fn main() -> Result<()> {
         )
         .await?;
     }
-    if PgDb::create().await.is_none() {
-        println!("Postgres does not answer: only SQLite measured");
+    if let Err(e) = support::pg::answers().await {
+        println!("{e}: only SQLite measured");
         return Ok(());
     }
     for (name, n) in [("postgres", 1), ("postgres3", 3)] {
         if on(name) {
-            let db = PgDb::create().await.context("a Postgres database")?;
+            let db = PgDb::create().await;
             let label = format!("Postgres, {n} replica{}", if n > 1 { "s" } else { "" });
             measure(
                 &label,
@@ -257,9 +257,9 @@ async fn main() -> Result<()> {
         }
     }
     if args.big {
-        let one_db = PgDb::create().await.context("a Postgres database")?;
+        let one_db = PgDb::create().await;
         let one = big(&replicas(&bin, Some(&one_db.url), 1, &["--workers", "1"], &args.serve_args).await?).await?;
-        let two_db = PgDb::create().await.context("a Postgres database")?;
+        let two_db = PgDb::create().await;
         let two = big(&replicas(&bin, Some(&two_db.url), 2, &["--workers", "1"], &args.serve_args).await?).await?;
         println!(
             "big job (experiment 3, 41 k, N = 300, --workers 1): 1 replica {:.2} s, 2 replicas {:.2} s ({:.2}×)",

@@ -172,6 +172,10 @@ struct ServeArgs {
     /// This replica's name in leases and logs (a random suffix is added; default `replica`).
     #[arg(long, env = "TASKPLACE_REPLICA_ID")]
     replica_id: Option<String>,
+    /// For tests only: the k value of index K, once computed, holds back its end until FILE exists or its
+    /// job stops, so that a test acts on a job in the middle of it whatever the machine's speed.
+    #[arg(long, hide = true, value_name = "K:FILE")]
+    hold_k_end: Option<String>,
 }
 
 fn serve(args: ServeArgs) -> Result<()> {
@@ -212,6 +216,15 @@ fn serve(args: ServeArgs) -> Result<()> {
     anyhow::ensure!(args.max_attempts > 0, "--max-attempts must be at least 1");
     jobs.max_attempts = args.max_attempts;
     jobs.replica_id = taskplace::jobs::replica_id(args.replica_id.as_deref());
+    if let Some(hold) = &args.hold_k_end {
+        let (k, file) = hold
+            .split_once(':')
+            .with_context(|| format!("--hold-k-end `{hold}`: K:FILE"))?;
+        let k = k
+            .parse()
+            .with_context(|| format!("--hold-k-end `{hold}`: K is a k index"))?;
+        jobs.hold_k_end = Some(taskplace::jobs::KHold::until_file(k, file.into()));
+    }
     jobs.retention = match args.retention.as_str() {
         "off" | "none" => None,
         t => {

@@ -10,6 +10,7 @@ use std::collections::{BTreeSet, HashSet};
 use std::sync::Arc;
 use std::time::Duration;
 
+use libtest_mimic::{Arguments, Failed, Trial};
 use serde_json::json;
 use taskplace::jobs::model::{
     EventKind, JobFailure, JobProgress, JobStatus, NewEvent, Outcome, StatusChange, StoredEvent,
@@ -26,6 +27,11 @@ const ROOMY: QueueCaps = QueueCaps {
     per_owner: 1000,
 };
 const TTL: Duration = Duration::from_secs(30);
+
+/// A job's reference document as its holder stores it with the opening (the store keeps it as given).
+fn reference(n: u32) -> serde_json::Value {
+    json!({"reference": {"f1": n, "f2": 1.5}, "made_by": "a test"})
+}
 
 enum Db {
     Sqlite(tempfile::TempDir),
@@ -56,8 +62,8 @@ impl Backend {
         Self::with(Db::Sqlite(tempfile::tempdir().unwrap())).await
     }
 
-    async fn postgres() -> Option<Backend> {
-        Some(Self::with(Db::Postgres(pg::PgDb::create().await?)).await)
+    async fn postgres() -> Backend {
+        Self::with(Db::Postgres(pg::PgDb::create().await)).await
     }
 
     /// Another store on the same database: a second replica.
@@ -68,22 +74,22 @@ impl Backend {
     }
 }
 
-/// Each body runs as `NAME::sqlite` and `NAME::postgres`.
+/// Each body runs as `NAME::sqlite` and `NAME::postgres` (the latter reported as ignored where Postgres
+/// does not answer, outside CI: `pg::ignored`).
 macro_rules! contract {
-    ($($name:ident),* $(,)?) => {$(
-        mod $name {
-            #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-            async fn sqlite() {
-                super::$name(&super::Backend::sqlite().await).await;
-            }
-            #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-            async fn postgres() {
-                if let Some(b) = super::Backend::postgres().await {
-                    super::$name(&b).await;
-                }
-            }
+    ($($name:ident),* $(,)?) => {
+        fn contract_trials(ignore_postgres: bool) -> Vec<Trial> {
+            vec![$(
+                Trial::test(concat!(stringify!($name), "::sqlite"), || {
+                    run(async { $name(&Backend::sqlite().await).await })
+                }),
+                Trial::test(concat!(stringify!($name), "::postgres"), || {
+                    run(async { $name(&Backend::postgres().await).await })
+                })
+                .with_ignored_flag(ignore_postgres),
+            )*]
         }
-    )*};
+    };
 }
 
 contract!(
@@ -101,6 +107,9 @@ contract!(
     pruning_deletes_the_events_and_k_values_of_jobs_ended_before_a_time,
     expired_k_values_are_requeued_then_abandon_their_job,
     studies_insert_with_their_jobs_or_not_at_all,
+    the_reference_is_stored_with_the_first_opening,
+    a_k_is_recorded_done_once,
+    a_job_cancelled_while_queued_again_keeps_its_ended_k_values,
 );
 
 fn new_job(id: &str, owner: &str, key: Option<&str>) -> NewJob {
@@ -128,6 +137,13 @@ fn iteration(i: u64) -> NewEvent {
     NewEvent {
         kind: EventKind::Iteration,
         data: json!({"k_index": 0, "cycle": i, "f4": 1.0 / (i as f64 + 3.0)}),
+    }
+}
+
+fn k_done(k: u32, by: &str) -> NewEvent {
+    NewEvent {
+        kind: EventKind::KDone,
+        data: json!({"k_index": k, "by": by}),
     }
 }
 
@@ -602,6 +618,127 @@ async fn a_retried_batch_is_recorded_once(b: &Backend) {
     assert_eq!(s.get_job("r").await.unwrap().unwrap().progress.k_done, 1);
 }
 
+/// The holder's opening stores the job's reference, which every replica's claim of a k value carries;
+/// a later opening (a later holder) keeps the first.
+async fn the_reference_is_stored_with_the_first_opening(b: &Backend) {
+    let s = &*b.store;
+    insert(s, "r").await;
+    assert_eq!(s.get_job("r").await.unwrap().unwrap().reference, None);
+    let job = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
+    s.open_units(&job, 2, 0, TTL, &reference(1)).await.unwrap().unwrap();
+    assert_eq!(s.get_job("r").await.unwrap().unwrap().reference, Some(reference(1)));
+    let claimed = b.open().await.claim_unit("r1", TTL, 5).await.unwrap().unwrap();
+    assert_eq!(claimed.job.reference, Some(reference(1)));
+    s.open_units(&job, 2, 0, TTL, &reference(2)).await.unwrap().unwrap();
+    assert_eq!(s.get_job("r").await.unwrap().unwrap().reference, Some(reference(1)));
+}
+
+/// A job's log holds one `k_done` per k, the first to reach the store: a k's own end and its holder's
+/// report of it as interrupted (a cancel racing the k's end) are never both recorded, in either order,
+/// and a retried batch that lost one is still found recorded.
+async fn a_k_is_recorded_done_once(b: &Backend) {
+    let s = &*b.store;
+    insert(s, "once").await;
+    let job = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
+    let opened = s.open_units(&job, 3, 3, TTL, &reference(0)).await.unwrap().unwrap();
+    let (k0, k1) = (&opened.claimed[0], &opened.claimed[1]);
+    let own = s
+        .append_events(k0, "k0", &[k_done(0, "k")], &progress(1))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(own.len(), 1);
+    // The holder reports k 0 (already done: left out), k 1 and k 2 as interrupted, and k 1 twice.
+    let batch = [
+        k_done(0, "holder"),
+        k_done(1, "holder"),
+        k_done(1, "holder"),
+        k_done(2, "holder"),
+    ];
+    let stored = s
+        .append_events(&job, "cut", &batch, &progress(1))
+        .await
+        .unwrap()
+        .unwrap();
+    let ks: Vec<_> = stored.iter().map(|e| e.data["k_index"].clone()).collect();
+    assert_eq!(ks, [json!(1), json!(2)]);
+    assert_eq!(
+        s.append_events(&job, "cut", &batch, &progress(1))
+            .await
+            .unwrap()
+            .unwrap(),
+        stored,
+        "a retry finds the batch recorded"
+    );
+    // k 1's own end, after the holder's report: left out.
+    assert_eq!(
+        s.append_events(k1, "k1", &[k_done(1, "k")], &progress(1))
+            .await
+            .unwrap(),
+        Some(vec![])
+    );
+    let evs = all_events(s, "once").await;
+    assert_gap_free(&evs);
+    let ends: Vec<_> = evs
+        .iter()
+        .filter(|e| e.kind == EventKind::KDone)
+        .map(|e| (e.data["k_index"].clone(), e.data["by"].clone()))
+        .collect();
+    assert_eq!(
+        ends,
+        [
+            (json!(0), json!("k")),
+            (json!(1), json!("holder")),
+            (json!(2), json!("holder"))
+        ]
+    );
+}
+
+/// A job queued again (its holder's lease lapsed) and then cancelled keeps the k values that had ended:
+/// their ends stay in its log, and its record and its `cancelled` status say how many.
+async fn a_job_cancelled_while_queued_again_keeps_its_ended_k_values(b: &Backend) {
+    let s = &*b.store;
+    let short = Duration::from_millis(50);
+    insert(s, "again").await;
+    let job = s.claim_next("dies", short).await.unwrap().unwrap().lease;
+    let opened = s.open_units(&job, 3, 0, TTL, &reference(0)).await.unwrap().unwrap();
+    assert!(opened.claimed.is_empty());
+    let other = b.open().await;
+    for _ in 0..2 {
+        let k = claim_k(&*other, "r1", TTL, 5).await.unwrap();
+        let (i, batch) = (k.unit.unwrap(), format!("end{:?}", k.unit));
+        other
+            .append_events(&k, &batch, &[k_done(i, "k")], &progress(0))
+            .await
+            .unwrap()
+            .unwrap();
+        assert!(other.finish_unit(&k, &UnitOutcome::Done(json!({}))).await.unwrap());
+    }
+    tokio::time::sleep(short * 4).await;
+    let reaped = other.reap_expired(3).await.unwrap();
+    assert_eq!(reaped[0].status(), Some(JobStatus::Queued), "{reaped:?}");
+    let CancelOutcome::CancelledQueued(rec, ev) = s.cancel("again").await.unwrap() else {
+        panic!("a queued job is cancelled at once");
+    };
+    assert_eq!(
+        (rec.status, rec.progress.k_done, rec.progress.k_total),
+        (JobStatus::Cancelled, 2, 3)
+    );
+    let reason = ev.data["reason"].as_str().unwrap();
+    assert!(reason.contains("2 of its 3 k values had ended"), "{reason}");
+    let evs = all_events(s, "again").await;
+    assert_gap_free(&evs);
+    assert_eq!(evs.iter().filter(|e| e.kind == EventKind::KDone).count(), 2);
+    let kept = s.unit_outcomes("again").await.unwrap();
+    assert_eq!(kept.iter().filter(|o| o.is_some()).count(), 2, "{kept:?}");
+    // One cancelled before it ever started says so.
+    insert(s, "never").await;
+    let CancelOutcome::CancelledQueued(_, ev) = s.cancel("never").await.unwrap() else {
+        panic!("a queued job is cancelled at once");
+    };
+    assert_eq!(ev.data["reason"], "cancelled before it started");
+}
+
 async fn claim_k(store: &dyn Store, replica: &str, ttl: Duration, per_job: u32) -> Option<Lease> {
     store.claim_unit(replica, ttl, per_job).await.unwrap().map(|c| c.lease)
 }
@@ -612,7 +749,7 @@ async fn pruning_deletes_the_events_and_k_values_of_jobs_ended_before_a_time(b: 
     let s = &*b.store;
     insert(s, "done").await;
     let job = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
-    let opened = s.open_units(&job, 2, 2, TTL).await.unwrap().unwrap();
+    let opened = s.open_units(&job, 2, 2, TTL, &reference(0)).await.unwrap().unwrap();
     for k in &opened.claimed {
         s.append_events(k, &format!("b{:?}", k.unit), &[iteration(0)], &progress(0))
             .await
@@ -635,7 +772,12 @@ async fn pruning_deletes_the_events_and_k_values_of_jobs_ended_before_a_time(b: 
     s.cancel("cancelled").await.unwrap();
     insert(s, "running").await;
     let running = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
-    assert!(s.open_units(&running, 1, 0, TTL).await.unwrap().is_some());
+    assert!(
+        s.open_units(&running, 1, 0, TTL, &reference(0))
+            .await
+            .unwrap()
+            .is_some()
+    );
     insert(s, "queued").await;
 
     let earlier = humantime::format_rfc3339_millis(std::time::SystemTime::now() - Duration::from_secs(3600));
@@ -675,7 +817,7 @@ async fn the_holder_claims_its_share_as_it_opens_the_k_values(b: &Backend) {
     let s = &*b.store;
     insert(s, "h").await;
     let job = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
-    let opened = s.open_units(&job, 4, 2, TTL).await.unwrap().unwrap();
+    let opened = s.open_units(&job, 4, 2, TTL, &reference(0)).await.unwrap().unwrap();
     assert!(opened.unclaimed);
     let ks: Vec<_> = opened
         .claimed
@@ -698,7 +840,7 @@ async fn the_holder_claims_its_share_as_it_opens_the_k_values(b: &Backend) {
     assert!(s.release_unit(&opened.claimed[1]).await.unwrap());
     // A second opening (a later holder) claims what is queued, k 1 (given back) and 3, never k 0 (done)
     // nor k 2 (running elsewhere).
-    let again = s.open_units(&job, 4, 5, TTL).await.unwrap().unwrap();
+    let again = s.open_units(&job, 4, 5, TTL, &reference(0)).await.unwrap().unwrap();
     let ks: Vec<_> = again.claimed.iter().map(|l| (l.unit, l.attempt)).collect();
     assert_eq!(ks, [(Some(1), 2), (Some(3), 1)]);
     assert!(!again.unclaimed);
@@ -718,9 +860,12 @@ async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
         claimed: vec![],
         unclaimed: true,
     };
-    assert_eq!(s.open_units(&job, 3, 0, TTL).await.unwrap(), Some(none_claimed.clone()));
     assert_eq!(
-        s.open_units(&job, 3, 0, TTL).await.unwrap(),
+        s.open_units(&job, 3, 0, TTL, &reference(0)).await.unwrap(),
+        Some(none_claimed.clone())
+    );
+    assert_eq!(
+        s.open_units(&job, 3, 0, TTL, &reference(0)).await.unwrap(),
         Some(none_claimed),
         "opening again changes nothing"
     );
@@ -765,7 +910,7 @@ async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
             .unwrap()
             .is_none()
     );
-    assert_eq!(s.open_units(&k0, 3, 0, TTL).await.unwrap(), None);
+    assert_eq!(s.open_units(&k0, 3, 0, TTL, &reference(0)).await.unwrap(), None);
 
     assert!(s.finish_unit(&k0, &done).await.unwrap());
     assert!(!s.finish_unit(&k0, &done).await.unwrap(), "ended once");
@@ -803,7 +948,7 @@ async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
     // A job that ends takes its k values' leases with it; its queued k values are claimed no more.
     insert(s, "w").await;
     let job_w = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
-    assert!(s.open_units(&job_w, 2, 0, TTL).await.unwrap().is_some());
+    assert!(s.open_units(&job_w, 2, 0, TTL, &reference(0)).await.unwrap().is_some());
     let w0 = claim_k(s, "r1", TTL, 5).await.unwrap();
     assert_eq!(w0.job_id, "w");
     assert!(s.finish(&job_w, &Outcome::Cancelled).await.unwrap().is_some());
@@ -821,7 +966,7 @@ async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
     // Nor those of a job whose cancellation was requested.
     insert(s, "c").await;
     let job_c = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
-    assert!(s.open_units(&job_c, 2, 0, TTL).await.unwrap().is_some());
+    assert!(s.open_units(&job_c, 2, 0, TTL, &reference(0)).await.unwrap().is_some());
     assert!(matches!(s.cancel("c").await.unwrap(), CancelOutcome::Requested(_)));
     assert!(claim_k(s, "r1", TTL, 5).await.is_none());
 }
@@ -834,7 +979,7 @@ async fn expired_k_values_are_requeued_then_abandon_their_job(b: &Backend) {
     let short = Duration::from_millis(50);
     insert(s, "v").await;
     let job = s.claim_next("holder", TTL).await.unwrap().unwrap().lease;
-    assert!(s.open_units(&job, 2, 0, TTL).await.unwrap().is_some());
+    assert!(s.open_units(&job, 2, 0, TTL, &reference(0)).await.unwrap().is_some());
     let live = claim_k(s, "alive", TTL, 1).await.unwrap();
     let first = claim_k(s, "dies", short, 1).await.unwrap();
     assert_eq!((live.unit, first.unit), (Some(0), Some(1)));
@@ -888,11 +1033,8 @@ fn job_lease(job: &taskplace::jobs::model::JobRecord) -> Lease {
 
 /// Postgres: replicas starting at once on a fresh database migrate it once (sqlx's migrator takes a
 /// session advisory lock), and all of them work.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn postgres_replicas_starting_at_once_migrate_safely() {
-    let Some(db) = pg::PgDb::create().await else {
-        return;
-    };
+    let db = pg::PgDb::create().await;
     let starts: Vec<_> = (0..4)
         .map(|_| {
             let url = db.url.clone();
@@ -925,11 +1067,8 @@ async fn postgres_replicas_starting_at_once_migrate_safely() {
 
 /// Postgres: what one replica does signals the others: recorded events (with the job's last sequence
 /// number), work to claim, a k value's end, a cancellation and a job's end.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn postgres_signals_other_replicas() {
-    let Some(b) = Backend::postgres().await else {
-        return;
-    };
+    let b = Backend::postgres().await;
     let other = b.open().await;
     let mut rx = other.signals().expect("Postgres signals");
     let mut next = async || {
@@ -952,7 +1091,13 @@ async fn postgres_signals_other_replicas() {
         .unwrap()
         .unwrap();
     assert_eq!(next().await, recorded(4), "one signal for the batch of two");
-    assert!(b.store.open_units(&lease, 1, 0, TTL).await.unwrap().is_some());
+    assert!(
+        b.store
+            .open_units(&lease, 1, 0, TTL, &reference(0))
+            .await
+            .unwrap()
+            .is_some()
+    );
     assert_eq!(next().await, Signal::UnitsQueued);
     let k = claim_k(&*b.store, "r", TTL, 4).await.unwrap();
     b.store.finish_unit(&k, &UnitOutcome::Done(json!({}))).await.unwrap();
@@ -966,7 +1111,6 @@ async fn postgres_signals_other_replicas() {
     );
 }
 
-#[tokio::test]
 async fn an_unknown_database_scheme_is_refused() {
     let e = taskplace::store::connect("mysql://x/y", Default::default())
         .await
@@ -1084,4 +1228,44 @@ async fn studies_insert_with_their_jobs_or_not_at_all(b: &Backend) {
     // Another replica reads the same.
     let other = b.open().await;
     assert_eq!(other.get_study("s5").await.unwrap().unwrap().jobs.len(), 2);
+}
+
+/// One test on a runtime of its own, as `#[tokio::test(flavor = "multi_thread", worker_threads = 2)]`
+/// gives; a panic fails it.
+fn run(body: impl Future<Output = ()>) -> Result<(), Failed> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| rt.block_on(body))).map_err(|p| {
+        let message = p
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_default();
+        Failed::from(message)
+    })
+}
+
+/// A harness of our own (libtest-mimic), so that a Postgres test that cannot reach Postgres is reported
+/// as ignored, not as passed.
+fn main() -> std::process::ExitCode {
+    let args = Arguments::from_args();
+    let ignore_postgres = pg::ignored();
+    let mut trials = contract_trials(ignore_postgres);
+    trials.extend([
+        Trial::test("postgres_replicas_starting_at_once_migrate_safely", || {
+            run(postgres_replicas_starting_at_once_migrate_safely())
+        })
+        .with_ignored_flag(ignore_postgres),
+        Trial::test("postgres_signals_other_replicas", || {
+            run(postgres_signals_other_replicas())
+        })
+        .with_ignored_flag(ignore_postgres),
+        Trial::test("an_unknown_database_scheme_is_refused", || {
+            run(an_unknown_database_scheme_is_refused())
+        }),
+    ]);
+    libtest_mimic::run(&args, trials).exit_code()
 }

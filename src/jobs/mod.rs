@@ -104,6 +104,21 @@ impl KHold {
             release: Arc::default(),
         }
     }
+
+    /// A hold on k index `k_index` that ends, for every job, once the file `release` exists (or for one
+    /// job when it stops): a test's hold on servers in other processes (`serve --hold-k-end K:FILE`, a
+    /// flag for tests, hidden from `--help`).
+    pub fn until_file(k_index: usize, release: std::path::PathBuf) -> Self {
+        let hold = Self::until_stopped(k_index);
+        let go = hold.release.clone();
+        std::thread::spawn(move || {
+            while !release.exists() {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            go.store(true, std::sync::atomic::Ordering::Relaxed);
+        });
+        hold
+    }
 }
 
 /// A replica id unique to this process: `NAME-` (or none) followed by a random suffix, so that two

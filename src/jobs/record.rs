@@ -103,9 +103,10 @@ impl ProgressTracker {
                 });
             }
             Progress::KDone(k) => {
-                // A k that the job's end interrupted reports its best placement, but is not done. Its own
-                // end may still come after that report (it ended while the holder was reporting it):
-                // then its own end is the one kept.
+                // A k that the job's end interrupted reports its best placement, but is not done. The
+                // holder takes its report in before the store records it; if the k's own end reached the
+                // store first, the store leaves the report out (one `k_done` per k) and the k's own end,
+                // read from the log after it, is the one kept.
                 let cut = interrupted(k);
                 if !self.seen_k.insert(k.k_index) && (cut || self.per_k.get(&k.k_index).is_none_or(|o| !interrupted(o)))
                 {

@@ -11,7 +11,7 @@ use super::Inner;
 use super::failure::{failure, internal, panic_message, timeout_failure};
 use super::lease::{self, Held};
 use super::metrics as m;
-use super::model::{JobRecord, JobStatus, Outcome, StatusChange};
+use super::model::{JobRecord, JobStatus, Outcome, StatusChange, StoredReference};
 use super::record::{JobObserver, ProgressTracker, record_run, replay_log};
 use super::units::JobPrep;
 use crate::domain::DomainError;
@@ -103,13 +103,17 @@ async fn run_job_in_slot(inner: &Arc<Inner>, claimed: Claimed) {
     let started = Instant::now();
     let outcome = match from_json_value::<JobSpec>(rec.spec.clone()) {
         Err(e) => Some(Outcome::Failed(failure(&DomainError::Spec(e)))),
-        Ok(spec) => {
-            let local = inner.preps.get(&id, spec);
-            if rec.cancel_requested {
-                local.cancel.store(true, Ordering::Relaxed);
+        Ok(spec) => match StoredReference::of(&rec) {
+            Err(e) => Some(Outcome::Failed(internal(e))),
+            // An earlier attempt stored the reference as it opened the k values: the same one again.
+            Ok(stored) => {
+                let local = inner.preps.get(&id, spec, stored.map(|r| r.reference));
+                if rec.cancel_requested {
+                    local.cancel.store(true, Ordering::Relaxed);
+                }
+                solve_and_record(inner, &rec, &local, &held).await
             }
-            solve_and_record(inner, &rec, &local, &held).await
-        }
+        },
     };
     if held.is_lost() {
         // Another replica runs it now; this run's end is not ours to record.

@@ -1,15 +1,14 @@
 //! One big job across replicas: a job's k values are units of work that any replica claims,
 //! leases and ends like a job, so that one job spreads over every replica's workers.
 //!
-//! The job's holder ([`super::run`]) computes the reference f1⁰, f2⁰ (docs/method.md §6), opens the k values in
-//! the store and waits, following the log for the job's progress, until each has ended; it then ends the
-//! job from the k values' optima (Eq. 15) with [`Prepared::finish`]. A replica that claims a k value
-//! computes the reference again rather than reading it from the store: [`solve::prepare`] is
-//! deterministic and costs one evaluation of the initial placement (a search only when that is
-//! infeasible), once per job and replica, and the domain then needs no constructor from stored values.
-//! A k's result depends only on the job and the k's index, and its optimum goes through the store as
-//! JSON, which keeps every `f64` exactly (serde_json's `float_roundtrip`), so the result is the same bit
-//! for bit as on one process.
+//! The job's holder ([`super::run`]) computes the reference f1⁰, f2⁰ (docs/method.md §6), stores it with the
+//! job as it opens the k values, and waits, following the log for the job's progress, until each has
+//! ended; it then ends the job from the k values' optima (Eq. 15) with [`Prepared::finish`]. A replica
+//! that claims a k value reads the stored reference ([`solve::prepare_with`]) rather than computing it
+//! again: another build or another CPU could give other bits, and one job would then mix references.
+//! The reference and each k's optimum go through the store as JSON, which keeps every `f64` exactly
+//! (serde_json's `float_roundtrip`), and a k's result depends only on the job, the reference and the k's
+//! index, so the result is the same bit for bit as on one process.
 //!
 //! Each k's events are recorded under its own lease, so a replica that lost it cannot write them; a
 //! k whose replica died runs again elsewhere once its lease expired, without recording its events twice.
@@ -25,11 +24,11 @@ use super::Inner;
 use super::failure::{failure, internal, panic_message, timeout_failure};
 use super::lease::{self, Held};
 use super::metrics as m;
-use super::model::{EventKind, JobProgress, JobRecord, NewEvent, Outcome};
+use super::model::{EventKind, JobProgress, JobRecord, NewEvent, Outcome, StoredReference};
 use super::record::{JobObserver, ProgressTracker, read_log, record_run, replay_log, to_json};
 use crate::domain::DomainError;
 use crate::domain::error::from_json_value;
-use crate::domain::solve::{self, KOutcome, NoObserver, Observer, Prepared, Progress, Termination};
+use crate::domain::solve::{self, KOutcome, NoObserver, Observer, Prepared, Progress, ReferenceResult, Termination};
 use crate::domain::spec::JobSpec;
 use crate::store::{ClaimedUnit, UnitOutcome};
 
@@ -37,6 +36,9 @@ use crate::store::{ClaimedUnit, UnitOutcome};
 /// computed once for all of them, and the flags and wake-up they share.
 pub(super) struct JobPrep {
     spec: JobSpec,
+    /// The reference the job's holder stored with the job, if it had stored one when this replica first
+    /// took up the job; otherwise this replica computes it (as the holder does, once).
+    stored: Option<ReferenceResult>,
     prepared: Mutex<Option<Arc<Prepared>>>,
     /// Cancellation was requested (here or through another replica): the runs here stop.
     pub(super) cancel: Arc<AtomicBool>,
@@ -55,9 +57,17 @@ impl JobPrep {
         if let Some(p) = &*slot {
             return Ok(p.clone());
         }
-        let p = Arc::new(solve::prepare(&self.spec, observer)?);
+        let p = Arc::new(match &self.stored {
+            Some(r) => solve::prepare_with(&self.spec, r.clone())?,
+            None => solve::prepare(&self.spec, observer)?,
+        });
         *slot = Some(p.clone());
         Ok(p)
+    }
+
+    /// The prepared job, if it has been computed (never computes it: for the async side).
+    pub(super) fn computed(&self) -> Option<Arc<Prepared>> {
+        self.prepared.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
 }
 
@@ -66,7 +76,8 @@ impl JobPrep {
 pub(super) struct Preps(Mutex<HashMap<String, Weak<JobPrep>>>);
 
 impl Preps {
-    pub(super) fn get(&self, job_id: &str, spec: JobSpec) -> Arc<JobPrep> {
+    /// The job's entry, made with `spec` and the `stored` reference if this replica has none for it yet.
+    pub(super) fn get(&self, job_id: &str, spec: JobSpec, stored: Option<ReferenceResult>) -> Arc<JobPrep> {
         let mut map = self.0.lock().unwrap_or_else(|p| p.into_inner());
         if let Some(p) = map.get(job_id).and_then(Weak::upgrade) {
             return p;
@@ -74,6 +85,7 @@ impl Preps {
         map.retain(|_, w| w.strong_count() > 0);
         let p = Arc::new(JobPrep {
             spec,
+            stored,
             prepared: Mutex::new(None),
             cancel: Arc::new(AtomicBool::new(false)),
             ended: Arc::new(AtomicBool::new(false)),
@@ -146,7 +158,11 @@ async fn run_unit_in_slot(inner: &Arc<Inner>, claimed: ClaimedUnit) {
             return end_unit(inner, &held, UnitOutcome::Failed(failure)).await;
         }
     };
-    let prep = inner.preps.get(&rec.id, spec);
+    let stored = match StoredReference::of(&rec) {
+        Ok(r) => r.map(|r| r.reference),
+        Err(e) => return end_unit(inner, &held, UnitOutcome::Failed(internal(e))).await,
+    };
+    let prep = inner.preps.get(&rec.id, spec, stored);
     if rec.cancel_requested {
         prep.cancel.store(true, Ordering::Relaxed);
     }
@@ -278,8 +294,9 @@ async fn interrupt_units(
             return;
         }
     };
-    // A k that ended on its own meanwhile keeps its own end (and one that ends between this read and the
-    // record below keeps it too: see `ProgressTracker::ingest`).
+    // A k that ended on its own meanwhile keeps its own end; one that ends between this read and the
+    // record below keeps it too: the store records one `k_done` per k, the first to reach it, and the
+    // log read after the record brings the k's own end to `log` (see `ProgressTracker::ingest`).
     if let Err(e) = read_log(inner, &id, after, log).await {
         tracing::warn!(job = %id, error = %e, "cannot read the job's events before recording its interrupted k values");
     }
@@ -298,8 +315,27 @@ async fn interrupt_units(
         .await
     {
         Ok(Some(stored)) => stored.iter().for_each(|e| inner.hub.publish(e)),
-        Ok(None) => held.mark_lost(),
-        Err(e) => tracing::warn!(job = %id, error = %e, "cannot record the ends of the interrupted k values"),
+        Ok(None) => {
+            held.mark_lost();
+            return;
+        }
+        Err(e) => {
+            tracing::warn!(job = %id, error = %e, "cannot record the ends of the interrupted k values");
+            return;
+        }
+    }
+    let written = log.progress.clone();
+    if let Err(e) = read_log(inner, &id, after, log).await {
+        tracing::warn!(job = %id, error = %e, "cannot read the job's events after recording its interrupted k values");
+    }
+    // A k's own end that was recorded instead of its report counts as done: the record says so too.
+    if log.progress != written {
+        let batch = uuid::Uuid::new_v4().simple().to_string();
+        match inner.store.append_events(&held.lease, &batch, &[], &log.progress).await {
+            Ok(Some(_)) => {}
+            Ok(None) => held.mark_lost(),
+            Err(e) => tracing::warn!(job = %id, error = %e, "cannot record the progress of the interrupted job"),
+        }
     }
 }
 
@@ -335,11 +371,22 @@ pub(super) async fn await_units(
     let mut slots: Vec<_> = std::iter::from_fn(|| inner.unit_slots.clone().try_acquire_owned().ok())
         .take(share)
         .collect();
+    // The reference as this replica holds it: the one computed here, or the one an earlier attempt stored.
+    let Some(prepared) = prep.computed() else {
+        return Some(Outcome::Failed(internal(
+            "the job's reference was not kept after it was computed".into(),
+        )));
+    };
+    let reference = to_json(&StoredReference::new(prepared.reference().clone()));
     // A store that is away (locked, cut off) is waited for while the lease holds: giving up here would
     // leave the job to lapse and run again from the start a lease TTL later.
     loop {
         let (ttl, claim) = (inner.config.lease_ttl, slots.len() as u32);
-        match inner.store.open_units(&held.lease, k_count as u32, claim, ttl).await {
+        match inner
+            .store
+            .open_units(&held.lease, k_count as u32, claim, ttl, &reference)
+            .await
+        {
             Ok(Some(opened)) => {
                 for lease in opened.claimed {
                     let slot = slots.pop().expect("no more k values claimed than slots taken");

@@ -18,7 +18,8 @@ use async_trait::async_trait;
 use thiserror::Error;
 
 use crate::jobs::model::{
-    JobFailure, JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StatusCounts, StoredEvent,
+    EventKind, JobFailure, JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StatusCounts,
+    StoredEvent,
 };
 
 /// The store could not do what was asked.
@@ -310,14 +311,16 @@ pub trait Store: Send + Sync + 'static {
     /// Open the k values `0..k_total` of the job `lease` holds to claims by any replica
     /// ([`Store::claim_unit`]), and claim the first `claim` of those still queued for the holder's replica
     /// with a lease of `ttl` (attempt + 1 for each, as `claim_unit` does), so that the holder's own share
-    /// starts without a claim of its own. Idempotent: a later holder of the job (after its first one died)
-    /// opens none again, and keeps the k values that ended. `None` if the lease is no longer held.
+    /// starts without a claim of its own; store `reference` (the job's reference document) with the job
+    /// unless it has one. Idempotent: a later holder of the job (after its first one died) opens none
+    /// again, keeps the k values that ended and the first reference. `None` if the lease is no longer held.
     async fn open_units(
         &self,
         lease: &Lease,
         k_total: u32,
         claim: u32,
         ttl: Duration,
+        reference: &serde_json::Value,
     ) -> Result<Option<Opened>, StoreError>;
 
     /// Take the first queued k value of the oldest open job (running, or queued again until a new holder
@@ -485,12 +488,7 @@ pub(crate) fn recorded_batch(
     if recorded.is_empty() {
         return Ok(None);
     }
-    let same = recorded.len() == events.len()
-        && recorded
-            .iter()
-            .zip(events)
-            .all(|(r, e)| r.kind == e.kind && r.data == e.data);
-    if same {
+    if is_batch_of(&recorded, events) {
         Ok(Some(recorded))
     } else {
         Err(StoreError::Corrupt(format!(
@@ -501,6 +499,67 @@ pub(crate) fn recorded_batch(
             events.len()
         )))
     }
+}
+
+/// Whether `recorded` are the events of a batch of `events`: the same kinds and documents, in order,
+/// but for `k_done` events that were left out because their k had ended before ([`to_append`]).
+fn is_batch_of(recorded: &[StoredEvent], events: &[NewEvent]) -> bool {
+    let mut given = events.iter();
+    for r in recorded {
+        loop {
+            match given.next() {
+                Some(e) if e.kind == r.kind && e.data == r.data => break,
+                Some(e) if e.kind == EventKind::KDone => continue,
+                _ => return false,
+            }
+        }
+    }
+    given.all(|e| e.kind == EventKind::KDone)
+}
+
+/// The k index a `k_done` event carries (its `k_index` column, unique among the job's `k_done` events);
+/// `None` for the other kinds.
+pub(crate) fn k_done_index(e: &NewEvent) -> Option<i64> {
+    match e.kind {
+        EventKind::KDone => e.data.get("k_index").and_then(serde_json::Value::as_i64),
+        _ => None,
+    }
+}
+
+/// The events of `events` to record, given the k indices whose `k_done` the job's log holds already
+/// (`ended`): a k's end is recorded once, the first that reaches the store. A cancel or a timeout may
+/// race a k's own end, and the job's holder then reports the k as interrupted while the k reports its
+/// optimum; whichever comes second is left out.
+pub(crate) fn to_append<'e>(events: &'e [NewEvent], ended: &[i64]) -> Vec<&'e NewEvent> {
+    let mut seen: Vec<i64> = ended.to_vec();
+    events
+        .iter()
+        .filter(|e| match k_done_index(e) {
+            Some(k) if seen.contains(&k) => false,
+            Some(k) => {
+                seen.push(k);
+                true
+            }
+            None => true,
+        })
+        .collect()
+}
+
+/// How a queued job's cancellation ends it: its `cancelled` status change, and its progress counting the
+/// k values that had ended (`k_ended`, the `k_done` events of its log): a job queued again after its
+/// holder died keeps them, and its record says how many.
+pub(crate) fn cancel_queued(rec: &JobRecord, k_ended: i64) -> (StatusChange, JobProgress) {
+    let mut progress = rec.progress.clone();
+    progress.k_done = progress.k_done.max(k_ended as u32);
+    let reason = if rec.attempts == 0 {
+        "cancelled before it started".to_string()
+    } else {
+        format!(
+            "cancelled while queued again; {} of its {} k values had ended, and their ends stay in its log",
+            progress.k_done, progress.k_total
+        )
+    };
+    (StatusChange::new(JobStatus::Cancelled).with_reason(reason), progress)
 }
 
 /// What `open_units` did, from the `(k_index, attempts)` of the k values it claimed, in k order.

@@ -56,7 +56,8 @@ const MAX_CONNECTIONS: u32 = 16;
 const NOTIFY_BUFFER: usize = 4096;
 
 const JOB_COLUMNS: &str = "seq, id, status, spec, created_at, started_at, finished_at, progress, result, error, \
-                           cancel_requested::int4::int8 AS cancel_requested, attempts, owner, idempotency_key, schema_version";
+                           cancel_requested::int4::int8 AS cancel_requested, attempts, owner, idempotency_key, schema_version, \
+                           reference";
 
 /// The rows a lease may write: its job, still running, still claimed by this replica for this attempt.
 const HELD: &str = "id = $1 AND status = 'running' AND lease_owner = $2 AND attempts = $3";
@@ -292,28 +293,39 @@ async fn recorded(
     super::recorded_batch(batch, recorded, events)
 }
 
-/// Append events (under the caller's `batch` id, if any) inside a transaction that holds the job's row
-/// lock, numbering them after the job's last one (one statement for the whole batch), and notify the
-/// listeners at commit.
+/// Append events inside a transaction (the job's row locked by the caller), numbering them after the
+/// job's last one (one statement for the whole batch), under the caller's `batch` id if any, and notify
+/// the listeners at commit; a `k_done` of a k that has one already is left out ([`super::to_append`]).
 async fn append(
     tx: &mut Transaction<'_, Postgres>,
     job_id: &str,
     batch: Option<&str>,
     events: &[NewEvent],
 ) -> Result<Vec<StoredEvent>, StoreError> {
+    let ended: Vec<i64> = if events.iter().any(|e| super::k_done_index(e).is_some()) {
+        sqlx::query_scalar("SELECT k_index FROM events WHERE job_id = $1 AND k_index IS NOT NULL")
+            .bind(job_id)
+            .fetch_all(&mut **tx)
+            .await
+            .map_err(unavailable)?
+    } else {
+        Vec::new()
+    };
+    let events = super::to_append(events, &ended);
     if events.is_empty() {
         return Ok(Vec::new());
     }
     let now = now_rfc3339();
     let kinds: Vec<&str> = events.iter().map(|e| e.kind.as_str()).collect();
     let data: Vec<String> = events.iter().map(|e| e.data.to_string()).collect();
+    let k_index: Vec<Option<i64>> = events.iter().map(|e| super::k_done_index(e)).collect();
     // One statement: number after the last event, insert, and notify with the last number (a
     // data-modifying WITH runs to completion whether or not the outer query reads it).
     let last: i64 = sqlx::query_scalar(
         "WITH last AS (SELECT COALESCE(MAX(seq), 0)::int8 AS m FROM events WHERE job_id = $1), \
-         ins AS (INSERT INTO events (job_id, seq, kind, data, created_at, batch) \
-           SELECT $1, last.m + t.n, t.kind, t.data, $4, $5 \
-           FROM last, UNNEST($2::text[], $3::text[]) WITH ORDINALITY AS t(kind, data, n)) \
+         ins AS (INSERT INTO events (job_id, seq, kind, data, created_at, batch, k_index) \
+           SELECT $1, last.m + t.n, t.kind, t.data, $4, $5, t.k_index \
+           FROM last, UNNEST($2::text[], $3::text[], $8::int8[]) WITH ORDINALITY AS t(kind, data, k_index, n)) \
          SELECT m FROM last, LATERAL (SELECT pg_notify($6, $1 || ' ' || (m + $7)::text)) AS n",
     )
     .bind(job_id)
@@ -323,6 +335,7 @@ async fn append(
     .bind(batch)
     .bind(CHANNEL)
     .bind(events.len() as i64)
+    .bind(&k_index)
     .fetch_one(&mut **tx)
     .await
     .map_err(unavailable)?;
@@ -835,11 +848,18 @@ impl Store for PostgresStore {
         k_total: u32,
         claim: u32,
         ttl: Duration,
+        reference: &serde_json::Value,
     ) -> Result<Option<Opened>, StoreError> {
         let mut tx = self.begin_relaxed().await?;
         if lease.unit.is_some() || !holds(&mut tx, lease).await? {
             return Ok(None);
         }
+        sqlx::query("UPDATE jobs SET reference = COALESCE(reference, $2) WHERE id = $1")
+            .bind(&lease.job_id)
+            .bind(reference.to_string())
+            .execute(&mut *tx)
+            .await
+            .map_err(unavailable)?;
         sqlx::query(
             "INSERT INTO job_units (job_id, k_index, status, schema_version) \
              SELECT $1, k, 'queued', $3 FROM generate_series(0, $2 - 1) AS k ON CONFLICT DO NOTHING",
@@ -982,17 +1002,25 @@ impl Store for PostgresStore {
         };
         let out = match rec.status {
             JobStatus::Queued => {
+                let k_ended: i64 =
+                    sqlx::query_scalar("SELECT COUNT(*) FROM events WHERE job_id = $1 AND k_index IS NOT NULL")
+                        .bind(job_id)
+                        .fetch_one(&mut *tx)
+                        .await
+                        .map_err(unavailable)?;
+                let (change, progress) = super::cancel_queued(&rec, k_ended);
                 sqlx::query(
-                    "UPDATE jobs SET status = 'cancelled', cancel_requested = TRUE, finished_at = $1 WHERE id = $2",
+                    "UPDATE jobs SET status = 'cancelled', cancel_requested = TRUE, finished_at = $1, progress = $3 \
+                     WHERE id = $2",
                 )
                 .bind(now_rfc3339())
                 .bind(job_id)
+                .bind(super::progress_text(&progress))
                 .execute(&mut *tx)
                 .await
                 .map_err(unavailable)?;
                 // A job queued again (its holder died) may have k values running elsewhere: they stop.
                 notify(&mut tx, &self.origin, "ended", Some(job_id)).await?;
-                let change = StatusChange::new(JobStatus::Cancelled).with_reason("cancelled before it started");
                 let ev = append(&mut tx, job_id, None, &[NewEvent::status(&change)]).await?;
                 let rec = fetch_job(&mut tx, job_id, false)
                     .await?

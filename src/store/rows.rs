@@ -69,6 +69,7 @@ pub(crate) fn job<'r, R: Decodes<'r>>(row: &'r R) -> Result<JobRecord, StoreErro
         owner: row.text("owner")?,
         idempotency_key: row.opt_text("idempotency_key")?,
         schema_version: row.int("schema_version")?,
+        reference: opt_json("reference", row.opt_text("reference")?)?,
     })
 }
 

@@ -79,7 +79,7 @@ fn file_id(path: &std::path::Path) -> Result<FileId, StoreError> {
 }
 
 const JOB_COLUMNS: &str = "seq, id, status, spec, created_at, started_at, finished_at, progress, result, error, \
-                           cancel_requested, attempts, owner, idempotency_key, schema_version";
+                           cancel_requested, attempts, owner, idempotency_key, schema_version, reference";
 
 async fn open_pools(options: &SqliteConnectOptions) -> Result<Pools, StoreError> {
     let writer = SqlitePoolOptions::new()
@@ -305,32 +305,45 @@ async fn recorded(
 }
 
 /// Append events inside a transaction, numbering them after the job's last one, under the caller's
-/// `batch` id if any.
+/// `batch` id if any; a `k_done` of a k that has one already is left out ([`super::to_append`]).
 async fn append(
     tx: &mut Transaction<'_, Sqlite>,
     job_id: &str,
     batch: Option<&str>,
     events: &[NewEvent],
 ) -> Result<Vec<StoredEvent>, StoreError> {
+    let ended: Vec<i64> = if events.iter().any(|e| super::k_done_index(e).is_some()) {
+        sqlx::query_scalar("SELECT k_index FROM events WHERE job_id = ? AND k_index IS NOT NULL")
+            .bind(job_id)
+            .fetch_all(&mut **tx)
+            .await
+            .map_err(unavailable)?
+    } else {
+        Vec::new()
+    };
     let last: i64 = sqlx::query_scalar("SELECT COALESCE(MAX(seq), 0) FROM events WHERE job_id = ?")
         .bind(job_id)
         .fetch_one(&mut **tx)
         .await
         .map_err(unavailable)?;
     let now = now_rfc3339();
+    let events = super::to_append(events, &ended);
     let mut out = Vec::with_capacity(events.len());
-    for (i, e) in events.iter().enumerate() {
+    for (i, e) in events.into_iter().enumerate() {
         let seq = last + 1 + i as i64;
-        sqlx::query("INSERT INTO events (job_id, seq, kind, data, created_at, batch) VALUES (?, ?, ?, ?, ?, ?)")
-            .bind(job_id)
-            .bind(seq)
-            .bind(e.kind.as_str())
-            .bind(e.data.to_string())
-            .bind(&now)
-            .bind(batch)
-            .execute(&mut **tx)
-            .await
-            .map_err(unavailable)?;
+        sqlx::query(
+            "INSERT INTO events (job_id, seq, kind, data, created_at, batch, k_index) VALUES (?, ?, ?, ?, ?, ?, ?)",
+        )
+        .bind(job_id)
+        .bind(seq)
+        .bind(e.kind.as_str())
+        .bind(e.data.to_string())
+        .bind(&now)
+        .bind(batch)
+        .bind(super::k_done_index(e))
+        .execute(&mut **tx)
+        .await
+        .map_err(unavailable)?;
         out.push(StoredEvent {
             job_id: job_id.to_string(),
             seq: seq as u64,
@@ -691,11 +704,18 @@ impl Store for SqliteStore {
         k_total: u32,
         claim: u32,
         ttl: Duration,
+        reference: &serde_json::Value,
     ) -> Result<Option<Opened>, StoreError> {
         let mut tx = self.write().await?;
         if lease.unit.is_some() || !holds(&mut tx, lease).await? {
             return Ok(None);
         }
+        sqlx::query("UPDATE jobs SET reference = COALESCE(reference, ?2) WHERE id = ?1")
+            .bind(&lease.job_id)
+            .bind(reference.to_string())
+            .execute(&mut *tx)
+            .await
+            .map_err(unavailable)?;
         sqlx::query(
             "WITH RECURSIVE k(i) AS (SELECT 0 WHERE ?2 > 0 UNION ALL SELECT i + 1 FROM k WHERE i + 1 < ?2) \
              INSERT OR IGNORE INTO job_units (job_id, k_index, status, schema_version) \
@@ -827,13 +847,22 @@ impl Store for SqliteStore {
         };
         let out = match rec.status {
             JobStatus::Queued => {
-                sqlx::query("UPDATE jobs SET status = 'cancelled', cancel_requested = 1, finished_at = ? WHERE id = ?")
-                    .bind(now_rfc3339())
-                    .bind(job_id)
-                    .execute(&mut *tx)
-                    .await
-                    .map_err(unavailable)?;
-                let change = StatusChange::new(JobStatus::Cancelled).with_reason("cancelled before it started");
+                let k_ended: i64 =
+                    sqlx::query_scalar("SELECT COUNT(*) FROM events WHERE job_id = ? AND k_index IS NOT NULL")
+                        .bind(job_id)
+                        .fetch_one(&mut *tx)
+                        .await
+                        .map_err(unavailable)?;
+                let (change, progress) = super::cancel_queued(&rec, k_ended);
+                sqlx::query(
+                    "UPDATE jobs SET status = 'cancelled', cancel_requested = 1, finished_at = ?, progress = ? WHERE id = ?",
+                )
+                .bind(now_rfc3339())
+                .bind(super::progress_text(&progress))
+                .bind(job_id)
+                .execute(&mut *tx)
+                .await
+                .map_err(unavailable)?;
                 let ev = append(&mut tx, job_id, None, &[NewEvent::status(&change)]).await?;
                 let rec = fetch_job(&mut tx, job_id)
                     .await?

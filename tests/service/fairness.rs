@@ -1,24 +1,32 @@
 //! Fair compute: a large job must not stall the next job or Evaluate, and Evaluate is bounded.
 //!
-//! These tests measure waits, so they run one at a time (`SERIAL`) and allow [`PROMPT`], several times
-//! what an idle machine needs (tens of milliseconds, see docs/performance.md, "The service") and far below
-//! what a wait behind the large job costs (its 101 k values take tens of seconds).
+//! "At once" is counted in the large job's k values, not in seconds, so that neither a faster solver nor
+//! a loaded machine changes what these tests see: the large job's last k holds its end until the job
+//! stops (`KHold`), so the large job is still running whatever the machine's speed, and what waited
+//! behind it would wait for ever; what runs beside it ends while few of its k values do. They run one at
+//! a time (`SERIAL`), so that they do not compete with each other for the two cores.
 
-use std::time::{Duration, Instant};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
 
 use serde_json::{Value, json};
 use taskplace::api::grpc::pb;
+use taskplace::jobs::KHold;
 use tokio::sync::Mutex;
 use tonic::Code;
 
 use crate::common::*;
 
-/// The timing tests must not compete with each other for the two cores.
 static SERIAL: Mutex<()> = Mutex::const_new(());
 
-/// What "at once" means on a loaded 2-core CI machine. The aim is 1 s; the large job alone takes about
-/// 40 s, which is what a small job or an evaluation would wait behind it without a fair scheduler.
-const PROMPT: Duration = Duration::from_secs(3);
+/// How many of the large job's k values may end while a small job or an evaluation runs beside it: a
+/// few (each of its k values takes hundreds of evaluations of a path of 200 samples), against the 100
+/// that a wait behind it would see end.
+const BESIDE: u64 = 10;
+
+/// The index of the large job's last k, whose end is held.
+const HELD_K: usize = 100;
 
 /// The large job: experiment 3 with 101 k values and N = 200.
 fn large_job() -> Value {
@@ -42,17 +50,44 @@ async fn server(dir: &std::path::Path, max_evaluates: usize) -> TestServer {
     let mut c = config(&dir.join("t.db"));
     c.jobs.max_running = 2;
     c.jobs.max_evaluates = max_evaluates;
-    c.jobs.limits.job_timeout = Some(Duration::from_secs(90));
+    c.jobs.limits.job_timeout = Some(std::time::Duration::from_secs(120));
+    c.jobs.hold_k_end = Some(KHold::until_stopped(HELD_K));
     c.jobs.limits.max_samples = 10_000;
     start(c).await
 }
 
-/// Submit the large job and wait until its k values compute (its first tunneling cycle is reported).
-async fn start_large(base: &str) -> String {
-    let id = submit_ok(base, &large_job()).await;
-    let first = read_sse_until(events(base, &id, None).await, |e| e.event == "iteration").await;
-    assert_eq!(first.last().unwrap().event, "iteration");
-    id
+/// The large job, and how many of its k values have ended, counted live from its event stream.
+struct Large {
+    id: String,
+    k_done: Arc<AtomicU64>,
+}
+
+impl Large {
+    /// Submit the large job and wait until its k values compute (its first tunneling cycle is reported).
+    async fn start(base: &str) -> Large {
+        let id = submit_ok(base, &large_job()).await;
+        let (k_done, started) = (Arc::new(AtomicU64::new(0)), Arc::new(tokio::sync::Notify::new()));
+        let (count, go) = (k_done.clone(), started.clone());
+        let stream = events(base, &id, None).await;
+        tokio::spawn(read_sse_until(stream, move |e| {
+            match e.event.as_str() {
+                "iteration" => go.notify_one(),
+                "k_done" => {
+                    count.fetch_add(1, Ordering::SeqCst);
+                }
+                _ => {}
+            }
+            false
+        }));
+        tokio::time::timeout(GUARD, started.notified())
+            .await
+            .expect("the large job computes");
+        Large { id, k_done }
+    }
+
+    fn k_done(&self) -> u64 {
+        self.k_done.load(Ordering::SeqCst)
+    }
 }
 
 /// Cancel the large job, check that it had not finished, and wait until it stopped.
@@ -82,31 +117,25 @@ async fn evaluate_grpc(s: &TestServer, job: &Value) -> Result<pb::EvaluateRespon
         .map(|r| r.into_inner())
 }
 
-/// Needs the optimiser. With the large job computing on both workers, a small job
-/// reports its first cycle at once and succeeds while the large one still runs.
+/// With the large job computing on both workers, a small job runs and succeeds while few of the large
+/// one's k values end.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_small_job_computes_at_once_beside_a_large_one() {
     let _serial = SERIAL.lock().await;
     let dir = tempfile::tempdir().unwrap();
     let s = server(dir.path(), 2).await;
     let _stop = s.server.jobs().shutdown_token().drop_guard();
-    let large = start_large(&s.base).await;
+    let large = Large::start(&s.base).await;
 
-    let submitted = Instant::now();
+    let before = large.k_done();
     let small = submit_ok(&s.base, &small_job()).await;
-    let first = read_sse_until(events(&s.base, &small, None).await, |e| e.event == "iteration").await;
-    let first_event = submitted.elapsed();
-    assert_eq!(first.last().unwrap().event, "iteration");
-    assert!(
-        first_event < PROMPT,
-        "the small job's first cycle came {first_event:?} after its submission, beside the large job"
-    );
     let done = wait_finished(&s.base, &small).await;
     assert_eq!(done["status"], "succeeded", "{done}");
-    // Long before the large one ends: it still has most of its k values to do.
-    let l = get_job(&s.base, &large).await;
-    assert_eq!(l["status"], "running", "{l}");
-    assert!(l["progress"]["k_done"].as_u64().unwrap() < 50, "{}", l["progress"]);
+    let beside = large.k_done() - before;
+    assert!(
+        beside < BESIDE,
+        "{beside} of the large job's k values ended while the small job ran"
+    );
     // And the small job's result is the one it gets alone (the scheduler changes when, not what).
     let alone = taskplace::domain::solve::solve(
         &taskplace::domain::spec::JobSpec::from_json(&small_job().to_string()).unwrap(),
@@ -114,10 +143,10 @@ async fn a_small_job_computes_at_once_beside_a_large_one() {
     )
     .unwrap();
     assert_eq!(done["result"], serde_json::to_value(&alone).unwrap());
-    cancel_large(&s.base, &large).await;
+    cancel_large(&s.base, &large.id).await;
 }
 
-/// Evaluate, over REST and gRPC, answers at once beside the large job.
+/// Evaluate, over REST and gRPC, answers beside the large job while few of its k values end.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn evaluate_answers_at_once_beside_a_large_job() {
     let _serial = SERIAL.lock().await;
@@ -126,25 +155,24 @@ async fn evaluate_answers_at_once_beside_a_large_job() {
     let _stop = s.server.jobs().shutdown_token().drop_guard();
     let job = evaluate_job();
     let idle: Value = evaluate_rest(&s.base, &job).await.json().await.unwrap();
-    let large = start_large(&s.base).await;
+    let large = Large::start(&s.base).await;
 
+    let before = large.k_done();
     for _ in 0..3 {
-        let t = Instant::now();
         let r = evaluate_rest(&s.base, &job).await;
-        let took = t.elapsed();
         assert_eq!(r.status(), 200);
-        assert!(took < PROMPT, "REST evaluate took {took:?} beside the large job");
         let busy: Value = r.json().await.unwrap();
         assert_eq!(busy, idle, "the same evaluation, busy or not");
-
-        let t = Instant::now();
         let g = evaluate_grpc(&s, &job).await.expect("gRPC evaluate answers");
-        let took = t.elapsed();
-        assert!(took < PROMPT, "gRPC Evaluate took {took:?} beside the large job");
         assert_eq!(g.f1, idle["f1"].as_f64().unwrap());
         assert_eq!(g.f2, idle["f2"].as_f64().unwrap());
     }
-    cancel_large(&s.base, &large).await;
+    let beside = large.k_done() - before;
+    assert!(
+        beside < BESIDE,
+        "{beside} of the large job's k values ended during six evaluations"
+    );
+    cancel_large(&s.base, &large.id).await;
 }
 
 /// Over `--max-evaluates`, an evaluation is refused at once: 429 with `Retry-After` and code `busy`

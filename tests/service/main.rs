@@ -18,10 +18,7 @@ mod limits;
 mod logs;
 mod openapi;
 mod overload;
-#[path = "../support/pg.rs"]
-mod pg;
 mod process;
-mod replicas;
 mod rest;
 mod restart;
 mod resume_finished;

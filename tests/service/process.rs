@@ -94,6 +94,8 @@ impl ServerProcess {
     }
 
     /// Send a signal by name (`STOP`, `CONT`) with kill(1).
+    // Used by the replica tests (tests/replicas/), which include this file.
+    #[allow(dead_code)]
     pub fn signal(&self, name: &str) {
         let ok = Command::new("kill")
             .args([format!("-{name}"), self.child.id().to_string()])

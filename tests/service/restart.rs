@@ -76,6 +76,57 @@ async fn leave_claimed(db: &std::path::Path, id: &str, spec: Value, k_total: u32
     store.close().await;
 }
 
+/// A job whose first holder died after opening its k values is finished by a later holder with the
+/// reference the first stored, not one of its own: here a stored f1⁰ twice the one the job computes, so
+/// that the result says which was used (another build or CPU would differ only in the last bits).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_later_holder_normalises_with_the_stored_reference() {
+    use taskplace::domain::solve::{self, NoObserver};
+    use taskplace::jobs::model::StoredReference;
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("t.db");
+    let mut job = small_job();
+    job["k"] = serde_json::json!([0.3, 0.7]);
+    let spec = taskplace::domain::spec::JobSpec::from_json(&job.to_string()).unwrap();
+    let mut stored = solve::prepare(&spec, &NoObserver).unwrap().reference().clone();
+    stored.f1 *= 2.0;
+    let want = {
+        let p = solve::prepare_with(&spec, stored.clone()).unwrap();
+        let per_k = (0..p.k_count()).map(|k| p.run_k(k, &NoObserver).unwrap()).collect();
+        serde_json::to_value(p.finish(per_k).unwrap()).unwrap()
+    };
+
+    let store = SqliteStore::connect(&format!("sqlite://{}", db.display()))
+        .await
+        .unwrap();
+    let new = NewJob {
+        id: "opened".into(),
+        spec: job.clone(),
+        k_total: 2,
+        created_at: taskplace::jobs::model::now_rfc3339(),
+        owner: String::new(),
+        idempotency_key: None,
+    };
+    let caps = taskplace::store::QueueCaps {
+        total: 10,
+        per_owner: 10,
+    };
+    store.insert_job(&new, caps).await.unwrap();
+    let ttl = std::time::Duration::from_secs(1);
+    let lease = store.claim_next("crashed-replica", ttl).await.unwrap().unwrap().lease;
+    let doc = serde_json::to_value(StoredReference::new(stored.clone())).unwrap();
+    store.open_units(&lease, 2, 0, ttl, &doc).await.unwrap().unwrap();
+    store.close().await;
+
+    let s = start(config(&db)).await;
+    let done = wait_finished(&s.base, "opened").await;
+    assert_eq!(done["status"], "succeeded", "{done}");
+    assert_eq!(done["attempts"], 2, "{done}");
+    assert_eq!(done["result"]["reference"]["f1"].as_f64(), Some(stored.f1));
+    assert_eq!(done["result"], want, "the result of the stored reference, bit for bit");
+    s.server.shutdown().await.unwrap();
+}
+
 /// A job left `running` by a process that died is queued again once its lease has expired, and finishes.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn interrupted_running_job_runs_again() {

@@ -62,28 +62,16 @@ pub fn solve(spec: &JobSpec, observer: &dyn Observer) -> Result<SolveResult, Dom
 /// The first unit of work of a job: validation and the reference placement f1⁰, f2⁰ (docs/method.md §6), searched
 /// for when the initial placement is infeasible. What follows are independent units, one per k.
 pub fn prepare(spec: &JobSpec, observer: &dyn Observer) -> Result<Prepared, DomainError> {
-    let ValidJob {
-        problem,
-        k: ks,
-        initial,
-        bounds,
-        optimizer: settings,
-    } = spec.validate()?;
-    let bounds = Bounds::new(bounds.lower(), bounds.upper());
-    let reference = reference::reference(&problem, initial, bounds, &settings, observer, ks[0])?;
-    // In a cell, turning the task turns its obstacles and its base position about the base axis while
-    // the base's own shapes stay: the turned placements are not equivalent (docs/method.md §9.19).
-    let symmetric = problem.cell.is_none() && rotation_symmetric(&problem.chain);
-    let bounds = symmetry::search_bounds(&problem.chain, symmetric, bounds, reference.placement.beta);
-    Ok(Prepared {
-        problem,
-        ks,
-        bounds,
-        symmetric,
-        settings,
-        reference,
-        best_f4: AtomicU64::new(f64::INFINITY.to_bits()),
-    })
+    let job = spec.validate()?;
+    let bounds = Bounds::new(job.bounds.lower(), job.bounds.upper());
+    let reference = reference::reference(&job.problem, job.initial, bounds, &job.optimizer, observer, job.k[0])?;
+    Ok(Prepared::new(job, reference))
+}
+
+/// The job prepared with the reference that [`prepare`] computed for it earlier, perhaps in another
+/// process: its k values then run exactly as after [`prepare`], without computing the reference again.
+pub fn prepare_with(spec: &JobSpec, reference: ReferenceResult) -> Result<Prepared, DomainError> {
+    Ok(Prepared::new(spec.validate()?, reference))
 }
 
 /// A validated job with its reference: each k is then a unit of work of its own.
@@ -107,6 +95,30 @@ pub struct Prepared {
 }
 
 impl Prepared {
+    fn new(job: ValidJob, reference: ReferenceResult) -> Prepared {
+        let ValidJob {
+            problem,
+            k: ks,
+            bounds,
+            optimizer: settings,
+            ..
+        } = job;
+        let bounds = Bounds::new(bounds.lower(), bounds.upper());
+        // In a cell, turning the task turns its obstacles and its base position about the base axis while
+        // the base's own shapes stay: the turned placements are not equivalent (docs/method.md §9.19).
+        let symmetric = problem.cell.is_none() && rotation_symmetric(&problem.chain);
+        let bounds = symmetry::search_bounds(&problem.chain, symmetric, bounds, reference.placement.beta);
+        Prepared {
+            problem,
+            ks,
+            bounds,
+            symmetric,
+            settings,
+            reference,
+            best_f4: AtomicU64::new(f64::INFINITY.to_bits()),
+        }
+    }
+
     /// How many k values (units of [`Prepared::run_k`]) the job has.
     pub fn k_count(&self) -> usize {
         self.ks.len()
@@ -284,6 +296,35 @@ mod tests {
         let early = p.interrupted_optimum(1, p.reference().placement, vec![], 7, Termination::Cancelled);
         assert_eq!((early.cycles, early.evaluations, early.s_e), (0, 7, 0.0));
         assert!(early.f3 >= full.f3 && early.f3.is_finite());
+    }
+
+    #[test]
+    fn a_stored_reference_runs_the_k_values_as_the_computed_one() {
+        let spec = job(|_| {});
+        let p = prepare(&spec, &NoObserver).unwrap();
+        // The reference as a store keeps it: a JSON document, read back.
+        let text = serde_json::to_string(p.reference()).unwrap();
+        let stored: ReferenceResult = serde_json::from_str(&text).unwrap();
+        assert_eq!(&stored, p.reference());
+        let q = prepare_with(&spec, stored.clone()).unwrap();
+        for k in 0..p.k_count() {
+            assert_eq!(
+                q.run_k(k, &NoObserver).unwrap(),
+                p.run_k(k, &NoObserver).unwrap(),
+                "k index {k}"
+            );
+        }
+        // It is the stored reference that normalises f3, not one computed again: another f1⁰ gives another f3.
+        let other = prepare_with(
+            &spec,
+            ReferenceResult {
+                f1: stored.f1 * 2.0,
+                ..stored
+            },
+        )
+        .unwrap();
+        let (a, b) = (p.run_k(0, &NoObserver).unwrap(), other.run_k(0, &NoObserver).unwrap());
+        assert_ne!(a.optimum.f3, b.optimum.f3);
     }
 
     #[test]

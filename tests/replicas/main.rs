@@ -1,11 +1,24 @@
 //! Several stateless replicas on one Postgres database: real `taskplace serve` processes on a
 //! fresh database each, killed (`kill -9`), paused (SIGSTOP) and cut off from the database
-//! (`pg_terminate_backend`) while they run jobs. Skipped, with the reason, where Postgres does not answer
-//! (never under `CI=true`).
+//! (`pg_terminate_backend`) while they run jobs. Reported as ignored, with the reason, where Postgres does
+//! not answer (never under `CI=true`): this binary has a harness of its own (libtest-mimic) that can say
+//! so at run time. It shares the service tests' helpers.
+
+// Each binary that includes the helpers uses some of them.
+#[allow(dead_code)]
+#[path = "../service/common.rs"]
+mod common;
+#[allow(dead_code)]
+#[path = "../support/pg.rs"]
+mod pg;
+#[allow(dead_code)]
+#[path = "../service/process.rs"]
+mod process;
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+use libtest_mimic::{Arguments, Failed, Trial};
 use serde_json::{Value, json};
 
 use crate::common::*;
@@ -15,30 +28,54 @@ use crate::process::{ServerProcess, clean_log, solve_in_process};
 struct Replicas {
     procs: Vec<Option<ServerProcess>>,
     logs: Vec<PathBuf>,
+    /// The file whose existence ends the replicas' hold on the end of a k value (`--hold-k-end`).
+    release: PathBuf,
     _dir: tempfile::TempDir,
 }
 
+/// The k index whose end the replicas hold, where a test must act on a job in the middle of it: the last
+/// of [`long_job`]'s 11, so that such a job is still running, whatever the machine's speed, until the
+/// test lets it end ([`Replicas::release`]).
+const HELD_K: usize = 10;
+
 impl Replicas {
     /// `n` replicas `r0`, `r1`, … started at once (so they also migrate the fresh database at once), one
-    /// worker and one running job each.
-    async fn start(db: &PgDb, n: usize, lease_ttl: &str) -> Replicas {
+    /// worker and one running job each; with `hold`, each holds the end of k index [`HELD_K`] of every
+    /// job until [`Replicas::release`].
+    async fn start(db: &PgDb, n: usize, lease_ttl: &str, hold: bool) -> Replicas {
         let dir = tempfile::tempdir().unwrap();
         let logs: Vec<PathBuf> = (0..n).map(|i| dir.path().join(format!("r{i}.log"))).collect();
+        let release = dir.path().join("release");
+        let held = format!("{HELD_K}:{}", release.display());
         let starts = (0..n).map(|i| {
             let (url, log) = (db.url.clone(), logs[i].clone());
             let ttl = lease_ttl.to_string();
+            let held = held.clone();
             async move {
                 let name = format!("r{i}");
                 let args = ["--workers", "1", "--max-running", "1", "--queue-capacity", "64"];
-                let args: Vec<&str> = args
+                let mut args: Vec<&str> = args
                     .into_iter()
                     .chain(["--lease-ttl", &ttl, "--replica-id", &name])
                     .collect();
+                if hold {
+                    args.extend(["--hold-k-end", &held]);
+                }
                 ServerProcess::start(&url, &args, &log).await
             }
         });
         let procs = futures::future::join_all(starts).await.into_iter().map(Some).collect();
-        Replicas { procs, logs, _dir: dir }
+        Replicas {
+            procs,
+            logs,
+            release,
+            _dir: dir,
+        }
+    }
+
+    /// End the hold: the held k values end, and so can their jobs.
+    fn release(&self) {
+        std::fs::write(&self.release, b"").unwrap();
     }
 
     fn base(&self, i: usize) -> &str {
@@ -69,9 +106,8 @@ impl Replicas {
     }
 }
 
-/// Experiment 3 over `n` values of k: seconds of computing on one worker, so that a replica is killed,
-/// paused or cut off in the middle of it. Twice the samples (N = 108) give a k's search the time these
-/// tests act in (measured, release: 0.48 s of CPU for the 11 k).
+/// Experiment 3 over `n` values of k with twice its samples (N = 108): a job of several k values for
+/// each replica to compute.
 fn long_job(n: usize, seed: u64) -> Value {
     let mut v = big_job();
     v["task"]["samples"] = json!(108);
@@ -100,12 +136,9 @@ async fn until_k_done(base: &str, id: &str, k: usize) -> Vec<Sse> {
 /// another runs, and a cancel sent to the third stops it; then jobs submitted round-robin all succeed
 /// exactly once with the single-process results although the replica running the long one is
 /// `kill -9`ed in the middle of it (30 jobs).
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn three_replicas_serve_one_queue_and_survive_a_kill() {
-    let Some(db) = PgDb::create().await else {
-        return;
-    };
-    let mut r = Replicas::start(&db, 3, "2s").await;
+    let db = PgDb::create().await;
+    let mut r = Replicas::start(&db, 3, "2s", true).await;
 
     // Live across replicas, and a cancel through a third one.
     let target = submit_ok(r.base(0), &long_running_job()).await;
@@ -171,6 +204,7 @@ async fn three_replicas_serve_one_queue_and_survive_a_kill() {
     );
     r.procs[k].as_mut().unwrap().kill9();
     r.procs[k] = None;
+    r.release();
     let killed = format!("`r{k}-");
 
     let mut want = vec![tokio::time::timeout(GUARD, want_long).await.unwrap().unwrap()];
@@ -207,12 +241,9 @@ async fn three_replicas_serve_one_queue_and_survive_a_kill() {
 /// Needs the optimiser. A replica paused (SIGSTOP) past its lease loses the job to the other one; when it
 /// wakes (SIGCONT) its late writes are refused, so the log holds each k and each cycle once and the result
 /// is the single-process one.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_paused_replica_loses_its_lease_and_its_late_writes_are_refused() {
-    let Some(db) = PgDb::create().await else {
-        return;
-    };
-    let r = Replicas::start(&db, 2, "1s").await;
+    let db = PgDb::create().await;
+    let r = Replicas::start(&db, 2, "1s", true).await;
     let job = long_job(11, 5);
     let want = solve_in_process(&job);
     let id = submit_ok(r.base(0), &job).await;
@@ -223,6 +254,7 @@ async fn a_paused_replica_loses_its_lease_and_its_late_writes_are_refused() {
     // The other replica takes it over once the lease lapses.
     assert_eq!(r.holder(&id, 2).await, other);
     r.procs[h].as_ref().unwrap().signal("CONT");
+    r.release();
 
     let done = wait_finished(r.base(other), &id).await;
     assert_eq!(done["status"], "succeeded", "{done}");
@@ -260,12 +292,9 @@ async fn a_paused_replica_loses_its_lease_and_its_late_writes_are_refused() {
 /// Needs the optimiser. The database kills a replica's connections (`pg_terminate_backend`) in the middle
 /// of a job: the replica reconnects, the job finishes on its first attempt, nothing is lost, and a
 /// subscriber following it on that replica gets it to the end.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_replica_reconnects_after_its_connections_are_killed() {
-    let Some(db) = PgDb::create().await else {
-        return;
-    };
-    let r = Replicas::start(&db, 1, "10s").await;
+    let db = PgDb::create().await;
+    let r = Replicas::start(&db, 1, "10s", true).await;
     let job = long_job(11, 7);
     let want = solve_in_process(&job);
     let id = submit_ok(r.base(0), &job).await;
@@ -282,6 +311,7 @@ async fn a_replica_reconnects_after_its_connections_are_killed() {
     .await
     .unwrap();
     assert!(!killed.is_empty() && killed.iter().all(|&k| k), "{killed:?}");
+    r.release();
 
     let done = wait_finished(r.base(0), &id).await;
     assert_eq!(done["status"], "succeeded", "{done}");
@@ -300,12 +330,9 @@ async fn a_replica_reconnects_after_its_connections_are_killed() {
 /// Needs the optimiser. One job of 41 k values on three replicas: each replica computes some of its k
 /// values (its log names those it claimed), each k is claimed and recorded once, and the result is the
 /// single-process one bit for bit.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn one_big_job_spreads_over_three_replicas() {
-    let Some(db) = PgDb::create().await else {
-        return;
-    };
-    let r = Replicas::start(&db, 3, "10s").await;
+    let db = PgDb::create().await;
+    let r = Replicas::start(&db, 3, "10s", false).await;
     let job = long_job(41, 11);
     let want = solve_in_process(&job);
     let id = submit_ok(r.base(1), &job).await;
@@ -353,12 +380,9 @@ fn study_outcome(v: &Value) -> Value {
 /// Needs the optimiser. A study's candidates are jobs like any other: the replica running one of them is
 /// `kill -9`ed in the middle of it, and still every candidate's job ends once with a clean log, and the
 /// study's ranking is the one the same study gives undisturbed.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_study_survives_the_loss_of_a_replica() {
-    let Some(db) = PgDb::create().await else {
-        return;
-    };
-    let mut r = Replicas::start(&db, 2, "2s").await;
+    let db = PgDb::create().await;
+    let mut r = Replicas::start(&db, 2, "2s", true).await;
     let mut job = long_job(11, 4);
     job.as_object_mut().unwrap().remove("robot");
     let study = json!({
@@ -385,6 +409,7 @@ async fn a_study_survives_the_loss_of_a_replica() {
     );
     r.procs[k].as_mut().unwrap().kill9();
     r.procs[k] = None;
+    r.release();
 
     let done = wait_study(r.base(survivor), submitted["id"].as_str().unwrap()).await;
     assert_eq!(done["status"], "succeeded", "{done}");
@@ -408,4 +433,47 @@ async fn a_study_survives_the_loss_of_a_replica() {
     let ranking = done["result"]["ranking"].as_array().unwrap();
     assert_eq!(ranking.len(), 3);
     assert!(ranking.iter().all(|c| c["job"].is_string()), "{ranking:?}");
+}
+
+/// One test on a runtime of its own, as `#[tokio::test(flavor = "multi_thread", worker_threads = 2)]`
+/// gives; a panic fails it.
+fn run(body: impl Future<Output = ()>) -> Result<(), Failed> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| rt.block_on(body))).map_err(|p| {
+        let message = p
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_default();
+        Failed::from(message)
+    })
+}
+
+fn main() -> std::process::ExitCode {
+    let args = Arguments::from_args();
+    let ignored = pg::ignored();
+    let trials: Vec<Trial> = vec![
+        Trial::test("three_replicas_serve_one_queue_and_survive_a_kill", || {
+            run(three_replicas_serve_one_queue_and_survive_a_kill())
+        }),
+        Trial::test(
+            "a_paused_replica_loses_its_lease_and_its_late_writes_are_refused",
+            || run(a_paused_replica_loses_its_lease_and_its_late_writes_are_refused()),
+        ),
+        Trial::test("a_replica_reconnects_after_its_connections_are_killed", || {
+            run(a_replica_reconnects_after_its_connections_are_killed())
+        }),
+        Trial::test("one_big_job_spreads_over_three_replicas", || {
+            run(one_big_job_spreads_over_three_replicas())
+        }),
+        Trial::test("a_study_survives_the_loss_of_a_replica", || {
+            run(a_study_survives_the_loss_of_a_replica())
+        }),
+    ];
+    let trials = trials.into_iter().map(|t| t.with_ignored_flag(ignored)).collect();
+    libtest_mimic::run(&args, trials).exit_code()
 }
