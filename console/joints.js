@@ -1,5 +1,6 @@
 // The joints against their limits along the path: per joint q, q̇ and τ over time with the robot
-// document's limits as dashed lines (position `limits`, ±`velocity`, ±`effort`, where it has them), the
+// document's limits (position `limits`, ±`velocity`, ±`effort`, where it has them) as dashed lines where
+// they are near the data and named at the edge where they are not (limitsShown), the
 // mechanical power Σ_j τ_j·q̇_j, a cursor at the 3D view's time on each, and the values at the pointer.
 
 import { h, num } from "./dom.js";
@@ -7,12 +8,58 @@ import { colour, frame, series, svg } from "./chart.js";
 
 const LIMIT = "#c81e1e";
 
-/** One small chart of `values` (per sample) over `times`, with horizontal `limits` lines. */
-function small({ times, values, limits, title, yLabel, stroke, id, width, aspect = 0.6 }) {
-  const f = frame({ width, height: Math.round(width * aspect), xs: times, ys: [...values, ...limits], xLabel: "t (s)", yLabel, title });
-  for (const l of limits) {
+/**
+ * The smallest span a joint chart shows: a thousandth of its largest limit. A joint that moves less
+ * than that (a wrist the path leaves still, whose q̇ is rounding residue of 1e-12 and below) is drawn
+ * flat rather than its noise blown up to the chart's height; without limits, the data alone.
+ */
+export function leastSpan(limits) {
+  return limits.length ? 1e-3 * Math.max(...limits.map(Math.abs)) : 0;
+}
+
+/**
+ * Which limits a chart draws as lines: those within the data's range widened by its own span (at least
+ * `least`) on each side. Drawn there, a limit still leaves the curve about a third of the chart's height or more; one
+ * further off would squash the curve towards a line (a UR joint's ±2π against a few tenths of a
+ * radian), so it is named at the chart's edge instead.
+ */
+export function limitsShown(values, limits, least = leastSpan(limits)) {
+  const finite = values.filter(Number.isFinite);
+  const lo = finite.length ? Math.min(...finite) : 0;
+  const hi = finite.length ? Math.max(...finite) : 0;
+  const span = Math.max(hi - lo, least);
+  const near = (l) => l >= lo - span && l <= hi + span;
+  // The range the chart shows without its limits: the data's, at least `least` about its middle.
+  const mid = (lo + hi) / 2;
+  const range = hi - lo >= least ? [lo, hi] : [mid - least / 2, mid + least / 2];
+  return { drawn: limits.filter(near), off: limits.filter((l) => !near(l)), range };
+}
+
+/** One small chart of `values` (per sample) over `times`, with horizontal `limits` lines where near. */
+function small({ times, values, limits, unit = "", title, yLabel, stroke, id, width, aspect = 0.6 }) {
+  const { drawn, off, range } = limitsShown(values, limits);
+  const f = frame({ width, height: Math.round(width * aspect), xs: times, ys: [...values, ...range, ...drawn], xLabel: "t (s)", yLabel, title });
+  for (const l of drawn) {
     const line = svg("line", { x1: f.x(times[0]), x2: f.x(times[times.length - 1]), y1: f.y(l), y2: f.y(l), stroke: LIMIT, "stroke-width": 1.5, "stroke-dasharray": "6 4", class: "limit", "data-limit": String(l) });
     f.plot.append(line);
+  }
+  // A limit off the chart is still stated, at the edge it lies beyond (±L once, at the bottom, where a
+  // symmetric pair lies beyond both: the pointer's readout takes the top right).
+  const u = unit ? ` ${unit}` : "";
+  const mid = (f.bounds.y0 + f.bounds.y1) / 2;
+  const above = off.filter((l) => l > mid);
+  const below = off.filter((l) => l <= mid);
+  const label = (text, top, k, ls) => {
+    const y = top ? f.y(f.bounds.y1) + 12 + 12 * k : f.y(f.bounds.y0) - 5 - 12 * k;
+    const t = svg("text", { class: "limit-off", "data-limit": ls.join(","), x: f.x(f.bounds.x0) + 4, y, "font-size": 10, "font-family": "sans-serif", fill: LIMIT, stroke: "#ffffff", "stroke-width": 3, "paint-order": "stroke" });
+    t.textContent = text;
+    f.plot.append(t);
+  };
+  if (above.length === 1 && below.length === 1 && Math.abs(above[0] + below[0]) <= 1e-9 * above[0]) {
+    label(`limits ±${num(above[0], 3)}${u}, off the chart`, false, 0, [below[0], above[0]]);
+  } else {
+    above.forEach((l, k) => label(`limit ${num(l, 3)}${u}, off the chart ↑`, true, k, [l]));
+    below.forEach((l, k) => label(`limit ${num(l, 3)}${u}, off the chart ↓`, false, k, [l]));
   }
   series(f, times.map((t, i) => [t, values[i]]), { stroke, dots: false });
   const cursor = svg("line", { class: "cursor", y1: f.y(f.bounds.y0), y2: f.y(f.bounds.y1), x1: f.x(times[0]), x2: f.x(times[0]), stroke: "#222", "stroke-width": 1 });
@@ -81,7 +128,7 @@ export function jointCharts({ robot, samples, id = "joints" }) {
         { class: "joint-charts" },
         robot.joints.map((j, i) => {
           const values = samples.map((s) => value(s, i));
-          const c = small({ times, values, limits: limits(j), title: `${key === "q" ? "q" : key === "qd" ? "q̇" : "τ"}${i + 1}${j.name ? ` ${j.name}` : ""}${note(j, values)}`, yLabel: unit(j), stroke: colour(i, n), id: `${id}-${key}-${i + 1}`, width });
+          const c = small({ times, values, limits: limits(j), unit: unit(j), title: `${key === "q" ? "q" : key === "qd" ? "q̇" : "τ"}${i + 1}${j.name ? ` ${j.name}` : ""}${note(j, values)}`, yLabel: unit(j), stroke: colour(i, n), id: `${id}-${key}-${i + 1}`, width });
           charts.push(c);
           return c.root;
         }),
@@ -92,6 +139,6 @@ export function jointCharts({ robot, samples, id = "joints" }) {
   const power = samples.map((s) => s.tau.reduce((sum, t, k) => sum + t * s.qd[k], 0));
   const p = small({ times, values: power, limits: [], title: "mechanical power Σ τ·q̇", yLabel: "W", stroke: "#1f5f8b", id: `${id}-power`, width: Math.round(Math.max(320, Math.min(640, window.innerWidth - 48))), aspect: 0.4 });
   charts.push(p);
-  const node = h("div", { class: "card joints", id }, h("h2", {}, "The joints against their limits"), h("p", { class: "muted" }, "Dashed red: the robot's limits. The black line follows the 3D view's time; point at a chart for its values."), p.root, sections);
+  const node = h("div", { class: "card joints", id }, h("h2", {}, "The joints against their limits"), h("p", { class: "muted" }, "Dashed red: the robot's limits near the data; a limit further off is named at the chart's edge. The black line follows the 3D view's time; point at a chart for its values."), p.root, sections);
   return { node, mark: (t) => charts.forEach((c) => c.mark(t)) };
 }

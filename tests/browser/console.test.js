@@ -1061,6 +1061,41 @@ async function checkKinematics(page, id, report) {
   });
 }
 
+/**
+ * A joint chart follows its data: the curve fills at least a quarter of the plot's height where the data
+ * spans a thousandth of the largest limit or more (less is drawn flat); each of the robot's limits is
+ * stated once, as a dashed line where it lies within the data's range widened by the range's own span
+ * (that thousandth at least), else as a label at the edge; every line is inside the plot.
+ */
+async function checkJointChart(page, id, values, limits, what) {
+  const c = await page.$eval(`#${id}`, (svg) => {
+    const plot = svg.querySelector("g.axes rect").getBBox();
+    const curve = svg.querySelector("g.series polyline").getBBox();
+    return {
+      plot: { y0: plot.y, y1: plot.y + plot.height },
+      curve: { y0: curve.y, y1: curve.y + curve.height },
+      lines: [...svg.querySelectorAll("line.limit")].map((l) => ({ v: Number(l.dataset.limit), y: Number(l.getAttribute("y1")) })),
+      off: [...svg.querySelectorAll("text.limit-off")].map((t) => ({ vs: t.dataset.limit.split(",").map(Number), text: t.textContent })),
+    };
+  });
+  const lo = Math.min(...values);
+  const hi = Math.max(...values);
+  const drawn = c.lines.map((l) => l.v);
+  const stated = c.off.flatMap((o) => o.vs);
+  assert.deepEqual([...drawn, ...stated].sort((a, b) => a - b), [...limits].sort((a, b) => a - b), `${what}: each limit once (${JSON.stringify(c)})`);
+  const least = limits.length ? 1e-3 * Math.max(...limits.map(Math.abs)) : 0;
+  const span = Math.max(hi - lo, least);
+  for (const v of drawn) assert.ok(v >= lo - span && v <= hi + span, `${what}: limit ${v} drawn, the data spans [${lo}, ${hi}]`);
+  for (const v of stated) assert.ok(v < lo - span || v > hi + span, `${what}: limit ${v} left off, the data spans [${lo}, ${hi}]`);
+  const h = c.plot.y1 - c.plot.y0;
+  const fill = c.curve.y1 - c.curve.y0;
+  if (hi - lo >= least && hi - lo > 1e-9) assert.ok(fill >= 0.25 * h, `${what}: the curve fills ${fill} of the plot's ${h}`);
+  // Less than the least span is drawn flat, not its rounding noise blown up.
+  else if (least > 0) assert.ok(fill <= (h * (hi - lo)) / least + 1, `${what}: [${lo}, ${hi}] fills ${fill} of ${h}`);
+  for (const l of c.lines) assert.ok(l.y >= c.plot.y0 - 1e-6 && l.y <= c.plot.y1 + 1e-6, `${what}: limit ${l.v} drawn outside the plot`);
+  for (const o of c.off) assert.match(o.text, /off the chart/, what);
+}
+
 test("the 3D view follows the path with the arm where the server puts it, for a URDF and a DH robot, with the joints against their limits", async () => {
   const glue = JSON.parse(readFileSync(join(ROOT, "examples/ur5e-glue-bead.json"), "utf8"));
   const ur5e = (await api(open.base, "GET", "/v1/robots/ur5e")).data;
@@ -1096,10 +1131,15 @@ test("the 3D view follows the path with the arm where the server puts it, for a 
     const n = robot.joints.length;
     assert.equal(await page.locator("#joints svg.chart").count(), 3 * n + 1, name);
     for (let j = 0; j < n; j++) {
-      const lim = (key) => page.$$eval(`#joints-${key}-${j + 1} line.limit`, (ls) => ls.map((l) => Number(l.dataset.limit)));
-      assert.deepEqual(await lim("q"), robot.joints[j].limits || [], `${name}: q${j + 1} limits`);
-      assert.deepEqual(await lim("qd"), robot.joints[j].velocity ? [-robot.joints[j].velocity, robot.joints[j].velocity] : [], `${name}: q̇${j + 1} limits`);
-      assert.deepEqual(await lim("tau"), robot.joints[j].effort ? [-robot.joints[j].effort, robot.joints[j].effort] : [], `${name}: τ${j + 1} limits`);
+      const jt = robot.joints[j];
+      for (const [key, limits] of [
+        ["q", jt.limits || []],
+        ["qd", jt.velocity ? [-jt.velocity, jt.velocity] : []],
+        ["tau", jt.effort ? [-jt.effort, jt.effort] : []],
+      ]) {
+        const values = job.result.best.trajectory.map((s) => s[key][j]);
+        await checkJointChart(page, `joints-${key}-${j + 1}`, values, limits, `${name}: ${key}${j + 1}`);
+      }
     }
     const tEnd = job.result.best.trajectory[last].t;
     assert.equal(Number(await page.getAttribute("#joints-tau-1", "data-t")), tEnd);
