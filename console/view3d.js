@@ -1,9 +1,10 @@
 // The 3D view of a placement: the arm at each sample's joint values (its collision shapes, or capsules
 // between its joint origins for a robot without geometry), the task path before and after placement,
-// the tool axis where the task asks for an orientation, the job's cell (obstacles, the floor, the base
-// region), the world and base frames; a time slider with play/pause, orbit/pan/zoom, follow-the-tool and
-// view presets. Everything is in the world frame the evaluation reports' placed targets are in (the task
-// and its cell moved by the placement, Eq. 6; the robot at its base).
+// the reached tool axis and the required one at every sample where the task asks for an orientation,
+// the job's cell (obstacles, the floor, the base region), the world and base frames; a time slider with
+// play/pause, orbit/pan/zoom, follow-the-tool and view presets. Everything is in the world frame the
+// evaluation reports' placed targets are in (the task and its cell moved by the placement, Eq. 6; the
+// robot at its base).
 //
 // three.js is vendored (console/vendor/three/) and loaded only where the browser has WebGL; without it
 // the view is left out and the page keeps its 2D views. The page's own forward kinematics
@@ -13,7 +14,7 @@
 import { h, num } from "./dom.js";
 import { apply, chainOf, forward, placementFrame } from "./kinematics.js";
 
-const COLOURS = { background: 0xf4f6f8, link: 0x8ea3b7, base: 0x5a5a5a, obstacle: 0xcc6600, floor: 0xc9ced4, region: 0x2e8b57, keepOut: 0xc81e1e, before: 0x8a96a3, after: 0x1f5f8b, bad: 0xd0211b, near: 0xe0a000, tool: 0x7b2cbf };
+const COLOURS = { background: 0xf4f6f8, link: 0x8ea3b7, base: 0x5a5a5a, obstacle: 0xcc6600, floor: 0xc9ced4, region: 0x2e8b57, keepOut: 0xc81e1e, before: 0x8a96a3, after: 0x1f5f8b, bad: 0xd0211b, near: 0xe0a000, tool: 0x7b2cbf, wanted: 0x3f8fc0, gap: 0x222222 };
 const SPEEDS = [0.25, 0.5, 1, 2, 4];
 
 // A browser keeps a few WebGL contexts alive (Chromium 16) and drops the oldest beyond them: a view whose
@@ -264,11 +265,38 @@ export async function view3d({ robot, spec, samples, after, before, placement, i
   const toolArrow = new THREE.ArrowHelper(new THREE.Vector3(0, 0, 1), new THREE.Vector3(), span / 8, COLOURS.tool, span / 40, span / 80);
   toolArrow.visible = !!orientation;
   scene.add(toolArrow);
-  // The required axis where it is one for the whole task (turned with β like the points).
-  const wanted = orientation?.axis ? v3(move.R.map((r) => r[0] * orientation.axis[0] + r[1] * orientation.axis[1] + r[2] * orientation.axis[2])).normalize() : null;
-  const wantedArrow = new THREE.ArrowHelper(wanted || new THREE.Vector3(0, 0, 1), new THREE.Vector3(), span / 6, COLOURS.after, span / 50, span / 100);
-  wantedArrow.visible = !!wanted;
+  // The required tool axis at every sample, as the report gives it (`required_axis`: the task's axis,
+  // its axes along the great circle or its rotations' z, already turned by the placement like the
+  // targets): a short stroke at each target along the path, and an arrow at the sample shown.
+  const wanted = after.samples.map((s) => (s.required_axis ? v3(s.required_axis).normalize() : null));
+  const anyWanted = wanted.some(Boolean);
+  const wantedArrow = new THREE.ArrowHelper(new THREE.Vector3(0, 0, 1), new THREE.Vector3(), span / 6, COLOURS.after, span / 50, span / 100);
+  wantedArrow.visible = false;
   scene.add(wantedArrow);
+  let strokes = null;
+  if (anyWanted) {
+    const ends = [];
+    after.samples.forEach((s, i) => {
+      if (!wanted[i]) return;
+      const a = v3(s.target);
+      ends.push(a, a.clone().add(wanted[i].clone().multiplyScalar(span / 10)));
+    });
+    strokes = new THREE.LineSegments(new THREE.BufferGeometry().setFromPoints(ends), new THREE.LineBasicMaterial({ color: COLOURS.wanted }));
+    scene.add(strokes);
+  }
+
+  // The segment between the closest pair's two nearest points (the report's `closest_points`), drawn
+  // over everything: the pair's shapes are often inside the arm's or behind an obstacle.
+  const gapMaterial = new THREE.LineBasicMaterial({ color: COLOURS.gap, depthTest: false, transparent: true });
+  const gap = new THREE.Line(new THREE.BufferGeometry().setFromPoints([new THREE.Vector3(), new THREE.Vector3()]), gapMaterial);
+  const gapEnds = [0, 1].map(() => new THREE.Mesh(new THREE.SphereGeometry(span / 200, 12, 8), new THREE.MeshBasicMaterial({ color: COLOURS.gap, depthTest: false, transparent: true })));
+  // Its vertices move with the sample shown: never culled by the bounds they had when made.
+  gap.frustumCulled = false;
+  for (const o of [gap, ...gapEnds]) {
+    o.renderOrder = 10;
+    o.visible = false;
+    scene.add(o);
+  }
 
   // Camera and controls: z up, as the robot documents and the task are.
   const camera = new THREE.PerspectiveCamera(40, 1.5, span / 200, span * 30);
@@ -315,6 +343,14 @@ export async function view3d({ robot, spec, samples, after, before, placement, i
     note,
   );
 
+  // The strokes' directions as drawn (read back from their geometry), one per sample, for the tests.
+  if (strokes) {
+    const at = strokes.geometry.getAttribute("position");
+    const dirs = [];
+    for (let k = 0; k + 1 < at.count; k += 2) dirs.push(new THREE.Vector3().fromBufferAttribute(at, k + 1).sub(new THREE.Vector3().fromBufferAttribute(at, k)).normalize().toArray());
+    node.dataset.requiredAxes = JSON.stringify(dirs);
+  }
+
   let frames = 0;
   function render() {
     renderer.render(scene, camera);
@@ -352,11 +388,27 @@ export async function view3d({ robot, spec, samples, after, before, placement, i
     const prevTool = current ? current.tool.clone() : null;
     current = { target: v3(s.target), tool: v3(f.tool) };
     marker.position.copy(current.target);
-    wantedArrow.position.copy(current.target);
+    wantedArrow.visible = !!wanted[i];
+    if (wanted[i]) {
+      wantedArrow.position.copy(current.target);
+      wantedArrow.setDirection(wanted[i]);
+    }
     const bad = (s.violations || []).length > 0;
     marker.material.color.setHex(bad ? COLOURS.bad : COLOURS.after);
     for (const [name, mat, colour] of linkMaterials) mat.color.setHex(bad ? COLOURS.bad : s.closest && (s.closest.link === name || s.closest.other === name) ? COLOURS.near : colour);
     for (const [name, [mat]] of obstacleMeshes) mat.color.setHex(s.closest?.other === name ? COLOURS.near : name && halfspaces.some((o) => o.name === name) ? COLOURS.floor : COLOURS.obstacle);
+    const ends = s.closest_points;
+    for (const o of [gap, ...gapEnds]) o.visible = !!ends;
+    if (ends) {
+      const at = gap.geometry.getAttribute("position");
+      ends.forEach((p, k) => at.setXYZ(k, p[0], p[1], p[2]));
+      at.needsUpdate = true;
+      gapEnds.forEach((m, k) => m.position.copy(v3(ends[k])));
+      // The segment as drawn (read back from its geometry), for the tests.
+      node.dataset.closestPoints = JSON.stringify([0, 1].map((k) => new THREE.Vector3().fromBufferAttribute(at, k).toArray()));
+    } else {
+      delete node.dataset.closestPoints;
+    }
     if (follow.checked && prevTool) {
       const d = current.tool.clone().sub(prevTool);
       camera.position.add(d);
@@ -371,6 +423,9 @@ export async function view3d({ robot, spec, samples, after, before, placement, i
     note.textContent = words.join(" · ");
     note.classList.toggle("bad", bad);
     node.dataset.sample = String(i);
+    // The direction the arrow is drawn along (an ArrowHelper points along its own y), for the tests.
+    if (wanted[i]) node.dataset.requiredShown = JSON.stringify(new THREE.Vector3(0, 1, 0).applyQuaternion(wantedArrow.quaternion).toArray());
+    else delete node.dataset.requiredShown;
     render();
     for (const fn of listeners) fn(i, t);
   }

@@ -124,6 +124,11 @@ fn check_axis_samples(
             (s.orientation_error.unwrap() - angle).abs() < 1e-9,
             "sample {i}: reported angular miss"
         );
+        let wanted = Vector3::from(s.required_axis.unwrap());
+        assert!(
+            (wanted - required).norm() < 1e-12,
+            "sample {i}: reported required axis {wanted} vs {required}"
+        );
         worst = worst.max(angle);
     }
     worst
@@ -221,7 +226,7 @@ fn without_the_requirement_the_position_only_optimum_tilts_the_nozzle() {
     let worst = samples
         .iter()
         .map(|s| {
-            assert!(s.orientation_error.is_none());
+            assert!(s.orientation_error.is_none() && s.required_axis.is_none());
             let (_, reached, _) = tool(&robot, &s.q);
             assert!((Vector3::from(s.tool_axis) - reached).norm() < 1e-12);
             reached.angle(&-Vector3::z())
@@ -258,6 +263,10 @@ fn a_puma_cannot_point_its_tool_up_under_itself() {
         let (_, reached, _) = tool(&puma, &s.q);
         let angle = reached.angle(&Vector3::z());
         assert!((angle - s.orientation_error.unwrap()).abs() < 1e-9);
+        // The reported required axis is the one the miss is measured from, here where it is large.
+        assert_eq!(s.required_axis, Some([0.0, 0.0, 1.0]));
+        let between = Vector3::from(s.tool_axis).angle(&Vector3::from(s.required_axis.unwrap()));
+        assert!((between - s.orientation_error.unwrap()).abs() < 1e-9);
         if angle >= 5f64.to_radians() {
             sum += angle;
         }
@@ -345,6 +354,13 @@ fn a_full_rotation_task_is_reached_within_tolerance() {
         let angle = frame.angle_to(&required);
         assert!(angle < 1e-8, "sample {i} (t = {}): tool frame {angle} rad off", s.t);
         assert!((s.orientation_error.unwrap() - angle).abs() < 1e-9);
+        // The required tool frame's z: straight down whatever γ and β turn it by about the vertical.
+        let wanted = Vector3::from(s.required_axis.unwrap());
+        assert!(
+            (wanted - required * Vector3::z()).norm() < 1e-12,
+            "sample {i}: {wanted}"
+        );
+        assert!((wanted + Vector3::z()).norm() < 1e-12, "sample {i}: {wanted}");
     }
     assert!(max_joint_step(&samples) < 0.1);
     // The 6-row manipulability (f1 with `task` here) is the full Jacobian's.
@@ -402,6 +418,12 @@ fn axes_per_point_are_followed_along_the_great_circle_and_turn_with_beta() {
         assert!((point - x.apply(&p.task.points[i])).norm() < p.epsilon);
         let angle = reached.angle(&required);
         assert!(angle < 1e-8, "sample {i} (t = {}): {angle} rad off {required}", s.t);
+        let wanted = Vector3::from(s.required_axis.unwrap());
+        assert!(
+            (wanted - required).norm() < 1e-12,
+            "sample {i} (t = {}): reported required axis {wanted} vs {required}",
+            s.t
+        );
         largest_tilt = largest_tilt.max(reached.angle(&-Vector3::z()));
     }
     assert!((largest_tilt - 15f64.to_radians()).abs() < 1e-8, "{largest_tilt}");

@@ -344,6 +344,18 @@ pub enum PoseTarget {
     Rotation(UnitQuaternion<f64>),
 }
 
+impl PoseTarget {
+    /// The tool axis this target requires, in the world frame: the axis itself, or the z axis of the
+    /// required tool frame (the tool frame is `end_rot · R_t`, and R_t takes z onto the tool axis).
+    #[inline]
+    pub fn axis(&self) -> Vector3<f64> {
+        match self {
+            PoseTarget::Axis(a) => *a,
+            PoseTarget::Rotation(r) => r * Vector3::z(),
+        }
+    }
+}
+
 /// The outcome of one [`solve_pose`] sample.
 #[derive(Debug, Clone, Copy)]
 pub struct PoseSolution {

@@ -98,6 +98,11 @@ pub struct EvaluatedSample {
     /// it misses, and the velocity / effort limits the job counts.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub violations: Vec<Violation>,
+    /// Where `closest` is closest: a point on `closest.link`, then one on `closest.other` (m, world
+    /// frame, like `target`), their distance the sample's `clearance`; for a pair that penetrates, the
+    /// deepest point of each in the other. Found again from the sample's joints for the report alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub closest_points: Option<[[f64; 3]; 2]>,
 }
 
 /// One line of a placement scan. A scan is for finding where the task can be placed: an infeasible
@@ -183,7 +188,12 @@ pub fn evaluate_report_until(
     let samples = samples
         .into_iter()
         .zip(violations)
-        .map(|(detail, violations)| EvaluatedSample { detail, violations })
+        .enumerate()
+        .map(|(i, (detail, violations))| EvaluatedSample {
+            closest_points: problem.closest_points(&x, &ws, i),
+            detail,
+            violations,
+        })
         .collect();
     if stop.load(Ordering::Relaxed) {
         return Ok(None);

@@ -1196,6 +1196,48 @@ test("the 3D view follows the path with the arm where the server puts it, for a 
   await b.close();
 });
 
+test("the 3D view draws the required tool axis at every sample of an axes job, as the report gives it", async () => {
+  // The glue bead with the nozzle tilted 15° toward −x, vertical, 15° toward +y, vertical at its four
+  // points: the required axis turns along the path.
+  const glue = JSON.parse(readFileSync(join(ROOT, "examples/ur5e-glue-bead.json"), "utf8"));
+  const t15 = Math.tan((15 * Math.PI) / 180);
+  const axes = [[-t15, 0, -1], [0, 0, -1], [0, t15, -1], [0, 0, -1]];
+  const spec = { ...glue, task: { ...glue.task, orientation: { axes, tolerance_deg: 2 } }, k: [0.5], optimizer: { max_cycles: 2, seed: 1 } };
+  const job = await finishedJob(open.base, spec);
+  assert.equal(job.status, "succeeded", JSON.stringify(job.error));
+  const x = job.result.best.placement;
+  const at = (await api(open.base, "POST", `/v1/evaluate?placement=${x.join(",")}`, spec)).data;
+  // The report's first axis is the task's, turned by β.
+  const unit = (v) => v.map((c) => c / Math.hypot(...v));
+  const [c, s] = [Math.cos(x[0]), Math.sin(x[0])];
+  const a0 = unit(axes[0]);
+  const turned = [c * a0[0] - s * a0[1], s * a0[0] + c * a0[1], a0[2]];
+  assert.ok(Math.hypot(...turned.map((v, k) => v - at.samples[0].required_axis[k])) < 1e-9, `${at.samples[0].required_axis} vs ${turned}`);
+  const b = await browser(open.base);
+  const { page } = b;
+  await page.goto(`${open.base}/console/#/jobs/${job.id}`);
+  await page.waitForSelector("#view3d[data-frames]", { timeout: WAIT });
+  await checkKinematics(page, "view3d", at);
+  // A stroke at every sample, along the reported required axis.
+  const drawn = JSON.parse(await page.getAttribute("#view3d", "data-required-axes"));
+  assert.equal(drawn.length, at.samples.length, "a required axis per sample");
+  const angle = (u, v) => Math.acos(Math.max(-1, Math.min(1, u.reduce((sum, x, k) => sum + x * v[k], 0) / Math.hypot(...u) / Math.hypot(...v))));
+  drawn.forEach((d, i) => assert.ok(angle(d, at.samples[i].required_axis) < 1e-4, `sample ${i}: drawn ${d}, reported ${at.samples[i].required_axis}`));
+  const spread = Math.max(...drawn.map((d) => angle(d, drawn[0])));
+  assert.ok(spread > (20 * Math.PI) / 180, `the strokes turn by ${spread} rad along the path`);
+  // The arrow at the sample shown follows the slider.
+  for (const i of [0, 10, at.samples.length - 1]) {
+    await scrub(page, "view3d", i);
+    const shown = JSON.parse(await page.getAttribute("#view3d", "data-required-shown"));
+    assert.ok(angle(shown, at.samples[i].required_axis) < 1e-6, `sample ${i}: arrow ${shown}, reported ${at.samples[i].required_axis}`);
+  }
+  await scrub(page, "view3d", 8);
+  await page.locator("#view3d").scrollIntoViewIfNeeded();
+  await page.locator("#view3d").screenshot({ path: `${SHOTS}/view3d-axes.png` });
+  b.check();
+  await b.close();
+});
+
 test("a result page left and opened again gives its WebGL context back: twenty visits, no context lost", async () => {
   const glue = JSON.parse(readFileSync(join(ROOT, "examples/ur5e-glue-bead.json"), "utf8"));
   const job = await finishedJob(open.base, glue);
@@ -1237,6 +1279,12 @@ test("the 3D view of a cell job draws its cell and names the closest pair; a fai
   await scrub(page, "view3d", least);
   const c = at.samples[least].closest;
   assert.equal(await page.textContent("#view3d-note"), `closest: ${c.link} – ${c.other}, ${c.distance.toPrecision(3)} m (clearance ${cellJob.cell.clearance.toPrecision(3)} m)`);
+  // The segment between the pair's closest points, where the report puts them, as long as the distance.
+  const want = at.samples[least].closest_points;
+  assert.ok(want, "the report gives the closest points");
+  const seg = JSON.parse(await page.getAttribute("#view3d", "data-closest-points"));
+  seg.forEach((p, k) => assert.ok(Math.hypot(...p.map((v, j) => v - want[k][j])) < 1e-6, `end ${k}: drawn ${p}, reported ${want[k]}`));
+  assert.ok(Math.abs(Math.hypot(...seg[0].map((v, j) => v - seg[1][j])) - Math.abs(c.distance)) < 1e-6, "the segment is as long as the distance");
   const pixels = await canvasPixels(page, "#view3d");
   assert.ok(pixels.off > 0.03 * pixels.total);
   await page.locator("#view3d").scrollIntoViewIfNeeded();

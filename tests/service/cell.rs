@@ -125,6 +125,135 @@ async fn a_cell_job_gives_the_same_result_over_rest_and_grpc() {
         assert_eq!(Some(c.link.as_str()), b["closest"]["link"].as_str());
         assert_eq!(Some(c.other.as_str()), b["closest"]["other"].as_str());
         assert_eq!(a.clearance, b["clearance"].as_f64());
+        let points: Vec<[f64; 3]> = a.closest_points.iter().map(|p| [p.x, p.y, p.z]).collect();
+        assert_eq!(
+            serde_json::to_value(&points).unwrap(),
+            b["closest_points"],
+            "gRPC and REST"
+        );
+    }
+    check_closest_points(&job, &x, samples);
+
+    // A ball round the first target, which the wrist must enter: where a pair penetrates, the points
+    // are the deepest of each in the other, as far apart as the penetration is deep.
+    let mut entered = job.clone();
+    let first = &job["task"]["points"][0];
+    let obstacles = entered["cell"]["obstacles"].as_array_mut().unwrap();
+    obstacles.push(json!({"name": "ball", "sphere": {"center": [first[1], first[2], first[3]], "radius": 0.08}}));
+    let e: Value = http()
+        .post(format!("{}/v1/evaluate?placement={q}", s.base))
+        .json(&entered)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let samples = e["samples"].as_array().unwrap();
+    assert!(
+        samples.iter().any(|s| s["clearance"].as_f64().unwrap() < 0.0),
+        "nothing enters the ball"
+    );
+    check_closest_points(&entered, &x, samples);
+}
+
+/// Each sample's `closest_points` as distance apart as its clearance (1e-9 m) and each on its own shape's
+/// surface (1e-9 m), by signed distances written here from the job's shapes (closed forms: spheres,
+/// capsules, boxes, cylinders, half-spaces), the links placed by the library's forward kinematics.
+fn check_closest_points(job: &Value, x: &Value, samples: &[Value]) {
+    use nalgebra::{Matrix3, Rotation3, Vector3};
+    use taskplace::domain::kinematics::{Frame, JointTrig, link_frames};
+    let spec = taskplace::domain::spec::JobSpec::from_json(&job.to_string()).unwrap();
+    let chain = spec.problem().unwrap().chain;
+    let v = |a: &Value| Vector3::new(a[0].as_f64().unwrap(), a[1].as_f64().unwrap(), a[2].as_f64().unwrap());
+    let num = |a: &Value| a.as_f64().unwrap();
+    let rpy = |s: &Value| match s.get("rpy") {
+        Some(r) => *Rotation3::from_euler_angles(num(&r[0]), num(&r[1]), num(&r[2])).matrix(),
+        None => Matrix3::identity(),
+    };
+    // The signed distance from world point p to a shape of the document in the frame `f`.
+    let sdf = |shape: &Value, f: &Frame, p: &Vector3<f64>| -> f64 {
+        let (kind, s) = shape.as_object().unwrap().iter().find(|(k, _)| *k != "name").unwrap();
+        let local = f.rot.transpose() * (p - f.pos);
+        match kind.as_str() {
+            "sphere" => (local - v(&s["center"])).norm() - num(&s["radius"]),
+            "capsule" => {
+                let (a, b) = (v(&s["from"]), v(&s["to"]));
+                let t = ((local - a).dot(&(b - a)) / (b - a).norm_squared()).clamp(0.0, 1.0);
+                (local - (a + t * (b - a))).norm() - num(&s["radius"])
+            }
+            "box" => {
+                let r = rpy(s).transpose() * (local - v(&s["center"]));
+                let q = r.abs() - v(&s["size"]) / 2.0;
+                q.sup(&Vector3::zeros()).norm() + q.max().min(0.0)
+            }
+            "cylinder" => {
+                let r = rpy(s).transpose() * (local - v(&s["center"]));
+                let d = [r.xy().norm() - num(&s["radius"]), r.z.abs() - num(&s["length"]) / 2.0];
+                d[0].max(d[1]).min(0.0) + d[0].max(0.0).hypot(d[1].max(0.0))
+            }
+            "halfspace" => {
+                let n = v(&s["normal"]);
+                local.dot(&n) / n.norm() - num(&s["offset"])
+            }
+            other => panic!("no closed form here for a {other}"),
+        }
+    };
+    let robot = &job["robot"];
+    let part_shapes = |name: &str| -> (usize, Vec<Value>) {
+        if name == "base" {
+            return (0, robot["base_collision"].as_array().unwrap().clone());
+        }
+        let joints = robot["joints"].as_array().unwrap();
+        let i = joints.iter().position(|j| j["link"] == name).unwrap();
+        (i + 1, joints[i]["collision"].as_array().unwrap().clone())
+    };
+    let (sb, cb) = num(&x[0]).sin_cos();
+    let placed = Frame {
+        rot: Matrix3::new(cb, -sb, 0.0, sb, cb, 0.0, 0.0, 0.0, 1.0),
+        pos: Vector3::new(num(&x[1]), num(&x[2]), num(&x[3])),
+    };
+    for (i, smp) in samples.iter().enumerate() {
+        let d = num(&smp["clearance"]);
+        let points = &smp["closest_points"];
+        let (p, q) = (v(&points[0]), v(&points[1]));
+        assert!(
+            ((p - q).norm() - d.abs()).abs() < 1e-9,
+            "sample {i}: points {} apart, clearance {d}",
+            (p - q).norm()
+        );
+        let joints: Vec<f64> = serde_json::from_value(smp["q"].clone()).unwrap();
+        let mut frames = [Frame::identity(); 8];
+        link_frames(&chain, &joints, &mut JointTrig::new(), &mut frames);
+        let on_part = |name: &str, at: &Vector3<f64>| {
+            let (k, shapes) = part_shapes(name);
+            shapes
+                .iter()
+                .map(|s| sdf(s, &frames[k], at))
+                .fold(f64::INFINITY, f64::min)
+        };
+        let (link, other) = (
+            smp["closest"]["link"].as_str().unwrap(),
+            smp["closest"]["other"].as_str().unwrap(),
+        );
+        let on_link = on_part(link, &p);
+        assert!(
+            on_link.abs() < 1e-9,
+            "sample {i}: {link}'s point {on_link} m off its surface"
+        );
+        let obstacle = job["cell"]["obstacles"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|o| o["name"] == other);
+        let on_other = match obstacle {
+            Some(o) => sdf(o, &placed, &q),
+            None => on_part(other, &q),
+        };
+        assert!(
+            on_other.abs() < 1e-9,
+            "sample {i}: {other}'s point {on_other} m off its surface"
+        );
     }
 }
 

@@ -1,6 +1,7 @@
 //! gRPC on the same port: typed service, WatchJob, errors, health and reflection.
 
 use futures::StreamExt;
+use serde_json::{Value, json};
 use taskplace::api::grpc::pb;
 use taskplace::api::grpc::pb::taskplace_client::TaskplaceClient;
 use tonic::Code;
@@ -148,6 +149,115 @@ async fn robots_evaluate_and_errors() {
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::NotFound);
+    s.server.shutdown().await.unwrap();
+}
+
+/// Evaluate of a task with one tool axis per point: each sample's required axis, the same over REST and
+/// gRPC, is the great-circle interpolation between its two points' axes (evaluated here from the angle
+/// between them) turned by β, and the angle from it to the reached axis is the reported miss. A task
+/// without a requirement reports none.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_required_axis_of_an_axes_task_is_reported_over_rest_and_grpc() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = start(config(&dir.path().join("t.db"))).await;
+    let mut c = client(&s).await;
+    let mut job = example("ur5e-glue-bead");
+    let axes = [[-0.3, 0.0, -1.0], [0.0, 0.0, -1.0], [0.0, 0.3, -1.0], [0.2, 0.2, -1.0]];
+    job["task"]["orientation"] = json!({"axes": axes, "tolerance_deg": 2.0});
+    // A placement turned by β that lifts the path partly out of reach: the axes turn, and most samples
+    // miss them by up to a radian.
+    let x = [0.7, 0.5, 0.0, 0.3];
+    let rest: Value = http()
+        .post(format!(
+            "{}/v1/evaluate?placement={}",
+            s.base,
+            x.map(|v| v.to_string()).join(",")
+        ))
+        .json(&job)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let got = c
+        .evaluate(pb::EvaluateRequest {
+            job: Some(pb_job(&job)),
+            placement: Some(pb::Placement {
+                beta: x[0],
+                dx: x[1],
+                dy: x[2],
+                dz: x[3],
+            }),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let samples = rest["samples"].as_array().unwrap();
+    assert_eq!(got.samples.len(), samples.len());
+    let times: Vec<f64> = job["task"]["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p[0].as_f64().unwrap())
+        .collect();
+    let unit = |a: [f64; 3]| {
+        let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+        a.map(|v| v / n)
+    };
+    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let vec3 = |v: &Value| -> [f64; 3] { serde_json::from_value(v.clone()).unwrap() };
+    let mut missed = 0;
+    for (a, b) in got.samples.iter().zip(samples) {
+        let t = b["t"].as_f64().unwrap();
+        let k = times.windows(2).position(|w| t <= w[1]).unwrap();
+        let f = (t - times[k]) / (times[k + 1] - times[k]);
+        let (p, q) = (unit(axes[k]), unit(axes[k + 1]));
+        let theta = dot(p, q).clamp(-1.0, 1.0).acos();
+        let (wp, wq) = (((1.0 - f) * theta).sin() / theta.sin(), (f * theta).sin() / theta.sin());
+        let along = [0, 1, 2].map(|i| wp * p[i] + wq * q[i]);
+        let (sb, cb) = x[0].sin_cos();
+        let want = [cb * along[0] - sb * along[1], sb * along[0] + cb * along[1], along[2]];
+        let reported = vec3(&b["required_axis"]);
+        let err = [0, 1, 2].map(|i| reported[i] - want[i]);
+        assert!(
+            dot(err, err).sqrt() < 1e-12,
+            "t = {t}: required axis {reported:?}, want {want:?}"
+        );
+        let w = a.required_axis.as_ref().unwrap();
+        assert_eq!([w.x, w.y, w.z], reported, "t = {t}: gRPC and REST");
+        let reached = vec3(&b["tool_axis"]);
+        let angle = dot(reached, reported).clamp(-1.0, 1.0).acos();
+        let miss = b["orientation_error"].as_f64().unwrap();
+        assert!(
+            (angle - miss).abs() < 1e-7,
+            "t = {t}: {angle} rad from the required axis, miss {miss}"
+        );
+        if miss > 2f64.to_radians() {
+            missed += 1;
+        }
+    }
+    assert!(
+        missed > 0,
+        "every sample within the tolerance: the angle check is trivial"
+    );
+    // No requirement, no required axis.
+    let plain: Value = http()
+        .post(format!("{}/v1/evaluate", s.base))
+        .json(&small_job())
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert!(
+        plain["samples"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|s| s.get("required_axis").is_none())
+    );
     s.server.shutdown().await.unwrap();
 }
 

@@ -1037,9 +1037,11 @@ pub fn pb_evaluate(r: &EvaluateReport) -> pb::EvaluateResponse {
                 ik_error: s.ik_error,
                 tool_axis: Some(pb_vec3(s.tool_axis)),
                 orientation_error: s.orientation_error,
+                required_axis: s.required_axis.map(pb_vec3),
                 violations: s.violations.iter().map(pb_violation).collect(),
                 clearance: s.clearance,
                 closest: s.closest.as_ref().map(pb_closest_pair),
+                closest_points: s.closest_points.iter().flatten().map(|p| pb_vec3(*p)).collect(),
             })
             .collect(),
     }
@@ -1330,6 +1332,8 @@ mod tests {
             assert_eq!([t.x, t.y, t.z], b.tool_axis);
             assert_eq!(a.orientation_error, b.orientation_error);
             assert!(a.orientation_error.is_some());
+            let w = a.required_axis.as_ref().unwrap();
+            assert_eq!(Some([w.x, w.y, w.z]), b.required_axis);
         }
     }
 }

@@ -18,15 +18,16 @@ use std::sync::atomic::AtomicBool;
 
 use serde::{Deserialize, Serialize};
 
-use super::cell::{Cell, ClosestPair};
+use super::cell::{Cell, Closest, ClosestPair};
 use super::dynamics::DynamicsModel;
 use super::ik::{IkOptions, tool_axis};
-use super::kinematics::{ManipulabilityKind, forward};
+use super::kinematics::{Frame, JointTrig, ManipulabilityKind, forward, link_frames};
 use super::robot::{Chain, MAX_JOINTS};
 use super::spline::TaskSpline;
 use super::task::{Placement, Required, Task};
 use super::violations::RateLimits;
 
+use path::Turns;
 pub use path::{BETWEEN_SAMPLES, FIRST_SAMPLE_STARTS, Miss, Workspace, first_sample_start};
 
 /// Everything fixed about a placement problem: robot, task, tolerance and model options.
@@ -138,6 +139,11 @@ pub struct SampleDetail {
     pub ik_error: f64,
     /// The reached tool axis, a unit vector in the world frame.
     pub tool_axis: [f64; 3],
+    /// The tool axis a task with an orientation requirement asks for at this sample, a unit vector in
+    /// the world frame (turned by the placement like the target): its `axis`, its `axes` interpolated
+    /// along the great circle, or the z axis of its `rotations` slerped. The one the IK solved for.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub required_axis: Option<[f64; 3]>,
     /// The angular miss (rad) of a task with an orientation requirement: between the reached and the
     /// required tool axis, or the rotation angle between the reached and the required tool frame.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -266,6 +272,24 @@ impl PlacementProblem {
         r
     }
 
+    /// Where sample `i` of the path `ws` solved last (at placement `x`) has its closest pair closest: a
+    /// point on the pair's `link`, then one on its `other` ([`ClosestPair`]), in the world frame. Found
+    /// again from the sample's joints, for a report: the search only measures distances.
+    pub fn closest_points(&self, x: &Placement, ws: &Workspace, i: usize) -> Option<[[f64; 3]; 2]> {
+        let cell = self.cell.as_deref().filter(|c| c.checks_distance())?;
+        let (n, s) = (ws.n, ws.samples);
+        let q: Vec<f64> = (0..n).map(|j| ws.q[j * s + i]).collect();
+        let mut frames = [Frame::identity(); MAX_JOINTS + 1];
+        link_frames(&self.chain, &q, &mut JointTrig::new(), &mut frames);
+        let closest = ws.closest[i];
+        let [a, b] = cell.closest_points(&frames[..=n], x, closest)?;
+        // `describe` names a self pair's second part as its `link`.
+        Some(match closest {
+            Closest::SelfPair(..) => [b, a],
+            _ => [a, b],
+        })
+    }
+
     fn detailed(&self, x: &Placement, ws: &mut Workspace) -> Option<(Evaluation, Vec<SampleDetail>)> {
         self.solve_path(x, ws, None, false);
         if ws.stopped() {
@@ -288,6 +312,7 @@ impl PlacementProblem {
         let (n, s) = (ws.n, ws.samples);
         let cell = self.cell.as_deref().filter(|c| c.checks_distance());
         let col = |v: &[f64], i: usize| (0..n).map(|j| v[j * s + i]).collect::<Vec<_>>();
+        let turns = Turns::of(x);
         let details = (0..s)
             .map(|i| SampleDetail {
                 t: self.task.times[i],
@@ -299,6 +324,11 @@ impl PlacementProblem {
                 manipulability: ws.manip[i],
                 ik_error: ws.ik_error[i],
                 tool_axis: ws.tool_axis[i].into(),
+                required_axis: self
+                    .task
+                    .orientation
+                    .as_ref()
+                    .map(|o| turns.required(o, i).axis().into()),
                 orientation_error: self.task.orientation.as_ref().map(|_| ws.angle_error[i]),
                 clearance: cell.map(|_| ws.clearance[i]),
                 closest: cell.and_then(|c| c.describe(ws.closest[i], ws.clearance[i])),

@@ -4,7 +4,7 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 use super::PlacementProblem;
 use crate::domain::cell::{
@@ -16,7 +16,7 @@ use crate::domain::kinematics::{
 };
 use crate::domain::robot::{Chain, MAX_JOINTS};
 use crate::domain::spline::ClampedKnots;
-use crate::domain::task::{Placement, Required};
+use crate::domain::task::{Orientation, Placement, Required};
 use crate::domain::violations::miss;
 
 /// Per-thread scratch for [`PlacementProblem::evaluate`].
@@ -118,6 +118,35 @@ impl Workspace {
         let y = chol.solve(&(target - self.targets[i]));
         for (qj, c) in q.iter_mut().zip(columns) {
             *qj += c.dot(&y);
+        }
+    }
+}
+
+/// Rz(β) of a placement, as the matrix its points are turned by and as the quaternion its rotations are
+/// turned by (Eq. 6).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Turns {
+    rot: Matrix3<f64>,
+    turn: UnitQuaternion<f64>,
+}
+
+impl Turns {
+    #[inline]
+    pub(super) fn of(x: &Placement) -> Turns {
+        Turns {
+            rot: x.rotation(),
+            turn: UnitQuaternion::from_axis_angle(&Vector3::z_axis(), x.beta),
+        }
+    }
+
+    /// What sample `i` requires of the tool's orientation in the world frame: the task's axis (already
+    /// interpolated per sample) or rotation there, turned like the points. The pose IK solves for it and
+    /// a report gives its axis, so both see the same requirement.
+    #[inline]
+    pub(super) fn required(&self, o: &Orientation, i: usize) -> PoseTarget {
+        match &o.required {
+            Required::Axes(a) => PoseTarget::Axis(self.rot * a[i]),
+            Required::Rotations(r) => PoseTarget::Rotation(self.turn * r[i]),
         }
     }
 }
@@ -394,8 +423,8 @@ impl PlacementProblem {
             .expect("called with an orientation requirement");
         // Angular rows in units of the tolerance, like the position rows in units of ε (ik::solve_pose).
         let weight = self.epsilon / o.tolerance;
-        let rot = x.rotation();
-        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), x.beta);
+        let turns = Turns::of(x);
+        let rot = turns.rot;
         let mut q = self.q0;
         let mut trig = JointTrig::new();
         let mut scratch = IkScratch::new();
@@ -408,10 +437,7 @@ impl PlacementProblem {
                 a.start_at(i, &mut q[..n]);
             }
             ws.targets[i] = target;
-            let required = match &o.required {
-                Required::Axes(a) => PoseTarget::Axis(rot * a[i]),
-                Required::Rotations(r) => PoseTarget::Rotation(turn * r[i]),
-            };
+            let required = turns.required(o, i);
             let mut sol = solve_pose(
                 &self.chain,
                 &target,
