@@ -1061,6 +1061,41 @@ async function checkKinematics(page, id, report) {
   });
 }
 
+/**
+ * A joint chart follows its data: the curve fills at least a quarter of the plot's height where the data
+ * spans a thousandth of the largest limit or more (less is drawn flat); each of the robot's limits is
+ * stated once, as a dashed line where it lies within the data's range widened by the range's own span
+ * (that thousandth at least), else as a label at the edge; every line is inside the plot.
+ */
+async function checkJointChart(page, id, values, limits, what) {
+  const c = await page.$eval(`#${id}`, (svg) => {
+    const plot = svg.querySelector("g.axes rect").getBBox();
+    const curve = svg.querySelector("g.series polyline").getBBox();
+    return {
+      plot: { y0: plot.y, y1: plot.y + plot.height },
+      curve: { y0: curve.y, y1: curve.y + curve.height },
+      lines: [...svg.querySelectorAll("line.limit")].map((l) => ({ v: Number(l.dataset.limit), y: Number(l.getAttribute("y1")) })),
+      off: [...svg.querySelectorAll("text.limit-off")].map((t) => ({ vs: t.dataset.limit.split(",").map(Number), text: t.textContent })),
+    };
+  });
+  const lo = Math.min(...values);
+  const hi = Math.max(...values);
+  const drawn = c.lines.map((l) => l.v);
+  const stated = c.off.flatMap((o) => o.vs);
+  assert.deepEqual([...drawn, ...stated].sort((a, b) => a - b), [...limits].sort((a, b) => a - b), `${what}: each limit once (${JSON.stringify(c)})`);
+  const least = limits.length ? 1e-3 * Math.max(...limits.map(Math.abs)) : 0;
+  const span = Math.max(hi - lo, least);
+  for (const v of drawn) assert.ok(v >= lo - span && v <= hi + span, `${what}: limit ${v} drawn, the data spans [${lo}, ${hi}]`);
+  for (const v of stated) assert.ok(v < lo - span || v > hi + span, `${what}: limit ${v} left off, the data spans [${lo}, ${hi}]`);
+  const h = c.plot.y1 - c.plot.y0;
+  const fill = c.curve.y1 - c.curve.y0;
+  if (hi - lo >= least && hi - lo > 1e-9) assert.ok(fill >= 0.25 * h, `${what}: the curve fills ${fill} of the plot's ${h}`);
+  // Less than the least span is drawn flat, not its rounding noise blown up.
+  else if (least > 0) assert.ok(fill <= (h * (hi - lo)) / least + 1, `${what}: [${lo}, ${hi}] fills ${fill} of ${h}`);
+  for (const l of c.lines) assert.ok(l.y >= c.plot.y0 - 1e-6 && l.y <= c.plot.y1 + 1e-6, `${what}: limit ${l.v} drawn outside the plot`);
+  for (const o of c.off) assert.match(o.text, /off the chart/, what);
+}
+
 test("the 3D view follows the path with the arm where the server puts it, for a URDF and a DH robot, with the joints against their limits", async () => {
   const glue = JSON.parse(readFileSync(join(ROOT, "examples/ur5e-glue-bead.json"), "utf8"));
   const ur5e = (await api(open.base, "GET", "/v1/robots/ur5e")).data;
@@ -1096,10 +1131,15 @@ test("the 3D view follows the path with the arm where the server puts it, for a 
     const n = robot.joints.length;
     assert.equal(await page.locator("#joints svg.chart").count(), 3 * n + 1, name);
     for (let j = 0; j < n; j++) {
-      const lim = (key) => page.$$eval(`#joints-${key}-${j + 1} line.limit`, (ls) => ls.map((l) => Number(l.dataset.limit)));
-      assert.deepEqual(await lim("q"), robot.joints[j].limits || [], `${name}: q${j + 1} limits`);
-      assert.deepEqual(await lim("qd"), robot.joints[j].velocity ? [-robot.joints[j].velocity, robot.joints[j].velocity] : [], `${name}: q̇${j + 1} limits`);
-      assert.deepEqual(await lim("tau"), robot.joints[j].effort ? [-robot.joints[j].effort, robot.joints[j].effort] : [], `${name}: τ${j + 1} limits`);
+      const jt = robot.joints[j];
+      for (const [key, limits] of [
+        ["q", jt.limits || []],
+        ["qd", jt.velocity ? [-jt.velocity, jt.velocity] : []],
+        ["tau", jt.effort ? [-jt.effort, jt.effort] : []],
+      ]) {
+        const values = job.result.best.trajectory.map((s) => s[key][j]);
+        await checkJointChart(page, `joints-${key}-${j + 1}`, values, limits, `${name}: ${key}${j + 1}`);
+      }
     }
     const tEnd = job.result.best.trajectory[last].t;
     assert.equal(Number(await page.getAttribute("#joints-tau-1", "data-t")), tEnd);
@@ -1156,6 +1196,48 @@ test("the 3D view follows the path with the arm where the server puts it, for a 
   await b.close();
 });
 
+test("the 3D view draws the required tool axis at every sample of an axes job, as the report gives it", async () => {
+  // The glue bead with the nozzle tilted 15° toward −x, vertical, 15° toward +y, vertical at its four
+  // points: the required axis turns along the path.
+  const glue = JSON.parse(readFileSync(join(ROOT, "examples/ur5e-glue-bead.json"), "utf8"));
+  const t15 = Math.tan((15 * Math.PI) / 180);
+  const axes = [[-t15, 0, -1], [0, 0, -1], [0, t15, -1], [0, 0, -1]];
+  const spec = { ...glue, task: { ...glue.task, orientation: { axes, tolerance_deg: 2 } }, k: [0.5], optimizer: { max_cycles: 2, seed: 1 } };
+  const job = await finishedJob(open.base, spec);
+  assert.equal(job.status, "succeeded", JSON.stringify(job.error));
+  const x = job.result.best.placement;
+  const at = (await api(open.base, "POST", `/v1/evaluate?placement=${x.join(",")}`, spec)).data;
+  // The report's first axis is the task's, turned by β.
+  const unit = (v) => v.map((c) => c / Math.hypot(...v));
+  const [c, s] = [Math.cos(x[0]), Math.sin(x[0])];
+  const a0 = unit(axes[0]);
+  const turned = [c * a0[0] - s * a0[1], s * a0[0] + c * a0[1], a0[2]];
+  assert.ok(Math.hypot(...turned.map((v, k) => v - at.samples[0].required_axis[k])) < 1e-9, `${at.samples[0].required_axis} vs ${turned}`);
+  const b = await browser(open.base);
+  const { page } = b;
+  await page.goto(`${open.base}/console/#/jobs/${job.id}`);
+  await page.waitForSelector("#view3d[data-frames]", { timeout: WAIT });
+  await checkKinematics(page, "view3d", at);
+  // A stroke at every sample, along the reported required axis.
+  const drawn = JSON.parse(await page.getAttribute("#view3d", "data-required-axes"));
+  assert.equal(drawn.length, at.samples.length, "a required axis per sample");
+  const angle = (u, v) => Math.acos(Math.max(-1, Math.min(1, u.reduce((sum, x, k) => sum + x * v[k], 0) / Math.hypot(...u) / Math.hypot(...v))));
+  drawn.forEach((d, i) => assert.ok(angle(d, at.samples[i].required_axis) < 1e-4, `sample ${i}: drawn ${d}, reported ${at.samples[i].required_axis}`));
+  const spread = Math.max(...drawn.map((d) => angle(d, drawn[0])));
+  assert.ok(spread > (20 * Math.PI) / 180, `the strokes turn by ${spread} rad along the path`);
+  // The arrow at the sample shown follows the slider.
+  for (const i of [0, 10, at.samples.length - 1]) {
+    await scrub(page, "view3d", i);
+    const shown = JSON.parse(await page.getAttribute("#view3d", "data-required-shown"));
+    assert.ok(angle(shown, at.samples[i].required_axis) < 1e-6, `sample ${i}: arrow ${shown}, reported ${at.samples[i].required_axis}`);
+  }
+  await scrub(page, "view3d", 8);
+  await page.locator("#view3d").scrollIntoViewIfNeeded();
+  await page.locator("#view3d").screenshot({ path: `${SHOTS}/view3d-axes.png` });
+  b.check();
+  await b.close();
+});
+
 test("a result page left and opened again gives its WebGL context back: twenty visits, no context lost", async () => {
   const glue = JSON.parse(readFileSync(join(ROOT, "examples/ur5e-glue-bead.json"), "utf8"));
   const job = await finishedJob(open.base, glue);
@@ -1197,6 +1279,12 @@ test("the 3D view of a cell job draws its cell and names the closest pair; a fai
   await scrub(page, "view3d", least);
   const c = at.samples[least].closest;
   assert.equal(await page.textContent("#view3d-note"), `closest: ${c.link} – ${c.other}, ${c.distance.toPrecision(3)} m (clearance ${cellJob.cell.clearance.toPrecision(3)} m)`);
+  // The segment between the pair's closest points, where the report puts them, as long as the distance.
+  const want = at.samples[least].closest_points;
+  assert.ok(want, "the report gives the closest points");
+  const seg = JSON.parse(await page.getAttribute("#view3d", "data-closest-points"));
+  seg.forEach((p, k) => assert.ok(Math.hypot(...p.map((v, j) => v - want[k][j])) < 1e-6, `end ${k}: drawn ${p}, reported ${want[k]}`));
+  assert.ok(Math.abs(Math.hypot(...seg[0].map((v, j) => v - seg[1][j])) - Math.abs(c.distance)) < 1e-6, "the segment is as long as the distance");
   const pixels = await canvasPixels(page, "#view3d");
   assert.ok(pixels.off > 0.03 * pixels.total);
   await page.locator("#view3d").scrollIntoViewIfNeeded();
