@@ -3,6 +3,8 @@
 //! implementations cannot drift apart. Where a test needs two replicas, it opens a second store on the
 //! same database (for SQLite, a second process would do the same).
 
+#[path = "support/mimic.rs"]
+mod mimic;
 #[path = "support/pg.rs"]
 mod pg;
 
@@ -10,7 +12,8 @@ use std::collections::{BTreeSet, HashSet};
 use std::sync::Arc;
 use std::time::Duration;
 
-use libtest_mimic::{Arguments, Failed, Trial};
+use libtest_mimic::{Arguments, Trial};
+use mimic::run;
 use serde_json::json;
 use taskplace::jobs::model::{
     EventKind, JobFailure, JobProgress, JobStatus, NewEvent, Outcome, StatusChange, StoredEvent,
@@ -1228,24 +1231,6 @@ async fn studies_insert_with_their_jobs_or_not_at_all(b: &Backend) {
     // Another replica reads the same.
     let other = b.open().await;
     assert_eq!(other.get_study("s5").await.unwrap().unwrap().jobs.len(), 2);
-}
-
-/// One test on a runtime of its own, as `#[tokio::test(flavor = "multi_thread", worker_threads = 2)]`
-/// gives; a panic fails it.
-fn run(body: impl Future<Output = ()>) -> Result<(), Failed> {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| rt.block_on(body))).map_err(|p| {
-        let message = p
-            .downcast_ref::<String>()
-            .cloned()
-            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
-            .unwrap_or_default();
-        Failed::from(message)
-    })
 }
 
 /// A harness of our own (libtest-mimic), so that a Postgres test that cannot reach Postgres is reported

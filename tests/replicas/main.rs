@@ -8,6 +8,8 @@
 #[allow(dead_code)]
 #[path = "../service/common.rs"]
 mod common;
+#[path = "../support/mimic.rs"]
+mod mimic;
 #[allow(dead_code)]
 #[path = "../support/pg.rs"]
 mod pg;
@@ -18,7 +20,8 @@ mod process;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use libtest_mimic::{Arguments, Failed, Trial};
+use libtest_mimic::{Arguments, Trial};
+use mimic::run;
 use serde_json::{Value, json};
 
 use crate::common::*;
@@ -433,24 +436,6 @@ async fn a_study_survives_the_loss_of_a_replica() {
     let ranking = done["result"]["ranking"].as_array().unwrap();
     assert_eq!(ranking.len(), 3);
     assert!(ranking.iter().all(|c| c["job"].is_string()), "{ranking:?}");
-}
-
-/// One test on a runtime of its own, as `#[tokio::test(flavor = "multi_thread", worker_threads = 2)]`
-/// gives; a panic fails it.
-fn run(body: impl Future<Output = ()>) -> Result<(), Failed> {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| rt.block_on(body))).map_err(|p| {
-        let message = p
-            .downcast_ref::<String>()
-            .cloned()
-            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
-            .unwrap_or_default();
-        Failed::from(message)
-    })
 }
 
 fn main() -> std::process::ExitCode {

@@ -140,15 +140,7 @@ async fn a_cell_job_gives_the_same_result_over_rest_and_grpc() {
     let first = &job["task"]["points"][0];
     let obstacles = entered["cell"]["obstacles"].as_array_mut().unwrap();
     obstacles.push(json!({"name": "ball", "sphere": {"center": [first[1], first[2], first[3]], "radius": 0.08}}));
-    let e: Value = http()
-        .post(format!("{}/v1/evaluate?placement={q}", s.base))
-        .json(&entered)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let (_, e) = post_json(&format!("{}/v1/evaluate?placement={q}", s.base), &entered).await;
     let samples = e["samples"].as_array().unwrap();
     assert!(
         samples.iter().any(|s| s["clearance"].as_f64().unwrap() < 0.0),

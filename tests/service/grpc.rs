@@ -167,19 +167,12 @@ async fn the_required_axis_of_an_axes_task_is_reported_over_rest_and_grpc() {
     // A placement turned by β that lifts the path partly out of reach: the axes turn, and most samples
     // miss them by up to a radian.
     let x = [0.7, 0.5, 0.0, 0.3];
-    let rest: Value = http()
-        .post(format!(
-            "{}/v1/evaluate?placement={}",
-            s.base,
-            x.map(|v| v.to_string()).join(",")
-        ))
-        .json(&job)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let url = format!(
+        "{}/v1/evaluate?placement={}",
+        s.base,
+        x.map(|v| v.to_string()).join(",")
+    );
+    let (_, rest) = post_json(&url, &job).await;
     let got = c
         .evaluate(pb::EvaluateRequest {
             job: Some(pb_job(&job)),
@@ -242,15 +235,7 @@ async fn the_required_axis_of_an_axes_task_is_reported_over_rest_and_grpc() {
         "every sample within the tolerance: the angle check is trivial"
     );
     // No requirement, no required axis.
-    let plain: Value = http()
-        .post(format!("{}/v1/evaluate", s.base))
-        .json(&small_job())
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let (_, plain) = post_json(&format!("{}/v1/evaluate", s.base), &small_job()).await;
     assert!(
         plain["samples"]
             .as_array()

@@ -49,12 +49,8 @@ async fn queued_and_finished_jobs_survive_a_restart() {
     c.server.shutdown().await.unwrap();
 }
 
-/// What a crashed server leaves behind in the store at `db`: the job `id`, claimed (its first attempt)
-/// with a lease of `ttl` that nobody renews.
-async fn leave_claimed(db: &std::path::Path, id: &str, spec: Value, k_total: u32, ttl: std::time::Duration) {
-    let store = SqliteStore::connect(&format!("sqlite://{}", db.display()))
-        .await
-        .unwrap();
+/// The job `id` as a submission leaves it in `store`: queued.
+async fn insert_queued(store: &SqliteStore, id: &str, spec: Value, k_total: u32) {
     let job = NewJob {
         id: id.into(),
         spec,
@@ -71,6 +67,15 @@ async fn leave_claimed(db: &std::path::Path, id: &str, spec: Value, k_total: u32
         store.insert_job(&job, caps).await.unwrap(),
         taskplace::store::Inserted::New(..)
     ));
+}
+
+/// What a crashed server leaves behind in the store at `db`: the job `id`, claimed (its first attempt)
+/// with a lease of `ttl` that nobody renews.
+async fn leave_claimed(db: &std::path::Path, id: &str, spec: Value, k_total: u32, ttl: std::time::Duration) {
+    let store = SqliteStore::connect(&format!("sqlite://{}", db.display()))
+        .await
+        .unwrap();
+    insert_queued(&store, id, spec, k_total).await;
     let claimed = store.claim_next("crashed-replica", ttl).await.unwrap().unwrap();
     assert_eq!(claimed.job.attempts, 1);
     store.close().await;
@@ -99,19 +104,7 @@ async fn a_later_holder_normalises_with_the_stored_reference() {
     let store = SqliteStore::connect(&format!("sqlite://{}", db.display()))
         .await
         .unwrap();
-    let new = NewJob {
-        id: "opened".into(),
-        spec: job.clone(),
-        k_total: 2,
-        created_at: taskplace::jobs::model::now_rfc3339(),
-        owner: String::new(),
-        idempotency_key: None,
-    };
-    let caps = taskplace::store::QueueCaps {
-        total: 10,
-        per_owner: 10,
-    };
-    store.insert_job(&new, caps).await.unwrap();
+    insert_queued(&store, "opened", job.clone(), 2).await;
     let ttl = std::time::Duration::from_secs(1);
     let lease = store.claim_next("crashed-replica", ttl).await.unwrap().unwrap().lease;
     let doc = serde_json::to_value(StoredReference::new(stored.clone())).unwrap();
