@@ -12,11 +12,14 @@
 //! others against a small distance. Allocation-free after [`CellScratch::new`].
 
 use nalgebra::Vector3;
-use parry3d_f64::math::Pose;
+use parry3d_f64::math::{Pose, Vector};
+use parry3d_f64::query::details::closest_points_support_map_support_map_with_params;
+use parry3d_f64::query::gjk::{self, CsoPoint, GJKResult, VoronoiSimplex};
 use parry3d_f64::query::{self, ClosestPoints};
 use parry3d_f64::shape::{Ball, Capsule, Segment, Shape as ParryShape};
 use serde::{Deserialize, Serialize};
 
+use super::hull::ClimbingHull;
 use super::shape::{FrameBox, Kind, Solid, rotation, vector};
 use super::{Cell, RobotGeometry};
 use crate::domain::geometry::segment_distance;
@@ -114,6 +117,37 @@ pub struct CellScratch {
     /// `travel` then: ℓ − (their travel since) bounds its distance now, so a pair that stays far from
     /// the distance that matters is not measured again (−∞: measure it).
     keys: Vec<f64>,
+    /// Per solid pair, the direction that separated it where it was last measured (see [`Warm`]).
+    warm: Vec<Warm>,
+}
+
+/// What a pair's last measurement leaves for the next: a unit vector `dir` (world) from its first solid
+/// towards its second along which GJK last found them apart, and the hull vertices where the climbs
+/// along `dir` and `−dir` last ended. Along a path the pair's relative pose changes little from one
+/// sample to the next, so the gap between the solids' projections on `dir` stays near their distance
+/// and bounds it from below (see [`support_value`]): a pair close by the arm's build is then settled by
+/// two short climbs where it needed a GJK query. What is carried only chooses which pairs are measured,
+/// never what a measurement gives, and [`Cell::place`] clears it: an evaluation's bits do not depend
+/// on what the workspace evaluated before.
+#[derive(Debug, Clone, Copy)]
+struct Warm {
+    /// NaN: no direction yet.
+    dir: Vector3<f64>,
+    from: [u32; 2],
+    /// The points of both solids (each in its own shape's frame) that made GJK's simplex when it
+    /// ended, `corners` of them: the next query at the next sample starts from them (see
+    /// [`pair_distance`]).
+    simplex: [(Vector, Vector); 3],
+    corners: usize,
+}
+
+impl Warm {
+    const NONE: Warm = Warm {
+        dir: Vector3::new(f64::NAN, f64::NAN, f64::NAN),
+        from: [u32::MAX; 2],
+        simplex: [(Vector::ZERO, Vector::ZERO); 3],
+        corners: 0,
+    };
 }
 
 /// Two solids to measure: a robot solid `a` (index into `CellScratch::robot`) and `b`, a robot solid
@@ -202,6 +236,7 @@ impl CellScratch {
             travel: vec![0.0; owner.len()],
             turned: vec![nalgebra::Matrix3::identity(); parts],
             keys: vec![f64::NEG_INFINITY; pairs.len()],
+            warm: vec![Warm::NONE; pairs.len()],
             owner,
             pairs,
             groups,
@@ -269,6 +304,7 @@ impl Cell {
         }
         scratch.last = None;
         scratch.keys.fill(f64::NEG_INFINITY);
+        scratch.warm.fill(Warm::NONE);
     }
 
     /// d_i at the configuration whose part frames are `frames` (frame 0, then each link's), with the
@@ -343,9 +379,11 @@ impl Cell {
             pairs,
             travel,
             keys,
+            warm,
             ..
         } = scratch;
-        for (sp, key) in pairs[range.clone()].iter().zip(&mut keys[range.clone()]) {
+        let (keys, warm) = (&mut keys[range.clone()], &mut warm[range.clone()]);
+        for ((sp, key), warm) in pairs[range].iter().zip(keys).zip(warm) {
             let moved = travel[sp.a] + if sp.obstacle { 0.0 } else { travel[sp.b] };
             // Far from the distance that matters when last measured, and not moved enough since.
             if !m.wanted(*key - moved, best.0) {
@@ -369,7 +407,7 @@ impl Cell {
                 let (part_b, kb) = owner[sp.b];
                 (&g.parts[part_b].solids[kb], None)
             };
-            match pair_distance(sa, pa, sb, pb, plane, m, best.0) {
+            match pair_distance(sa, pa, sb, pb, plane, m, best.0, warm) {
                 Measured::AtLeast(lower) => *key = lower + moved,
                 Measured::Distance(d) => {
                     // A depth bounds nothing once it is measured without EPA (a search's 0): pairs that
@@ -406,7 +444,9 @@ enum Measured {
 
 /// The signed distance of two placed solids where it matters, else a lower bound of it at least the
 /// distance that matters (the clearance, for a search; else `best`, the least so far). `plane` is
-/// the world normal and a point of `b` where `b` is a half-space.
+/// the world normal and a point of `b` where `b` is a half-space; `warm` what the pair's measurement
+/// at the sample before left, updated.
+#[allow(clippy::too_many_arguments)]
 #[inline]
 fn pair_distance(
     a: &Solid,
@@ -416,6 +456,7 @@ fn pair_distance(
     plane: Option<&(Vector3<f64>, Vector3<f64>)>,
     m: Measure,
     best: f64,
+    warm: &mut Warm,
 ) -> Measured {
     let wanted = |lower: f64| m.wanted(lower, best);
     let ra = a.bound.2;
@@ -459,6 +500,14 @@ fn pair_distance(
                 }
             }
         }
+        // The axis that separated them at the sample before.
+        if !warm.dir.x.is_nan() {
+            let u = warm.dir;
+            let gap = -support_value(a, pa, &u, &mut warm.from[0]) - support_value(b, pb, &-u, &mut warm.from[1]);
+            if !wanted(gap) {
+                return Measured::AtLeast(gap);
+            }
+        }
     }
     // parry measures the round solid of the two (at most one is) by its core, and its radius comes off
     // after: GJK between polytopes ends on the exact distance, about a rounded shape only within some
@@ -483,7 +532,65 @@ fn pair_distance(
         })
     };
     let margin = if m.stop_at_collision { m.clearance } else { best };
-    let cores = if margin.is_finite() {
+    let cores = if !b.unbounded() {
+        // Both bounded: parry's GJK between their support maps, called as its query dispatcher does
+        // (the same iterations, within the margin where it is finite) for the direction it ends on.
+        let prediction = if margin.is_finite() {
+            (margin + r).max(0.0)
+        } else {
+            f64::MAX
+        };
+        // Two solids that are not round keep their shapes' frames from one sample to the next, so the
+        // points of each that ended GJK's last query are points of it still: their differences are
+        // points of the pair's Minkowski difference now, a simplex GJK may start from (its bounds
+        // hold from any simplex of such points). Where the pair's closest features are those of the
+        // sample before, that ends the query at its first support point; the distance is GJK's, to
+        // its tolerance, either way. A round solid is measured by its core, built where it is at
+        // each sample: its points of the sample before are not its points now.
+        let keeps = !a.round() && !b.round();
+        let (d, dir) = pa.parry(a, true, |p1, g1| {
+            pb.parry(b, true, |p2, g2| {
+                let (Some(s1), Some(s2)) = (g1.as_support_map(), g2.as_support_map()) else {
+                    return (f64::NAN, None);
+                };
+                let pos12 = p1.inv_mul(p2);
+                let mut simplex = VoronoiSimplex::new();
+                let corners = &warm.simplex[..if keeps { warm.corners } else { 0 }];
+                let result = if let Some(((a0, b0), rest)) = corners.split_first() {
+                    simplex.reset(CsoPoint::new(*a0, pos12.transform_point(*b0)));
+                    for (a1, b1) in rest {
+                        simplex.add_point(CsoPoint::new(*a1, pos12.transform_point(*b1)));
+                    }
+                    gjk::closest_points(&pos12, s1, s2, prediction, true, &mut simplex)
+                } else {
+                    closest_points_support_map_support_map_with_params(&pos12, s1, s2, prediction, &mut simplex, None)
+                };
+                warm.corners = 0;
+                if keeps && simplex.dimension() < 3 && !matches!(result, GJKResult::Intersection) {
+                    for i in 0..=simplex.dimension() {
+                        let p = simplex.point(i);
+                        warm.simplex[i] = (p.orig1, pos12.inverse_transform_point(p.orig2));
+                    }
+                    warm.corners = simplex.dimension() + 1;
+                }
+                match result {
+                    GJKResult::ClosestPoints(x, y, dir) => ((x - y).length(), Some(p1.rotation * dir)),
+                    // Farther than the margin; without one, GJK did not converge (parry's distance
+                    // then says 0).
+                    GJKResult::NoIntersection(dir) => (
+                        if margin.is_finite() { f64::INFINITY } else { 0.0 },
+                        Some(p1.rotation * dir),
+                    ),
+                    GJKResult::Intersection => (0.0, None),
+                    GJKResult::Proximity(_) => (f64::NAN, None),
+                }
+            })
+        });
+        if let Some(dir) = dir.filter(|d| d.is_finite()) {
+            warm.dir = Vector3::new(dir.x, dir.y, dir.z);
+        }
+        d
+    } else if margin.is_finite() {
         // Within the margin only: GJK stops as soon as it proves the pair farther apart.
         let mut within = f64::NAN;
         both(true, &mut |p1, g1, p2, g2| {
@@ -516,6 +623,43 @@ fn pair_distance(
 
 /// A query on two shapes at their poses.
 type PairQuery<'a> = dyn FnMut(&Pose, &dyn ParryShape, &Pose, &dyn ParryShape) -> f64 + 'a;
+
+/// The support value h(u) = max over the solid's points x of u·x, `u` a unit vector (world), for a
+/// bounded solid: for any unit u and solids A, B, every a ∈ A and b ∈ B have |b − a| ≥ u·(b − a) ≥
+/// −h_A(u) − h_B(−u), so that gap bounds their distance from below whatever u is. Exact for each kind:
+/// a capsule's is its segment's farther end plus the radius, a cylinder's its farther end disc's
+/// centre plus r·√(1 − (u·axis)²), a box's its centre plus its half extent along u, a hull's its
+/// vertex farthest along u, climbed to from `from` (then where the climb ended).
+#[inline]
+fn support_value(s: &Solid, p: &Placed, u: &Vector3<f64>, from: &mut u32) -> f64 {
+    let ends = || u.dot(&p.core.0).max(u.dot(&p.core.1));
+    match (s.kind, &p.frame_box) {
+        (Kind::Round, _) => ends() + s.bound.2,
+        (Kind::Cylinder, _) => {
+            let axis = p.core.1 - p.core.0;
+            let along = u.dot(&axis) / axis.norm();
+            ends() + s.bound.2 * (1.0 - along * along).max(0.0).sqrt()
+        }
+        (Kind::Box, Some(bx)) => u.dot(&bx.center) + support(bx, u),
+        _ => {
+            let local = p.pose.rotation.inverse() * vector(u);
+            let at = u.dot(&Vector3::new(
+                p.pose.translation.x,
+                p.pose.translation.y,
+                p.pose.translation.z,
+            ));
+            if let Some(hull) = s.shape.as_shape::<ClimbingHull>() {
+                let i = hull.support_index_from(local, *from);
+                *from = i as u32;
+                at + local.dot(hull.hull().points()[i])
+            } else if let Some(map) = s.shape.as_support_map() {
+                at + local.dot(map.local_support_point(local))
+            } else {
+                f64::INFINITY
+            }
+        }
+    }
+}
 
 /// Half the extent of a box along the unit vector `u`: Σ_j h_j |u·e_j|.
 #[inline]
@@ -891,7 +1035,9 @@ mod tests {
                 let n = b.shape.as_halfspace().unwrap().normal;
                 (fb.rot * Vector3::new(n.x, n.y, n.z), pb.core.0)
             });
-            let Measured::Distance(d) = pair_distance(&a, &pa, &b, &pb, plane.as_ref(), REPORT, f64::INFINITY) else {
+            let Measured::Distance(d) =
+                pair_distance(&a, &pa, &b, &pb, plane.as_ref(), REPORT, f64::INFINITY, &mut Warm::NONE)
+            else {
                 panic!("a report measures every pair while nothing is known");
             };
             if let (Some(bx), true) = (&pa.frame_box, a.kind == Kind::Box && b.round() && t > 0.0) {
@@ -926,7 +1072,7 @@ mod tests {
                 stop_at_collision: true,
             };
             if (t - c).abs() > 1e-9 && t.abs() > 1e-9 {
-                let d = pair_distance(&a, &pa, &b, &pb, plane.as_ref(), search, f64::INFINITY);
+                let d = pair_distance(&a, &pa, &b, &pb, plane.as_ref(), search, f64::INFINITY, &mut Warm::NONE);
                 let found = match d {
                     Measured::Distance(d) => collides(d, c),
                     Measured::AtLeast(lower) => {
@@ -1018,6 +1164,224 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// `n` points of a squashed, rounded cloud `size` across (most on or near their hull, as a mesh's
+    /// are): a hull of hundreds of vertices, where a climb takes several steps and GJK many iterations.
+    fn mesh(n: usize, salt: f64, size: f64) -> Vec<[f64; 3]> {
+        let f = |i: usize, a: f64| ((i as f64 + salt) * a).fract() * 2.0 - 1.0;
+        (0..n)
+            .map(|i| {
+                let v = Vector3::new(f(i, 0.754877666), f(i, 0.569840291), f(i, 0.362437433));
+                let v = v / v.norm().max(0.3);
+                [size * v.x, size * 0.4 * v.y, size * (0.3 * v.z + 0.1 * v.x * v.x)]
+            })
+            .collect()
+    }
+
+    /// A unit vector, uniform enough over the sphere.
+    fn direction(g: &mut Rng) -> Vector3<f64> {
+        loop {
+            let v = Vector3::from(g.point(1.0));
+            if (0.1..=1.0).contains(&v.norm()) {
+                return v.normalize();
+            }
+        }
+    }
+
+    #[test]
+    fn support_values_are_the_solids_farthest_points_along_the_direction() {
+        let mut g = Rng(0x853c49e6748fea9b);
+        for i in 0..2000 {
+            let shape = if i % 6 == 5 {
+                Shape::Convex {
+                    points: mesh(300, i as f64 * 0.01, 0.2),
+                }
+            } else {
+                g.shape(i)
+            };
+            let (s, f) = (shape.solid().unwrap(), g.frame());
+            let p = placed(&s, &f);
+            // The solid's farthest point along u, by brute force over points that span it: a convex
+            // shape's own points (its hull's vertices among them), a box's corners, a sphere's or a
+            // capsule's segment ends pushed out by the radius, a cylinder's rims sampled finely.
+            let world = |q: Vector3<f64>| f.rot * q + f.pos;
+            let u = direction(&mut g);
+            let (brute, slack) = match &shape {
+                Shape::Convex { points } => (
+                    points
+                        .iter()
+                        .map(|q| u.dot(&world(Vector3::from(*q))))
+                        .fold(f64::NEG_INFINITY, f64::max),
+                    0.0,
+                ),
+                Shape::Box { size, center, rpy } => {
+                    let r = Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]);
+                    let corners = (0..8).map(|k| {
+                        let sign = |b: usize| if k >> b & 1 == 1 { 0.5 } else { -0.5 };
+                        let local = Vector3::new(sign(0) * size[0], sign(1) * size[1], sign(2) * size[2]);
+                        u.dot(&world(r * local + Vector3::from(*center)))
+                    });
+                    (corners.fold(f64::NEG_INFINITY, f64::max), 0.0)
+                }
+                Shape::Sphere { center, radius } => (u.dot(&world(Vector3::from(*center))) + radius, 0.0),
+                Shape::Capsule { from, to, radius } => (
+                    u.dot(&world(Vector3::from(*from)))
+                        .max(u.dot(&world(Vector3::from(*to))))
+                        + radius,
+                    0.0,
+                ),
+                Shape::Cylinder {
+                    radius,
+                    length,
+                    center,
+                    rpy,
+                } => {
+                    // Its farthest point is on one of its two rims, sampled 2π/n apart: the sampled
+                    // best is short of the true one by at most r(1 − cos(π/n)).
+                    let (r, n) = (Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]), 4000);
+                    let rims = (0..n).flat_map(|k| {
+                        let a = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
+                        [-0.5, 0.5].map(|z| {
+                            let local = Vector3::new(radius * a.cos(), radius * a.sin(), z * length);
+                            u.dot(&world(r * local + Vector3::from(*center)))
+                        })
+                    });
+                    let slack = radius * (1.0 - (std::f64::consts::PI / n as f64).cos());
+                    (rims.fold(f64::NEG_INFINITY, f64::max), slack)
+                }
+                Shape::Halfspace { .. } => unreachable!("bounded shapes only"),
+            };
+            // Cold, and warm from wherever: the same value.
+            let mut from = u32::MAX;
+            let h = support_value(&s, &p, &u, &mut from);
+            let mut elsewhere = (i as u32 * 7919) % 300;
+            let again = support_value(&s, &p, &u, &mut elsewhere);
+            assert_eq!(h, again, "{shape:?} along {u:?}");
+            assert!(
+                h >= brute - 1e-12 && h <= brute + slack + 1e-12,
+                "{} along {u:?}: {h} vs {brute}",
+                shape.kind()
+            );
+        }
+    }
+
+    #[test]
+    fn the_gap_along_any_direction_is_at_most_the_distance_and_along_gjk_s_the_distance() {
+        let mut g = Rng(0xda3e39cb94b95bdb);
+        let mut tight = 0;
+        for i in 0..1500 {
+            let a = Shape::Convex {
+                points: mesh(200 + i % 300, i as f64 * 0.013, 0.25),
+            };
+            let b = if i % 3 == 0 {
+                Shape::Convex {
+                    points: mesh(150, 0.5 + i as f64 * 0.007, 0.15),
+                }
+            } else {
+                g.shape(i)
+            };
+            let (sa, sb) = (a.solid().unwrap(), b.solid().unwrap());
+            let (fa, fb) = (g.frame(), g.frame());
+            let (pa, pb) = (placed(&sa, &fa), placed(&sb, &fb));
+            let t = truth(&sa, &fa, &sb, &fb);
+            for _ in 0..4 {
+                let u = direction(&mut g);
+                let cold = &mut [u32::MAX; 2];
+                let gap = -support_value(&sa, &pa, &u, &mut cold[0]) - support_value(&sb, &pb, &-u, &mut cold[1]);
+                assert!(gap <= t.max(0.0) + 1e-12, "gap {gap} > {t}");
+            }
+            // The direction a measurement leaves separates the pair by nearly its distance (GJK's last
+            // direction, not the exact normal).
+            let mut warm = Warm::NONE;
+            let Measured::Distance(d) = pair_distance(&sa, &pa, &sb, &pb, None, REPORT, f64::INFINITY, &mut warm)
+            else {
+                panic!("a report measures every pair while nothing is known");
+            };
+            if d > 1e-3 {
+                let u = warm.dir;
+                let gap =
+                    -support_value(&sa, &pa, &u, &mut warm.from[0]) - support_value(&sb, &pb, &-u, &mut warm.from[1]);
+                assert!(gap <= d + 1e-12 && d - gap < 1e-4 * d, "gap {gap} vs {d}");
+                tight += 1;
+            }
+        }
+        assert!(tight > 300, "{tight} pairs apart");
+    }
+
+    #[test]
+    fn queries_warm_from_the_sample_before_agree_with_parry_on_the_plain_hulls() {
+        // Two meshes of hundreds of vertices, one turning and moving about the other in small steps
+        // (as along a path) with a jump now and then, passing close, apart and through each other.
+        let (pa_points, pb_points) = (mesh(500, 0.31, 0.3), mesh(300, 0.77, 0.2));
+        let convex = |p: &[[f64; 3]]| Shape::Convex { points: p.to_vec() }.solid().unwrap();
+        let (sa, sb) = (convex(&pa_points), convex(&pb_points));
+        let plain = |p: &[[f64; 3]]| {
+            let v: Vec<_> = p.iter().map(|q| vector(&Vector3::from(*q))).collect();
+            parry3d_f64::shape::ConvexPolyhedron::from_convex_hull(&v).unwrap()
+        };
+        let (ha, hb) = (plain(&pa_points), plain(&pb_points));
+        let mut g = Rng(0x94d049bb133111eb);
+        let fa = Frame::identity();
+        let mut fb = Frame {
+            rot: Matrix3::identity(),
+            pos: Vector3::new(0.4, 0.1, 0.0),
+        };
+        let (mut report, mut search, mut cut) = (Warm::NONE, Warm::NONE, Warm::NONE);
+        let (mut apart, mut within) = (0, 0);
+        for step in 0..3000 {
+            if step % 200 == 0 {
+                fb = g.frame();
+                fb.pos *= 1.5;
+            }
+            let [x, y, z] = g.point(0.03);
+            fb.rot = Rotation3::from_euler_angles(x, y, z).matrix() * fb.rot;
+            // Drawn towards the other mesh, so that most steps are near it.
+            fb.pos += Vector3::from(g.point(0.01)) - fb.pos * 0.01;
+            let t = query::distance(&pose_of(&fa), &ha, &pose_of(&fb), &hb)
+                .unwrap()
+                .distance;
+            let (pa, pb) = (placed(&sa, &fa), placed(&sb, &fb));
+            // A report with nothing found yet: the distance, to GJK's tolerance (the depth's own test is
+            // above).
+            if t > 1e-6 {
+                apart += 1;
+                let Measured::Distance(d) = pair_distance(&sa, &pa, &sb, &pb, None, REPORT, f64::INFINITY, &mut report)
+                else {
+                    panic!("measured");
+                };
+                assert!((d - t).abs() < 1e-9, "step {step}: {d} vs parry {t}");
+                // A report that has found 5 cm elsewhere: the distance where it is less, else a bound
+                // at least that.
+                match pair_distance(&sa, &pa, &sb, &pb, None, REPORT, 0.05, &mut cut) {
+                    Measured::Distance(d) => assert!((d - t).abs() < 1e-9, "step {step}: {d} vs {t}"),
+                    Measured::AtLeast(lower) => {
+                        assert!(lower >= 0.05 && lower <= t + 1e-12, "step {step}: {lower} vs {t}")
+                    }
+                }
+            }
+            // A search with a clearance of 2 cm agrees on whether the pair collides.
+            let c = 0.02;
+            if (t - c).abs() > 1e-9 {
+                let m = Measure {
+                    clearance: c,
+                    stop_at_collision: true,
+                };
+                let found = match pair_distance(&sa, &pa, &sb, &pb, None, m, f64::INFINITY, &mut search) {
+                    Measured::Distance(d) => collides(d, c),
+                    Measured::AtLeast(lower) => {
+                        assert!(lower <= t.max(0.0) + 1e-12, "step {step}: bound {lower} > {t}");
+                        false
+                    }
+                };
+                assert_eq!(found, collides(t, c), "step {step}: distance {t}");
+                within += usize::from(found && t > 0.0);
+            }
+        }
+        assert!(
+            apart > 1000 && within > 100,
+            "{apart} apart, {within} within the clearance"
+        );
     }
 
     #[test]

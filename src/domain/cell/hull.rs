@@ -92,7 +92,6 @@ impl ClimbingHull {
     /// The index of a vertex farthest along `dir`.
     #[inline]
     pub fn support_index(&self, dir: Vector) -> usize {
-        let points = self.hull.points();
         let mut best = self.starts[0].1 as usize;
         let mut best_start = self.starts[0].0.dot(dir);
         for &(d, v) in &self.starts[1..] {
@@ -102,6 +101,28 @@ impl ClimbingHull {
                 best = v as usize;
             }
         }
+        self.climb(dir, best)
+    }
+
+    /// A vertex farthest along `dir`, climbing from vertex `from` where it is one the hull's climbs
+    /// reach (a start, or where a climb ended: a vertex with edges), else from the usual start. Along
+    /// a path a pair's direction barely turns from one sample to the next, so the climb from where the
+    /// last one ended takes a step or none. Which vertex it ends on may depend on `from` where several
+    /// tie, `p · dir` there does not: it is the hull's support value along `dir`.
+    #[inline]
+    pub fn support_index_from(&self, dir: Vector, from: u32) -> usize {
+        let from = from as usize;
+        if from < self.hull.points().len() && self.first[from] < self.first[from + 1] {
+            self.climb(dir, from)
+        } else {
+            self.support_index(dir)
+        }
+    }
+
+    /// Climb from vertex `best` along edges that raise `p · dir` to where none does.
+    #[inline]
+    fn climb(&self, dir: Vector, mut best: usize) -> usize {
+        let points = self.hull.points();
         let mut best_dot = points[best].dot(dir);
         loop {
             let mut moved = false;
@@ -243,6 +264,16 @@ mod tests {
             for dir in directions(2000) {
                 let climbed = hull.local_support_point(dir).dot(dir);
                 let scanned = hull.hull().local_support_point(dir).dot(dir);
+                // From where an earlier climb ended (any vertex a climb reaches), or from no vertex.
+                for from in [
+                    hull.support_index(-dir),
+                    hull.support_index(Vector::new(dir.y, dir.z, dir.x)),
+                ] {
+                    let warm = hull.hull().points()[hull.support_index_from(dir, from as u32)].dot(dir);
+                    assert_eq!(warm, scanned, "from {from}, along {dir:?}");
+                }
+                let nowhere = hull.hull().points()[hull.support_index_from(dir, u32::MAX)].dot(dir);
+                assert_eq!(nowhere, scanned);
                 assert_eq!(
                     climbed,
                     scanned,
