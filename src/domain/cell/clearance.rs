@@ -996,6 +996,11 @@ mod tests {
         d
     }
 
+    /// A pair measured for the first time.
+    fn fresh() -> Warm {
+        Warm::NONE
+    }
+
     const REPORT: Measure = Measure {
         clearance: 0.0,
         stop_at_collision: false,
@@ -1036,7 +1041,7 @@ mod tests {
                 (fb.rot * Vector3::new(n.x, n.y, n.z), pb.core.0)
             });
             let Measured::Distance(d) =
-                pair_distance(&a, &pa, &b, &pb, plane.as_ref(), REPORT, f64::INFINITY, &mut Warm::NONE)
+                pair_distance(&a, &pa, &b, &pb, plane.as_ref(), REPORT, f64::INFINITY, &mut fresh())
             else {
                 panic!("a report measures every pair while nothing is known");
             };
@@ -1072,7 +1077,7 @@ mod tests {
                 stop_at_collision: true,
             };
             if (t - c).abs() > 1e-9 && t.abs() > 1e-9 {
-                let d = pair_distance(&a, &pa, &b, &pb, plane.as_ref(), search, f64::INFINITY, &mut Warm::NONE);
+                let d = pair_distance(&a, &pa, &b, &pb, plane.as_ref(), search, f64::INFINITY, &mut fresh());
                 let found = match d {
                     Measured::Distance(d) => collides(d, c),
                     Measured::AtLeast(lower) => {
