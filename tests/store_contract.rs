@@ -15,7 +15,7 @@ use std::time::Duration;
 use libtest_mimic::{Arguments, Trial};
 use mimic::run;
 use serde_json::json;
-use taskplace::jobs::model::{
+use taskplace::store::model::{
     EventKind, JobFailure, JobProgress, JobStatus, NewEvent, Outcome, StatusChange, StoredEvent,
 };
 use taskplace::store::{
@@ -120,7 +120,7 @@ fn new_job(id: &str, owner: &str, key: Option<&str>) -> NewJob {
         id: id.to_string(),
         spec: json!({"robot": "scara", "id": id, "nested": {"b": 1, "a": [0.1, 1e-300]}}),
         k_total: 3,
-        created_at: taskplace::jobs::model::now_rfc3339(),
+        created_at: taskplace::store::model::now_rfc3339(),
         owner: owner.to_string(),
         idempotency_key: key.map(str::to_string),
     }
@@ -186,7 +186,7 @@ async fn insert_get_list_and_events(b: &Backend) {
     assert_eq!(a.spec.to_string(), new_job("a", "", None).spec.to_string());
     assert_eq!(a.progress, progress(0));
     // A row says which shape of documents it holds.
-    assert_eq!(a.schema_version, taskplace::jobs::model::SCHEMA_VERSION);
+    assert_eq!(a.schema_version, taskplace::store::model::SCHEMA_VERSION);
     assert!(s.get_job("nope").await.unwrap().is_none());
     let list = s
         .list_jobs(&JobFilter {
@@ -1030,7 +1030,7 @@ async fn expired_k_values_are_requeued_then_abandon_their_job(b: &Backend) {
     assert_gap_free(&all_events(s, "v").await);
 }
 
-fn job_lease(job: &taskplace::jobs::model::JobRecord) -> Lease {
+fn job_lease(job: &taskplace::store::model::JobRecord) -> Lease {
     Lease::job(&job.id, "holder", job.attempts)
 }
 
@@ -1126,7 +1126,7 @@ fn new_study(id: &str, owner: &str, key: Option<&str>) -> NewStudy {
     NewStudy {
         id: id.to_string(),
         spec: json!({"job": {"epsilon": 0.001}, "candidates": [{"robot": "ur5e"}, {"robot": "ur10e"}], "id": id}),
-        created_at: taskplace::jobs::model::now_rfc3339(),
+        created_at: taskplace::store::model::now_rfc3339(),
         owner: owner.to_string(),
         idempotency_key: key.map(str::to_string),
     }

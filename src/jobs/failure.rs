@@ -3,9 +3,9 @@
 
 use std::time::Duration;
 
-use super::model::{JobFailure, Outcome};
 use super::record::ProgressTracker;
 use crate::domain::DomainError;
+use crate::store::model::{JobFailure, Outcome};
 
 pub(super) fn panic_message(p: &Box<dyn std::any::Any + Send>) -> String {
     p.downcast_ref::<&str>()

@@ -8,7 +8,7 @@ use std::sync::Mutex;
 
 use tokio::sync::broadcast;
 
-use super::model::StoredEvent;
+use crate::store::model::StoredEvent;
 
 const CHANNEL_CAPACITY: usize = 1024;
 

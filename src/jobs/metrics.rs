@@ -5,7 +5,7 @@ use std::sync::OnceLock;
 
 use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusHandle};
 
-use super::model::{JobStatus, StatusCounts};
+use crate::store::model::{JobStatus, StatusCounts};
 
 pub const SUBMITTED: &str = "taskplace_jobs_submitted_total";
 pub const REJECTED: &str = "taskplace_jobs_rejected_total";

@@ -27,8 +27,8 @@ pub mod hub;
 mod lease;
 pub mod limits;
 pub mod metrics;
-pub mod model;
 mod record;
+mod reference;
 mod retention;
 mod run;
 pub mod scheduler;
@@ -48,10 +48,11 @@ use crate::domain::report::{EvaluateReport, check_placement, evaluate_report_unt
 use crate::domain::spec::JobSpec;
 use crate::domain::task::Placement;
 use crate::error::ServiceError;
+use crate::store::model::{self, JobRecord, JobStatus, StoredEvent};
 use crate::store::{CancelOutcome, Inserted, JobFilter, NewJob, QueueCaps, Signal, Store};
 use hub::Live;
 pub use limits::Limits;
-use model::{JobRecord, JobStatus, StoredEvent};
+pub use reference::StoredReference;
 
 /// Sizes of the queue and the pool.
 #[derive(Debug, Clone)]
@@ -529,7 +530,7 @@ impl JobService {
     }
 
     /// Jobs per status, over every owner (what an operator watches: the queue is shared).
-    pub async fn counts(&self) -> Result<crate::jobs::model::StatusCounts, ServiceError> {
+    pub async fn counts(&self) -> Result<crate::store::model::StatusCounts, ServiceError> {
         Ok(self.inner.store.counts().await?)
     }
 

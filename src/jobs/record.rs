@@ -14,9 +14,9 @@ use tokio_util::sync::CancellationToken;
 use super::Inner;
 use super::lease::Held;
 use super::metrics as m;
-use super::model::{BestPlacement, BestSoFar, EventKind, JobProgress, JobStatus, NewEvent, StoredEvent};
 use super::units::JobPrep;
 use crate::domain::solve::{CycleRecord, KOptimum, Observer, Phase, Progress, Termination};
+use crate::store::model::{BestPlacement, BestSoFar, EventKind, JobProgress, JobStatus, NewEvent, StoredEvent};
 
 /// Tracks a job's progress from its events (including those of an earlier, interrupted attempt).
 #[derive(Default)]

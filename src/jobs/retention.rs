@@ -7,7 +7,7 @@ use std::time::{Duration, SystemTime};
 
 use super::Inner;
 use super::metrics as m;
-use super::model::{EventKind, JobRecord, JobStatus, NewEvent, StatusChange, StoredEvent};
+use crate::store::model::{EventKind, JobRecord, JobStatus, NewEvent, StatusChange, StoredEvent};
 
 /// The default retention: a month of events, which is what a planner looks back at; the results stay.
 pub const DEFAULT_RETENTION: Duration = Duration::from_secs(30 * 24 * 3600);

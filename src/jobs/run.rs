@@ -11,14 +11,15 @@ use super::Inner;
 use super::failure::{failure, internal, panic_message, timeout_failure};
 use super::lease::{self, Held};
 use super::metrics as m;
-use super::model::{JobRecord, JobStatus, Outcome, StatusChange, StoredReference};
 use super::record::{JobObserver, ProgressTracker, record_run, replay_log};
+use super::reference::StoredReference;
 use super::units::JobPrep;
 use crate::domain::DomainError;
 use crate::domain::error::from_json_value;
 use crate::domain::solve::Progress;
 use crate::domain::spec::JobSpec;
 use crate::store::Claimed;
+use crate::store::model::{JobRecord, JobStatus, Outcome, StatusChange};
 
 /// Claim queued jobs while fewer than `max_running` run, and k values of open jobs (any replica's)
 /// while this replica's pool has room: at most `workers` of one job (a share of its slots, so that one

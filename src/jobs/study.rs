@@ -8,11 +8,11 @@ use serde::Serialize;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 
-use super::model::{JobRecord, JobStatus, StoredEvent, now_rfc3339};
 use super::{Caller, IdempotencyKey, JobService, ServiceError, off_runtime};
 use crate::domain::SpecError;
 use crate::domain::solve::SolveResult;
 use crate::domain::study::{CandidateOutcome, StudyResult, StudySpec, rank, within_candidate};
+use crate::store::model::{JobRecord, JobStatus, StoredEvent, now_rfc3339};
 use crate::store::{NewJob, NewStudy, QueueCaps, StudyInserted, StudyRecord};
 
 /// Where a study stands, from its jobs.

@@ -24,12 +24,13 @@ use super::Inner;
 use super::failure::{failure, internal, panic_message, timeout_failure};
 use super::lease::{self, Held};
 use super::metrics as m;
-use super::model::{EventKind, JobProgress, JobRecord, NewEvent, Outcome, StoredReference};
 use super::record::{JobObserver, ProgressTracker, read_log, record_run, replay_log, to_json};
+use super::reference::StoredReference;
 use crate::domain::DomainError;
 use crate::domain::error::from_json_value;
 use crate::domain::solve::{self, KOutcome, NoObserver, Observer, Prepared, Progress, ReferenceResult, Termination};
 use crate::domain::spec::JobSpec;
+use crate::store::model::{EventKind, JobProgress, JobRecord, NewEvent, Outcome};
 use crate::store::{ClaimedUnit, UnitOutcome};
 
 /// What this replica keeps of a job while it holds the job or runs one of its k values: the reference,

@@ -1,15 +1,20 @@
-//! Durable storage of jobs and their events behind an async trait, in two implementations with one
-//! contract (`tests/store_contract.rs` runs the same tests on both): [`sqlite::SqliteStore`], the embedded
-//! default, and [`postgres::PostgresStore`], shared by any number of replicas. Every method is one atomic
-//! step on the database.
+//! Durable storage of jobs and their events behind an async trait, with one policy ([`SqlStore`]) on two
+//! databases and one contract (`tests/store_contract.rs` runs the same tests on both):
+//! [`sqlite::SqliteStore`], the embedded default, and [`postgres::PostgresStore`], shared by any number of
+//! replicas. Every method is one atomic step on the database.
 //!
 //! A running job is *leased*: the claim records the replica and an expiry, the holder renews it
 //! ([`Store::renew`]), and recording its progress, its end or its requeueing is fenced by the [`Lease`]
 //! (replica and attempt), so a worker that lost its lease cannot write over the next one's log.
 
+pub mod dialect;
+pub mod model;
+mod policy;
 pub mod postgres;
 mod rows;
 pub mod sqlite;
+
+pub use policy::SqlStore;
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -17,9 +22,8 @@ use std::time::Duration;
 use async_trait::async_trait;
 use thiserror::Error;
 
-use crate::jobs::model::{
-    EventKind, JobFailure, JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StatusCounts,
-    StoredEvent,
+use model::{
+    JobFailure, JobProgress, JobRecord, JobStatus, NewEvent, Outcome, StatusChange, StatusCounts, StoredEvent,
 };
 
 /// The store could not do what was asked.
@@ -374,226 +378,4 @@ pub trait Store: Send + Sync + 'static {
 
     /// Close the connections (waits for those in use).
     async fn close(&self) {}
-}
-
-/// What becomes of a running job whose lease expired, decided the same way by every store.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Expired {
-    /// Queued again, to run from the start (its recorded events are kept and not recorded twice).
-    Requeue(StatusChange),
-    /// Ended: cancelled (cancellation had been requested) or failed `abandoned` after `max_attempts`.
-    End(Outcome),
-}
-
-/// The fate of a job whose lease (held by `replica`, `None` for a job left by a version without
-/// leases) expired on its `attempts`-th run.
-pub fn expired_lease(attempts: u32, cancel_requested: bool, max_attempts: u32, replica: Option<&str>) -> Expired {
-    let who = replica.map_or_else(|| "its replica".to_string(), |r| format!("replica `{r}`"));
-    if cancel_requested {
-        Expired::End(Outcome::Cancelled)
-    } else if attempts >= max_attempts {
-        Expired::End(Outcome::Failed(crate::jobs::model::JobFailure::new(
-            "abandoned",
-            format!(
-                "abandoned after {attempts} attempts (--max-attempts {max_attempts}): each replica that ran it \
-                 stopped renewing its lease, the last one {who}"
-            ),
-        )))
-    } else {
-        Expired::Requeue(StatusChange::new(JobStatus::Queued).with_reason(format!(
-            "the lease of {who} expired (it crashed, restarted or lost the database); it will run again"
-        )))
-    }
-}
-
-/// The end of a job one of whose k values lost its lease on its `attempts`-th run (held by `replica`), if
-/// that was its last allowed run; `None`: the k is queued again.
-pub fn expired_unit(k_index: u32, attempts: u32, max_attempts: u32, replica: Option<&str>) -> Option<Outcome> {
-    let who = replica.map_or_else(|| "its replica".to_string(), |r| format!("replica `{r}`"));
-    (attempts >= max_attempts).then(|| {
-        Outcome::Failed(JobFailure::new(
-            "abandoned",
-            format!(
-                "k index {k_index} abandoned after {attempts} attempts (--max-attempts {max_attempts}): each replica \
-                 that ran it stopped renewing its lease, the last one {who}"
-            ),
-        ))
-    })
-}
-
-/// How a k value's outcome is stored: its `result` and `error` columns.
-pub(crate) fn unit_columns(outcome: &UnitOutcome) -> (Option<String>, Option<String>) {
-    match outcome {
-        UnitOutcome::Done(v) => (Some(v.to_string()), None),
-        UnitOutcome::Failed(f) => (None, Some(serde_json::to_string(f).expect("failure serialises"))),
-    }
-}
-
-/// A k value's outcome from its `status`, `result` and `error` columns.
-pub(crate) fn unit_outcome(
-    status: &str,
-    result: Option<String>,
-    error: Option<String>,
-) -> Result<Option<UnitOutcome>, StoreError> {
-    let corrupt = |e: serde_json::Error| StoreError::Corrupt(format!("k value outcome: {e}"));
-    Ok(match (status, result, error) {
-        ("done", Some(r), None) => Some(UnitOutcome::Done(serde_json::from_str(&r).map_err(corrupt)?)),
-        ("done", None, Some(e)) => Some(UnitOutcome::Failed(serde_json::from_str(&e).map_err(corrupt)?)),
-        ("done", ..) => {
-            return Err(StoreError::Corrupt(
-                "a k value done with neither result nor error".into(),
-            ));
-        }
-        _ => None,
-    })
-}
-
-/// How an outcome is stored: its status, `result` and `error` columns, and its terminal status change.
-pub(crate) struct EndColumns {
-    pub status: JobStatus,
-    pub result: Option<String>,
-    pub error: Option<String>,
-    pub change: StatusChange,
-}
-
-impl EndColumns {
-    pub fn of(outcome: &Outcome) -> EndColumns {
-        let (status, result, error) = match outcome {
-            Outcome::Succeeded(r) => (JobStatus::Succeeded, Some(r.to_string()), None),
-            Outcome::Failed(f) => (JobStatus::Failed, None, Some(f.clone())),
-            Outcome::Cancelled => (JobStatus::Cancelled, None, None),
-        };
-        EndColumns {
-            status,
-            result,
-            error: error
-                .as_ref()
-                .map(|e| serde_json::to_string(e).expect("failure serialises")),
-            change: StatusChange {
-                status,
-                reason: error.as_ref().map(|e| e.message.clone()),
-                error,
-            },
-        }
-    }
-}
-
-/// The answer to a retried batch: the events recorded under its id, if it was recorded, checked against
-/// the events of the retry (same number, kinds and documents, in order).
-pub(crate) fn recorded_batch(
-    batch: &str,
-    recorded: Vec<StoredEvent>,
-    events: &[NewEvent],
-) -> Result<Option<Vec<StoredEvent>>, StoreError> {
-    if recorded.is_empty() {
-        return Ok(None);
-    }
-    if is_batch_of(&recorded, events) {
-        Ok(Some(recorded))
-    } else {
-        Err(StoreError::Corrupt(format!(
-            "event batch `{batch}` of job `{}` was recorded with other events ({} recorded, {} given): a batch id \
-             must not be reused",
-            recorded[0].job_id,
-            recorded.len(),
-            events.len()
-        )))
-    }
-}
-
-/// Whether `recorded` are the events of a batch of `events`: the same kinds and documents, in order,
-/// but for `k_done` events that were left out because their k had ended before ([`to_append`]).
-fn is_batch_of(recorded: &[StoredEvent], events: &[NewEvent]) -> bool {
-    let mut given = events.iter();
-    for r in recorded {
-        loop {
-            match given.next() {
-                Some(e) if e.kind == r.kind && e.data == r.data => break,
-                Some(e) if e.kind == EventKind::KDone => continue,
-                _ => return false,
-            }
-        }
-    }
-    given.all(|e| e.kind == EventKind::KDone)
-}
-
-/// The k index a `k_done` event carries (its `k_index` column, unique among the job's `k_done` events);
-/// `None` for the other kinds.
-pub(crate) fn k_done_index(e: &NewEvent) -> Option<i64> {
-    match e.kind {
-        EventKind::KDone => e.data.get("k_index").and_then(serde_json::Value::as_i64),
-        _ => None,
-    }
-}
-
-/// The events of `events` to record, given the k indices whose `k_done` the job's log holds already
-/// (`ended`): a k's end is recorded once, the first that reaches the store. A cancel or a timeout may
-/// race a k's own end, and the job's holder then reports the k as interrupted while the k reports its
-/// optimum; whichever comes second is left out.
-pub(crate) fn to_append<'e>(events: &'e [NewEvent], ended: &[i64]) -> Vec<&'e NewEvent> {
-    let mut seen: Vec<i64> = ended.to_vec();
-    events
-        .iter()
-        .filter(|e| match k_done_index(e) {
-            Some(k) if seen.contains(&k) => false,
-            Some(k) => {
-                seen.push(k);
-                true
-            }
-            None => true,
-        })
-        .collect()
-}
-
-/// How a queued job's cancellation ends it: its `cancelled` status change, and its progress counting the
-/// k values that had ended (`k_ended`, the `k_done` events of its log): a job queued again after its
-/// holder died keeps them, and its record says how many.
-pub(crate) fn cancel_queued(rec: &JobRecord, k_ended: i64) -> (StatusChange, JobProgress) {
-    let mut progress = rec.progress.clone();
-    progress.k_done = progress.k_done.max(k_ended as u32);
-    let reason = if rec.attempts == 0 {
-        "cancelled before it started".to_string()
-    } else {
-        format!(
-            "cancelled while queued again; {} of its {} k values had ended, and their ends stay in its log",
-            progress.k_done, progress.k_total
-        )
-    };
-    (StatusChange::new(JobStatus::Cancelled).with_reason(reason), progress)
-}
-
-/// What `open_units` did, from the `(k_index, attempts)` of the k values it claimed, in k order.
-pub(crate) fn opened(lease: &Lease, claimed: Vec<(i64, i64)>, unclaimed: bool) -> Opened {
-    Opened {
-        claimed: claimed
-            .into_iter()
-            .map(|(k, attempts)| Lease {
-                unit: Some(k as u32),
-                ..Lease::job(&lease.job_id, &lease.replica, attempts as u32)
-            })
-            .collect(),
-        unclaimed,
-    }
-}
-
-/// The progress column of a new job.
-pub(crate) fn initial_progress(k_total: u32) -> String {
-    progress_text(&JobProgress {
-        k_total,
-        ..Default::default()
-    })
-}
-
-pub(crate) fn progress_text(p: &JobProgress) -> String {
-    serde_json::to_string(p).expect("progress serialises")
-}
-
-/// The status change of a claim (`attempt N` after the first).
-pub(crate) fn running_change(attempts: u32) -> StatusChange {
-    let change = StatusChange::new(JobStatus::Running);
-    if attempts > 1 {
-        change.with_reason(format!("attempt {attempts}"))
-    } else {
-        change
-    }
 }

@@ -1,45 +1,12 @@
-//! Reading rows back, the same for both databases: both keep the same columns (JSON and timestamps as
-//! text, integers as 64-bit).
+//! Reading the store's records back from rows, the same for both databases: both keep the same columns
+//! (JSON and timestamps as text, integers as 64-bit, flags as integers or booleans).
 
-use sqlx::{ColumnIndex, Decode, Row, Type};
-
-use super::{RunState, StoreError};
-use crate::jobs::model::{EventKind, JobFailure, JobRecord, JobStatus, StatusCounts, StoredEvent};
-
-fn unavailable(e: sqlx::Error) -> StoreError {
-    StoreError::Unavailable(e.to_string())
-}
+use super::dialect::Row;
+use super::model::{EventKind, JobFailure, JobRecord, JobStatus, StatusCounts, StoredEvent};
+use super::{RunState, StoreError, StudyRecord};
 
 pub(crate) fn corrupt(what: &str, e: impl std::fmt::Display) -> StoreError {
     StoreError::Corrupt(format!("{what}: {e}"))
-}
-
-/// Types both drivers decode: text and 64-bit integers, optional or not.
-pub(crate) trait Decodes<'r>: Row
-where
-    Self: 'r,
-{
-    fn text(&'r self, column: &'static str) -> Result<String, StoreError>;
-    fn opt_text(&'r self, column: &'static str) -> Result<Option<String>, StoreError>;
-    fn int(&'r self, column: &'static str) -> Result<i64, StoreError>;
-}
-
-impl<'r, R> Decodes<'r> for R
-where
-    R: Row + 'r,
-    &'static str: ColumnIndex<R>,
-    String: Decode<'r, R::Database> + Type<R::Database>,
-    i64: Decode<'r, R::Database> + Type<R::Database>,
-{
-    fn text(&'r self, column: &'static str) -> Result<String, StoreError> {
-        self.try_get(column).map_err(unavailable)
-    }
-    fn opt_text(&'r self, column: &'static str) -> Result<Option<String>, StoreError> {
-        self.try_get(column).map_err(unavailable)
-    }
-    fn int(&'r self, column: &'static str) -> Result<i64, StoreError> {
-        self.try_get(column).map_err(unavailable)
-    }
 }
 
 fn json<T: serde::de::DeserializeOwned>(what: &str, text: &str) -> Result<T, StoreError> {
@@ -50,13 +17,22 @@ fn opt_json<T: serde::de::DeserializeOwned>(what: &str, text: Option<String>) ->
     text.map(|s| json(what, &s)).transpose()
 }
 
-/// A job from the columns of `JOB_COLUMNS` (each store's own list).
-pub(crate) fn job<'r, R: Decodes<'r>>(row: &'r R) -> Result<JobRecord, StoreError> {
+fn status(row: &Row) -> Result<JobStatus, StoreError> {
     let status = row.text("status")?;
+    JobStatus::parse(&status).ok_or_else(|| corrupt("status", &status))
+}
+
+/// The columns [`job`] reads.
+pub(crate) const JOB_COLUMNS: &str = "seq, id, status, spec, created_at, started_at, finished_at, progress, \
+                                      result, error, cancel_requested, attempts, owner, idempotency_key, \
+                                      schema_version, reference";
+
+/// A job from the columns of [`JOB_COLUMNS`].
+pub(crate) fn job(row: &Row) -> Result<JobRecord, StoreError> {
     Ok(JobRecord {
         seq: row.int("seq")?,
         id: row.text("id")?,
-        status: JobStatus::parse(&status).ok_or_else(|| corrupt("status", &status))?,
+        status: status(row)?,
         spec: json("spec", &row.text("spec")?)?,
         created_at: row.text("created_at")?,
         started_at: row.opt_text("started_at")?,
@@ -64,7 +40,7 @@ pub(crate) fn job<'r, R: Decodes<'r>>(row: &'r R) -> Result<JobRecord, StoreErro
         progress: json("progress", &row.text("progress")?)?,
         result: opt_json("result", row.opt_text("result")?)?,
         error: opt_json::<JobFailure>("error", row.opt_text("error")?)?,
-        cancel_requested: row.int("cancel_requested")? != 0,
+        cancel_requested: row.flag("cancel_requested")?,
         attempts: row.int("attempts")? as u32,
         owner: row.text("owner")?,
         idempotency_key: row.opt_text("idempotency_key")?,
@@ -73,8 +49,11 @@ pub(crate) fn job<'r, R: Decodes<'r>>(row: &'r R) -> Result<JobRecord, StoreErro
     })
 }
 
-/// An event from its columns `job_id, seq, kind, data, created_at`.
-pub(crate) fn event<'r, R: Decodes<'r>>(row: &'r R) -> Result<StoredEvent, StoreError> {
+/// The columns [`event`] reads.
+pub(crate) const EVENT_COLUMNS: &str = "job_id, seq, kind, data, created_at";
+
+/// An event from the columns of [`EVENT_COLUMNS`].
+pub(crate) fn event(row: &Row) -> Result<StoredEvent, StoreError> {
     let kind = row.text("kind")?;
     Ok(StoredEvent {
         job_id: row.text("job_id")?,
@@ -86,41 +65,42 @@ pub(crate) fn event<'r, R: Decodes<'r>>(row: &'r R) -> Result<StoredEvent, Store
 }
 
 /// A run state from its `status` and `cancel_requested` columns.
-pub(crate) fn run_state(status: &str, cancel_requested: bool) -> Result<RunState, StoreError> {
+pub(crate) fn run_state(row: &Row) -> Result<RunState, StoreError> {
     Ok(RunState {
-        status: JobStatus::parse(status).ok_or_else(|| corrupt("status", status))?,
-        cancel_requested,
+        status: status(row)?,
+        cancel_requested: row.flag("cancel_requested")?,
     })
 }
 
-/// Jobs per status from `(status, count)` rows.
-pub(crate) fn counts(rows: impl IntoIterator<Item = (String, i64)>) -> Result<StatusCounts, StoreError> {
+/// Jobs per status from rows of `status` and `n`.
+pub(crate) fn counts(rows: &[Row]) -> Result<StatusCounts, StoreError> {
     let mut c = StatusCounts::default();
-    for (s, n) in rows {
-        let n = n as u64;
-        match JobStatus::parse(&s) {
-            Some(JobStatus::Queued) => c.queued = n,
-            Some(JobStatus::Running) => c.running = n,
-            Some(JobStatus::Succeeded) => c.succeeded = n,
-            Some(JobStatus::Failed) => c.failed = n,
-            Some(JobStatus::Cancelled) => c.cancelled = n,
-            None => return Err(corrupt("status", s)),
+    for row in rows {
+        let n = row.int("n")? as u64;
+        match status(row)? {
+            JobStatus::Queued => c.queued = n,
+            JobStatus::Running => c.running = n,
+            JobStatus::Succeeded => c.succeeded = n,
+            JobStatus::Failed => c.failed = n,
+            JobStatus::Cancelled => c.cancelled = n,
         }
     }
     Ok(c)
 }
 
-/// A study from its columns `seq, id, spec, created_at, owner, idempotency_key, cancel_requested` (its
-/// jobs are read apart).
-pub(crate) fn study<'r, R: Decodes<'r>>(row: &'r R) -> Result<super::StudyRecord, StoreError> {
-    Ok(super::StudyRecord {
+/// The columns [`study`] reads.
+pub(crate) const STUDY_COLUMNS: &str = "seq, id, spec, created_at, owner, idempotency_key, cancel_requested";
+
+/// A study from the columns of [`STUDY_COLUMNS`] (its jobs are read apart).
+pub(crate) fn study(row: &Row) -> Result<StudyRecord, StoreError> {
+    Ok(StudyRecord {
         seq: row.int("seq")?,
         id: row.text("id")?,
         spec: json("study spec", &row.text("spec")?)?,
         created_at: row.text("created_at")?,
         owner: row.text("owner")?,
         idempotency_key: row.opt_text("idempotency_key")?,
-        cancel_requested: row.int("cancel_requested")? != 0,
+        cancel_requested: row.flag("cancel_requested")?,
         jobs: Vec::new(),
     })
 }

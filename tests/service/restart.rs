@@ -55,7 +55,7 @@ async fn insert_queued(store: &SqliteStore, id: &str, spec: Value, k_total: u32)
         id: id.into(),
         spec,
         k_total,
-        created_at: taskplace::jobs::model::now_rfc3339(),
+        created_at: taskplace::store::model::now_rfc3339(),
         owner: String::new(),
         idempotency_key: None,
     };
@@ -87,7 +87,7 @@ async fn leave_claimed(db: &std::path::Path, id: &str, spec: Value, k_total: u32
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_later_holder_normalises_with_the_stored_reference() {
     use taskplace::domain::solve::{self, NoObserver};
-    use taskplace::jobs::model::StoredReference;
+    use taskplace::jobs::StoredReference;
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("t.db");
     let mut job = small_job();

@@ -17,8 +17,8 @@ use crate::domain::spline::TaskSpline;
 use crate::domain::study::{RankBy, StudySpec};
 use crate::domain::task::{BasePose, Placement};
 use crate::domain::violations::{Violation, ViolationKind, ViolationSummary};
-use crate::jobs::model::{EventKind, JobFailure, JobProgress, JobRecord, JobStatus, StatusChange, StoredEvent};
 use crate::jobs::study::{Study, StudyStatus};
+use crate::store::model::{EventKind, JobFailure, JobProgress, JobRecord, JobStatus, StatusChange, StoredEvent};
 
 // ---------------------------------------------------------------------------------------------- input
 

@@ -29,8 +29,8 @@ use crate::domain::robot::import::{ImportOptions, Imported};
 use crate::domain::spec::JobSpec;
 use crate::domain::task::Placement;
 use crate::error::{ServiceError, parse_json};
-use crate::jobs::model::{JobStatus, StoredEvent};
 use crate::jobs::{Caller, Cancelled, IdempotencyKey, JobService};
+use crate::store::model::{JobStatus, StoredEvent};
 use error::ErrorBody;
 use views::{EventTicket, HealthBody, JobList, JobSummary, JobView, QueueView, RobotList, RobotSummary, SseEvent};
 
@@ -102,8 +102,8 @@ async fn authenticate(State(auth): State<Auth>, mut req: axum::extract::Request,
     components(schemas(
         crate::domain::solve::IterationEvent,
         crate::domain::solve::KOptimum,
-        crate::jobs::model::StatusChange,
-        crate::jobs::model::EventKind
+        crate::store::model::StatusChange,
+        crate::store::model::EventKind
     )),
     tags(
         (name = "robots", description = "Built-in robot models"),

@@ -17,9 +17,9 @@ use super::views::SseEvent;
 use super::{AppState, body_bytes, page, path_param, query, require_json};
 use crate::domain::study::{StudyResult, StudySpec};
 use crate::error::{ServiceError, parse_json};
-use crate::jobs::model::{JobProgress, JobStatus};
 use crate::jobs::study::{Study, StudyEvent, StudyStatus};
 use crate::jobs::{Caller, IdempotencyKey};
+use crate::store::model::{JobProgress, JobStatus};
 
 /// A study: its document, where it stands, each candidate's job, and its ranking once it has succeeded.
 #[derive(Debug, Serialize, ToSchema)]

@@ -6,7 +6,7 @@ use utoipa::ToSchema;
 use crate::domain::robot::Robot;
 use crate::domain::solve::SolveResult;
 use crate::domain::spec::JobSpec;
-use crate::jobs::model::{JobFailure, JobProgress, JobRecord, JobStatus};
+use crate::store::model::{JobFailure, JobProgress, JobRecord, JobStatus};
 
 /// A job: its summary (status, progress, failure) with its document and, once it succeeded, its result.
 #[derive(Debug, Serialize, Deserialize, ToSchema)]

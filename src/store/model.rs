@@ -1,9 +1,7 @@
-//! What the job service stores and hands out: job records, their status, progress and events.
+//! What the store keeps and the job service hands out: job records, their status, progress and events.
 
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
-
-use crate::domain::solve::ReferenceResult;
 
 /// Where a job is in its life. `succeeded`, `failed` and `cancelled` are terminal.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, ToSchema)]
@@ -138,35 +136,9 @@ pub struct JobRecord {
     pub idempotency_key: Option<String>,
     /// The shape of `result` and `error` ([`SCHEMA_VERSION`] for a row this version wrote).
     pub schema_version: i64,
-    /// The job's [`StoredReference`], once its holder has opened its k values.
+    /// The job's reference document (the jobs layer's `StoredReference`), once its holder has opened its
+    /// k values.
     pub reference: Option<serde_json::Value>,
-}
-
-/// The reference f1⁰, f2⁰ of a job (docs/method.md §6) as its holder computed it, kept with the job as it
-/// opens the k values: every replica that runs one of them normalises with these numbers, whatever its
-/// build or its CPU.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct StoredReference {
-    pub reference: ReferenceResult,
-    /// The build that computed it (`taskplace` and its version).
-    pub made_by: String,
-}
-
-impl StoredReference {
-    pub fn new(reference: ReferenceResult) -> StoredReference {
-        StoredReference {
-            reference,
-            made_by: concat!("taskplace ", env!("CARGO_PKG_VERSION")).to_string(),
-        }
-    }
-
-    /// The job's stored reference, if it has one; an error names a document that is not one.
-    pub fn of(job: &JobRecord) -> Result<Option<StoredReference>, String> {
-        job.reference
-            .clone()
-            .map(|v| serde_json::from_value(v).map_err(|e| format!("the stored reference of job `{}`: {e}", job.id)))
-            .transpose()
-    }
 }
 
 /// The shape of the JSON documents the store keeps for a job (`result`, `error`) and for each k value
