@@ -10,7 +10,7 @@ use sqlx::pool::PoolConnection;
 use sqlx::{Database, Transaction};
 use tokio::sync::broadcast;
 
-use super::model::{NewEvent, StoredEvent};
+use super::model::NewEvent;
 use super::{Signal, StoreError};
 
 /// An argument of a statement: the store's columns are text and 64-bit integers (flags and lease
@@ -139,14 +139,15 @@ pub trait Conn: Send {
 
     /// Append `events` to the job's log, numbered after its last one, under `batch` if given, at `now`,
     /// and tell the other processes (as [`Signal::Recorded`]) when the transaction commits: the
-    /// dialect's fastest way, one statement where it can.
+    /// dialect's fastest way, one statement where it can. The sequence number of the job's last event
+    /// before them (0 for none).
     fn insert_events(
         &mut self,
         job_id: &str,
         batch: Option<&str>,
         events: &[&NewEvent],
         now: &str,
-    ) -> impl Future<Output = Result<Vec<StoredEvent>, StoreError>> + Send;
+    ) -> impl Future<Output = Result<i64, StoreError>> + Send;
 
     /// Send `signal` to the other processes on the database when the transaction commits (sent by the
     /// store marked `origin`, which drops its own).

@@ -112,7 +112,19 @@ async fn append<C: Conn>(
     if events.is_empty() {
         return Ok(Vec::new());
     }
-    c.insert_events(job_id, batch, &events, &now_rfc3339()).await
+    let now = now_rfc3339();
+    let last = c.insert_events(job_id, batch, &events, &now).await?;
+    Ok(events
+        .iter()
+        .zip(last as u64 + 1..)
+        .map(|(e, seq)| StoredEvent {
+            job_id: job_id.to_string(),
+            seq,
+            kind: e.kind,
+            data: e.data.clone(),
+            created_at: now.clone(),
+        })
+        .collect())
 }
 
 /// Append one status event.

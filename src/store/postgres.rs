@@ -29,7 +29,7 @@ use sqlx::{AssertSqlSafe, Column, Postgres, Row as _, Transaction, TypeInfo, Val
 use tokio::sync::broadcast;
 
 use super::dialect::{Arg, Conn, Dialect, Durability, Row, Value, args, unavailable};
-use super::model::{NewEvent, StoredEvent};
+use super::model::NewEvent;
 use super::{Signal, SqlStore, StoreError, StoreOptions};
 
 /// The NOTIFY channel of recorded events.
@@ -214,11 +214,11 @@ impl Conn for PgConnection {
         batch: Option<&str>,
         events: &[&NewEvent],
         now: &str,
-    ) -> Result<Vec<StoredEvent>, StoreError> {
+    ) -> Result<i64, StoreError> {
         let kinds: Vec<&str> = events.iter().map(|e| e.kind.as_str()).collect();
         let data: Vec<String> = events.iter().map(|e| e.data.to_string()).collect();
         let k_index: Vec<Option<i64>> = events.iter().map(|e| super::policy::k_done_index(e)).collect();
-        let last: i64 = sqlx::query_scalar(
+        sqlx::query_scalar(
             "WITH last AS (SELECT COALESCE(MAX(seq), 0)::int8 AS m FROM events WHERE job_id = $1), \
              ins AS (INSERT INTO events (job_id, seq, kind, data, created_at, batch, k_index) \
                SELECT $1, last.m + t.n, t.kind, t.data, $4, $5, t.k_index \
@@ -235,18 +235,7 @@ impl Conn for PgConnection {
         .bind(&k_index)
         .fetch_one(&mut *self)
         .await
-        .map_err(unavailable)?;
-        Ok(events
-            .iter()
-            .enumerate()
-            .map(|(i, e)| StoredEvent {
-                job_id: job_id.to_string(),
-                seq: last as u64 + 1 + i as u64,
-                kind: e.kind,
-                data: e.data.clone(),
-                created_at: now.to_string(),
-            })
-            .collect())
+        .map_err(unavailable)
     }
 
     async fn signal(&mut self, origin: &str, signal: &Signal) -> Result<(), StoreError> {

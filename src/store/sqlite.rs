@@ -22,7 +22,7 @@ use sqlx::{AssertSqlSafe, Column, Row as _, Sqlite, Transaction, TypeInfo, Value
 use tokio::sync::broadcast;
 
 use super::dialect::{Arg, Conn, Dialect, Durability, Row, Value, unavailable};
-use super::model::{NewEvent, StoredEvent};
+use super::model::NewEvent;
 use super::{Signal, SqlStore, StoreError, StoreOptions};
 
 struct Pools {
@@ -231,13 +231,12 @@ impl Conn for SqliteConnection {
         batch: Option<&str>,
         events: &[&NewEvent],
         now: &str,
-    ) -> Result<Vec<StoredEvent>, StoreError> {
+    ) -> Result<i64, StoreError> {
         let last: i64 = sqlx::query_scalar("SELECT COALESCE(MAX(seq), 0) FROM events WHERE job_id = $1")
             .bind(job_id)
             .fetch_one(&mut *self)
             .await
             .map_err(unavailable)?;
-        let mut out = Vec::with_capacity(events.len());
         for (i, e) in events.iter().enumerate() {
             let seq = last + 1 + i as i64;
             sqlx::query(
@@ -254,15 +253,8 @@ impl Conn for SqliteConnection {
             .execute(&mut *self)
             .await
             .map_err(unavailable)?;
-            out.push(StoredEvent {
-                job_id: job_id.to_string(),
-                seq: seq as u64,
-                kind: e.kind,
-                data: e.data.clone(),
-                created_at: now.to_string(),
-            });
         }
-        Ok(out)
+        Ok(last)
     }
 
     /// One process owns the file: its job service knows of everything as it happens, and polls,
