@@ -42,7 +42,8 @@ pub(super) struct JobPrep {
     prepared: Mutex<Option<Arc<Prepared>>>,
     /// Cancellation was requested (here or through another replica): the runs here stop.
     pub(super) cancel: Arc<AtomicBool>,
-    /// The job has ended (here or on another replica): its k values still running here stop.
+    /// The job has ended (here or on another replica), or its holder here is ending it at its wall-clock
+    /// limit: its k values still running here stop.
     pub(super) ended: Arc<AtomicBool>,
     /// Wakes the job's holder, if it is here: a k value ended, or cancellation was requested.
     pub(super) changed: Notify,
@@ -201,16 +202,9 @@ async fn run_unit_in_slot(inner: &Arc<Inner>, claimed: ClaimedUnit) {
     let outcome = match done_rx.await {
         Ok(Ok(Ok(opt))) => UnitOutcome::Done(to_json(&opt)),
         Ok(Ok(Err(DomainError::Cancelled))) => {
-            // Stopped (cancelled, shutting down, lease lost): the job's holder ends a cancelled job, and a
-            // k given back runs elsewhere.
-            if !held.is_lost() {
-                match inner.store.release_unit(&held.lease).await {
-                    Ok(_) => held.release(),
-                    Err(e) => {
-                        tracing::warn!(job = %rec.id, k_index, error = %e, "cannot give a k value back; its lease will expire")
-                    }
-                }
-            }
+            // Stopped (cancelled, its job ended, shutting down, lease lost): the job's holder ends a
+            // cancelled job, and a k given back runs elsewhere.
+            give_back(inner, &held).await;
             return;
         }
         Ok(Ok(Err(e))) => UnitOutcome::Failed(failure(&e)),
@@ -221,8 +215,26 @@ async fn run_unit_in_slot(inner: &Arc<Inner>, claimed: ClaimedUnit) {
         Err(_) => UnitOutcome::Failed(internal("the worker pool dropped a k value".into())),
     };
     end_unit(inner, &held, outcome).await;
+    if held.is_lost() {
+        // Its end was refused: the k is another replica's now, or its job has ended.
+        give_back(inner, &held).await;
+    }
     // The holder of the job, if it is here; one elsewhere hears of it from the store's signal.
     prep.changed.notify_one();
+}
+
+/// Give a k value whose run stopped back to the queue. The release is fenced by this lease (its replica
+/// and attempt), so it changes nothing once another replica holds the k; after the job's end (which
+/// refuses this lease's writes) it clears a lease that would otherwise show the k running here until it
+/// lapsed, although it no longer runs anywhere.
+async fn give_back(inner: &Arc<Inner>, held: &Held) {
+    match inner.store.release_unit(&held.lease).await {
+        Ok(_) => held.release(),
+        Err(e) => {
+            tracing::warn!(job = %held.lease.job_id, k_index = ?held.lease.unit, error = %e,
+                "cannot give a k value back; its lease will expire")
+        }
+    }
 }
 
 /// Record a k value's outcome, retrying while the store is down (the k stays leased meanwhile; if the
@@ -436,6 +448,9 @@ pub(super) async fn await_units(
             _ = tokio::time::sleep(FOLLOW_POLL) => true,
             _ = limit, if !timed_out.load(Ordering::Relaxed) => {
                 timed_out.store(true, Ordering::Relaxed);
+                // The job's k values running here stop now, as for a cancel: they hold this replica's
+                // slots, and the end below needs one. Those elsewhere stop once that end is recorded.
+                prep.ended.store(true, Ordering::Relaxed);
                 false
             }
             _ = inner.shutdown.cancelled() => return None,
