@@ -18,7 +18,7 @@ mod pg;
 mod process;
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
 use libtest_mimic::{Arguments, Trial};
 use mimic::run;
@@ -29,11 +29,12 @@ use crate::pg::PgDb;
 use crate::process::{ServerProcess, clean_log, solve_in_process};
 
 struct Replicas {
+    database_url: String,
     procs: Vec<Option<ServerProcess>>,
     logs: Vec<PathBuf>,
     /// The file whose existence ends the replicas' hold on the end of a k value (`--hold-k-end`).
     release: PathBuf,
-    _dir: tempfile::TempDir,
+    dir: tempfile::TempDir,
 }
 
 /// The k index whose end the replicas hold, where a test must act on a job in the middle of it: the last
@@ -42,38 +43,63 @@ struct Replicas {
 const HELD_K: usize = 10;
 
 impl Replicas {
+    /// No replica yet, on `db`: [`Replicas::add`] starts them one at a time.
+    fn none(db: &PgDb) -> Replicas {
+        let dir = tempfile::tempdir().unwrap();
+        Replicas {
+            database_url: db.url.clone(),
+            procs: Vec::new(),
+            logs: Vec::new(),
+            release: dir.path().join("release"),
+            dir,
+        }
+    }
+
     /// `n` replicas `r0`, `r1`, … started at once (so they also migrate the fresh database at once), one
     /// worker and one running job each; with `hold`, each holds the end of k index [`HELD_K`] of every
     /// job until [`Replicas::release`].
     async fn start(db: &PgDb, n: usize, lease_ttl: &str, hold: bool) -> Replicas {
-        let dir = tempfile::tempdir().unwrap();
-        let logs: Vec<PathBuf> = (0..n).map(|i| dir.path().join(format!("r{i}.log"))).collect();
-        let release = dir.path().join("release");
-        let held = format!("{HELD_K}:{}", release.display());
-        let starts = (0..n).map(|i| {
-            let (url, log) = (db.url.clone(), logs[i].clone());
-            let ttl = lease_ttl.to_string();
-            let held = held.clone();
+        let mut r = Replicas::none(db);
+        let held = r.hold(HELD_K);
+        let mut args = vec!["--workers", "1", "--max-running", "1", "--queue-capacity", "64"];
+        args.extend(["--lease-ttl", lease_ttl]);
+        if hold {
+            args.extend(["--hold-k-end", &held]);
+        }
+        r.launch(&vec![args; n]).await;
+        r
+    }
+
+    /// Start the next replica (`r0`, `r1`, … in order) with `args` besides its name and the database, and
+    /// wait until it is ready; returns its index.
+    async fn add(&mut self, args: &[&str]) -> usize {
+        self.launch(&[args.to_vec()]).await;
+        self.procs.len() - 1
+    }
+
+    /// Start one replica for each of `args`, at once, each named after its index.
+    async fn launch(&mut self, args: &[Vec<&str>]) {
+        let first = self.procs.len();
+        let logs: Vec<PathBuf> = (first..first + args.len())
+            .map(|i| self.dir.path().join(format!("r{i}.log")))
+            .collect();
+        let starts = args.iter().zip(&logs).enumerate().map(|(j, (args, log))| {
+            let name = format!("r{}", first + j);
+            let url = &self.database_url;
             async move {
-                let name = format!("r{i}");
-                let args = ["--workers", "1", "--max-running", "1", "--queue-capacity", "64"];
-                let mut args: Vec<&str> = args
-                    .into_iter()
-                    .chain(["--lease-ttl", &ttl, "--replica-id", &name])
-                    .collect();
-                if hold {
-                    args.extend(["--hold-k-end", &held]);
-                }
-                ServerProcess::start(&url, &args, &log).await
+                let args: Vec<&str> = args.iter().copied().chain(["--replica-id", &name]).collect();
+                ServerProcess::start(url, &args, log).await
             }
         });
-        let procs = futures::future::join_all(starts).await.into_iter().map(Some).collect();
-        Replicas {
-            procs,
-            logs,
-            release,
-            _dir: dir,
-        }
+        let started = futures::future::join_all(starts).await;
+        self.procs.extend(started.into_iter().map(Some));
+        self.logs.extend(logs);
+    }
+
+    /// The `--hold-k-end` value that holds the end of k index `k` of every job until
+    /// [`Replicas::release`].
+    fn hold(&self, k: usize) -> String {
+        format!("{k}:{}", self.release.display())
     }
 
     /// End the hold: the held k values end, and so can their jobs.
@@ -438,6 +464,216 @@ async fn a_study_survives_the_loss_of_a_replica() {
     assert!(ranking.iter().all(|c| c["job"].is_string()), "{ranking:?}");
 }
 
+/// Experiment 1 over two k values, each a moment's work: one for the job's holder, one for another
+/// replica.
+fn two_k_job(seed: u64) -> Value {
+    let mut v = small(seed);
+    v["k"] = json!([0.25, 0.75]);
+    v
+}
+
+/// How a job is ended while a k value of it runs on a replica other than its holder.
+#[derive(Clone, Copy, PartialEq)]
+enum JobEnd {
+    /// Cancelled through its holder.
+    Cancel,
+    /// Its holder's wall-clock limit (`--job-timeout`, [`JOB_TIMEOUT`]) passes.
+    Timeout,
+}
+
+impl std::fmt::Display for JobEnd {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            JobEnd::Cancel => "the job's cancel was requested",
+            JobEnd::Timeout => "the job's timeout was recorded",
+        })
+    }
+}
+
+/// The holder's wall-clock limit in the timeout trial: long enough for the second replica to start and
+/// begin the job's second k value (a second or two on a loaded machine; the trial says so if not), short
+/// enough not to make the trial wait long for it.
+const JOB_TIMEOUT: &str = "5s";
+
+/// How long a stopped k may take, from its job's end, to no longer be leased to the replica that ran it.
+/// Its runner is told by a signal at once (by its look at the job within 0.5 s if the signal is lost),
+/// and stops within milliseconds; the rest is margin for a loaded machine that schedules the replica late.
+const STOP_BOUND: Duration = Duration::from_secs(3);
+
+/// How long a trial waits for a stopped k to be no longer leased to its replica before it fails: far
+/// past [`STOP_BOUND`], so that a slow stop is reported with the time it took.
+const STOP_WAIT: Duration = Duration::from_secs(10);
+
+/// A job's row and that of one of its k values, as the database has them.
+struct UnitRow {
+    job_status: String,
+    cancel_requested: bool,
+    /// `None` before the holder opened the job's k values.
+    status: Option<String>,
+    lease_owner: Option<String>,
+}
+
+impl UnitRow {
+    async fn read(db: &mut sqlx::PgConnection, job: &str, k: i64) -> UnitRow {
+        let (job_status, cancel_requested, status, lease_owner) = sqlx::query_as(
+            "SELECT j.status, j.cancel_requested, u.status, u.lease_owner FROM jobs j \
+             LEFT JOIN job_units u ON u.job_id = j.id AND u.k_index = $2 WHERE j.id = $1",
+        )
+        .bind(job)
+        .bind(k)
+        .fetch_one(db)
+        .await
+        .unwrap();
+        UnitRow {
+            job_status,
+            cancel_requested,
+            status,
+            lease_owner,
+        }
+    }
+
+    /// Whether the k runs on replica `r{i}`: leased to it (its replica id is `r{i}-` and a suffix).
+    fn running_on(&self, i: usize) -> bool {
+        self.status.as_deref() == Some("running")
+            && self
+                .lease_owner
+                .as_deref()
+                .is_some_and(|o| o.starts_with(&format!("r{i}-")))
+    }
+
+    fn job_ended(&self) -> bool {
+        matches!(self.job_status.as_str(), "succeeded" | "failed" | "cancelled")
+    }
+}
+
+impl std::fmt::Debug for UnitRow {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "job {} (cancel requested: {}), k {:?} leased to {:?}",
+            self.job_status, self.cancel_requested, self.status, self.lease_owner
+        )
+    }
+}
+
+/// Read the rows of `job` and its k index `k` until `until` holds of them, for at most `within`; returns
+/// them. Failing, says what it waited for, the rows and the replicas' logs.
+async fn poll_unit(
+    r: &Replicas,
+    db: &mut sqlx::PgConnection,
+    (job, k): (&str, i64),
+    what: &str,
+    within: Duration,
+    until: impl Fn(&UnitRow) -> bool,
+) -> UnitRow {
+    let deadline = Instant::now() + within;
+    loop {
+        let row = UnitRow::read(db, job, k).await;
+        if until(&row) {
+            return row;
+        }
+        if Instant::now() > deadline {
+            let logs: Vec<String> = (0..r.logs.len()).map(|i| format!("r{i}:\n{}", r.log(i))).collect();
+            panic!("{what}: {row:?}\n{}", logs.join("\n"));
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
+/// Needs the optimiser. A job's k value running on a replica other than the job's holder stops once the
+/// job ends there (`end`): the replica is told (a signal, or its look at the job), and the k is no longer
+/// leased to it, although its end is held (`--hold-k-end`, never released) so that nothing else could
+/// have ended it. The holder `r0` has one worker, kept by its own k (0, held too), so that the other k
+/// can only run on `r1`, started once the k values are open.
+async fn a_k_on_another_replica_stops_when_its_job_ends(end: JobEnd) {
+    use sqlx::Connection;
+    let db = PgDb::create().await;
+    let mut conn = sqlx::PgConnection::connect(&db.url).await.unwrap();
+    let mut r = Replicas::none(&db);
+    // A lease far longer than the wait for the stop: no lapse of it could pass for one.
+    let common = ["--workers", "1", "--max-running", "1", "--lease-ttl", "30s"];
+    let (hold_0, hold_1) = (r.hold(0), r.hold(1));
+    let mut a_args = common.to_vec();
+    a_args.extend(["--hold-k-end", &hold_0]);
+    if end == JobEnd::Timeout {
+        a_args.extend(["--job-timeout", JOB_TIMEOUT]);
+    }
+    let a = r.add(&a_args).await;
+    let id = submit_ok(r.base(a), &two_k_job(3)).await;
+    poll_unit(&r, &mut conn, (&id, 0), "the holder runs k 0", GUARD, |u| {
+        u.running_on(a)
+    })
+    .await;
+    let open = UnitRow::read(&mut conn, &id, 1).await;
+    assert_eq!(
+        open.status.as_deref(),
+        Some("queued"),
+        "k 1 is left to other replicas: {open:?}"
+    );
+
+    let mut b_args = common.to_vec();
+    b_args.extend(["--hold-k-end", &hold_1]);
+    let b = r.add(&b_args).await;
+    let claimed = poll_unit(&r, &mut conn, (&id, 1), "r1 claims k 1", GUARD, |u| {
+        u.running_on(b) || u.job_ended()
+    })
+    .await;
+    // Its search under way, recorded: what the job's end reports of k 1.
+    let stream = events(r.base(a), &id, None).await;
+    read_sse_until(stream, |e| {
+        (e.event == "iteration" && e.data["k_index"] == 1 && e.data["f4"].is_f64())
+            || status_of(e).is_some_and(|s| s != "queued" && s != "running")
+    })
+    .await;
+    let running = UnitRow::read(&mut conn, &id, 1).await;
+    assert!(
+        running.running_on(b) && !running.job_ended(),
+        "the job ended before r1 ran k 1 ({JOB_TIMEOUT} too short for this machine?): {claimed:?}, then {running:?}"
+    );
+
+    // The end, and when it was recorded (the clock of this machine, which runs the replicas too).
+    let ended_at = match end {
+        JobEnd::Cancel => {
+            let at = SystemTime::now();
+            let resp = http()
+                .delete(format!("{}/v1/jobs/{id}", r.base(a)))
+                .send()
+                .await
+                .unwrap();
+            assert_eq!(resp.status(), 202, "a running job's cancel is accepted");
+            at
+        }
+        JobEnd::Timeout => {
+            let limit = humantime::parse_duration(JOB_TIMEOUT).unwrap();
+            let what = "the job ends at its wall-clock limit";
+            poll_unit(&r, &mut conn, (&id, 1), what, limit + STOP_WAIT, |u| u.job_ended()).await;
+            let (started, finished): (String, String) =
+                sqlx::query_as("SELECT started_at, finished_at FROM jobs WHERE id = $1")
+                    .bind(&id)
+                    .fetch_one(&mut conn)
+                    .await
+                    .unwrap();
+            let [started, finished] = [started, finished].map(|t| humantime::parse_rfc3339(&t).unwrap());
+            let ran = finished.duration_since(started).unwrap();
+            eprintln!("the job ended {ran:?} after it started, with a limit of {JOB_TIMEOUT}");
+            finished
+        }
+    };
+    let stopped = poll_unit(&r, &mut conn, (&id, 1), "r1 stops k 1", STOP_WAIT, |u| !u.running_on(b)).await;
+    let took = SystemTime::now().duration_since(ended_at).unwrap_or_default();
+    eprintln!("k 1 on r1 stopped at most {took:?} after {end}: {stopped:?}");
+    assert!(took < STOP_BOUND, "k 1 on r1 stopped {took:?} after {end}");
+
+    let done = wait_finished(r.base(b), &id).await;
+    match end {
+        JobEnd::Cancel => assert_eq!(done["status"], "cancelled", "{done}"),
+        JobEnd::Timeout => assert_eq!(done["error"]["code"], "timeout", "{done}"),
+    }
+    clean_log(r.base(b), &id, 2).await;
+    assert!(!r.log(b).contains("panicked"), "{}", r.log(b));
+    assert!(!r.log(a).contains("panicked"), "{}", r.log(a));
+}
+
 fn main() -> std::process::ExitCode {
     let args = Arguments::from_args();
     let ignored = pg::ignored();
@@ -457,6 +693,12 @@ fn main() -> std::process::ExitCode {
         }),
         Trial::test("a_study_survives_the_loss_of_a_replica", || {
             run(a_study_survives_the_loss_of_a_replica())
+        }),
+        Trial::test("a_k_on_another_replica_stops_when_its_job_is_cancelled", || {
+            run(a_k_on_another_replica_stops_when_its_job_ends(JobEnd::Cancel))
+        }),
+        Trial::test("a_k_on_another_replica_stops_when_its_job_times_out", || {
+            run(a_k_on_another_replica_stops_when_its_job_ends(JobEnd::Timeout))
         }),
     ];
     let trials = trials.into_iter().map(|t| t.with_ignored_flag(ignored)).collect();
