@@ -28,9 +28,10 @@ impl Held {
         self.lost.load(Ordering::Relaxed)
     }
 
-    /// The store refused a write: another replica has the job now. The run stops.
-    pub fn mark_lost(&self) {
-        mark_lost(&self.lease, &self.lost);
+    /// The store refused a write: another replica has the lease now, or the job has ended. The run
+    /// stops.
+    pub async fn refused(&self, inner: &Inner) {
+        refused(inner, &self.lease, &self.lost).await;
     }
 
     /// The run's end is recorded: stop renewing (a renewal now would find the lease gone).
@@ -45,11 +46,26 @@ impl Drop for Held {
     }
 }
 
-fn mark_lost(lease: &Lease, lost: &AtomicBool) {
-    if !lost.swap(true, Ordering::Relaxed) {
+/// The store refused a write or a renewal of `lease`: it was lost (it expired and was taken back), or,
+/// for a k value's lease, its job ended (its holder, here or on another replica, or the reaper ended it),
+/// which loses nothing and is not counted as a lost lease. A job's own lease is refused only once lost:
+/// a job that ends under its lease ends by its holder's write.
+async fn refused(inner: &Inner, lease: &Lease, lost: &AtomicBool) {
+    if lost.load(Ordering::Relaxed) {
+        return;
+    }
+    let job_ended = lease.unit.is_some()
+        && matches!(inner.store.run_state(&lease.job_id).await, Ok(Some(s)) if s.status.is_terminal());
+    if lost.swap(true, Ordering::Relaxed) {
+        return;
+    }
+    if job_ended {
+        tracing::info!(job = %lease.job_id, k_index = ?lease.unit, attempt = lease.attempt,
+            "the job of this k value ended; stopping its run here");
+    } else {
         ::metrics::counter!(m::LEASES_LOST).increment(1);
         tracing::warn!(job = %lease.job_id, k_index = ?lease.unit, attempt = lease.attempt,
-            "lost the lease of a running job or k value (it expired and was taken back, or the job ended); stopping this run");
+            "lost the lease of a running job or k value (it expired and was taken back); stopping this run");
     }
 }
 
@@ -84,7 +100,7 @@ pub(super) fn hold(inner: &Arc<Inner>, lease: Lease) -> Held {
                 Ok(true) => period = renew_period(ttl),
                 // Gone because the run just recorded its end: nothing was lost.
                 Ok(false) if stop.is_cancelled() => return,
-                Ok(false) => return mark_lost(&lease, &lost),
+                Ok(false) => return refused(&i, &lease, &lost).await,
                 Err(e) => {
                     // Try again sooner: the lease lapses only if the store stays away for the TTL.
                     ::metrics::counter!(m::STORE_ERRORS, "op" => "renew").increment(1);

@@ -418,7 +418,7 @@ async fn record(inner: &Arc<Inner>, held: &Held, pending: &mut Pending, progress
             }
             Ok(None) => {
                 *pending = Pending::default();
-                held.mark_lost();
+                held.refused(inner).await;
                 return;
             }
             Err(e) => {

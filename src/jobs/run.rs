@@ -154,7 +154,7 @@ async fn run_job_in_slot(inner: &Arc<Inner>, claimed: Claimed) {
                 ::metrics::histogram!(m::DURATION, "status" => status.as_str()).record(started.elapsed().as_secs_f64());
                 tracing::info!(job = %id, %status, seconds = started.elapsed().as_secs_f64(), "job finished");
             }
-            Ok(None) => held.mark_lost(),
+            Ok(None) => held.refused(inner).await,
             Err(e) => {
                 ::metrics::counter!(m::STORE_ERRORS, "op" => "finish").increment(1);
                 tracing::error!(job = %id, error = %e, retry_in = ?backoff, "cannot record the end of a job");

@@ -248,7 +248,7 @@ async fn end_unit(inner: &Arc<Inner>, held: &Held, outcome: UnitOutcome) {
                 held.release();
                 break;
             }
-            Ok(false) => held.mark_lost(),
+            Ok(false) => held.refused(inner).await,
             Err(e) => {
                 ::metrics::counter!(m::STORE_ERRORS, "op" => "finish_unit").increment(1);
                 tracing::warn!(job = %held.lease.job_id, error = %e, retry_in = ?backoff, "cannot record the end of a k value");
@@ -329,7 +329,7 @@ async fn interrupt_units(
     {
         Ok(Some(stored)) => stored.iter().for_each(|e| inner.hub.publish(e)),
         Ok(None) => {
-            held.mark_lost();
+            held.refused(inner).await;
             return;
         }
         Err(e) => {
@@ -346,7 +346,7 @@ async fn interrupt_units(
         let batch = uuid::Uuid::new_v4().simple().to_string();
         match inner.store.append_events(&held.lease, &batch, &[], &log.progress).await {
             Ok(Some(_)) => {}
-            Ok(None) => held.mark_lost(),
+            Ok(None) => held.refused(inner).await,
             Err(e) => tracing::warn!(job = %id, error = %e, "cannot record the progress of the interrupted job"),
         }
     }
@@ -418,7 +418,7 @@ pub(super) async fn await_units(
                 break;
             }
             Ok(None) => {
-                held.mark_lost();
+                held.refused(inner).await;
                 return None;
             }
             Err(e) => {
@@ -484,7 +484,7 @@ pub(super) async fn await_units(
             match inner.store.append_events(&held.lease, "", &[], &log.progress).await {
                 Ok(Some(_)) => written = Some(log.progress.clone()),
                 Ok(None) => {
-                    held.mark_lost();
+                    held.refused(inner).await;
                     return None;
                 }
                 Err(e) => tracing::warn!(job = %id, error = %e, "cannot record the progress of a job; will retry"),

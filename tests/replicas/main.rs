@@ -670,8 +670,12 @@ async fn a_k_on_another_replica_stops_when_its_job_ends(end: JobEnd) {
         JobEnd::Timeout => assert_eq!(done["error"]["code"], "timeout", "{done}"),
     }
     clean_log(r.base(b), &id, 2).await;
-    assert!(!r.log(b).contains("panicked"), "{}", r.log(b));
-    assert!(!r.log(a).contains("panicked"), "{}", r.log(a));
+    for i in [a, b] {
+        let log = r.log(i);
+        assert!(!log.contains("panicked"), "{log}");
+        // A k whose job ended lost nothing: neither replica reports a lost lease.
+        assert!(!log.contains("lost the lease"), "{log}");
+    }
 }
 
 fn main() -> std::process::ExitCode {
