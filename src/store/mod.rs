@@ -9,7 +9,7 @@
 
 pub mod dialect;
 pub mod model;
-mod policy;
+pub mod policy;
 pub mod postgres;
 mod rows;
 pub mod sqlite;
@@ -353,9 +353,9 @@ pub trait Store: Send + Sync + 'static {
     async fn requeue(&self, lease: &Lease, change: &StatusChange) -> Result<Option<StoredEvent>, StoreError>;
 
     /// Take back the running jobs whose lease has expired (their replica died, stalled or lost the
-    /// database): each is queued again, or ended as [`expired_lease`] says, with its `status` event.
+    /// database): each is queued again, or ended as [`policy::expired_lease`] says, with its `status` event.
     /// Likewise the k values: queued again, or, after `max_attempts` runs of one k, their job ends
-    /// `abandoned` ([`expired_unit`]); a k's requeueing has no event (the job's status is unchanged).
+    /// `abandoned` ([`policy::expired_unit`]); a k's requeueing has no event (the job's status is unchanged).
     async fn reap_expired(&self, max_attempts: u32) -> Result<Vec<StoredEvent>, StoreError>;
 
     /// Delete the events and k values of at most `limit` jobs that ended (succeeded, failed or
