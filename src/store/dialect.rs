@@ -206,3 +206,44 @@ pub trait Dialect: Send + Sync + 'static {
 pub(crate) fn unavailable(e: sqlx::Error) -> StoreError {
     StoreError::Unavailable(e.to_string())
 }
+
+/// The statement `sql` with `args` bound, for either driver.
+pub(crate) fn query<DB>(sql: &str, args: &[Arg<'_>]) -> sqlx::query::Query<'static, DB, DB::Arguments>
+where
+    DB: Database,
+    for<'a> &'a str: sqlx::Encode<'a, DB> + sqlx::Type<DB>,
+    for<'a> Option<&'a str>: sqlx::Encode<'a, DB> + sqlx::Type<DB>,
+    for<'a> i64: sqlx::Encode<'a, DB> + sqlx::Type<DB>,
+    for<'a> Option<i64>: sqlx::Encode<'a, DB> + sqlx::Type<DB>,
+{
+    args.iter()
+        .fold(sqlx::query(sqlx::AssertSqlSafe(sql)), |q, a| match *a {
+            Arg::Text(s) => q.bind(s),
+            Arg::OptText(s) => q.bind(s),
+            Arg::Int(n) => q.bind(n),
+            Arg::OptInt(n) => q.bind(n),
+        })
+}
+
+/// A driver's row as the policy reads it: `value` reads the column of an index whose value is not null.
+pub(crate) fn row<R: sqlx::Row>(
+    r: &R,
+    value: impl Fn(&R, usize, &str) -> Result<Value, StoreError>,
+) -> Result<Row, StoreError>
+where
+    usize: sqlx::ColumnIndex<R>,
+{
+    use sqlx::{Column, ValueRef};
+    let mut out = Row::default();
+    for (i, column) in r.columns().iter().enumerate() {
+        let null = r.try_get_raw(i).map_err(unavailable)?.is_null();
+        let v = if null { Value::Null } else { value(r, i, column.name())? };
+        out.push(column.name(), v);
+    }
+    Ok(out)
+}
+
+/// A column of a type the store never writes.
+pub(crate) fn unexpected(column: &str, type_name: &str) -> StoreError {
+    StoreError::Corrupt(format!("column `{column}`: a value of type {type_name}"))
+}

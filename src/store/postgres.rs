@@ -24,11 +24,11 @@ use std::str::FromStr;
 use std::time::Duration;
 
 use sqlx::pool::PoolConnection;
-use sqlx::postgres::{PgArguments, PgConnectOptions, PgConnection, PgListener, PgPool, PgPoolOptions, PgRow};
-use sqlx::{AssertSqlSafe, Column, Postgres, Row as _, Transaction, TypeInfo, ValueRef};
+use sqlx::postgres::{PgConnectOptions, PgConnection, PgListener, PgPool, PgPoolOptions, PgRow};
+use sqlx::{Column, Postgres, Row as _, Transaction, TypeInfo};
 use tokio::sync::broadcast;
 
-use super::dialect::{Arg, Conn, Dialect, Durability, Row, Value, args, unavailable};
+use super::dialect::{Arg, Conn, Dialect, Durability, Row, Value, args, query, row, unavailable, unexpected};
 use super::model::NewEvent;
 use super::{Signal, SqlStore, StoreError, StoreOptions};
 
@@ -149,42 +149,17 @@ fn parse_signal(channel: &str, payload: &str, own: &str) -> Option<Signal> {
     }
 }
 
-/// The statement `sql` with `args` bound.
-fn query(sql: &str, args: &[Arg<'_>]) -> sqlx::query::Query<'static, Postgres, PgArguments> {
-    args.iter().fold(sqlx::query(AssertSqlSafe(sql)), |q, a| match *a {
-        Arg::Text(s) => q.bind(s),
-        Arg::OptText(s) => q.bind(s),
-        Arg::Int(n) => q.bind(n),
-        Arg::OptInt(n) => q.bind(n),
+/// A value of a row, not null, by its column's type.
+fn value(r: &PgRow, i: usize, column: &str) -> Result<Value, StoreError> {
+    let get = unavailable;
+    Ok(match r.columns()[i].type_info().name() {
+        "INT8" => Value::Int(r.try_get::<i64, _>(i).map_err(get)?),
+        "INT4" => Value::Int(r.try_get::<i32, _>(i).map_err(get)?.into()),
+        "INT2" => Value::Int(r.try_get::<i16, _>(i).map_err(get)?.into()),
+        "BOOL" => Value::Int(r.try_get::<bool, _>(i).map_err(get)?.into()),
+        "TEXT" | "VARCHAR" => Value::Text(r.try_get(i).map_err(get)?),
+        other => return Err(unexpected(column, other)),
     })
-}
-
-/// A row as the policy reads it.
-fn row(r: &PgRow) -> Result<Row, StoreError> {
-    let mut out = Row::default();
-    for (i, column) in r.columns().iter().enumerate() {
-        let raw = r.try_get_raw(i).map_err(unavailable)?;
-        let value = if raw.is_null() {
-            Value::Null
-        } else {
-            let get = |e: sqlx::Error| unavailable(e);
-            match column.type_info().name() {
-                "INT8" => Value::Int(r.try_get::<i64, _>(i).map_err(get)?),
-                "INT4" => Value::Int(r.try_get::<i32, _>(i).map_err(get)?.into()),
-                "INT2" => Value::Int(r.try_get::<i16, _>(i).map_err(get)?.into()),
-                "BOOL" => Value::Int(r.try_get::<bool, _>(i).map_err(get)?.into()),
-                "TEXT" | "VARCHAR" => Value::Text(r.try_get(i).map_err(get)?),
-                other => {
-                    return Err(StoreError::Corrupt(format!(
-                        "column `{}`: a value of type {other}",
-                        column.name()
-                    )));
-                }
-            }
-        };
-        out.push(column.name(), value);
-    }
-    Ok(out)
 }
 
 impl Conn for PgConnection {
@@ -202,7 +177,7 @@ impl Conn for PgConnection {
             .await
             .map_err(unavailable)?
             .iter()
-            .map(row)
+            .map(|r| row(r, value))
             .collect()
     }
 

@@ -15,13 +15,13 @@ use std::time::Duration;
 
 use sqlx::pool::PoolConnection;
 use sqlx::sqlite::{
-    SqliteArguments, SqliteConnectOptions, SqliteConnection, SqliteJournalMode, SqlitePool, SqlitePoolOptions,
-    SqliteRow, SqliteSynchronous,
+    SqliteConnectOptions, SqliteConnection, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteRow,
+    SqliteSynchronous,
 };
-use sqlx::{AssertSqlSafe, Column, Row as _, Sqlite, Transaction, TypeInfo, ValueRef};
+use sqlx::{Row as _, Sqlite, Transaction, TypeInfo, ValueRef};
 use tokio::sync::broadcast;
 
-use super::dialect::{Arg, Conn, Dialect, Durability, Row, Value, unavailable};
+use super::dialect::{Arg, Conn, Dialect, Durability, Row, Value, query, row, unavailable, unexpected};
 use super::model::NewEvent;
 use super::{Signal, SqlStore, StoreError, StoreOptions};
 
@@ -172,38 +172,14 @@ impl SqliteDb {
     }
 }
 
-/// The statement `sql` with `args` bound.
-fn query(sql: &str, args: &[Arg<'_>]) -> sqlx::query::Query<'static, Sqlite, SqliteArguments> {
-    args.iter().fold(sqlx::query(AssertSqlSafe(sql)), |q, a| match *a {
-        Arg::Text(s) => q.bind(s),
-        Arg::OptText(s) => q.bind(s),
-        Arg::Int(n) => q.bind(n),
-        Arg::OptInt(n) => q.bind(n),
-    })
-}
-
-/// A row as the policy reads it. SQLite types each value, not each column.
-fn row(r: &SqliteRow) -> Result<Row, StoreError> {
-    let mut out = Row::default();
-    for (i, column) in r.columns().iter().enumerate() {
-        let raw = r.try_get_raw(i).map_err(unavailable)?;
-        let value = if raw.is_null() {
-            Value::Null
-        } else {
-            match raw.type_info().name() {
-                "INTEGER" | "BOOLEAN" => Value::Int(r.try_get(i).map_err(unavailable)?),
-                "TEXT" => Value::Text(r.try_get(i).map_err(unavailable)?),
-                other => {
-                    return Err(StoreError::Corrupt(format!(
-                        "column `{}`: a value of type {other}",
-                        column.name()
-                    )));
-                }
-            }
-        };
-        out.push(column.name(), value);
+/// A value of a row, not null. SQLite types each value, not each column.
+fn value(r: &SqliteRow, i: usize, column: &str) -> Result<Value, StoreError> {
+    let raw = r.try_get_raw(i).map_err(unavailable)?;
+    match raw.type_info().name() {
+        "INTEGER" | "BOOLEAN" => Ok(Value::Int(r.try_get(i).map_err(unavailable)?)),
+        "TEXT" => Ok(Value::Text(r.try_get(i).map_err(unavailable)?)),
+        other => Err(unexpected(column, other)),
     }
-    Ok(out)
 }
 
 impl Conn for SqliteConnection {
@@ -221,7 +197,7 @@ impl Conn for SqliteConnection {
             .await
             .map_err(unavailable)?
             .iter()
-            .map(row)
+            .map(|r| row(r, value))
             .collect()
     }
 
