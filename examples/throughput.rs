@@ -12,7 +12,11 @@
 //!
 //! The trivial job is experiment 1 with one k, N = 10 samples and `max_evaluations` 50. Then, with
 //! `--big`, one big job across replicas: experiment 3 with 41 k values and N = 300, on one replica and on
-//! two (each `--workers 1`), from submission to the job's end, and the speed-up.
+//! two (each `--workers 1`), from submission to the job's end, and the speed-up. With `--experiment3 R`,
+//! experiment 3 (`examples/experiment3.json`) `R` times through one SQLite server (default flags), from
+//! the start of `POST /v1/jobs` to its `succeeded` event, each run beside one of `taskplace solve` of the
+//! same file (process start included), alternately, so that both see the same machine; the medians and
+//! their ratio.
 //!
 //! ```sh
 //! cargo build --release --locked --bin taskplace --example throughput
@@ -52,6 +56,9 @@ struct Args {
     /// Also time one big job (experiment 3, 41 k values, N = 300) on one and on two replicas.
     #[arg(long)]
     big: bool,
+    /// Only compare experiment 3 through the service with `taskplace solve`, this many runs of each.
+    #[arg(long)]
+    experiment3: Option<usize>,
     /// Only these configurations (`sqlite`, `postgres`, `postgres3`), comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = ["sqlite".to_string(), "postgres".into(), "postgres3".into()])]
     only: Vec<String>,
@@ -223,10 +230,81 @@ async fn big(servers: &[ServerProcess]) -> Result<Duration> {
     Ok(t0.elapsed())
 }
 
+/// Experiment 3 through one SQLite server beside `taskplace solve` of the same file, `runs` times each,
+/// alternately.
+async fn experiment3(bin: &Path, runs: usize) -> Result<()> {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/experiment3.json");
+    let job: Value = serde_json::from_str(&std::fs::read_to_string(&file)?)?;
+    let server = ServerProcess::start(bin, &[]).await?;
+    let http = reqwest::Client::new();
+    let service = || async {
+        let t0 = Instant::now();
+        let id = submit(&http, &server.base, &job).await?;
+        let status = await_end(&http, &server.base, &id).await?;
+        ensure!(status == "succeeded", "experiment 3 ended {status}");
+        Ok::<_, anyhow::Error>(t0.elapsed())
+    };
+    // Nothing else runs on this client meanwhile: waiting for the child blocks no one.
+    let cli = || {
+        let t0 = Instant::now();
+        let out = std::process::Command::new(bin)
+            .arg("solve")
+            .arg(&file)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .status()?;
+        ensure!(out.success(), "taskplace solve exited {out}");
+        Ok::<_, anyhow::Error>(t0.elapsed())
+    };
+    // The first of each warms the page cache, the server's connections and its first-use paths.
+    service().await?;
+    cli()?;
+    let (mut on_service, mut on_cli) = (Vec::with_capacity(runs), Vec::with_capacity(runs));
+    let (mut service_cpu, mut cli_cpu) = (0.0, 0.0);
+    for _ in 0..runs {
+        let before = children_cpu_seconds()?;
+        on_cli.push(cli()?);
+        cli_cpu += children_cpu_seconds()? - before;
+        let before = server.cpu_seconds()?;
+        on_service.push(service().await?);
+        service_cpu += server.cpu_seconds()? - before;
+    }
+    on_service.sort();
+    on_cli.sort();
+    let median = |v: &[Duration]| percentile(v, 50.0);
+    let show = |v: &[Duration]| format!("{} .. {}, median {}", ms(v[0]), ms(v[v.len() - 1]), ms(median(v)));
+    println!(
+        "experiment 3 ({runs} runs each): service {}; taskplace solve {}; service / solve {:.3}",
+        show(&on_service),
+        show(&on_cli),
+        median(&on_service).as_secs_f64() / median(&on_cli).as_secs_f64()
+    );
+    println!(
+        "CPU per run: the server {:.0} ms, taskplace solve {:.0} ms",
+        service_cpu * 1e3 / runs as f64,
+        cli_cpu * 1e3 / runs as f64
+    );
+    Ok(())
+}
+
+/// The CPU time of this process's children that have ended and been waited for, user and system
+/// (cutime + cstime of /proc/self/stat, in ticks of 1/100 s).
+fn children_cpu_seconds() -> Result<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat")?;
+    let rest = stat.rsplit_once(')').context("/proc/self/stat has a command name")?.1;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |i: usize| -> Result<f64> { Ok(fields.get(i).context("a field of /proc/self/stat")?.parse::<f64>()?) };
+    Ok((ticks(13)? + ticks(14)?) / 100.0)
+}
+
 #[tokio::main]
 async fn main() -> Result<()> {
     let args = Args::parse();
     let bin = server_bin(args.bin.clone())?;
+    if let Some(runs) = args.experiment3 {
+        ensure!(runs > 0, "--experiment3 needs at least one run");
+        return experiment3(&bin, runs).await;
+    }
     println!(
         "trivial job: experiment 1, one k, N = 10, max_evaluations 50; {} cores",
         std::thread::available_parallelism().map_or(0, |n| n.get())

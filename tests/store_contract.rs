@@ -20,7 +20,7 @@ use taskplace::store::model::{
 };
 use taskplace::store::{
     CancelOutcome, Inserted, JobFilter, Lease, NewJob, NewStudy, Opened, QueueCaps, RunState, Signal, Store,
-    StoreError, StudyInserted, UnitOutcome,
+    StoreError, StudyInserted, UnitEnd, UnitOutcome,
 };
 
 /// A bound on any single wait, so that a bug fails instead of hanging.
@@ -113,6 +113,7 @@ contract!(
     the_reference_is_stored_with_the_first_opening,
     a_k_is_recorded_done_once,
     a_job_cancelled_while_queued_again_keeps_its_ended_k_values,
+    a_k_values_end_claims_the_jobs_next_k_for_the_same_replica,
 );
 
 fn new_job(id: &str, owner: &str, key: Option<&str>) -> NewJob {
@@ -715,7 +716,13 @@ async fn a_job_cancelled_while_queued_again_keeps_its_ended_k_values(b: &Backend
             .await
             .unwrap()
             .unwrap();
-        assert!(other.finish_unit(&k, &UnitOutcome::Done(json!({}))).await.unwrap());
+        assert!(
+            other
+                .finish_unit(&k, &UnitOutcome::Done(json!({})), None)
+                .await
+                .unwrap()
+                .is_recorded()
+        );
     }
     tokio::time::sleep(short * 4).await;
     let reaped = other.reap_expired(3).await.unwrap();
@@ -742,6 +749,69 @@ async fn a_job_cancelled_while_queued_again_keeps_its_ended_k_values(b: &Backend
     assert_eq!(ev.data["reason"], "cancelled before it started");
 }
 
+/// The end of a k value may claim the job's next queued k for the same replica, in k order and with its
+/// own attempt, as `claim_unit` would; none once the job's cancellation is requested or it has ended, and
+/// never one another replica holds. `units_ended` counts the k values that ended.
+async fn a_k_values_end_claims_the_jobs_next_k_for_the_same_replica(b: &Backend) {
+    let s = &*b.store;
+    let other = b.open().await;
+    insert(s, "chain").await;
+    let job = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
+    let opened = s.open_units(&job, 5, 1, TTL, &reference(0)).await.unwrap().unwrap();
+    let k0 = opened.claimed[0].clone();
+    assert_eq!(s.units_ended("chain").await.unwrap(), 0);
+    let k1 = claim_k(&*other, "r1", TTL, 1).await.unwrap();
+    assert_eq!(k1.unit, Some(1));
+    let done = UnitOutcome::Done(json!({}));
+    let UnitEnd::Recorded { next: Some(k2) } = s.finish_unit(&k0, &done, Some(TTL)).await.unwrap() else {
+        panic!("the end of k 0 claims the next queued k");
+    };
+    assert_eq!((k2.unit, k2.attempt, k2.replica.as_str()), (Some(2), 1, "r0"));
+    assert_eq!(other.units_ended("chain").await.unwrap(), 1);
+    // The k claimed is held: its events are recorded under its lease, another replica does not get it.
+    assert!(
+        s.append_events(&k2, "k2", &[iteration(0)], &progress(0))
+            .await
+            .unwrap()
+            .is_some()
+    );
+    let k3 = claim_k(&*other, "r1", TTL, 5).await.unwrap();
+    assert_eq!(k3.unit, Some(3));
+    // A k given back is the next again, with its next attempt.
+    assert!(other.release_unit(&k1).await.unwrap());
+    let UnitEnd::Recorded { next: Some(k1b) } = s.finish_unit(&k2, &done, Some(TTL)).await.unwrap() else {
+        panic!("the end of k 2 claims k 1, given back");
+    };
+    assert_eq!((k1b.unit, k1b.attempt), (Some(1), 2));
+    // Without asking, nothing is claimed.
+    assert_eq!(
+        other.finish_unit(&k3, &done, None).await.unwrap(),
+        UnitEnd::Recorded { next: None }
+    );
+    assert_eq!(s.units_ended("chain").await.unwrap(), 3);
+    // Once cancellation is requested, an end claims nothing.
+    assert!(matches!(s.cancel("chain").await.unwrap(), CancelOutcome::Requested(_)));
+    assert_eq!(
+        s.finish_unit(&k1b, &done, Some(TTL)).await.unwrap(),
+        UnitEnd::Recorded { next: None }
+    );
+    assert_eq!(s.unit_outcomes("chain").await.unwrap().iter().flatten().count(), 4);
+    // An end refused (recorded already) claims nothing either.
+    assert_eq!(s.finish_unit(&k1b, &done, Some(TTL)).await.unwrap(), UnitEnd::Refused);
+    assert_eq!(s.units_ended("chain").await.unwrap(), 4);
+    assert_eq!(s.units_ended("nope").await.unwrap(), 0);
+    // Nor once the job has ended.
+    insert(s, "ended").await;
+    let job = s.claim_next("r0", TTL).await.unwrap().unwrap().lease;
+    let opened = s.open_units(&job, 2, 1, TTL, &reference(0)).await.unwrap().unwrap();
+    assert!(s.finish(&job, &Outcome::Cancelled).await.unwrap().is_some());
+    assert_eq!(
+        s.finish_unit(&opened.claimed[0], &done, Some(TTL)).await.unwrap(),
+        UnitEnd::Refused
+    );
+    assert!(claim_k(s, "r0", TTL, 5).await.is_none());
+}
+
 async fn claim_k(store: &dyn Store, replica: &str, ttl: Duration, per_job: u32) -> Option<Lease> {
     store.claim_unit(replica, ttl, per_job).await.unwrap().map(|c| c.lease)
 }
@@ -759,9 +829,10 @@ async fn pruning_deletes_the_events_and_k_values_of_jobs_ended_before_a_time(b: 
             .unwrap()
             .unwrap();
         assert!(
-            s.finish_unit(k, &UnitOutcome::Done(json!({"k": k.unit})))
+            s.finish_unit(k, &UnitOutcome::Done(json!({"k": k.unit})), None)
                 .await
                 .unwrap()
+                .is_recorded()
         );
     }
     let result = json!({"best": {"f4": 0.25}});
@@ -836,9 +907,10 @@ async fn the_holder_claims_its_share_as_it_opens_the_k_values(b: &Backend) {
     let k2 = claim_k(&*b.open().await, "r1", TTL, 5).await.unwrap();
     assert_eq!(k2.unit, Some(2));
     assert!(
-        s.finish_unit(&opened.claimed[0], &UnitOutcome::Done(json!({})))
+        s.finish_unit(&opened.claimed[0], &UnitOutcome::Done(json!({})), None)
             .await
             .unwrap()
+            .is_recorded()
     );
     assert!(s.release_unit(&opened.claimed[1]).await.unwrap());
     // A second opening (a later holder) claims what is queued, k 1 (given back) and 3, never k 0 (done)
@@ -904,7 +976,7 @@ async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
     );
     assert!(!s.renew(&stale, TTL).await.unwrap());
     let done = UnitOutcome::Done(json!({"k_index": 0, "f4": 0.1 + 0.2, "tiny": 1e-300}));
-    assert!(!s.finish_unit(&stale, &done).await.unwrap());
+    assert!(!s.finish_unit(&stale, &done, None).await.unwrap().is_recorded());
     // A k's lease cannot end, requeue or open its job.
     assert!(s.finish(&k0, &Outcome::Cancelled).await.unwrap().is_none());
     assert!(
@@ -915,8 +987,11 @@ async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
     );
     assert_eq!(s.open_units(&k0, 3, 0, TTL, &reference(0)).await.unwrap(), None);
 
-    assert!(s.finish_unit(&k0, &done).await.unwrap());
-    assert!(!s.finish_unit(&k0, &done).await.unwrap(), "ended once");
+    assert!(s.finish_unit(&k0, &done, None).await.unwrap().is_recorded());
+    assert!(
+        !s.finish_unit(&k0, &done, None).await.unwrap().is_recorded(),
+        "ended once"
+    );
     assert!(
         s.append_events(&k0, "k0b", &[iteration(1)], &progress(0))
             .await
@@ -936,12 +1011,12 @@ async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
             .is_none()
     );
     let failed = UnitOutcome::Failed(JobFailure::new("infeasible", "no feasible placement at k index 1"));
-    assert!(s.finish_unit(&k1b, &failed).await.unwrap());
+    assert!(s.finish_unit(&k1b, &failed, None).await.unwrap().is_recorded());
     assert_eq!(
         other.unit_outcomes("u").await.unwrap(),
         [Some(done.clone()), Some(failed.clone()), None]
     );
-    assert!(other.finish_unit(&k2, &done).await.unwrap());
+    assert!(other.finish_unit(&k2, &done, None).await.unwrap().is_recorded());
     assert_eq!(
         s.unit_outcomes("u").await.unwrap(),
         [Some(done.clone()), Some(failed), Some(done)]
@@ -961,7 +1036,12 @@ async fn k_values_are_claimed_leased_and_ended_like_jobs(b: &Backend) {
             .unwrap()
             .is_none()
     );
-    assert!(!s.finish_unit(&w0, &UnitOutcome::Done(json!({}))).await.unwrap());
+    assert!(
+        !s.finish_unit(&w0, &UnitOutcome::Done(json!({})), None)
+            .await
+            .unwrap()
+            .is_recorded()
+    );
     assert!(claim_k(s, "r1", TTL, 5).await.is_none());
     let evs = all_events(s, "w").await;
     assert_gap_free(&evs);
@@ -1103,7 +1183,13 @@ async fn postgres_signals_other_replicas() {
     );
     assert_eq!(next().await, Signal::UnitsQueued);
     let k = claim_k(&*b.store, "r", TTL, 4).await.unwrap();
-    b.store.finish_unit(&k, &UnitOutcome::Done(json!({}))).await.unwrap();
+    assert!(
+        b.store
+            .finish_unit(&k, &UnitOutcome::Done(json!({})), None)
+            .await
+            .unwrap()
+            .is_recorded()
+    );
     assert_eq!(next().await, Signal::UnitEnded { job_id: "n".into() });
     b.store.cancel("n").await.unwrap();
     assert_eq!(next().await, Signal::CancelRequested { job_id: "n".into() });

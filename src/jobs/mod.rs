@@ -84,7 +84,8 @@ pub struct JobsConfig {
     pub retention: Option<Duration>,
     /// For tests only (no flag sets it; `None` in the service): one k value, once computed, holds back
     /// its end until the test releases it or its job stops (cancelled, timed out, ended elsewhere), so
-    /// that a test sees that k running for as long as it needs, whatever the machine's speed.
+    /// that a test sees that k running for as long as it needs, whatever the machine's speed. A k whose
+    /// job stopped while it was held does not report its end, as a k stopped in its search does not.
     pub hold_k_end: Option<KHold>,
 }
 

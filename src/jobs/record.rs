@@ -257,6 +257,11 @@ impl Observer for JobObserver {
             while !self.cancelled() && !release.load(Ordering::Relaxed) {
                 std::thread::sleep(Duration::from_millis(10));
             }
+            if !release.load(Ordering::Relaxed) {
+                // Stopped while held: the k was still running when its job stopped, and a k stopped in
+                // its search reports no end of its own (whatever the race with its job's end).
+                return;
+            }
         }
         // Called on a rayon thread, never inside the runtime: blocking here is back-pressure from the
         // recorder, bounded by the channel.

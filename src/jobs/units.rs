@@ -31,7 +31,7 @@ use crate::domain::error::from_json_value;
 use crate::domain::solve::{self, KOutcome, NoObserver, Observer, Prepared, Progress, ReferenceResult, Termination};
 use crate::domain::spec::JobSpec;
 use crate::store::model::{EventKind, JobProgress, JobRecord, NewEvent, Outcome};
-use crate::store::{ClaimedUnit, UnitOutcome};
+use crate::store::{ClaimedUnit, Lease, UnitEnd, UnitOutcome};
 
 /// What this replica keeps of a job while it holds the job or runs one of its k values: the reference,
 /// computed once for all of them, and the flags and wake-up they share.
@@ -141,37 +141,54 @@ impl Observer for Quiet<'_> {
 }
 
 /// Run one claimed k value: compute it with this replica's fair share of the workers, record its events
-/// under its lease, then its outcome.
+/// under its lease, then its outcome; that end claims the job's next queued k for this replica
+/// ([`Store::finish_unit`](crate::store::Store::finish_unit)), which runs in the same slot with what
+/// this replica has prepared of the job, and so on until none is left. A replica that holds a k of a job
+/// thus goes on with that job: no claim of its own per k, no new reading of the job.
 pub(super) async fn run_unit(inner: Arc<Inner>, claimed: ClaimedUnit, slot: OwnedSemaphorePermit) {
-    run_unit_in_slot(&inner, claimed).await;
+    run_units_in_slot(&inner, claimed).await;
     // The slot is free before the dispatcher is told, so that it finds it free.
     drop(slot);
     inner.wake.units();
 }
 
-async fn run_unit_in_slot(inner: &Arc<Inner>, claimed: ClaimedUnit) {
+async fn run_units_in_slot(inner: &Arc<Inner>, claimed: ClaimedUnit) {
     let rec = claimed.job;
-    let k_index = claimed.lease.unit.expect("a k value's lease") as usize;
-    let held = Arc::new(lease::hold(inner, claimed.lease));
     let spec = match from_json_value::<JobSpec>(rec.spec.clone()) {
         Ok(spec) => spec,
         Err(e) => {
+            let held = lease::hold(inner, claimed.lease);
             let failure = failure(&DomainError::Spec(e));
-            return end_unit(inner, &held, UnitOutcome::Failed(failure)).await;
+            end_unit(inner, &held, UnitOutcome::Failed(failure), false).await;
+            return;
         }
     };
     let stored = match StoredReference::of(&rec) {
         Ok(r) => r.map(|r| r.reference),
-        Err(e) => return end_unit(inner, &held, UnitOutcome::Failed(internal(e))).await,
+        Err(e) => {
+            let held = lease::hold(inner, claimed.lease);
+            end_unit(inner, &held, UnitOutcome::Failed(internal(e)), false).await;
+            return;
+        }
     };
     let prep = inner.preps.get(&rec.id, spec, stored);
     if rec.cancel_requested {
         prep.cancel.store(true, Ordering::Relaxed);
     }
+    let mut lease = claimed.lease;
+    while let Some(next) = run_k(inner, &prep, Arc::new(lease::hold(inner, lease))).await {
+        lease = next;
+    }
+}
+
+/// Run the k value `held` leases, and record how it ended; the job's next k, if that end claimed one.
+async fn run_k(inner: &Arc<Inner>, prep: &Arc<JobPrep>, held: Arc<Held>) -> Option<Lease> {
+    let id = held.lease.job_id.clone();
+    let k_index = held.lease.unit.expect("a k value's lease") as usize;
     let mut tracker = ProgressTracker::default();
     if held.lease.attempt > 1 {
         // An earlier run of this k recorded some of its events: do not record them twice.
-        replay_log(inner, &rec.id, &mut tracker).await;
+        replay_log(inner, &id, &mut tracker).await;
     }
     let (tx, mut rx) = mpsc::channel::<Progress>(1024);
     let (done_tx, done_rx) = oneshot::channel();
@@ -191,7 +208,7 @@ async fn run_unit_in_slot(inner: &Arc<Inner>, claimed: ClaimedUnit) {
     );
     let p = prep.clone();
     inner.scheduler.run(
-        &rec.id,
+        &id,
         Arc::new(observer),
         move |obs| p.prepared(&Quiet(obs))?.run_k(k_index, obs),
         move |r| {
@@ -199,14 +216,14 @@ async fn run_unit_in_slot(inner: &Arc<Inner>, claimed: ClaimedUnit) {
         },
     );
     // The job's wall-clock limit is its holder's to enforce.
-    record_run(inner, &held, &mut tracker, &mut rx, &prep, &prep.ended, None).await;
+    record_run(inner, &held, &mut tracker, &mut rx, prep, &prep.ended, None).await;
     let outcome = match done_rx.await {
         Ok(Ok(Ok(opt))) => UnitOutcome::Done(to_json(&opt)),
         Ok(Ok(Err(DomainError::Cancelled))) => {
             // Stopped (cancelled, its job ended, shutting down, lease lost): the job's holder ends a
             // cancelled job, and a k given back runs elsewhere.
             give_back(inner, &held).await;
-            return;
+            return None;
         }
         Ok(Ok(Err(e))) => UnitOutcome::Failed(failure(&e)),
         Ok(Err(p)) => UnitOutcome::Failed(internal(format!(
@@ -215,13 +232,16 @@ async fn run_unit_in_slot(inner: &Arc<Inner>, claimed: ClaimedUnit) {
         ))),
         Err(_) => UnitOutcome::Failed(internal("the worker pool dropped a k value".into())),
     };
-    end_unit(inner, &held, outcome).await;
+    // A job stopping here (cancelled, or at its limit) needs no more of its k values run.
+    let go_on = !prep.cancel.load(Ordering::Relaxed) && !prep.ended.load(Ordering::Relaxed);
+    let next = end_unit(inner, &held, outcome, go_on).await;
     if held.is_lost() {
         // Its end was refused: the k is another replica's now, or its job has ended.
         give_back(inner, &held).await;
     }
     // The holder of the job, if it is here; one elsewhere hears of it from the store's signal.
     prep.changed.notify_one();
+    next
 }
 
 /// Give a k value whose run stopped back to the queue. The release is fenced by this lease (its replica
@@ -239,27 +259,30 @@ async fn give_back(inner: &Arc<Inner>, held: &Held) {
 }
 
 /// Record a k value's outcome, retrying while the store is down (the k stays leased meanwhile; if the
-/// lease lapses, the k runs again elsewhere and, being deterministic, ends the same).
-async fn end_unit(inner: &Arc<Inner>, held: &Held, outcome: UnitOutcome) {
+/// lease lapses, the k runs again elsewhere and, being deterministic, ends the same). With `go_on`, the
+/// job's next k, claimed for this replica with the end unless the replica is shutting down.
+async fn end_unit(inner: &Arc<Inner>, held: &Held, outcome: UnitOutcome, go_on: bool) -> Option<Lease> {
     let mut backoff = Duration::from_millis(200);
     while !held.is_lost() {
-        match inner.store.finish_unit(&held.lease, &outcome).await {
-            Ok(true) => {
+        let next = (go_on && !inner.shutdown.is_cancelled()).then_some(inner.config.lease_ttl);
+        match inner.store.finish_unit(&held.lease, &outcome, next).await {
+            Ok(UnitEnd::Recorded { next }) => {
                 held.release();
-                break;
+                return next;
             }
-            Ok(false) => held.refused(inner).await,
+            Ok(UnitEnd::Refused) => held.refused(inner).await,
             Err(e) => {
                 ::metrics::counter!(m::STORE_ERRORS, "op" => "finish_unit").increment(1);
                 tracing::warn!(job = %held.lease.job_id, error = %e, retry_in = ?backoff, "cannot record the end of a k value");
                 tokio::select! {
                     _ = tokio::time::sleep(backoff) => {}
-                    _ = inner.shutdown.cancelled() => return,
+                    _ = inner.shutdown.cancelled() => return None,
                 }
                 backoff = (backoff * 2).min(Duration::from_secs(5));
             }
         }
     }
+    None
 }
 
 /// Before a cancelled or timed-out job ends, the k values still running end too, each with the best
@@ -352,10 +375,11 @@ async fn interrupt_units(
     }
 }
 
-/// How often the job's holder looks at its k values and its log while they run, besides when it is told
-/// that one ended or that cancellation was requested (the signal of a replica that stopped before
-/// sending it, or of a second process on one SQLite file, comes no other way); also the job's progress
-/// in its record is this fresh (its events, which a client follows, are live).
+/// How often the job's holder looks at its k values while they run, besides when it is told that one
+/// ended or that cancellation was requested (the signal of a replica that stopped before sending it, or
+/// of a second process on one SQLite file, comes no other way), and reads its log: the job's progress in
+/// its record is this fresh (its events, which a client follows, are live), and a k's end alone, before
+/// the last, is only counted.
 const FOLLOW_POLL: Duration = Duration::from_secs(1);
 
 /// How long the holder waits before trying again to open the k values when the store is away.
@@ -468,14 +492,19 @@ pub(super) async fn await_units(
         }
         // Whether every k has ended, asked before reading the log: a k's events are recorded before its
         // end, so the progress below then counts them all.
-        let ended = match inner.store.unit_outcomes(&id).await {
-            Ok(o) if o.len() == k_count && o.iter().all(Option::is_some) => Some(o),
-            Ok(_) => None,
+        let all_ended = match inner.store.units_ended(&id).await {
+            Ok(n) => n as usize == k_count,
             Err(e) => {
-                tracing::warn!(job = %id, error = %e, "cannot read the k values of a job; will retry");
-                None
+                tracing::warn!(job = %id, error = %e, "cannot count the ended k values of a job; will retry");
+                false
             }
         };
+        let (cancelled, timed) = (cancel.load(Ordering::Relaxed), timed_out.load(Ordering::Relaxed));
+        // The log is followed at each poll (the job's progress in its record), and read whole before the
+        // job ends; a k's end alone, before the last, needs nothing more.
+        if !(polled || all_ended || cancelled || timed) {
+            continue;
+        }
         // Every replica's events of this job, for its progress.
         if let Err(e) = read_log(inner, &id, &mut after, &mut log).await {
             tracing::warn!(job = %id, error = %e, "cannot read the job's events; will retry");
@@ -491,19 +520,22 @@ pub(super) async fn await_units(
             }
         }
         // After the log is read, so that the k values still running are known with what they reached.
-        if cancel.load(Ordering::Relaxed) {
+        if cancelled {
             interrupt_units(inner, held, prep, &mut log, &mut after, Termination::Cancelled).await;
             return Some(Outcome::Cancelled);
         }
-        if timed_out.load(Ordering::Relaxed) {
+        if timed {
             tracing::warn!(job = %id, timeout = ?timeout, "the job reached its wall-clock limit");
             interrupt_units(inner, held, prep, &mut log, &mut after, Termination::Timeout).await;
             return Some(timeout_failure(timeout, &log));
         }
-        if let Some(o) = ended
-            && written.as_ref() == Some(&log.progress)
-        {
-            break o;
+        if all_ended && written.as_ref() == Some(&log.progress) {
+            match inner.store.unit_outcomes(&id).await {
+                Ok(o) if o.len() == k_count && o.iter().all(Option::is_some) => break o,
+                Ok(o) => tracing::warn!(job = %id, ended = o.iter().flatten().count(), k_count,
+                    "the k values of a job counted ended are not all read ended; will retry"),
+                Err(e) => tracing::warn!(job = %id, error = %e, "cannot read the k values of a job; will retry"),
+            }
         }
     };
     // The first failure in k order, as a single process reports it; else the optimum of each k.

@@ -198,6 +198,22 @@ pub struct ClaimedUnit {
     pub lease: Lease,
 }
 
+/// What recording a k value's end answered ([`Store::finish_unit`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum UnitEnd {
+    /// The lease was no longer held: nothing was written.
+    Refused,
+    /// The end is recorded; `next` is the job's next k value, claimed for the same replica when it was
+    /// asked for and one was queued.
+    Recorded { next: Option<Lease> },
+}
+
+impl UnitEnd {
+    pub fn is_recorded(&self) -> bool {
+        matches!(self, UnitEnd::Recorded { .. })
+    }
+}
+
 /// How one k value of a job ended: its optimum (the `KOptimum` document), or the failure that ends the
 /// job (the job reports the first in k order, as a single process does).
 #[derive(Debug, Clone, PartialEq)]
@@ -332,11 +348,24 @@ pub trait Store: Send + Sync + 'static {
     /// k values, with a lease of `ttl` (attempt + 1 for that k). Two replicas never claim the same k.
     async fn claim_unit(&self, replica: &str, ttl: Duration, per_job: u32) -> Result<Option<ClaimedUnit>, StoreError>;
 
-    /// Record how a claimed k value ended. False if its lease is no longer held (nothing written).
-    async fn finish_unit(&self, lease: &Lease, outcome: &UnitOutcome) -> Result<bool, StoreError>;
+    /// Record how a claimed k value ended, and with `next` = `Some(ttl)` claim the first queued k value of
+    /// the same job for the same replica in the same transaction (as [`Store::claim_unit`] would, with a
+    /// lease of `ttl`; none once the job has ended or its cancellation was requested), so that a replica
+    /// goes on with the job it has prepared without a claim of its own. The k that ends makes room for
+    /// the one claimed: the replica holds no more of the job than before.
+    async fn finish_unit(
+        &self,
+        lease: &Lease,
+        outcome: &UnitOutcome,
+        next: Option<Duration>,
+    ) -> Result<UnitEnd, StoreError>;
 
     /// Give a claimed k value back to the queue (its holder stops). False if the lease was not held.
     async fn release_unit(&self, lease: &Lease) -> Result<bool, StoreError>;
+
+    /// How many of a job's k values have ended (0 if none is open): cheaper than [`Store::unit_outcomes`],
+    /// for whoever waits until they all have.
+    async fn units_ended(&self, job_id: &str) -> Result<u32, StoreError>;
 
     /// How each k value of a job ended so far, in k order (`None`: not yet); empty if none is open.
     async fn unit_outcomes(&self, job_id: &str) -> Result<Vec<Option<UnitOutcome>>, StoreError>;

@@ -21,7 +21,7 @@ use super::model::{
 use super::rows::{self, EVENT_COLUMNS, JOB_COLUMNS, STUDY_COLUMNS, corrupt};
 use super::{
     CancelOutcome, Claimed, ClaimedUnit, Inserted, JobFilter, Lease, NewJob, NewStudy, Opened, QueueCaps, RunState,
-    Signal, Store, StoreError, StudyInserted, StudyRecord, UnitOutcome,
+    Signal, Store, StoreError, StudyInserted, StudyRecord, UnitEnd, UnitOutcome,
 };
 
 /// The store on the database of dialect `D`.
@@ -660,13 +660,18 @@ impl<D: Dialect> Store for SqlStore<D> {
         }))
     }
 
-    async fn finish_unit(&self, lease: &Lease, outcome: &UnitOutcome) -> Result<bool, StoreError> {
+    async fn finish_unit(
+        &self,
+        lease: &Lease,
+        outcome: &UnitOutcome,
+        next: Option<Duration>,
+    ) -> Result<UnitEnd, StoreError> {
         let Some(k) = lease.unit else {
-            return Ok(false);
+            return Ok(UnitEnd::Refused);
         };
         let mut tx = self.begin(Durability::Relaxed).await?;
         if !self.holds_unit(&mut tx, lease, k).await? {
-            return Ok(false);
+            return Ok(UnitEnd::Refused);
         }
         let (result, error) = unit_columns(outcome);
         tx.execute(
@@ -675,6 +680,32 @@ impl<D: Dialect> Store for SqlStore<D> {
             args![&lease.job_id, k, &result, &error, SCHEMA_VERSION],
         )
         .await?;
+        // `holds_unit` read the job open (and locked it where the dialect locks): only a cancellation
+        // requested since stops the claim.
+        let next = match next {
+            None => None,
+            Some(ttl) => {
+                let sql = format!(
+                    "UPDATE job_units SET status = 'running', attempts = attempts + 1, lease_owner = $2, \
+                     lease_expires_at = {} \
+                     WHERE (job_id, k_index) = (SELECT u.job_id, u.k_index FROM job_units u JOIN jobs j ON j.id = u.job_id \
+                       WHERE u.job_id = $1 AND u.status = 'queued' AND NOT j.cancel_requested \
+                       ORDER BY u.k_index LIMIT 1{}) \
+                     RETURNING k_index, attempts",
+                    D::lease_end(3),
+                    D::SKIP_LOCKED_UNITS
+                );
+                one(&mut *tx, &sql, args![&lease.job_id, &lease.replica, ms(ttl)])
+                    .await?
+                    .map(|r| {
+                        Ok::<_, StoreError>(Lease {
+                            unit: Some(r.int("k_index")? as u32),
+                            ..Lease::job(&lease.job_id, &lease.replica, r.int("attempts")? as u32)
+                        })
+                    })
+                    .transpose()?
+            }
+        };
         self.signal(
             &mut tx,
             Signal::UnitEnded {
@@ -683,7 +714,7 @@ impl<D: Dialect> Store for SqlStore<D> {
         )
         .await?;
         tx.commit().await.map_err(unavailable)?;
-        Ok(true)
+        Ok(UnitEnd::Recorded { next })
     }
 
     async fn release_unit(&self, lease: &Lease) -> Result<bool, StoreError> {
@@ -702,6 +733,18 @@ impl<D: Dialect> Store for SqlStore<D> {
         }
         tx.commit().await.map_err(unavailable)?;
         Ok(n == 1)
+    }
+
+    async fn units_ended(&self, job_id: &str) -> Result<u32, StoreError> {
+        let mut c = self.db.read().await?;
+        let row = one(
+            &mut *c,
+            "SELECT COUNT(*) AS n FROM job_units WHERE job_id = $1 AND status = 'done'",
+            args![job_id],
+        )
+        .await?
+        .ok_or_else(|| corrupt("job_units", "a count answered no row"))?;
+        Ok(row.int("n")? as u32)
     }
 
     async fn unit_outcomes(&self, job_id: &str) -> Result<Vec<Option<UnitOutcome>>, StoreError> {
