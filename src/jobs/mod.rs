@@ -49,7 +49,7 @@ use crate::domain::spec::JobSpec;
 use crate::domain::task::Placement;
 use crate::error::ServiceError;
 use crate::store::model::{self, JobRecord, JobStatus, StoredEvent};
-use crate::store::{CancelOutcome, Inserted, JobFilter, NewJob, QueueCaps, Signal, Store};
+use crate::store::{CancelOutcome, Inserted, JobFilter, NewJob, QueueCaps, Signal, Store, StoreError};
 use hub::Live;
 pub use limits::Limits;
 pub use reference::StoredReference;
@@ -567,7 +567,6 @@ impl Inner {
     }
 }
 
-/// Feed one subscriber: recorded events first, then live ones, re-reading the store when needed.
 /// Run CPU work of a request (validating a document) on tokio's blocking pool, so that the async
 /// runtime's threads stay free for I/O; a panic in it is an internal error, not a lost request.
 async fn off_runtime<T: Send + 'static>(
@@ -578,6 +577,35 @@ async fn off_runtime<T: Send + 'static>(
         .map_err(|e| ServiceError::Internal(format!("validation stopped: {e}")))?
 }
 
+/// How long a subscriber's stream waits for the store to answer again (its connection was killed, the
+/// database is failing over) before it ends with the error; the client may then resume from the last
+/// event id it got. Five seconds is the store's own wait for a locked database (`StoreOptions`).
+const FOLLOW_STORE_PATIENCE: Duration = Duration::from_secs(5);
+
+/// A store read for a subscriber, tried again while the store is unavailable, for at most
+/// [`FOLLOW_STORE_PATIENCE`] (and not once the server stops).
+async fn patiently<T, F: Future<Output = Result<T, StoreError>>>(
+    inner: &Inner,
+    read: impl Fn() -> F,
+) -> Result<T, StoreError> {
+    let give_up = tokio::time::Instant::now() + FOLLOW_STORE_PATIENCE;
+    let mut backoff = Duration::from_millis(50);
+    loop {
+        match read().await {
+            Err(StoreError::Unavailable(e)) if tokio::time::Instant::now() + backoff < give_up => {
+                tracing::debug!(error = %e, retry_in = ?backoff, "a subscriber's read of the store failed; will retry");
+                tokio::select! {
+                    _ = tokio::time::sleep(backoff) => {}
+                    _ = inner.shutdown.cancelled() => return Err(StoreError::Unavailable(e)),
+                }
+                backoff = (backoff * 2).min(Duration::from_secs(1));
+            }
+            r => return r,
+        }
+    }
+}
+
+/// Feed one subscriber: recorded events first, then live ones, re-reading the store when needed.
 async fn follow(inner: Arc<Inner>, id: String, mut after: u64, out: mpsc::Sender<Result<StoredEvent, ServiceError>>) {
     const PAGE: u32 = 500;
     let mut rx = inner.hub.subscribe(&id);
@@ -586,7 +614,7 @@ async fn follow(inner: Arc<Inner>, id: String, mut after: u64, out: mpsc::Sender
         // A finished job records nothing more (its status and terminal event are recorded in one
         // transaction): once the recorded events are sent, the stream ends, also for a subscriber that
         // resumes after the terminal event, which would otherwise wait forever.
-        let finished = match inner.store.get_job(&id).await {
+        let finished = match patiently(&inner, || inner.store.get_job(&id)).await {
             Ok(job) => job.filter(|j| j.status.is_terminal()),
             Err(e) => {
                 let _ = out.send(Err(e.into())).await;
@@ -595,7 +623,7 @@ async fn follow(inner: Arc<Inner>, id: String, mut after: u64, out: mpsc::Sender
         };
         // Catch up from the store.
         loop {
-            let batch = match inner.store.events_after(&id, after, PAGE).await {
+            let batch = match patiently(&inner, || inner.store.events_after(&id, after, PAGE)).await {
                 Ok(b) => b,
                 Err(e) => {
                     let _ = out.send(Err(e.into())).await;

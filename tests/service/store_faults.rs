@@ -109,6 +109,8 @@ async fn a_deleted_database_file_answers_503_until_restored() {
     c.jobs.run_jobs = false;
     let s = start(c).await;
     let id = submit_ok(&s.base, &small_job()).await;
+    // A subscriber follows the queued job throughout.
+    let subscriber = tokio::spawn(follow_owned(s.base.clone(), id.clone()));
     // The operator's backup, then the accident.
     let backup = dir.path().join("backup.db");
     let mut conn = SqliteConnection::connect(&format!("sqlite://{}", db.display()))
@@ -136,6 +138,9 @@ async fn a_deleted_database_file_answers_503_until_restored() {
         http().get(format!("{}/healthz", s.base)).send().await.unwrap().status(),
         200
     );
+    // Longer than the 2 s after which an idle stream reads the store again: the subscriber's read fails
+    // meanwhile, and its stream waits for the store rather than ending.
+    tokio::time::sleep(Duration::from_millis(2500)).await;
 
     std::fs::rename(&backup, &db).unwrap();
     assert_eq!(
@@ -145,6 +150,20 @@ async fn a_deleted_database_file_answers_503_until_restored() {
     assert_eq!(get_job(&s.base, &id).await["status"], "queued");
     let second = submit_ok(&s.base, &small_job()).await;
     assert_eq!(get_job(&s.base, &second).await["status"], "queued");
+    // The subscriber's stream goes on to the job's end.
+    let r = http().delete(format!("{}/v1/jobs/{id}", s.base)).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let evs = tokio::time::timeout(GUARD, subscriber).await.unwrap().unwrap();
+    let statuses: Vec<_> = evs.iter().map(|e| (e.event.as_str(), status_of(e))).collect();
+    assert_eq!(
+        statuses,
+        [("status", Some("queued")), ("status", Some("cancelled"))],
+        "{evs:?}"
+    );
+}
+
+async fn follow_owned(base: String, id: String) -> Vec<Sse> {
+    follow(&base, &id).await
 }
 
 /// A read-only database file: 503 naming it, until it is writable again.
