@@ -39,7 +39,7 @@ use clap::Parser;
 use futures::StreamExt;
 use serde_json::{Value, json};
 use support::pg::PgDb;
-use support::{ServerProcess, ms, percentile, server_bin, submit};
+use support::{ServerProcess, children_cpu_seconds, ms, percentile, server_bin, submit};
 
 #[derive(Parser)]
 #[command(about = "Measure the queue's per-job latency and throughput on SQLite and on 1 and 3 Postgres replicas")]
@@ -285,16 +285,6 @@ async fn experiment3(bin: &Path, runs: usize) -> Result<()> {
         cli_cpu * 1e3 / runs as f64
     );
     Ok(())
-}
-
-/// The CPU time of this process's children that have ended and been waited for, user and system
-/// (cutime + cstime of /proc/self/stat, in ticks of 1/100 s).
-fn children_cpu_seconds() -> Result<f64> {
-    let stat = std::fs::read_to_string("/proc/self/stat")?;
-    let rest = stat.rsplit_once(')').context("/proc/self/stat has a command name")?.1;
-    let fields: Vec<&str> = rest.split_whitespace().collect();
-    let ticks = |i: usize| -> Result<f64> { Ok(fields.get(i).context("a field of /proc/self/stat")?.parse::<f64>()?) };
-    Ok((ticks(13)? + ticks(14)?) / 100.0)
 }
 
 #[tokio::main]

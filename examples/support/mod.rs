@@ -100,18 +100,30 @@ impl ServerProcess {
         self.child.id()
     }
 
-    /// The CPU time the server has used so far, user and system (utime + stime of /proc/PID/stat, in
-    /// clock ticks of 1/100 s: Linux's USER_HZ on every architecture it exports to user space).
+    /// The CPU time the server has used so far, user and system (utime + stime of /proc/PID/stat).
     pub fn cpu_seconds(&self) -> Result<f64> {
-        let stat = std::fs::read_to_string(format!("/proc/{}/stat", self.pid()))?;
-        // The fields after the command name, which is in parentheses and may hold spaces: state is
-        // field 3 of the whole line, utime and stime fields 14 and 15.
-        let rest = stat.rsplit_once(')').context("/proc/PID/stat has a command name")?.1;
-        let fields: Vec<&str> = rest.split_whitespace().collect();
-        let ticks =
-            |i: usize| -> Result<f64> { Ok(fields.get(i).context("a field of /proc/PID/stat")?.parse::<f64>()?) };
-        Ok((ticks(11)? + ticks(12)?) / 100.0)
+        stat_seconds(&format!("/proc/{}/stat", self.pid()), 11)
     }
+}
+
+/// The CPU time of this process's children that have ended and been waited for, user and system
+/// (cutime + cstime of /proc/self/stat).
+pub fn children_cpu_seconds() -> Result<f64> {
+    stat_seconds("/proc/self/stat", 13)
+}
+
+/// The sum of the two clock-tick fields of a /proc stat file at `first` and `first + 1` (counted after the
+/// command name), in seconds: ticks are 1/100 s, Linux's USER_HZ on every architecture it exports to
+/// user space.
+fn stat_seconds(path: &str, first: usize) -> Result<f64> {
+    let stat = std::fs::read_to_string(path)?;
+    // The fields after the command name, which is in parentheses and may hold spaces: state is field 3
+    // of the whole line, utime and stime fields 14 and 15, cutime and cstime 16 and 17.
+    let rest = stat.rsplit_once(')').context("a /proc stat file has a command name")?.1;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks =
+        |i: usize| -> Result<f64> { Ok(fields.get(i).context("a field of a /proc stat file")?.parse::<f64>()?) };
+    Ok((ticks(first)? + ticks(first + 1)?) / 100.0)
 }
 
 /// Experiment 1 with one k and two tunneling cycles: a job of a moment.

@@ -30,7 +30,7 @@ use crate::domain::DomainError;
 use crate::domain::error::from_json_value;
 use crate::domain::solve::{self, KOutcome, NoObserver, Observer, Prepared, Progress, ReferenceResult, Termination};
 use crate::domain::spec::JobSpec;
-use crate::store::model::{EventKind, JobProgress, JobRecord, NewEvent, Outcome};
+use crate::store::model::{EventKind, JobFailure, JobProgress, JobRecord, NewEvent, Outcome};
 use crate::store::{ClaimedUnit, Lease, UnitEnd, UnitOutcome};
 
 /// What this replica keeps of a job while it holds the job or runs one of its k values: the reference,
@@ -154,22 +154,14 @@ pub(super) async fn run_unit(inner: Arc<Inner>, claimed: ClaimedUnit, slot: Owne
 
 async fn run_units_in_slot(inner: &Arc<Inner>, claimed: ClaimedUnit) {
     let rec = claimed.job;
+    // Every k of the job would fail the same way: none is claimed after this one.
     let spec = match from_json_value::<JobSpec>(rec.spec.clone()) {
         Ok(spec) => spec,
-        Err(e) => {
-            let held = lease::hold(inner, claimed.lease);
-            let failure = failure(&DomainError::Spec(e));
-            end_unit(inner, &held, UnitOutcome::Failed(failure), false).await;
-            return;
-        }
+        Err(e) => return fail_unit(inner, claimed.lease, failure(&DomainError::Spec(e))).await,
     };
     let stored = match StoredReference::of(&rec) {
         Ok(r) => r.map(|r| r.reference),
-        Err(e) => {
-            let held = lease::hold(inner, claimed.lease);
-            end_unit(inner, &held, UnitOutcome::Failed(internal(e)), false).await;
-            return;
-        }
+        Err(e) => return fail_unit(inner, claimed.lease, internal(e)).await,
     };
     let prep = inner.preps.get(&rec.id, spec, stored);
     if rec.cancel_requested {
@@ -179,6 +171,12 @@ async fn run_units_in_slot(inner: &Arc<Inner>, claimed: ClaimedUnit) {
     while let Some(next) = run_k(inner, &prep, Arc::new(lease::hold(inner, lease))).await {
         lease = next;
     }
+}
+
+/// End the k value `lease` leases with `failure`, claiming no other.
+async fn fail_unit(inner: &Arc<Inner>, lease: Lease, failure: JobFailure) {
+    let held = lease::hold(inner, lease);
+    end_unit(inner, &held, UnitOutcome::Failed(failure), false).await;
 }
 
 /// Run the k value `held` leases, and record how it ended; the job's next k, if that end claimed one.

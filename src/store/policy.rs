@@ -600,11 +600,11 @@ impl<D: Dialect> Store for SqlStore<D> {
         )
         .await?;
         let sql = format!(
-            "UPDATE job_units SET status = 'running', attempts = attempts + 1, lease_owner = $2, lease_expires_at = {} \
+            "UPDATE job_units SET {} \
              WHERE job_id = $1 AND k_index IN (SELECT k_index FROM job_units WHERE job_id = $1 AND status = 'queued' \
                ORDER BY k_index LIMIT $3{}) \
              RETURNING k_index, attempts",
-            D::lease_end(4),
+            lease_unit::<D>(2, 4),
             D::SKIP_LOCKED
         );
         let found = tx
@@ -633,14 +633,14 @@ impl<D: Dialect> Store for SqlStore<D> {
         let mut tx = self.begin(Durability::Relaxed).await?;
         // SKIP LOCKED: a k another process is claiming (or whose holder is writing) is left to it.
         let sql = format!(
-            "UPDATE job_units SET status = 'running', attempts = attempts + 1, lease_owner = $1, lease_expires_at = {} \
+            "UPDATE job_units SET {} \
              WHERE (job_id, k_index) = (SELECT u.job_id, u.k_index FROM job_units u JOIN jobs j ON j.id = u.job_id \
                WHERE u.status = 'queued' AND j.status IN ('queued', 'running') AND NOT j.cancel_requested \
                AND (SELECT COUNT(*) FROM job_units h WHERE h.job_id = u.job_id AND h.status = 'running' \
                     AND h.lease_owner = $1) < $3 \
                ORDER BY j.seq, u.k_index LIMIT 1{}) \
              RETURNING job_id, k_index, attempts",
-            D::lease_end(2),
+            lease_unit::<D>(1, 2),
             D::SKIP_LOCKED_UNITS
         );
         let Some(row) = one(&mut *tx, &sql, args![replica, ms(ttl), per_job]).await? else {
@@ -652,11 +652,8 @@ impl<D: Dialect> Store for SqlStore<D> {
             .ok_or_else(|| corrupt("job", "vanished after a claim of its k"))?;
         tx.commit().await.map_err(unavailable)?;
         Ok(Some(ClaimedUnit {
+            lease: unit_lease(&job_id, replica, k, attempts),
             job,
-            lease: Lease {
-                unit: Some(k as u32),
-                ..Lease::job(&job_id, replica, attempts as u32)
-            },
         }))
     }
 
@@ -686,22 +683,23 @@ impl<D: Dialect> Store for SqlStore<D> {
             None => None,
             Some(ttl) => {
                 let sql = format!(
-                    "UPDATE job_units SET status = 'running', attempts = attempts + 1, lease_owner = $2, \
-                     lease_expires_at = {} \
+                    "UPDATE job_units SET {} \
                      WHERE (job_id, k_index) = (SELECT u.job_id, u.k_index FROM job_units u JOIN jobs j ON j.id = u.job_id \
                        WHERE u.job_id = $1 AND u.status = 'queued' AND NOT j.cancel_requested \
                        ORDER BY u.k_index LIMIT 1{}) \
                      RETURNING k_index, attempts",
-                    D::lease_end(3),
+                    lease_unit::<D>(2, 3),
                     D::SKIP_LOCKED_UNITS
                 );
                 one(&mut *tx, &sql, args![&lease.job_id, &lease.replica, ms(ttl)])
                     .await?
                     .map(|r| {
-                        Ok::<_, StoreError>(Lease {
-                            unit: Some(r.int("k_index")? as u32),
-                            ..Lease::job(&lease.job_id, &lease.replica, r.int("attempts")? as u32)
-                        })
+                        Ok::<_, StoreError>(unit_lease(
+                            &lease.job_id,
+                            &lease.replica,
+                            r.int("k_index")?,
+                            r.int("attempts")?,
+                        ))
                     })
                     .transpose()?
             }
@@ -1095,13 +1093,27 @@ fn opened(lease: &Lease, claimed: Vec<(i64, i64)>, unclaimed: bool) -> Opened {
     Opened {
         claimed: claimed
             .into_iter()
-            .map(|(k, attempts)| Lease {
-                unit: Some(k as u32),
-                ..Lease::job(&lease.job_id, &lease.replica, attempts as u32)
-            })
+            .map(|(k, attempts)| unit_lease(&lease.job_id, &lease.replica, k, attempts))
             .collect(),
         unclaimed,
     }
+}
+
+/// The lease of k index `k` of a job, claimed by `replica` for its `attempts`-th run.
+fn unit_lease(job_id: &str, replica: &str, k: i64, attempts: i64) -> Lease {
+    Lease {
+        unit: Some(k as u32),
+        ..Lease::job(job_id, replica, attempts as u32)
+    }
+}
+
+/// The assignment that leases a queued k value to the replica of parameter `$owner` for the TTL in ms of
+/// parameter `$ttl`, as its next attempt.
+fn lease_unit<D: Dialect>(owner: usize, ttl: usize) -> String {
+    format!(
+        "status = 'running', attempts = attempts + 1, lease_owner = ${owner}, lease_expires_at = {}",
+        D::lease_end(ttl)
+    )
 }
 
 /// The progress column of a new job.
